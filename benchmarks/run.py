@@ -4,7 +4,7 @@ The suites themselves live in :mod:`twostage.bench` so that an installed wheel c
 """
 import sys
 
-from twostage.cli import main
+from twostage.cli.app import main
 
 if __name__ == "__main__":
     sys.exit(main(["bench", *sys.argv[1:]]))

@@ -6,20 +6,20 @@ two-stage machinery and labelled synthetic (``synthetic: true`` in ``trials.yaml
 comment header in every CSV, ids starting with ``syn-``):
 
 1. release at a random point of the room (2-2.8 m from the mealworm, sideways velocity);
-2. outer stage: the Chapter 4 optimum (:func:`twostage.timecostly.solve_time_costly`,
+2. outer stage: the Chapter 4 optimum (:func:`twostage.timecostly.core.solve_time_costly`,
    3-D double integrator, ``d1`` = denied radius, ``d2`` = 0.1 m, linear time cost) to the
    denied sphere - outside the denied area the "bat" locates the target;
 3. inner stage flown open loop (no information inside the denied area): the minimum-effort
-   control (4.13) (:func:`twostage.lq.inner_control`) toward the planned end state shifted by
+   control (4.13) (:func:`twostage.linear.lq.inner_control`) toward the planned end state shifted by
    a *memory error* of the target position, plus a smooth random acceleration perturbation,
-   integrated exactly (zero-order hold, 1 kHz, :func:`twostage.lti.discretize_zoh`); after the
+   integrated exactly (zero-order hold, 1 kHz, :func:`twostage.linear.lti.discretize_zoh`); after the
    terminal time the flight coasts for 0.15 s (capture attempt);
 4. a 2 s window ending there (the experimenter's "past 2 seconds") sampled at 200 Hz, a 12 Hz
    wing-beat wobble of 3 mm, Vicon-like noise of 1 mm per axis, rounded to 0.1 mm.
 
 The outcome of every trial (success or not, by the Section 2.3 criterion) is fixed by the
 ``DESIGN`` table below: the memory error is redrawn until the analysis of the simulated
-recording (:func:`twostage.bat.analyze_trajectory`) agrees with the design. The speaker
+recording (:func:`twostage.bat.analysis.analyze_trajectory`) agrees with the design. The speaker
 condition is only a label here; it does not change the simulation.
 
 Usage: ``python scripts/make_bat_synthetic.py [OUT_DIR]`` (default: the package data directory).
@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from twostage.bat import TARGET_RADIUS, analyze_trajectory
-from twostage.bat_io import TrialSpec
-from twostage.lq import inner_control
-from twostage.lti import discretize_zoh, double_integrator
-from twostage.timecostly import TimeCost, TimeCostlyProblem, solve_time_costly
+from twostage.bat.analysis import TARGET_RADIUS, analyze_trajectory
+from twostage.bat.dataset import TrialSpec
+from twostage.linear.lq import inner_control
+from twostage.linear.lti import discretize_zoh, double_integrator
+from twostage.timecostly.core import TimeCost, TimeCostlyProblem, solve_time_costly
 
 SEED = 20180501
 RATE = 200.0  # Vicon frames per second

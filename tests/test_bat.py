@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from twostage import ConfigError, cli_bat
-from twostage.bat import (
+from twostage.bat.analysis import (
     TARGET_RADIUS,
     analyze_dataset,
     analyze_trajectory,
@@ -25,7 +25,7 @@ from twostage.bat import (
     optimal_inner_stage,
     success_table,
 )
-from twostage.bat_io import BadFile, TrialSpec, load_dataset, read_recording, read_trials_file
+from twostage.bat.dataset import BadFile, TrialSpec, load_dataset, read_recording, read_trials_file
 
 DT = 1.0 / 200.0
 TARGET = np.array([0.3, -0.2, 1.0])
@@ -71,7 +71,7 @@ def run_cli(argv) -> tuple[int, str, str]:
 
 
 def run_via_argparse(argv) -> tuple[int, str, str]:
-    """The way twostage.cli wires the command: add_parser on its sub-parsers, then run(args)."""
+    """The way twostage.cli.app wires the command: add_parser on its sub-parsers, then run(args)."""
     parser = argparse.ArgumentParser(prog="twostage")
     cli_bat.add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["bat", *argv])
@@ -206,8 +206,8 @@ def test_optimal_inner_stage_starts_at_entry_and_ends_in_target():
     usq = np.sum(sol.u**2, axis=1)
     assert sol.cost == pytest.approx(0.5 * np.sum(0.5 * (usq[1:] + usq[:-1]) * np.diff(sol.t)), rel=1e-3)
     # the end point is optimal: no point of the target ball is reached with less effort
-    from twostage.lq import inner_cost
-    from twostage.lti import double_integrator
+    from twostage.linear.lq import inner_cost
+    from twostage.linear.lti import double_integrator
 
     sysm = double_integrator(3)
     r0 = np.concatenate([p0 - TARGET, v0])
@@ -507,7 +507,7 @@ def test_example_end_to_end(example_run):
 
 
 def test_example_data_is_small_and_labelled():
-    from twostage.bat_io import example_dir
+    from twostage.bat.dataset import example_dir
 
     d = example_dir()
     files = sorted(p for p in d.iterdir() if p.is_file())

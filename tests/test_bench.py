@@ -5,7 +5,7 @@ import json
 import pytest
 
 from twostage import bench
-from twostage.cli import main
+from twostage.cli.app import main
 
 
 @pytest.fixture(scope="module")

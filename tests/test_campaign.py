@@ -1,4 +1,4 @@
-"""Monte Carlo campaigns (twostage.campaign, twostage.executors, twostage sweep / sweep-summary).
+"""Monte Carlo campaigns (twostage.campaign.core, twostage.parallel, twostage sweep / sweep-summary).
 
 Asserted:
 
@@ -26,10 +26,10 @@ import numpy as np
 import pytest
 
 from twostage import ConfigError
-from twostage import campaign as cp
-from twostage import cli_sweep
-from twostage import executors as ex
-from twostage.config import build_denied_area, load_config
+from twostage.campaign import core as cp
+from twostage.cli import sweep as cli_sweep
+from twostage import parallel as ex
+from twostage.config.core import build_denied_area, load_config
 from twostage.examples import example_path
 
 X_FAR, X_NEAR = [10, 0, 2, -5], [7, 0, 1, -2]
@@ -113,8 +113,8 @@ def test_rows_fields_and_seeds(runs, small):
 
 def test_row_reproduced_from_its_seed(runs, small):
     """Independent path: the builder + simulate_trial on default_rng(row['seed'])."""
-    from twostage.denied import RobustMPCController
-    from twostage.simulate import UniformSampler, simulate_trial
+    from twostage.denied.core import RobustMPCController
+    from twostage.denied.simulation import UniformSampler, simulate_trial
 
     row = runs["dask"][0][-1]
     pr, settings = build_denied_area(copy.deepcopy(small.cells[row["cell"]].config))
@@ -187,7 +187,7 @@ def test_resume_after_sigkill(runs, tmp_path):
 
     cfg = _write(tmp_path, base_config())
     out_dir = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "twostage.cli_sweep", "sweep", str(cfg), "--out", str(out_dir),
+    proc = subprocess.Popen([sys.executable, "-m", "twostage.cli.sweep", "sweep", str(cfg), "--out", str(out_dir),
                              "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rows_path = out_dir / cp.ROWS_FILE
     t0 = time.time()

@@ -18,9 +18,9 @@ import pytest
 import yaml
 
 from twostage import ConfigError, SolverError, __version__
-from twostage import cli
-from twostage.cli import main
-from twostage.config import BUILDERS, load_config
+from twostage.cli import app as cli
+from twostage.cli.app import main
+from twostage.config.core import BUILDERS, load_config
 
 
 def run(argv) -> tuple[int, str, str]:
@@ -235,7 +235,7 @@ def test_user_yaml_3d_no_plots(tmp_path):
 
 def test_user_yaml_3d_plots(tmp_path):
     """The plotting functions on a p = 3 result: projection and 3-D axes figures."""
-    from twostage.plots import plot_time_costly
+    from twostage.plotting.timecostly import plot_time_costly
 
     cfg_path = tmp_path / "my3d.yaml"
     cfg_path.write_text(USER_3D.replace("scan_points: 40", "scan_points: 20"))
@@ -254,7 +254,7 @@ def _console_command() -> list[str]:
     script = Path(sys.executable).with_name("twostage")
     if script.is_file():
         return [str(script)]
-    return [sys.executable, "-c", "import sys; from twostage.cli import main; sys.exit(main())"]
+    return [sys.executable, "-c", "import sys; from twostage.cli.app import main; sys.exit(main())"]
 
 
 def test_console_script_entry_point(tmp_path):

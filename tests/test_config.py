@@ -13,8 +13,8 @@ import pytest
 import yaml
 
 from twostage import ConfigError
-from twostage.cli import main
-from twostage.config import (
+from twostage.cli.app import main
+from twostage.config.core import (
     BUILDERS,
     build,
     build_time_costly,
@@ -337,8 +337,8 @@ def test_load_config_rejects_other_types():
 
 
 def test_thesis_ch5_example_matches_section_5_5():
-    from twostage.config import build_denied_area
-    from twostage.lti import discretize_zoh
+    from twostage.config.core import build_denied_area
+    from twostage.linear.lti import discretize_zoh
 
     assert "thesis-ch5" in list_examples() and "5.5" in example_description("thesis-ch5")
     problem, settings = build_denied_area(example_path("thesis-ch5"))

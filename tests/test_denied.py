@@ -21,10 +21,10 @@ from scipy.optimize import brentq, minimize_scalar
 from scipy.spatial import ConvexHull
 
 from twostage import ConfigError
-from twostage.denied import (DeniedAreaProblem, NominalController, PMPCSolver, RobustMPCController,
+from twostage.denied.core import (DeniedAreaProblem, NominalController, PMPCSolver, RobustMPCController,
                              RobustPlanController, example_3d, feasibility_oracle, thesis_example)
-from twostage.sets import Polytope
-from twostage.simulate import SequenceSampler, check_record, simulate_trial
+from twostage.sets.core import Polytope
+from twostage.denied.simulation import SequenceSampler, check_record, simulate_trial
 
 
 @pytest.fixture(scope="module")
@@ -481,7 +481,7 @@ def test_3d_oracle_and_pmpc(pr3):
 
 
 def test_3d_robust_mpc_trial(pr3):
-    from twostage.simulate import UniformSampler, VertexSampler
+    from twostage.denied.simulation import UniformSampler, VertexSampler
     ctrl = RobustMPCController(pr3, switch_rule="planned")
     for i, sam in enumerate((UniformSampler(pr3.W), VertexSampler(pr3.W))):
         rec = simulate_trial(pr3, None, sam, np.random.default_rng(i), controller=ctrl)

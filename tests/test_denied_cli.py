@@ -17,8 +17,8 @@ import scipy.linalg as sla
 import yaml
 
 from twostage import ConfigError
-from twostage.cli import _Progress, main
-from twostage.config import build, load_config
+from twostage.cli.app import _Progress, main
+from twostage.config.core import build, load_config
 from twostage.examples import example_path
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -1,7 +1,7 @@
 """Cross-checks of the continuous fixed-endpoint LQ machinery (Section 4.3).
 
-* :mod:`twostage.lq` (closed forms through matrix exponentials) against
-* :mod:`twostage.lq_riccati` (the Riccati route (4.33)-(4.34), CasADi integrator),
+* :mod:`twostage.linear.lq` (closed forms through matrix exponentials) against
+* :mod:`twostage.linear.riccati` (the Riccati route (4.33)-(4.34), CasADi integrator),
 * numerical quadrature / ODE integration (scipy), and
 * a fine direct transcription of the fixed-endpoint problem (sparse KKT system).
 """
@@ -14,15 +14,15 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.integrate import quad_vec, solve_ivp
 
-from twostage import lq
+from twostage.linear import lq
 from twostage.errors import ConfigError, SolverError
-from twostage.lq_riccati import (
+from twostage.linear.riccati import (
     RiccatiSolution,
     riccati_feedback_gains,
     riccati_outer_cost_matrices,
     riccati_solution,
 )
-from twostage.lti import double_integrator, is_reachable
+from twostage.linear.lti import double_integrator, is_reachable
 
 
 def rel(a, b) -> float:

@@ -11,10 +11,10 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from twostage import lq
+from twostage.linear import lq
 from twostage.errors import ConfigError
-from twostage.lq_discrete import DiscreteLQ
-from twostage.lti import discretize_zoh, double_integrator, is_reachable
+from twostage.linear.discrete import DiscreteLQ
+from twostage.linear.lti import discretize_zoh, double_integrator, is_reachable
 
 
 def rel(a, b) -> float:

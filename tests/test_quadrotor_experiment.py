@@ -10,8 +10,8 @@ import pytest
 
 from twostage import ConfigError
 from twostage import codegen
-from twostage.config import load_config
-from twostage.denied import DeniedAreaProblem
+from twostage.config.core import load_config
+from twostage.denied.core import DeniedAreaProblem
 from twostage.examples import example_description, example_path, list_examples
 from twostage.quadrotor import experiment as E
 
@@ -253,7 +253,7 @@ def test_cli_solves_the_thesis_ch6_example(tmp_path):
     """`twostage solve --example thesis-ch6` through the real CLI registry (2 flights)."""
     import json
 
-    from twostage.cli import main
+    from twostage.cli.app import main
 
     assert main(["solve", "--example", "thesis-ch6", "--trials", "2", "--out", str(tmp_path), "--no-plots"]) == 0
     data = json.loads((tmp_path / "result.json").read_text())

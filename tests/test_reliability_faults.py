@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 import reliability_cases as rc
-import twostage.qc2qp as qmod
+import twostage.qc2qp.solver as qmod
 from twostage import SolverError
-from twostage import denied as dmod
-from twostage import timecostly as tmod
+from twostage.denied import core as dmod
+from twostage.timecostly import core as tmod
 
 
 def strict_json(path):

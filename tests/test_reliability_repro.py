@@ -1,7 +1,7 @@
 """Reproducibility and interruption (issue "Reliability", part 4).
 
 * The same configuration and seed give a byte-identical result.json once the machine-dependent fields
-  (``twostage.cli.VOLATILE_KEYS``: wall/step times and worker counts) are removed, on repeated runs and
+  (``twostage.cli.app.VOLATILE_KEYS``: wall/step times and worker counts) are removed, on repeated runs and
   for ``--workers 1`` and ``--workers 2``.
 * Ctrl-C during a Monte Carlo leaves the finished trials in a valid result.json with ``"partial": true``
   (exit 130, one line on stderr): simulated by a progress callback raising KeyboardInterrupt after k
@@ -20,8 +20,8 @@ import time
 import pytest
 
 import reliability_cases as rc
-from twostage import cli
-from twostage.cli import _dumps, strip_volatile
+from twostage.cli import app as cli
+from twostage.cli.app import _dumps, strip_volatile
 
 
 def strict_json(path):
@@ -104,7 +104,7 @@ def test_interrupt_keeps_exactly_the_finished_trials(tmp_path, monkeypatch, k):
 
 
 def test_interrupt_before_any_trial(tmp_path, monkeypatch):
-    from twostage import simulate
+    from twostage.denied import simulation as simulate
 
     def interrupted(problem, factory, sampler, n, **kw):
         raise simulate.MonteCarloInterrupted(simulate.MonteCarloResult([], None, kw["seed"], n, 1, 0.0, partial=True))
@@ -126,7 +126,7 @@ def test_real_sigint_with_two_workers(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     # a runner started in the background (``cmd &``) ignores SIGINT, and Python then keeps it ignored in
     # the child: restore the default disposition so that the child installs its KeyboardInterrupt handler
-    proc = subprocess.Popen([sys.executable, "-m", "twostage.cli", "solve", str(path), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "twostage.cli.app", "solve", str(path), "--out", str(out),
                              "--no-plots", "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = proc.stdout.readline()             # printed (and flushed) once the run has started

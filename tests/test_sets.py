@@ -1,4 +1,4 @@
-"""Tests of :mod:`twostage.sets`: polytopes, zonotopes, implicit Minkowski sums and the
+"""Tests of :mod:`twostage.sets.core`: polytopes, zonotopes, implicit Minkowski sums and the
 propagated perturbation sets of Chapter 5 ((5.10), (5.14), (5.15), (5.30), Lemma 5.1).
 
 Independent references used here: explicit Qhull hulls of all vertex sums / sign combinations,
@@ -16,9 +16,9 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
 from twostage.errors import ConfigError
-from twostage.lq_discrete import DiscreteLQ
-from twostage.lti import discretize_zoh, double_integrator
-from twostage.sets import (
+from twostage.linear.discrete import DiscreteLQ
+from twostage.linear.lti import discretize_zoh, double_integrator
+from twostage.sets.core import (
     LiftedMembership,
     MinkowskiSumOfMaps,
     Polytope,

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from twostage import ConfigError
-from twostage.denied import NominalController, RobustMPCController, thesis_example
-from twostage.sets import Polytope
-from twostage.simulate import (SequenceSampler, UniformSampler, VertexSampler, check_record, run_monte_carlo,
+from twostage.denied.core import NominalController, RobustMPCController, thesis_example
+from twostage.sets.core import Polytope
+from twostage.denied.simulation import (SequenceSampler, UniformSampler, VertexSampler, check_record, run_monte_carlo,
                                simulate_trial, summarize, trial_rngs)
 
 

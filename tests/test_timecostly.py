@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize, minimize_scalar
 
-from twostage.lq import outer_feedback_gains
-from twostage.lti import LTISystem, double_integrator
-from twostage.timecostly import (
+from twostage.linear.lq import outer_feedback_gains
+from twostage.linear.lti import LTISystem, double_integrator
+from twostage.timecostly.core import (
     TimeCost,
     TimeCostlyProblem,
     TimeCostlySolver,

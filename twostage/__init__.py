@@ -4,7 +4,7 @@ Implements S. Cheng, "Reaching a target within a GPS-denied or costly area: a tw
 optimal control approach", M.S. thesis, University of Maryland, 2018. Equation numbers in
 docstrings refer to it.
 """
-from .errors import ConfigError, SolverError
+from twostage.errors import ConfigError, SolverError
 
 __version__ = "0.1.0"
 

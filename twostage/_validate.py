@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ConfigError
+from twostage.errors import ConfigError
 
 
 def finite_array(value, name: str, *, ndim: int | None = None) -> np.ndarray:

@@ -152,9 +152,9 @@ def run_suite(suite: Suite, *, rounds: int | None = None) -> list[Record]:
 # ----------------------------------------------------------------------------- suites
 def _qc2qp_suite(quick: bool) -> Suite:
     """Algorithm 1 via cvxpy (Clarabel, SCS) against the certified dual-Newton path on (P4) instances."""
-    from .lti import double_integrator
-    from .qc2qp import solve_p4
-    from .timecostly import TimeCost, TimeCostlyProblem, TimeCostlySolver
+    from twostage.linear.lti import double_integrator
+    from twostage.qc2qp.solver import solve_p4
+    from twostage.timecostly.core import TimeCost, TimeCostlyProblem, TimeCostlySolver
 
     thesis = TimeCostlyProblem(system=double_integrator(2), Q=np.eye(4), R=np.eye(2), D_p=np.eye(2), d1=4.0,
                                d2=1.0, x0=np.array([8.0, -3.0, 0.0, 2.0]), t0=3.0, T=2.0,
@@ -192,8 +192,8 @@ def _qc2qp_suite(quick: bool) -> Suite:
 
 def _sets_suite(quick: bool) -> Suite:
     """Propagated perturbation sets: exact implicit form vs explicit 4-D hull (Qhull) by horizon."""
-    from .lti import discretize_zoh, double_integrator
-    from .sets import MinkowskiSumOfMaps, Polytope, inner_transition_maps
+    from twostage.linear.lti import discretize_zoh, double_integrator
+    from twostage.sets.core import MinkowskiSumOfMaps, Polytope, inner_transition_maps
 
     sysm = double_integrator(2)
     Ad, _ = discretize_zoh(sysm.A, sysm.B, 0.1)
@@ -240,7 +240,7 @@ def _p9_batched(p9, k: int):
     """
     import casadi as ca
 
-    from . import codegen
+    from twostage import codegen
 
     if p9.backend != "compiled":
         def skip(s):
@@ -279,7 +279,7 @@ def _p9_batched(p9, k: int):
 
 def _p9_suite(quick: bool) -> Suite:
     """(P9) of Section 6.4.7: generated C (DAQP) through ``Function.buffer()`` vs interpreted and reference QPs."""
-    from .quadrotor.p9 import thesis_example
+    from twostage.quadrotor.p9 import thesis_example
 
     p9 = thesis_example(16)
     rng = np.random.default_rng(1)
@@ -326,7 +326,8 @@ def _p9_suite(quick: bool) -> Suite:
 
 def _pmpc_suite(quick: bool) -> Suite:
     """One step of the thesis-ch5 robust MPC: IPOPT warm vs cold vs CasADi sqpmethod (per-step times)."""
-    from . import denied, simulate
+    from twostage.denied import core as denied
+    from twostage.denied import simulation as simulate
 
     pr = denied.thesis_example()
     seeds = [0] if quick else list(range(6))
@@ -359,8 +360,8 @@ def _pmpc_suite(quick: bool) -> Suite:
 
 def _montecarlo_suite(quick: bool) -> Suite:
     """thesis-ch5 Monte Carlo trials per second per executor and worker count (identical rows required)."""
-    from . import campaign
-    from .errors import ConfigError
+    from twostage.campaign import core as campaign
+    from twostage.errors import ConfigError
 
     n = 2 if quick else 16
 
@@ -395,9 +396,9 @@ def _simulate_suite(quick: bool) -> Suite:
     """12-state Hummingbird, RK4 at 1 kHz for 1000 steps: Python loop vs mapaccum vs generated C."""
     import casadi as ca
 
-    from . import codegen
-    from .quadrotor.integrate import rk4_step
-    from .quadrotor.models import dynamics, hover_rotor_speed, hover_state, hummingbird_params
+    from twostage import codegen
+    from twostage.quadrotor.integrate import rk4_step
+    from twostage.quadrotor.models import dynamics, hover_rotor_speed, hover_state, hummingbird_params
 
     par = hummingbird_params()
     f = dynamics(par)
@@ -526,7 +527,7 @@ def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | 
     names = list(SUITES) if not suites else list(suites)
     unknown = [n for n in names if n not in SUITES]
     if unknown:
-        from .errors import ConfigError
+        from twostage.errors import ConfigError
 
         raise ConfigError(f"suite: unknown benchmark suite(s) {', '.join(unknown)}; available: {', '.join(SUITES)}")
     records: list[Record] = []

@@ -13,7 +13,7 @@ try:  # Python >= 3.11
 except ImportError:  # pragma: no cover - Python 3.10
     from importlib.abc import Traversable
 
-from ..errors import ConfigError
+from twostage.errors import ConfigError
 
 _SUFFIX = ".yaml"
 

@@ -87,12 +87,12 @@ from typing import Callable, Mapping
 import casadi as ca
 import numpy as np
 
-from .. import _validate as v
-from ..errors import ConfigError
-from .integrate import closed_loop_block
-from .models import (NX, QuadrotorParams, allocation_matrix, ardrone_params, dynamics, hover_rotor_speed,
+from twostage import _validate as v
+from twostage.errors import ConfigError
+from twostage.quadrotor.integrate import closed_loop_block
+from twostage.quadrotor.models import (NX, QuadrotorParams, allocation_matrix, ardrone_params, dynamics, hover_rotor_speed,
                      hover_state, hummingbird_params)
-from .observer import THESIS_FIR_TAPS, LuenbergerObserver, PacketLoss
+from twostage.quadrotor.observer import THESIS_FIR_TAPS, LuenbergerObserver, PacketLoss
 
 __all__ = [
     "mixer_matrix",

@@ -7,8 +7,8 @@ inner steps); denied circle of radius ``1.5 m`` and target circle of radius ``0.
 ``Q = diag(1, 1, 10, 10)``, ``R = I`` (6.43); altitude 1 m (``z = -1``, z points down), yaw 0.  Per flight:
 
 1. **Planner (6.4.2).**  The measured state at ``t = 0`` (hover at rest at the start position) goes into
-   (EP5), cast into (P4) exactly as :meth:`twostage.denied.DeniedAreaProblem.ep5_data` does and solved
-   by Algorithm 1 (:func:`twostage.qc2qp.solve_p4` with ``fast=False``: the convex relaxation (P4-1)
+   (EP5), cast into (P4) exactly as :meth:`twostage.denied.core.DeniedAreaProblem.ep5_data` does and solved
+   by Algorithm 1 (:func:`twostage.qc2qp.solver.solve_p4` with ``fast=False``: the convex relaxation (P4-1)
    / the rank-one QC2QP path, with a strong-duality certificate).  Only ``r_Ns`` is kept: (5.5a)
    applied to the planner model gives the desired states ``s_bar_0..s_bar_{Ns-1}`` (positions,
    velocities and - as feed-forward - the plan's mean accelerations), tracked by the Ar.Drone's
@@ -105,7 +105,7 @@ Numbers (``twostage solve --example thesis-ch6``: 50 flights, seed 0, 1 worker; 
   ``-3.9 +- 2.9 cm`` and 2.1 cm with the augmented model (kept: the smaller spread and the exact
   state).  ``switch_margin: 0``: 50/50 outside, but the closest switch is 16 mm outside the boundary.
   ``drag_feedforward: 0``: 50/50 (the drone lags more; closest switch 1.652 m).
-* Implementation note: :class:`twostage.sets.Polytope` built from ~14 000 raw residuals takes about
+* Implementation note: :class:`twostage.sets.core.Polytope` built from ~14 000 raw residuals takes about
   30 s (a full SVD with an ``(Nc, Nc)`` factor), so ``W`` is built from the Qhull vertices of the
   residuals (the same hull).
 
@@ -130,7 +130,7 @@ from typing import Any, Callable, Mapping, TextIO
 import multiprocessing as mp
 import numpy as np
 
-from ..errors import ConfigError, SolverError
+from twostage.errors import ConfigError, SolverError
 
 __all__ = [
     "CONFIG_KEYS",
@@ -230,7 +230,7 @@ class ExperimentSettings:
         return np.asarray(self.R, dtype=float)
 
     def sensor_noise(self):
-        from .controllers import SensorNoise
+        from twostage.quadrotor.controllers import SensorNoise
 
         if self.noise == "default":
             return SensorNoise()
@@ -239,7 +239,7 @@ class ExperimentSettings:
         return replace(SensorNoise(), **dict(self.noise))
 
     def loss(self):
-        from .observer import PacketLoss
+        from twostage.quadrotor.observer import PacketLoss
 
         return PacketLoss(self.packet_loss) if self.packet_loss > 0 else None
 
@@ -332,7 +332,7 @@ class Plan:
     ``outer_states`` (Ns+1, 4) with ``outer_states[Ns] = r_Ns``; ``outer_accelerations`` (Ns, 2) the mean
     acceleration of each sample (feed-forward); ``inner_controls`` (N-Ns, 2) and ``inner_states``
     (N-Ns+1, 4) of (5.5b) (ending at ``r_N``; not flown - the inner stage uses (P9)); ``p4`` the
-    :class:`~twostage.qc2qp.P4Result` (certificate); ``seconds`` the solve_p4 time.
+    :class:`~twostage.qc2qp.solver.P4Result` (certificate); ``seconds`` the solve_p4 time.
     """
 
     s0: np.ndarray
@@ -435,7 +435,7 @@ class QuadrotorDeniedAreaProblem:
     """
 
     def __init__(self, settings: ExperimentSettings) -> None:
-        from ..lq_discrete import DiscreteLQ
+        from twostage.linear.discrete import DiscreteLQ
 
         self.settings = st = settings
         t0 = time.perf_counter()
@@ -498,8 +498,8 @@ class QuadrotorDeniedAreaProblem:
         return {"noise": self.noise, "packet_loss": self.settings.loss()}
 
     def _identify(self) -> None:
-        from . import sysid
-        from .controllers import ardrone
+        from twostage.quadrotor import sysid
+        from twostage.quadrotor.controllers import ardrone
 
         st = self.settings
         t0 = time.perf_counter()
@@ -539,8 +539,8 @@ class QuadrotorDeniedAreaProblem:
         }
 
     def _position_set(self, kind: str, horizon: int) -> np.ndarray:
-        from ..sets import propagated_inner_set
-        from . import sysid
+        from twostage.sets.core import propagated_inner_set
+        from twostage.quadrotor import sysid
 
         if kind == "approximate":
             P, _ = sysid.approximate_position_set(self.Ad, self.W, int(horizon))
@@ -558,7 +558,7 @@ class QuadrotorDeniedAreaProblem:
     def p9(self):
         """The (P9) problem (built on first use in each process)."""
         if self._p9 is None:
-            from .p9 import P9Problem
+            from twostage.quadrotor.p9 import P9Problem
 
             st = self.settings
             self._p9 = P9Problem(self.Aa, self.Ba, self.RD, st.inner_steps, self.psts, np.eye(2),
@@ -575,7 +575,7 @@ class QuadrotorDeniedAreaProblem:
     def vehicle(self):
         """The simulated Ar.Drone with the position gains of the experiment."""
         if self._vehicle is None:
-            from .controllers import PositionGains, ardrone
+            from twostage.quadrotor.controllers import PositionGains, ardrone
 
             base = ardrone()
             g = base.position_gains
@@ -597,7 +597,7 @@ class QuadrotorDeniedAreaProblem:
     # ------------------------------------------------------------------ planner
     def plan(self, s0) -> Plan:
         """(EP5) from the measured initial state ``s0`` (4,) by Algorithm 1 and the (5.5) controls."""
-        from ..qc2qp import solve_p4
+        from twostage.qc2qp.solver import solve_p4
 
         st = self.settings
         s0 = np.asarray(s0, dtype=float).reshape(4)
@@ -628,8 +628,8 @@ class QuadrotorDeniedAreaProblem:
     # ------------------------------------------------------------------ one flight
     def fly(self, index: int, seedseq: np.random.SeedSequence) -> TrialRecord:
         """Trial ``index`` with its own generator ``default_rng(seedseq)`` (see the module docstring)."""
-        from .controllers import simulate_flight, two_stage_reference
-        from .models import hover_state
+        from twostage.quadrotor.controllers import simulate_flight, two_stage_reference
+        from twostage.quadrotor.models import hover_state
 
         self.warm_up()
         st = self.settings
@@ -830,7 +830,7 @@ def solve_quadrotor_denied_area(problem: QuadrotorDeniedAreaProblem, *, trials: 
     raw = None
     p9 = problem.p9()
     if p9.build_info is not None and p9.backend == "compiled":
-        from .p9 import time_solves
+        from twostage.quadrotor.p9 import time_solves
 
         states = np.array([r.switch_state_used for r in records])
         raw = time_solves(p9, 2000, backends=("compiled",), states=states).get("compiled")
@@ -839,13 +839,13 @@ def solve_quadrotor_denied_area(problem: QuadrotorDeniedAreaProblem, *, trials: 
 
 # ============================================================================ configuration
 def _kind(value: Any) -> str:
-    from ..config import _kind as kind
+    from twostage.config.core import _kind as kind
 
     return kind(value)
 
 
 def _section(cfg: Mapping, path: str) -> dict:
-    from ..config import check_keys
+    from twostage.config.core import check_keys
 
     if not isinstance(cfg, Mapping):
         raise ConfigError(f"{path}: must be a mapping of keys, got {_kind(cfg)}")
@@ -856,7 +856,7 @@ def _section(cfg: Mapping, path: str) -> dict:
 
 def _num(sec: Mapping, key: str, path: str, default: Any = None, *, positive: bool = False,
          nonneg: bool = False) -> float:
-    from ..config import parse_number
+    from twostage.config.core import parse_number
 
     if key not in sec:
         return default
@@ -869,7 +869,7 @@ def _num(sec: Mapping, key: str, path: str, default: Any = None, *, positive: bo
 
 
 def _int(sec: Mapping, key: str, path: str, default: int, minimum: int) -> int:
-    from ..config import parse_int
+    from twostage.config.core import parse_int
 
     if key not in sec:
         return default
@@ -902,7 +902,7 @@ def _steps(value: float, Ts: float, key: str) -> int:
 
 def _parse_settings(cfg: Mapping) -> dict:
     """``ExperimentSettings`` keyword arguments (plus ``_sim_trials/_sim_seed/_sim_workers``) from ``cfg``."""
-    from ..config import parse_matrix, parse_vector, problem_name
+    from twostage.config.core import parse_matrix, parse_vector, problem_name
 
     top = _section(cfg, "")
     problem_name(top, [PROBLEM])
@@ -949,7 +949,7 @@ def _parse_settings(cfg: Mapping) -> dict:
                 raise ConfigError("model.delay: 'auto' needs model.source: identified (give an integer)")
             delay = "auto"
         else:
-            from ..config import parse_int
+            from twostage.config.core import parse_int
 
             delay = parse_int(sec["delay"], "model.delay", minimum=0)
             if delay > 10:
@@ -977,7 +977,7 @@ def _parse_settings(cfg: Mapping) -> dict:
               switch_margin=_num(sec, "switch_margin", "planner", 0.1, nonneg=True),
               qc2qp=_choice(sec, "qc2qp", "planner", "CLARABEL", ("CLARABEL", "SCS")))
     # ---- inner
-    from .p9 import BACKENDS
+    from twostage.quadrotor.p9 import BACKENDS
 
     sec = _section(top.get("inner", {}), "inner")
     kw.update(facets=_int(sec, "facets", "inner", 16, 3),
@@ -1010,7 +1010,7 @@ def _parse_settings(cfg: Mapping) -> dict:
                                   f"{', '.join(_NOISE_FIELDS)}, got {_kind(nz)}")
             kw["noise"] = nz
         elif isinstance(nz, Mapping):
-            from ..config import check_keys
+            from twostage.config.core import check_keys
 
             check_keys(nz, "simulation.noise", (), _NOISE_FIELDS)
             vals = {}
@@ -1035,7 +1035,7 @@ def build_quadrotor_denied_area(cfg: Mapping) -> tuple[QuadrotorDeniedAreaProble
     Every bad, unknown or missing key raises :class:`twostage.ConfigError` naming its key path.  Builds
     the problem (identification flights, sets, (P9) compilation): a few seconds.
     """
-    from ..config import load_config
+    from twostage.config.core import load_config
 
     if not isinstance(cfg, Mapping):
         cfg = load_config(cfg)
@@ -1119,6 +1119,6 @@ def _fmtv(v) -> str:
 
 def plot_quadrotor_denied_area(data: Mapping, out_dir: Path) -> list[Path]:
     """Figures 6.11 (one flight), all flights, and 6.12 (inner-stage attitude) into ``out_dir``."""
-    from .plots import plot_quadrotor_denied_area as plot
+    from twostage.plotting.quadrotor import plot_quadrotor_denied_area as plot
 
     return plot(data, out_dir)

@@ -13,8 +13,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .. import _validate as v
-from ..errors import ConfigError
+from twostage import _validate as v
+from twostage.errors import ConfigError
 
 __all__ = ["rk4_step", "rk4_substeps", "simulate", "closed_loop_block"]
 

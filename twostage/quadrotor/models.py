@@ -59,8 +59,8 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from .. import _validate as v
-from ..errors import ConfigError
+from twostage import _validate as v
+from twostage.errors import ConfigError
 
 __all__ = [
     "GRAVITY",

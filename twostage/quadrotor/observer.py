@@ -49,10 +49,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import place_poles
 
-from .. import _validate as v
-from ..errors import ConfigError
-from ..lti import discretize_zoh
-from .models import NX, QuadrotorParams, hover_linearization
+from twostage import _validate as v
+from twostage.errors import ConfigError
+from twostage.linear.lti import discretize_zoh
+from twostage.quadrotor.models import NX, QuadrotorParams, hover_linearization
 
 __all__ = [
     "THESIS_OBSERVER_POLES",

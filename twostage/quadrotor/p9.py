@@ -75,8 +75,8 @@ by the interpreted twin to read DAQP's exit flag (this only happens on the failu
 failures raise :class:`twostage.errors.SolverError`.
 
 Typing the propagated set: (m, 2) position vertices, (m, n) state-space vertices (positions used),
-an object with ``.support(directions)`` (a 2-D or n-D :class:`twostage.sets.Polytope` /
-:class:`twostage.sets.MinkowskiSumOfMaps`; n-D directions are padded with zero velocity), or a
+an object with ``.support(directions)`` (a 2-D or n-D :class:`twostage.sets.core.Polytope` /
+:class:`twostage.sets.core.MinkowskiSumOfMaps`; n-D directions are padded with zero velocity), or a
 callable ``h(D) -> (k,)`` for directions ``D`` (k, 2).  The exact position polygon ``C W^i_N`` of
 (5.15) is ``sets.propagated_inner_set(Ad, W, h).polygon_vertices()``; the thesis's cheaper outer
 approximation (6.35) can be passed the same way.  (In (6.35) the ``B^D u_k`` terms cannot belong to a
@@ -98,9 +98,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from .. import _validate as v
-from .. import codegen
-from ..errors import ConfigError, SolverError
+from twostage import _validate as v
+from twostage import codegen
+from twostage.errors import ConfigError, SolverError
 
 __all__ = [
     "BACKENDS",
@@ -727,7 +727,7 @@ def time_solves(p9: P9Problem, n: int = 2000, *, backends=None, states=None, see
 def quadrotor_model(ax: float = -0.35, ay: float = -0.34, bx: float = -4.87, by: float = 5.01,
                     Ts: float = 0.02) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(A, B, A^D, B^D)`` of (6.31) with (6.39)-(6.42): state (6.29), input ``[phi_des, theta_des]``."""
-    from ..lti import discretize_zoh
+    from twostage.linear.lti import discretize_zoh
 
     A = np.zeros((4, 4))
     A[0, 2] = A[1, 3] = 1.0
@@ -746,9 +746,9 @@ def thesis_example(n_facets: int = 16, *, n_steps: int = 50, set_horizon: int = 
 
     The experimental perturbation set ``W`` (6.34) is not tabulated in the thesis; a box with
     half-widths ``w_half_widths`` stands in, and ``pW_25`` is the exact position polygon of
-    ``W^i`` (5.15) with 25 terms (:func:`twostage.sets.propagated_inner_set`).
+    ``W^i`` (5.15) with 25 terms (:func:`twostage.sets.core.propagated_inner_set`).
     """
-    from ..sets import Polytope, propagated_inner_set
+    from twostage.sets.core import Polytope, propagated_inner_set
 
     _, _, Ad, Bd = quadrotor_model(Ts=Ts)
     W = Polytope.box(list(w_half_widths))

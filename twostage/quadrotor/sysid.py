@@ -5,7 +5,7 @@ Horizontal model (6.29)-(6.31), (6.39)-(6.41)
 State ``s = (x, y, x', y')`` (6.29), input ``u = (phi_des, theta_des)`` (6.30) - desired **pitch first**,
 then roll.  With yaw held near 0 the axes decouple (6.39): ``x'' = a_x x' + b_x phi_des``,
 ``y'' = a_y y' + b_y theta_des`` (structure (6.40)), i.e. ``x'(s)/phi_des(s) = b_x/(s - a_x)`` (6.41).
-Continuous time, position block first (the convention of :mod:`twostage.lti`)::
+Continuous time, position block first (the convention of :mod:`twostage.linear.lti`)::
 
     A = [[0, 0, 1,   0  ],      B = [[0,   0  ],
          [0, 0, 0,   1  ],           [0,   0  ],
@@ -41,13 +41,13 @@ and the perturbation set: it returns the model ``(A, B)`` (continuous time) and 
 Perturbation sets (6.33)-(6.37), Fig. 6.10
 ------------------------------------------
 * :func:`one_step_residuals` - (6.33).
-* :func:`perturbation_set` - ``W = convh{w_1, ..., w_Nc}`` (6.34), a 4-D :class:`~twostage.sets.Polytope`.
+* :func:`perturbation_set` - ``W = convh{w_1, ..., w_Nc}`` (6.34), a 4-D :class:`~twostage.sets.core.Polytope`.
   Chapter 5 assumes ``0 in W`` (after (5.7)).  The hull of least-squares residuals almost always
   contains the origin; ``origin="include"`` (default) takes ``convh{0, w_1, ..., w_Nc}`` (identical when
   0 is already inside, the smallest convex superset otherwise), ``"require"`` raises
   :class:`~twostage.ConfigError` if 0 is outside, ``"ignore"`` returns the plain hull.  The result says
   whether the origin was inside.  :func:`perturbation_box` gives the bounding box (a superset with 16
-  vertices, handy for the lifted constraints of :mod:`twostage.denied`).
+  vertices, handy for the lifted constraints of :mod:`twostage.denied.core`).
 * :func:`approximate_position_set` - the iteration (6.35) as it must read to bound the exact set
   ``W^i = (+)_{h=0}^{H-1} (A^D)^h W`` of (5.15) (``H = N - Ns`` steps): with ``P_1 = pW``, ``V_1 = vW``
   (the position and velocity projections of ``W``) and
@@ -59,7 +59,7 @@ Perturbation sets (6.33)-(6.37), Fig. 6.10
   ``B^D u_k`` is read as the per-step perturbation.  The thesis's ``pW_bar_N`` with ``Ns = 0``
   (Fig. 6.10, 6.4.7) corresponds to ``horizon = N`` here.
 * :func:`propagated_position_sets` - the data of Fig. 6.10: approximate and exact (by
-  :func:`twostage.sets.propagated_inner_set`) position sets and their areas for several horizons.
+  :func:`twostage.sets.core.propagated_inner_set`) position sets and their areas for several horizons.
 
 For the denied-area planner
 ---------------------------
@@ -85,11 +85,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from .. import _validate as v
-from ..errors import ConfigError
-from ..lti import LTISystem, discretize_zoh
-from ..sets import Polytope, polygon_minkowski_sum, propagated_inner_set
-from .observer import THESIS_FIR_TAPS, fir_velocity          # (6.32), re-exported for 6.4.1
+from twostage import _validate as v
+from twostage.errors import ConfigError
+from twostage.linear.lti import LTISystem, discretize_zoh
+from twostage.sets.core import Polytope, polygon_minkowski_sum, propagated_inner_set
+from twostage.quadrotor.observer import THESIS_FIR_TAPS, fir_velocity          # (6.32), re-exported for 6.4.1
 
 __all__ = [
     "THESIS_PARAMETERS",
@@ -177,7 +177,7 @@ class HorizontalModel:
         return {"a_x": self.a_x, "a_y": self.a_y, "b_x": self.b_x, "b_y": self.b_y}
 
     def lti(self) -> LTISystem:
-        """As a :class:`twostage.lti.LTISystem` (state ``(x, y, x', y')``, position block first)."""
+        """As a :class:`twostage.linear.lti.LTISystem` (state ``(x, y, x', y')``, position block first)."""
         return LTISystem(self.A, self.B)
 
     def discretize(self, Ts: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -465,7 +465,7 @@ def identification_reference(duration: float = 60.0, Ts: float = 0.02, *, seed: 
                              hold_range=(0.2, 1.0)):
     """Hover at ``position`` with random tilt-command steps (``|step| <= excitation`` rad, held
     ``hold_range`` seconds) added to both axes - the excitation of :func:`identification_flight`."""
-    from .controllers import hover_reference, Reference
+    from twostage.quadrotor.controllers import hover_reference, Reference
     ref = hover_reference(position, duration, Ts)
     rng = np.random.default_rng(seed)
     K = ref.n_steps
@@ -483,7 +483,7 @@ def identification_flight(vehicle=None, duration: float = 60.0, *, seed: int = 0
                           **simulate_kwargs):
     """Fly the nonlinear truth model (default: :func:`~twostage.quadrotor.controllers.ardrone`) in hover
     with random tilt-command steps; returns the :class:`~twostage.quadrotor.controllers.FlightLog`."""
-    from .controllers import ardrone, simulate_flight
+    from twostage.quadrotor.controllers import ardrone, simulate_flight
     vehicle = ardrone() if vehicle is None else vehicle
     ref = identification_reference(duration, vehicle.Ts, seed=seed, excitation=excitation)
     return simulate_flight(vehicle, ref, seed=seed, **simulate_kwargs)

@@ -11,8 +11,8 @@ Discrete dynamics (5.1)/(5.6) ``x_{k+1} = A^D x_k + B^D u_k + w_k`` (ZOH (5.2), 
 What is implemented
 -------------------
 * :meth:`DeniedAreaProblem.nominal_plan` - (EP5) cast into (P4) exactly as (EP2) in
-  :mod:`twostage.timecostly` (``M``, ``q`` of (4.36)-(4.37) with ``Xi^D``, ``(A^D)^{N-Ns}``,
-  ``Delta^D``) and solved by Algorithm 1 (:func:`twostage.qc2qp.solve_p4`, with certificate); the
+  :mod:`twostage.timecostly.core` (``M``, ``q`` of (4.36)-(4.37) with ``Xi^D``, ``(A^D)^{N-Ns}``,
+  ``Delta^D``) and solved by Algorithm 1 (:func:`twostage.qc2qp.solver.solve_p4`, with certificate); the
   controls (5.5a)-(5.5b).
 * :meth:`DeniedAreaProblem.solve_p7` - (P7), convex (IPOPT on a convex QCQP).
 * :meth:`DeniedAreaProblem.solve_p8` - (P8), the robust once-for-all plan (multi-start IPOPT).
@@ -26,12 +26,12 @@ The sub-problem (P-MPC(Ns)) as solved
 Variables ``r = r_{Ns|j}`` (n), ``s`` = position of ``r_{s|j}`` (p; only the position of ``r_s``
 enters (5.41)-(5.42) because ``D`` weighs positions only), ``r_0^i`` (n), ``r_N`` (n) and the lifted
 perturbations ``w_0..w_{h-1}`` (each n), with ``r_0^i = r + sum_m M_m w_m``, ``M_m = Phibar_[Ns](Ns, Ns-m)``
-(block ``m`` is the perturbation applied ``m + 1`` steps before switching; see :mod:`twostage.sets`):
+(block ``m`` is the perturbation applied ``m + 1`` steps before switching; see :mod:`twostage.sets.core`):
 the constraint ``G^o (r_0^i - r_Ns) <= g^o`` of (P-MPC) is imposed in this lifted form, with
 ``w_m in W`` (simple bounds for a box ``W``, ``G_W w_m <= g_W`` otherwise); the 4-D (6-D) facets of
 ``W^o`` are never enumerated.  The vertex constraints (5.41), (5.44),
 (5.24) see a vertex only through its position, so they are imposed at the vertices of the exact
-position projections of ``W^o`` (2-D polygons from :class:`twostage.sets.PropagatedSets` for
+position projections of ``W^o`` (2-D polygons from :class:`twostage.sets.core.PropagatedSets` for
 ``p = 2``; for ``p = 3`` the 3-D projections are built here by Minkowski sums of the projected terms)
 - equivalent to the thesis's 4-D vertex lists, since (5.41) is affine and (5.44), (5.24) convex in
 the vertex.  Vertex lists are padded to one fixed count (over all horizons) with the polygon's
@@ -64,7 +64,7 @@ Feasibility and the switching rule
 is *confirmed* infeasible stops the scan (Proposition 5.1); if the first candidate is infeasible the
 controller switches.  An IPOPT failure is never trusted (cf. Fig. 5.9): the returned point is
 checked against every constraint here; if it violates them, the exact solver-independent test of
-(5.41)-(5.44) (:func:`twostage.switching.switching_feasibility`, 2-D) decides.  If that test finds a
+(5.41)-(5.44) (:func:`twostage.denied.switching.switching_feasibility`, 2-D) decides.  If that test finds a
 witness ``(c, r_s)``, (P-MPC(Ns)) is re-solved from it (and from other starts; finally with ``r_s``
 fixed at the witness, which makes the problem convex, then polished with ``r_s`` free) and the event
 is counted as a *false infeasibility*.  The other constraints of (P-MPC) are always satisfiable
@@ -109,14 +109,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from . import _validate as v
-from .errors import ConfigError, SolverError
-from .lq_discrete import DiscreteLQ
-from .lti import is_reachable
-from .qc2qp import P4Result, solve_p4
-from .sets import (PropagatedSets, Polytope, closed_loop_steps_to_go, inner_transition_maps,
+from twostage import _validate as v
+from twostage.errors import ConfigError, SolverError
+from twostage.linear.discrete import DiscreteLQ
+from twostage.linear.lti import is_reachable
+from twostage.qc2qp.solver import P4Result, solve_p4
+from twostage.sets.core import (PropagatedSets, Polytope, closed_loop_steps_to_go, inner_transition_maps,
                    outer_transition_maps)
-from .switching import switching_feasibility
+from twostage.denied.switching import switching_feasibility
 
 __all__ = [
     "DeniedAreaProblem",
@@ -376,7 +376,7 @@ class OuterTerms:
     """Outer stage with ``h`` steps to go, from the one-shot recursions (5.4) at ``k = N_o - h``.
 
     Cost-to-go ``|x|^2_Xi1 + 2 x^T Xi2 r + |r|^2_Xi3`` with ``Xi1 = 1/2 (S + V W V^T)``,
-    ``Xi2 = -1/2 V W``, ``Xi3 = 1/2 W`` and ``W = (-P)^+`` (see :mod:`twostage.lq_discrete`).  For
+    ``Xi2 = -1/2 V W``, ``Xi3 = 1/2 W`` and ``W = (-P)^+`` (see :mod:`twostage.linear.discrete`).  For
     ``h >= c`` (controllability index) ``P`` is invertible and these are ``DiscreteLQ.outer_cost(h)``.
     For ``h < c`` only the affine set ``{r : N^T (r - V^T x) = 0}`` (``N`` a basis of the null space of
     ``P``) is reachable; on it the formula and the controls (5.27) (pseudo-inverse gains) are exact, so
@@ -431,7 +431,7 @@ class DeniedAreaProblem:
     Ts : sampling time of (5.2).  Q (n, n) PSD, R (m, m) PD: ``Q^D = Ts Q``, ``R^D = Ts R``.
     D_p : (p, p) PD shape of the areas; ``D = blkdiag(D_p, 0)``.  d1 > d2 > 0: denied/target radii.
     x0 : (n,) initial state, outside the denied area (``|x0_p|_{D_p} > d1``).
-    W : perturbation polytope (a :class:`twostage.sets.Polytope`, an (k, n) vertex array, ``(G, g)``
+    W : perturbation polytope (a :class:`twostage.sets.core.Polytope`, an (k, n) vertex array, ``(G, g)``
         or ``{"G": .., "g": ..}`` / ``{"vertices": ..}``); must contain the origin.
     Ns_max : largest switching time (>= the controllability index).  inner_steps : ``N - Ns``.
     feas_tol : absolute tolerance (position units) of the own constraint checks.
@@ -798,7 +798,7 @@ def feasibility_oracle(vertices, rho: float, D_p, d1: float, *, method: str = "a
                        n_grid: int | None = None) -> FeasibilityResult:
     """Solver-independent test of (5.41)-(5.44) for one horizon (vertices (k, p) of ``C W^o``).
 
-    ``method="exact-2d"`` (default for p = 2): :func:`twostage.switching.switching_feasibility`.
+    ``method="exact-2d"`` (default for p = 2): :func:`twostage.denied.switching.switching_feasibility`.
     ``method="scan-nlp"`` (default for p = 3): grid over ``r_s`` with a convex solve each, then local
     refinement with ``r_s`` free (see the module docstring; resolution-limited).
     """

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from . import _validate as v
-from .errors import ConfigError
+from twostage import _validate as v
+from twostage.errors import ConfigError
 
 
 @dataclass(frozen=True)

@@ -83,8 +83,8 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
-from . import _validate as v
-from .errors import ConfigError, SolverError
+from twostage import _validate as v
+from twostage.errors import ConfigError, SolverError
 
 __all__ = [
     "Polytope",
@@ -1003,7 +1003,7 @@ def closed_loop_steps_to_go(Ad, Bd, H) -> np.ndarray:
     """Closed-loop factors by steps to go, ``F_m = A^D - B^D H^D_{N_o-m}``, m = 1..N_o; (N_o, n, n).
 
     ``H`` is the (N_o, m_u, n) gain sequence ``H^D_0 .. H^D_{N_o-1}`` of (5.4f) computed with boundary
-    time ``N_o`` (e.g. ``twostage.lq_discrete.DiscreteLQ(...).H``).  By (5.28) the outer-stage factor
+    time ``N_o`` (e.g. ``twostage.linear.discrete.DiscreteLQ(...).H``).  By (5.28) the outer-stage factor
     applied at time ``k`` for switching time ``Ns`` is ``F_{Ns-k}``.
     """
     Ad = v.matrix(Ad, "Ad")
@@ -1264,7 +1264,7 @@ class PropagatedSets:
     N_max : largest outer horizon (``N_s^max`` for ``j = 0``).
     closed_loop : steps-to-go factors (M >= N_max-1, n, n) (:func:`closed_loop_steps_to_go`), or one (n, n)
         matrix for a time-invariant loop.  Use :meth:`from_lq` to take them from a
-        :class:`twostage.lq_discrete.DiscreteLQ`.
+        :class:`twostage.linear.discrete.DiscreteLQ`.
     Ad : (n, n) ``A^D`` for the inner stage.
     inner_max : largest inner horizon (default ``N_max``).
     position_dims : position coordinates (default ``(0, 1)``) or a (2, n) matrix.

@@ -13,7 +13,7 @@ Closed forms use matrix exponentials (scipy.linalg.expm):
   quadratic form in ``(x0, r)``.
 
 The Riccati route (4.33)-(4.34) is implemented independently in
-:mod:`twostage.lq_riccati` and used by the tests as a cross-check.
+:mod:`twostage.linear.riccati` and used by the tests as a cross-check.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .errors import ConfigError
+from twostage.errors import ConfigError
 
 
 def _sym(M: np.ndarray) -> np.ndarray:
@@ -86,7 +86,7 @@ MAX_E12_CONDITION = 1e10
 def outer_cost_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, t0: float) -> OuterCost:
     """``Xi1, Xi2, Xi3`` of (4.31): closed form (:func:`outer_cost_matrices_closed_form`) when it is
     well conditioned, else the Riccati route (4.33) through a stiff CasADi/CVODES integrator
-    (:func:`twostage.lq_riccati.riccati_outer_cost_matrices`).
+    (:func:`twostage.linear.riccati.riccati_outer_cost_matrices`).
 
     The Hamiltonian exponential overflows or becomes ill-conditioned when ``|Ham| t0`` is large (long
     horizons, a huge ``Q`` or a tiny ``R``); the backward Riccati equations stay well posed there.
@@ -94,7 +94,7 @@ def outer_cost_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
     oc = outer_cost_matrices_closed_form(A, B, Q, R, t0)
     if oc is not None:
         return oc
-    from .lq_riccati import riccati_outer_cost_matrices
+    from twostage.linear.riccati import riccati_outer_cost_matrices
 
     return riccati_outer_cost_matrices(A, B, Q, R, t0)
 
@@ -135,7 +135,7 @@ def outer_cost_matrices_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.
     out = [outer_cost_matrices_closed_form(A, B, Q, R, t0 - t) for t in times]
     if all(oc is not None for oc in out):
         return out
-    from .lq_riccati import riccati_solution
+    from twostage.linear.riccati import riccati_solution
 
     sol = riccati_solution(A, B, Q, R, t0, list(times))
     return [sol.outer_cost(i) for i in range(len(times))]

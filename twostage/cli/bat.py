@@ -1,8 +1,8 @@
 """``twostage bat DATA_DIR [--out DIR]``: the bat experiment of thesis Chapter 2.
 
-Reads the data set (:mod:`twostage.bat_io`, format in ``docs/bat.md``), analyses it
-(:mod:`twostage.bat`), prints Table 2.1 and the per-trial metrics, and writes
-``DIR/result.json`` and the figures (:mod:`twostage.bat_plots`). ``--example`` runs the shipped
+Reads the data set (:mod:`twostage.bat.dataset`, format in ``docs/bat.md``), analyses it
+(:mod:`twostage.bat.analysis`), prints Table 2.1 and the per-trial metrics, and writes
+``DIR/result.json`` and the figures (:mod:`twostage.plotting.bat`). ``--example`` runs the shipped
 SYNTHETIC data set.
 
 Exit status: 0 on success, even when some files were skipped (one line each on stderr,
@@ -10,7 +10,7 @@ Exit status: 0 on success, even when some files were skipped (one line each on s
 missing/unreadable, the trials file is missing/malformed, the output directory cannot be
 written, or the command line is wrong.
 
-Wiring into :mod:`twostage.cli`: ``cli_bat.add_parser(subparsers)`` adds the sub-command and
+Wiring into :mod:`twostage.cli.app`: ``cli_bat.add_parser(subparsers)`` adds the sub-command and
 ``cli_bat.run(args)`` runs it and returns the exit status.
 """
 from __future__ import annotations
@@ -25,9 +25,9 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
-from . import __version__
-from .errors import ConfigError
-from ._json import to_jsonable as _jsonable
+from twostage import __version__
+from twostage.errors import ConfigError
+from twostage.jsonio import to_jsonable as _jsonable
 
 __all__ = ["add_parser", "run", "main", "PROG", "RESULT_KEYS"]
 
@@ -86,7 +86,7 @@ def _f(x: float | None, fmt: str) -> str:
 
 def summarize(analysis: Any, out: TextIO) -> None:
     """Print Table 2.1 and one line per trial."""
-    from .bat import format_table
+    from twostage.bat.analysis import format_table
 
     w = out.write
     w(format_table(analysis.table, synthetic=analysis.synthetic))
@@ -123,8 +123,8 @@ def summarize(analysis: Any, out: TextIO) -> None:
 
 # ----------------------------------------------------------------------------- command
 def _analyse(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from .bat import analyze_dataset
-    from .bat_io import example_dir, load_dataset
+    from twostage.bat.analysis import analyze_dataset
+    from twostage.bat.dataset import example_dir, load_dataset
 
     if getattr(args, "example", False):
         data_dir, source = example_dir(), "--example (shipped synthetic data set)"
@@ -153,7 +153,7 @@ def _analyse(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         summarize(analysis, out)
         figures: list[Path] = []
         if not args.no_plots:
-            from .bat_plots import plot_bat
+            from twostage.plotting.bat import plot_bat
 
             figures = plot_bat(analysis, out_dir)
     counts = Counter((w.category.__name__, _one_line(str(w.message))) for w in records)

@@ -2,8 +2,8 @@
 
 ``twostage sweep CONFIG.yaml|--example NAME [--out DIR] [--workers N | --scheduler local|ADDRESS]
 [--resume] [--max-trials K] [--retry-errors] [--no-plots] [--progress SECONDS]`` expands the ``sweep``
-section of a ``denied_area`` configuration into trials (:mod:`twostage.campaign`), runs the unfinished
-ones on an executor (:mod:`twostage.executors`) and appends one row per trial to ``DIR/trials.jsonl``;
+section of a ``denied_area`` configuration into trials (:mod:`twostage.campaign.core`), runs the unfinished
+ones on an executor (:mod:`twostage.parallel`) and appends one row per trial to ``DIR/trials.jsonl``;
 then prints the per-cell table and writes ``DIR/heatmap-success.png``.
 
 Executor: ``--scheduler local`` starts a Dask LocalCluster of ``--workers N`` processes (default: one
@@ -18,7 +18,7 @@ Exit status: 0 (also when some trials failed: they are rows with an ``error``), 
 on stderr naming the key or option, e.g. ``sweep.grid.d2[1]: ...``), 3 a worker process died or the
 scheduler went away (finished rows are kept; continue with ``--resume``), 130 interrupted (likewise).
 
-Wiring into :mod:`twostage.cli`: ``add_parsers(subparsers)`` adds both sub-commands;
+Wiring into :mod:`twostage.cli.app`: ``add_parsers(subparsers)`` adds both sub-commands;
 ``run_sweep(args, out)`` / ``run_summary(args, out)`` run them and return the exit status.
 """
 from __future__ import annotations
@@ -31,8 +31,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
-from . import __version__
-from .errors import ConfigError
+from twostage import __version__
+from twostage.errors import ConfigError
 
 __all__ = ["add_parsers", "run_sweep", "run_summary", "main", "DEFAULT_OUT"]
 
@@ -101,8 +101,8 @@ def _duration(s: float) -> str:
 
 
 def _load(args: argparse.Namespace):
-    from .campaign import load_campaign
-    from .examples import example_path
+    from twostage.campaign.core import load_campaign
+    from twostage.examples import example_path
 
     if args.example is not None:
         return load_campaign(example_path(args.example), label=f"example:{args.example}")
@@ -112,7 +112,7 @@ def _load(args: argparse.Namespace):
 
 
 def _executor_factory(args: argparse.Namespace, camp):
-    from .executors import make_executor
+    from twostage.parallel import make_executor
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers: must be at least 1, got {args.workers}")
@@ -124,7 +124,7 @@ def _executor_factory(args: argparse.Namespace, camp):
         raise ConfigError(f"{origin}workers: not with {origin}scheduler {scheduler} (the cluster's workers are used; "
                           "workers applies to the local pool or --scheduler local)")
     if scheduler is not None:
-        from .executors import _import_distributed
+        from twostage.parallel import _import_distributed
 
         _import_distributed()          # a missing Dask is an input error before anything runs
     return lambda: make_executor(None, workers=workers, scheduler=scheduler)
@@ -141,8 +141,8 @@ def _heatmap_path(directory: Path, metric: str) -> Path:
 
 # ----------------------------------------------------------------------------- sweep
 def _sweep(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from .campaign import format_summary, plot_heatmap, run_campaign, summarize_campaign
-    from .executors import ExecutorError
+    from twostage.campaign.core import format_summary, plot_heatmap, run_campaign, summarize_campaign
+    from twostage.parallel import ExecutorError
 
     if args.max_trials is not None and args.max_trials < 1:
         raise ConfigError(f"--max-trials: must be at least 1, got {args.max_trials}")
@@ -240,7 +240,7 @@ def _json_ready(obj: Any) -> Any:
 
 
 def _summary(args: argparse.Namespace, out: TextIO) -> int:
-    from .campaign import format_summary, plot_heatmap, summarize_campaign
+    from twostage.campaign.core import format_summary, plot_heatmap, summarize_campaign
 
     directory = Path(args.dir)
     if not directory.is_dir():

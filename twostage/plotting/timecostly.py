@@ -1,6 +1,6 @@
 """Figures of Chapter 4 (PNG files; matplotlib's Agg canvas, no pyplot, no windows).
 
-Every function takes a result - a :class:`~twostage.timecostly.TimeCostlyResult`, or
+Every function takes a result - a :class:`~twostage.timecostly.core.TimeCostlyResult`, or
 the dict of ``result.json`` written by ``twostage solve`` (which carries the problem
 data under ``problem_data``) - and an output path, and returns the path written.
 
@@ -33,7 +33,7 @@ def _as_dict(result: Any) -> dict:
     if isinstance(result, Mapping):
         return dict(result)
     if hasattr(result, "to_dict"):
-        from .config import problem_to_dict
+        from twostage.config.core import problem_to_dict
 
         data = result.to_dict()
         data["problem_data"] = problem_to_dict(result.problem)

@@ -26,7 +26,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .errors import ConfigError
+from twostage.errors import ConfigError
 
 __all__ = [
     "TRIALS_FILES",

@@ -37,9 +37,9 @@ from typing import Iterable, Sequence
 import numpy as np
 from scipy.optimize import brentq
 
-from .bat_io import BatDataset, Recording, Skipped, TrialSpec
-from .lq import inner_control, inner_cost, reachability_gramian, transition_matrix
-from .lti import LTISystem, double_integrator
+from twostage.bat.dataset import BatDataset, Recording, Skipped, TrialSpec
+from twostage.linear.lq import inner_control, inner_cost, reachability_gramian, transition_matrix
+from twostage.linear.lti import LTISystem, double_integrator
 
 __all__ = [
     "SMOOTHING_WINDOW",
@@ -307,7 +307,7 @@ def optimal_inner_stage(entry_position: Sequence[float], entry_velocity: Sequenc
     ``min_rf 1/2 |Phi r0 - rf|^2_{Delta^-1}`` over the target ball, a convex problem with one
     quadratic constraint: ``rf = (I + 2 lam Delta D)^-1 Phi r0`` with ``lam >= 0`` the root of
     ``|rf_p(lam)| = target_radius`` (``lam = 0`` if the ballistic end point is already inside).
-    The arc is the closed form of the control (4.13) from :mod:`twostage.lq`.
+    The arc is the closed form of the control (4.13) from :mod:`twostage.linear.lq`.
     """
     system = double_integrator(3) if system is None else system
     if system.p != 3:
@@ -569,7 +569,7 @@ def analyze_trajectory(spec: TrialSpec, t: np.ndarray, xyz: np.ndarray, *, file:
 
 
 def analyze_recording(rec: Recording, **kwargs) -> TrialAnalysis:
-    """:func:`analyze_trajectory` of a parsed :class:`twostage.bat_io.Recording`."""
+    """:func:`analyze_trajectory` of a parsed :class:`twostage.bat.dataset.Recording`."""
     return analyze_trajectory(rec.spec, rec.t, rec.xyz, file=rec.path.name, **kwargs)
 
 
@@ -657,7 +657,7 @@ class BatAnalysis:
 
 
 def analyze_dataset(dataset: BatDataset, *, compare: bool = True, n_points: int = 101) -> BatAnalysis:
-    """Analyse every recording of a :class:`twostage.bat_io.BatDataset`.
+    """Analyse every recording of a :class:`twostage.bat.dataset.BatDataset`.
 
     A trial whose processing fails unexpectedly is moved to ``skipped`` with the reason, so one
     odd recording never stops the analysis of the others.

@@ -1,7 +1,7 @@
 """Command line interface: ``twostage solve | examples | --version``.
 
 The CLI only translates files to API calls: it loads a configuration
-(:mod:`twostage.config`), dispatches on its ``problem`` key through
+(:mod:`twostage.config.core`), dispatches on its ``problem`` key through
 :data:`PROBLEM_KINDS`, prints a summary, and writes ``result.json`` and figures.
 
 ``twostage solve CONFIG|--example NAME [--out DIR] [--no-plots] [--trials N] [--seed S] [--workers W]``;
@@ -38,9 +38,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, TextIO
 
-from . import __version__
-from .errors import ConfigError, SolverError
-from ._json import to_jsonable as _jsonable
+from twostage import __version__
+from twostage.errors import ConfigError, SolverError
+from twostage.jsonio import to_jsonable as _jsonable
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_SOLVER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 PROG = "twostage"
@@ -100,19 +100,19 @@ class ProblemKind:
 
 
 def _tc_build(cfg: Mapping) -> tuple[Any, dict]:
-    from .config import build_time_costly
+    from twostage.config.core import build_time_costly
 
     return build_time_costly(cfg)
 
 
 def _tc_solve(problem: Any, **options: Any) -> Any:
-    from .timecostly import solve_time_costly
+    from twostage.timecostly.core import solve_time_costly
 
     return solve_time_costly(problem, **options)
 
 
 def _tc_export(result: Any) -> dict:
-    from .config import problem_to_dict
+    from twostage.config.core import problem_to_dict
 
     data = result.to_dict()
     data["problem_data"] = problem_to_dict(result.problem)
@@ -120,7 +120,7 @@ def _tc_export(result: Any) -> dict:
 
 
 def _tc_plot(data: Mapping, out_dir: Path) -> list[Path]:
-    from .plots import plot_time_costly
+    from twostage.plotting.timecostly import plot_time_costly
 
     return plot_time_costly(data, out_dir)
 
@@ -212,7 +212,7 @@ def _summarize_checks(data: Mapping, w: Callable[[str], Any]) -> None:
 
 # ----------------------------------------------------------------------------- denied_area (Chapter 5)
 def _da_build(cfg: Mapping) -> tuple[Any, dict]:
-    from .config import build_denied_area
+    from twostage.config.core import build_denied_area
 
     return build_denied_area(cfg)
 
@@ -262,7 +262,7 @@ def _controller_label(spec: Mapping) -> str:
 def _controller_factory(spec: Mapping):
     import functools
 
-    from . import denied
+    from twostage.denied import core as denied
 
     t = spec["type"]
     if t == "robust_mpc":
@@ -273,7 +273,7 @@ def _controller_factory(spec: Mapping):
 
 
 def _make_sampler(name: str, W: Any):
-    from .simulate import UniformSampler, VertexSampler
+    from twostage.denied.simulation import UniformSampler, VertexSampler
 
     return UniformSampler(W) if name == "uniform" else VertexSampler(W)
 
@@ -335,7 +335,7 @@ def _resimulate(problem: Any, run: DeniedRun, index: int, settings: Mapping) -> 
     """Trial ``index`` of ``run`` again in this process, to get the controller's per-step plans."""
     import numpy as np
 
-    from .simulate import simulate_trial, trial_rngs
+    from twostage.denied.simulation import simulate_trial, trial_rngs
 
     sim = settings["simulation"]
     ctrl = _controller_factory(run.spec)(problem)
@@ -349,7 +349,7 @@ def _recheck(problem: Any, runs: Sequence[DeniedRun]) -> dict:
     """simulate.check_record on every trial: largest dynamics residual and whether every w_k is in W."""
     import numpy as np
 
-    from .simulate import check_record
+    from twostage.denied.simulation import check_record
 
     worst, all_in, bad = 0.0, True, []
     count = 0
@@ -372,7 +372,7 @@ def _da_solve(problem: Any, *, controller: Mapping, simulation: Mapping) -> Deni
     """Run the Monte Carlo of every (controller, sampler) pair the settings ask for."""
     import time
 
-    from .simulate import MonteCarloInterrupted, run_monte_carlo
+    from twostage.denied.simulation import MonteCarloInterrupted, run_monte_carlo
 
     t_all = time.perf_counter()
     sim = dict(simulation)
@@ -498,7 +498,7 @@ def _run_dict(run: DeniedRun) -> dict:
 
 
 def _da_export(result: DeniedResult) -> dict:
-    from .config import denied_problem_to_dict
+    from twostage.config.core import denied_problem_to_dict
 
     runs = [_run_dict(r) for r in result.runs]
     main = runs[0] if runs else {"controller": dict(result.settings["controller"]), "sampler": None,
@@ -599,12 +599,12 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
 
 
 def _da_plot(data: Mapping, out_dir: Path) -> list[Path]:
-    from .plots_denied import plot_denied_area
+    from twostage.plotting.denied import plot_denied_area
 
     return plot_denied_area(data, out_dir)
 
 #: ``problem:`` name -> handlers. A new problem type registers here and in
-#: :data:`twostage.config.BUILDERS`.
+#: :data:`twostage.config.core.BUILDERS`.
 PROBLEM_KINDS: dict[str, ProblemKind] = {
     "time_costly": ProblemKind(
         build=_tc_build, solve=_tc_solve, export=_tc_export, summarize=summarize_time_costly, plot=_tc_plot
@@ -625,7 +625,7 @@ PROBLEM_KINDS: dict[str, ProblemKind] = {
 
 
 def _qx():
-    from .quadrotor import experiment
+    from twostage.quadrotor import experiment
 
     return experiment
 
@@ -674,7 +674,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", metavar="DIR", default="bench-out", help="output directory (default: bench-out/)")
     bench.add_argument("--no-plots", action="store_true", help="do not write PNG figures")
 
-    from . import cli_bat, cli_sweep
+    from twostage.cli import bat as cli_bat
+    from twostage.cli import sweep as cli_sweep
 
     cli_bat.add_parser(sub)
     cli_sweep.add_parsers(sub)
@@ -733,8 +734,8 @@ def _summarize_warnings(caught: list[dict], out: TextIO) -> None:
 
 
 def _load(args: argparse.Namespace) -> tuple[dict, str]:
-    from .config import load_config
-    from .examples import example_path
+    from twostage.config.core import load_config
+    from twostage.examples import example_path
 
     if args.example is not None:
         return load_config(example_path(args.example)), f"example:{args.example}"
@@ -744,7 +745,7 @@ def _load(args: argparse.Namespace) -> tuple[dict, str]:
 
 
 def cmd_solve(args: argparse.Namespace, out: TextIO) -> int:
-    from .config import MAX_TRIALS, MAX_WORKERS, problem_name
+    from twostage.config.core import MAX_TRIALS, MAX_WORKERS, problem_name
 
     cfg, source = _load(args)
     name = problem_name(cfg, PROBLEM_KINDS)
@@ -804,7 +805,7 @@ def _write_result(data: Mapping, caught: list, cfg: Mapping, source: str, out_di
 
 
 def cmd_examples(args: argparse.Namespace, out: TextIO) -> int:
-    from .examples import example_description, example_path, list_examples
+    from twostage.examples import example_description, example_path, list_examples
 
     if args.name is not None:
         out.write(example_path(args.name).read_text(encoding="utf-8"))
@@ -818,7 +819,7 @@ def cmd_examples(args: argparse.Namespace, out: TextIO) -> int:
 
 
 def cmd_bench(args: argparse.Namespace, out: TextIO) -> int:
-    from . import bench
+    from twostage import bench
 
     outdir = _prepare_out(args.out)
     report = bench.run(args.suites or None, quick=args.quick, out=outdir, plots=not args.no_plots,
@@ -831,7 +832,7 @@ def cmd_bench(args: argparse.Namespace, out: TextIO) -> int:
 
 
 def cmd_bat(args: argparse.Namespace, out: TextIO) -> int:
-    from . import cli_bat
+    from twostage.cli import bat as cli_bat
 
     return cli_bat.run(args, out=out)
 
@@ -847,7 +848,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace, TextIO], int]] = {
 
 
 def _sweep():
-    from . import cli_sweep
+    from twostage.cli import sweep as cli_sweep
 
     return cli_sweep
 

@@ -7,7 +7,7 @@ target ``|x_p|^2_{D_p} <= d2^2`` at a free terminal time ``tf in (t0, t0 + T]``,
     1/2 int_0^t0 |u|_R^2 + |x|_Q^2 dt + 1/2 int_t0^tf |u|_R^2 dt + phi(tf - t0).
 
 For a fixed ``tf`` the problem reduces to (EP2)/(P4), solved with a certificate by
-Algorithm 1 (:func:`twostage.qc2qp.solve_p4`). The terminal time is searched by the
+Algorithm 1 (:func:`twostage.qc2qp.solver.solve_p4`). The terminal time is searched by the
 bisection of Section 4.3.3 on the first-order condition (4.45), using the exact
 derivative (4.43), and guarded by a scan of the whole interval so the reported ``tf`` is
 the best local minimiser found on a uniform grid (not only the first one).
@@ -19,11 +19,11 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from . import _validate as v
-from .errors import ConfigError, SolverError
-from .lq import OuterCost, outer_cost_matrices, reachability_gramian, transition_matrix
-from .lti import LTISystem, is_reachable
-from .qc2qp import P4Result, solve_p4
+from twostage import _validate as v
+from twostage.errors import ConfigError, SolverError
+from twostage.linear.lq import OuterCost, outer_cost_matrices, reachability_gramian, transition_matrix
+from twostage.linear.lti import LTISystem, is_reachable
+from twostage.qc2qp.solver import P4Result, solve_p4
 
 
 # ----------------------------------------------------------------------------- time cost
@@ -104,7 +104,7 @@ class TimeCostlyProblem:
 
     def __post_init__(self) -> None:
         if not isinstance(self.system, LTISystem):
-            raise ConfigError(f"system: must be a twostage.lti.LTISystem (e.g. double_integrator(2)), got "
+            raise ConfigError(f"system: must be a twostage.linear.lti.LTISystem (e.g. double_integrator(2)), got "
                               f"{type(self.system).__name__}")
         n, m, p = self.system.n, self.system.m, self.system.p
         set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731 (frozen dataclass)
@@ -426,7 +426,7 @@ def simulate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int 
     one forward integration of the Hamiltonian system, stays accurate on long or stiff horizons.
     Inner stage: the open-loop control (4.13) through its costate ``lambda' = -A^T lambda``.
     """
-    from .lq import outer_cost_matrices_grid
+    from twostage.linear.lq import outer_cost_matrices_grid
 
     A, B, Q, R = problem.system.A, problem.system.B, problem.Q, problem.R
     n, t0 = problem.system.n, problem.t0

@@ -27,7 +27,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
-from .plots import INNER_COLOR, OUTER_COLOR, _save, ellipse_points, projected_shape
+from twostage.plotting.timecostly import INNER_COLOR, OUTER_COLOR, _save, ellipse_points, projected_shape
 
 __all__ = ["FIGURES", "plot_all_trials", "plot_denied_area", "plot_nominal", "plot_ns_cost", "plot_plans",
            "plot_rule_comparison", "plot_trial"]
@@ -85,7 +85,7 @@ def _hull2(V: Any) -> np.ndarray | None:
     V = np.asarray(V, dtype=float)
     if V.size == 0:
         return None
-    from .sets import Polytope
+    from twostage.sets.core import Polytope
 
     return np.asarray(Polytope(V[:, :2]).vertices)
 

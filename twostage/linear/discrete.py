@@ -21,7 +21,7 @@ Recursions (5.4), run once backwards from ``S_{N_o} = 0``, ``V_{N_o} = I``, ``P_
     H_k   = K_k - K^u_k V_{k+1} P_k^-1 V_k^T                     (5.4f)
     L_k   = K^u_k V_{k+1} P_k^-1                                 (5.4g)
 
-Derivation (discrete analogue of :mod:`twostage.lq_riccati`): with ``nu`` the
+Derivation (discrete analogue of :mod:`twostage.linear.riccati`): with ``nu`` the
 multiplier of ``x_{N_o} = r``, dynamic programming on
 ``J_k(x, nu) = 1/2 x^T S_k x + nu^T (V_k^T x - r) + 1/2 nu^T P_k nu`` reproduces
 (5.4a)-(5.4e) exactly, the minimising control being
@@ -77,10 +77,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from . import _validate as v
-from .errors import ConfigError, SolverError
-from .lq import OuterCost
-from .lti import discretize_zoh
+from twostage import _validate as v
+from twostage.errors import ConfigError, SolverError
+from twostage.linear.lq import OuterCost
+from twostage.linear.lti import discretize_zoh
 
 __all__ = ["DiscreteLQ"]
 

@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .bat import BatAnalysis, TrialAnalysis
+from twostage.bat.analysis import BatAnalysis, TrialAnalysis
 
 __all__ = ["plot_radius", "plot_comparison", "plot_bat", "radius_figure_name", "comparison_figure_name"]
 

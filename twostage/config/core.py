@@ -54,7 +54,7 @@ Vectors are flat lists.
       nominal_Ns: 19             # its switching time (default: best (EP5) plan); needs compare_nominal
       compare_rules: false       # robust_mpc: also run the other switching rule (Fig. 5.9)
 
-The builder returns the :class:`~twostage.denied.DeniedAreaProblem` and the run settings
+The builder returns the :class:`~twostage.denied.core.DeniedAreaProblem` and the run settings
 (:func:`build_denied_area`).
 """
 from __future__ import annotations
@@ -70,7 +70,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 import yaml
 
-from .errors import ConfigError
+from twostage.errors import ConfigError
 
 __all__ = [
     "BUILDERS",
@@ -377,7 +377,7 @@ _TC_TOP_OPTIONAL = ("solver",)
 _PRESETS = ("double_integrator",)
 _QC2QP_SOLVERS = ("CLARABEL", "SCS")
 
-#: API argument names of :class:`~twostage.timecostly.TimeCostlyProblem` -> YAML key paths.
+#: API argument names of :class:`~twostage.timecostly.core.TimeCostlyProblem` -> YAML key paths.
 _TC_PATHS = {
     "Q": "weights.Q",
     "R": "weights.R",
@@ -399,8 +399,8 @@ _TC_PATHS = {
 
 
 def _build_dynamics(cfg: Any):
-    """``dynamics`` section -> :class:`~twostage.lti.LTISystem`."""
-    from .lti import LTISystem, double_integrator
+    """``dynamics`` section -> :class:`~twostage.linear.lti.LTISystem`."""
+    from twostage.linear.lti import LTISystem, double_integrator
 
     sec = _section(cfg, "dynamics")
     if "preset" in sec:
@@ -468,11 +468,11 @@ def _weights_areas_x0(cfg: Mapping, system) -> tuple:
 def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[Any, dict]:
     """Configuration (mapping or YAML path) -> ``(TimeCostlyProblem, solve options)``.
 
-    The options are keyword arguments of :func:`twostage.timecostly.solve_time_costly`
+    The options are keyword arguments of :func:`twostage.timecostly.core.solve_time_costly`
     (only those the configuration sets). Raises :class:`twostage.ConfigError` whose
     message starts with the YAML key path.
     """
-    from .timecostly import TimeCost, TimeCostlyProblem
+    from twostage.timecostly.core import TimeCost, TimeCostlyProblem
 
     cfg = load_config(cfg)
     problem_name(cfg, ["time_costly"])
@@ -494,7 +494,7 @@ def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[Any, dict]:
 
 
 def problem_to_dict(problem: Any) -> dict:
-    """Normalised data of a :class:`~twostage.timecostly.TimeCostlyProblem` (JSON-able lists)."""
+    """Normalised data of a :class:`~twostage.timecostly.core.TimeCostlyProblem` (JSON-able lists)."""
     sysm = problem.system
     coeffs = problem.time_cost.coefficients
     return {
@@ -519,8 +519,8 @@ _DA_CONTROLLERS = ("robust_mpc", "robust_plan", "nominal")
 _DA_RULES = ("planned", "definition-5.2")
 _DA_SAMPLERS = ("uniform", "vertex", "both")
 
-#: API argument names of :class:`~twostage.denied.DeniedAreaProblem` (and the controllers and
-#: :mod:`twostage.simulate`) -> YAML key paths.
+#: API argument names of :class:`~twostage.denied.core.DeniedAreaProblem` (and the controllers and
+#: :mod:`twostage.denied.simulation`) -> YAML key paths.
 _DA_PATHS = {
     "A": "dynamics.A",
     "B": "dynamics.B",
@@ -595,8 +595,8 @@ def _build_da_dynamics(cfg: Any) -> tuple[Any, float]:
 
 
 def _build_perturbation(cfg: Any, n: int):
-    """``perturbation`` section -> :class:`~twostage.sets.Polytope` (origin/target checks come later)."""
-    from .sets import Polytope
+    """``perturbation`` section -> :class:`~twostage.sets.core.Polytope` (origin/target checks come later)."""
+    from twostage.sets.core import Polytope
 
     sec = _section(cfg, "perturbation")
     forms = [k for k in ("box", "G", "g", "vertices") if k in sec]
@@ -665,7 +665,7 @@ def _build_da_simulation(cfg: Any, ctype: str) -> dict:
     sec = _section(cfg, "simulation")
     check_keys(sec, "simulation", [], ["trials", "seed", "sampler", "switch_margin", "workers",
                                        "compare_nominal", "nominal_Ns", "compare_rules"])
-    from .simulate import DEFAULT_SWITCH_MARGIN
+    from twostage.denied.simulation import DEFAULT_SWITCH_MARGIN
 
     out = dict(DA_SIMULATION_DEFAULTS, switch_margin=DEFAULT_SWITCH_MARGIN)
     if "trials" in sec:
@@ -714,7 +714,7 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[Any, dict]:
     compare_rules}}`` with every default filled in. Raises :class:`twostage.ConfigError` whose message
     starts with the YAML key path (DeniedAreaProblem's argument-named errors are re-prefixed).
     """
-    from .denied import DeniedAreaProblem
+    from twostage.denied.core import DeniedAreaProblem
 
     cfg = load_config(cfg)
     problem_name(cfg, ["denied_area"])
@@ -756,7 +756,7 @@ def _polytope_dict(W: Any) -> dict:
 
 
 def denied_problem_to_dict(problem: Any) -> dict:
-    """Normalised data of a :class:`~twostage.denied.DeniedAreaProblem`, with the discretised model
+    """Normalised data of a :class:`~twostage.denied.core.DeniedAreaProblem`, with the discretised model
     ``A^D, B^D`` (5.2) and ``W`` in both representations (JSON-able lists)."""
     return {
         "A": problem.A.tolist(),
@@ -784,7 +784,7 @@ def denied_problem_to_dict(problem: Any) -> dict:
 
 #: problem type -> builder ``cfg -> (problem, solve options)``; new problem types register here.
 def _build_quadrotor_denied_area(cfg: Mapping) -> tuple[Any, dict]:
-    from .quadrotor.experiment import build_quadrotor_denied_area
+    from twostage.quadrotor.experiment import build_quadrotor_denied_area
 
     return build_quadrotor_denied_area(cfg)
 

@@ -1,7 +1,7 @@
 """Fixed-endpoint LQ by the Riccati route (4.33)-(4.34), integrated with CasADi.
 
 This module is an *independent* implementation of the outer-stage quantities of
-Section 4.3.2; :mod:`twostage.lq` computes the same objects through matrix
+Section 4.3.2; :mod:`twostage.linear.lq` computes the same objects through matrix
 exponentials and the tests compare the two.
 
 Problem (outer stage of (P2)): from ``x(t) = x`` reach ``x(t0) = r`` minimising
@@ -66,9 +66,9 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-from . import _validate as v
-from .errors import ConfigError, SolverError
-from .lq import OuterCost
+from twostage import _validate as v
+from twostage.errors import ConfigError, SolverError
+from twostage.linear.lq import OuterCost
 
 __all__ = [
     "RiccatiSolution",

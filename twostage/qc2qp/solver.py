@@ -51,9 +51,9 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs
 
-from ._validate import matrix, positive_definite, positive_semidefinite, positive_scalar, symmetric, vector
-from .errors import ConfigError, SolverError
-from ._json import to_jsonable as _plain
+from twostage._validate import matrix, positive_definite, positive_semidefinite, positive_scalar, symmetric, vector
+from twostage.errors import ConfigError, SolverError
+from twostage.jsonio import to_jsonable as _plain
 
 __all__ = [
     "QC2QPResult",

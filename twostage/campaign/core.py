@@ -1,5 +1,5 @@
 """Monte Carlo campaigns: a base ``denied_area`` configuration swept over a grid or random samples of
-parameters, run as independent trials on any :mod:`twostage.executors` executor, stored one JSON line
+parameters, run as independent trials on any :mod:`twostage.parallel` executor, stored one JSON line
 per trial so that a stopped campaign resumes where it stopped.
 
 Campaign spec (the ``sweep`` section of a ``denied_area`` configuration, see ``docs/campaigns.md``)::
@@ -64,8 +64,8 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .errors import ConfigError
-from ._json import to_jsonable as _jsonable
+from twostage.errors import ConfigError
+from twostage.jsonio import to_jsonable as _jsonable
 
 __all__ = [
     "PARAMETERS", "DISTRIBUTIONS", "TIMING_FIELDS", "ROW_FIELDS", "CACHE_SIZE",
@@ -117,7 +117,7 @@ FORMAT_VERSION = 1
 
 # ============================================================================ small helpers
 def _kind(value: Any) -> str:
-    from .config import _kind as k  # the configuration layer's wording
+    from twostage.config.core import _kind as k  # the configuration layer's wording
 
     return k(value)
 
@@ -145,7 +145,7 @@ def _one_line(text: Any) -> str:
 # ============================================================================ spec parsing
 def _check_value(name: str, kind: str, value: Any, key: str, n: int | None) -> Any:
     """One value of parameter ``name`` -> normalised JSON-able value (errors name ``key``)."""
-    from .config import parse_int, parse_number, parse_vector
+    from twostage.config.core import parse_int, parse_number, parse_vector
 
     if kind == "vector":
         return parse_vector(value, key, n, what=f" (n = {n} states, like the base x0)" if n else "").tolist()
@@ -165,7 +165,7 @@ def _check_value(name: str, kind: str, value: Any, key: str, n: int | None) -> A
             raise ConfigError(f"{key}: must be positive, got {x:g}")
         return x
     if kind == "int":
-        from .config import MAX_STEPS
+        from twostage.config.core import MAX_STEPS
 
         return parse_int(value, key, minimum=1, maximum=MAX_STEPS)
     if kind.startswith("choice:"):
@@ -230,7 +230,7 @@ def _parse_grid(sec: Any, base: Mapping, n: int | None) -> dict[str, list]:
 
 
 def _parse_distribution(name: str, kind: str, spec: Any, key: str, n: int | None) -> dict:
-    from .config import parse_int, parse_number
+    from twostage.config.core import parse_int, parse_number
 
     if not isinstance(spec, Mapping) or len(spec) != 1:
         raise ConfigError(f"{key}: must be one distribution, e.g. {{uniform: [lo, hi]}} (one of "
@@ -267,7 +267,7 @@ def _parse_distribution(name: str, kind: str, spec: Any, key: str, n: int | None
             raise ConfigError(f"{dkey}: {name} is a number; give [lo, hi] as two numbers")
         if dist == "loguniform" and kind == "vector":
             raise ConfigError(f"{dkey}: loguniform is for positive numbers; use uniform for x0")
-        from .config import parse_vector
+        from twostage.config.core import parse_vector
 
         lo = parse_vector(args[0], f"{dkey}[0]", n if kind != "any" else None)
         hi = parse_vector(args[1], f"{dkey}[1]", lo.size)
@@ -293,7 +293,7 @@ def _parse_random(sec: Any, base: Mapping, n: int | None, grid: Mapping) -> tupl
         raise ConfigError(f"sweep.random: must be a mapping (samples: K and parameter: distribution), got {_kind(sec)}")
     if "samples" not in sec:
         raise ConfigError("sweep.random.samples: missing required key (number of random draws)")
-    from .config import parse_int
+    from twostage.config.core import parse_int
 
     samples = parse_int(sec["samples"], "sweep.random.samples", minimum=1, maximum=MAX_CAMPAIGN_TRIALS)
     dists: dict[str, dict] = {}
@@ -452,7 +452,7 @@ def load_campaign(source: Any, *, label: str | None = None) -> Campaign:
     Checks the spec (errors name the key: ``sweep.grid.d2[1]: must be a number, ...``) and the base
     configuration's structure; whether every cell is a valid problem is checked when it runs
     (:func:`run_campaign`)."""
-    from .config import load_config, parse_int, problem_name
+    from twostage.config.core import load_config, parse_int, problem_name
 
     cfg = load_config(source)
     name = label or (str(source) if not isinstance(source, Mapping) else "<mapping>")
@@ -463,7 +463,7 @@ def load_campaign(source: Any, *, label: str | None = None) -> Campaign:
     sec = cfg["sweep"]
     if not isinstance(sec, Mapping):
         raise ConfigError(f"sweep: must be a mapping of keys, got {_kind(sec)}")
-    from .config import check_keys
+    from twostage.config.core import check_keys
 
     check_keys(sec, "sweep", [], _SWEEP_KEYS)
     base = _effective_base(cfg)
@@ -531,7 +531,7 @@ def _cache() -> OrderedDict:
 
 
 def _make_controller(problem, spec: Mapping):
-    from . import denied
+    from twostage.denied import core as denied
 
     t = spec["type"]
     if t == "robust_mpc":
@@ -545,7 +545,7 @@ class _Setup:
     """A cell's problem, controller and samplers in one worker (``error``: the build failed)."""
 
     def __init__(self, cfg: Mapping):
-        from .config import build_denied_area
+        from twostage.config.core import build_denied_area
 
         t0 = time.perf_counter()
         self.error: str | None = None
@@ -560,7 +560,7 @@ class _Setup:
 
     def sampler(self, name: str):
         if name not in self.samplers:
-            from .simulate import UniformSampler, VertexSampler
+            from twostage.denied.simulation import UniformSampler, VertexSampler
 
             self.samplers[name] = UniformSampler(self.problem.W) if name == "uniform" else VertexSampler(self.problem.W)
         return self.samplers[name]
@@ -595,7 +595,7 @@ def _setup_for(cfg: Mapping) -> tuple[_Setup, bool, Any]:
 
 def _check_x0(problem, x0: Any) -> np.ndarray:
     """The builder's checks of ``x0`` for a problem built with another start state."""
-    from .config import parse_vector
+    from twostage.config.core import parse_vector
 
     x = parse_vector(x0, "x0", problem.n, what=f" (n = {problem.n} states)")
     if problem.d_norm(x) <= problem.d1:
@@ -621,7 +621,7 @@ def _empty_row(task: Mapping) -> dict:
 def run_trial(task: Mapping) -> dict:
     """Run one trial (a :func:`trial_task` dict) -> its row.  Never raises for a failing trial: the row
     then has ``error`` (one line) and ``success: false``."""
-    from .simulate import DEFAULT_SWITCH_MARGIN, simulate_trial
+    from twostage.denied.simulation import DEFAULT_SWITCH_MARGIN, simulate_trial
 
     t0 = time.perf_counter()
     row = _empty_row(task)
@@ -847,7 +847,7 @@ class CampaignRun:
 
 def _check_cells(campaign: Campaign, trials: Sequence[Trial], store_rows: Sequence[Mapping]) -> None:
     """Fail early when the base configuration is broken: every pending cell (and no stored one) invalid."""
-    from .config import build_denied_area
+    from twostage.config.core import build_denied_area
 
     def error_of(cell: Cell) -> str | None:
         try:
@@ -887,7 +887,7 @@ def run_campaign(campaign: Campaign, directory: str | os.PathLike, executor=None
     """Run the unfinished trials of ``campaign`` on ``executor``, appending rows to
     ``directory/trials.jsonl`` as they finish.
 
-    ``executor``: an :class:`~twostage.executors.Executor` (left open), a zero-argument factory of one
+    ``executor``: an :class:`~twostage.parallel.Executor` (left open), a zero-argument factory of one
     (called only when there is something to run, after every check; closed afterwards) or None
     (in-process).  ``resume``: continue the campaign already in ``directory`` (else it must not hold
     one).  ``max_trials``: run at most this many now.  ``retry_errors``: also rerun trials whose stored
@@ -896,8 +896,8 @@ def run_campaign(campaign: Campaign, directory: str | os.PathLike, executor=None
     after every row.  A ``KeyboardInterrupt`` stops the run cleanly (rows written so far are kept;
     ``interrupted`` is set).
     """
-    from . import __version__
-    from .executors import InProcessExecutor
+    from twostage import __version__
+    from twostage.parallel import InProcessExecutor
 
     if max_trials is not None and int(max_trials) < 1:
         raise ConfigError(f"--max-trials: must be at least 1, got {max_trials}")
@@ -1222,8 +1222,8 @@ def plot_heatmap(s: CampaignSummary, path: str | os.PathLike, *, x: str | None =
 # ============================================================================ benchmark helpers
 def thesis_campaign(replicates: int, *, Ns_max: int | None = None, seed: int = 0) -> Campaign:
     """The thesis-ch5 example (robust MPC, planned rule, uniform perturbations) as a one-cell campaign."""
-    from .config import load_config
-    from .examples import example_path
+    from twostage.config.core import load_config
+    from twostage.examples import example_path
 
     cfg = load_config(example_path("thesis-ch5"))
     cfg["simulation"] = {"sampler": "uniform", "seed": seed}
@@ -1239,7 +1239,7 @@ def bench_run(kind: str, workers: int | None, n_trials: int, *, seed: int = 0, N
     afterwards.  Returns ``executor``, ``workers``, ``startup_s`` (executor start), ``run_s`` (first
     submit to last row: includes the per-process solver builds), ``trials_per_s = n / run_s``,
     ``builds`` (solver builds) and ``results`` (the rows without timing fields, in trial order)."""
-    from .executors import make_executor
+    from twostage.parallel import make_executor
 
     camp = thesis_campaign(n_trials, Ns_max=Ns_max, seed=seed)
     t0 = time.perf_counter()

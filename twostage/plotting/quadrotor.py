@@ -25,7 +25,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from ..plots import INNER_COLOR, OUTER_COLOR, _save
+from twostage.plotting.timecostly import INNER_COLOR, OUTER_COLOR, _save
 
 __all__ = ["FIGURES", "figure_trial", "plot_all_trials", "plot_attitude", "plot_quadrotor_denied_area",
            "plot_terminal_errors", "plot_trajectory"]

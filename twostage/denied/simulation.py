@@ -1,7 +1,7 @@
 """Monte Carlo simulation of the denied-area controllers under the perturbed dynamics (5.6).
 
 ``x_{k+1} = A^D x_k + B^D u_k + w_k`` with ``w_k`` drawn from the perturbation polytope ``W`` by a
-*sampler*; a controller from :mod:`twostage.denied` is asked for ``u_k`` at every step with the
+*sampler*; a controller from :mod:`twostage.denied.core` is asked for ``u_k`` at every step with the
 measurement ``x_k`` while it has not switched and ``None`` afterwards (no measurement inside the
 denied area).  The trial ends at the controller's terminal step ``N = switch_step + inner_steps``.
 
@@ -41,9 +41,9 @@ from typing import Any, Callable, Sequence
 import multiprocessing as mp
 import numpy as np
 
-from . import _validate as v
-from .errors import ConfigError, SolverError
-from .sets import Polytope
+from twostage import _validate as v
+from twostage.errors import ConfigError, SolverError
+from twostage.sets.core import Polytope
 
 __all__ = [
     "DEFAULT_SWITCH_MARGIN",
@@ -71,7 +71,7 @@ DEFAULT_SWITCH_MARGIN = 1.5
 # ============================================================================ samplers
 def _polytope(W) -> Polytope:
     if not isinstance(W, Polytope):
-        raise ConfigError("W: must be a twostage.sets.Polytope (e.g. problem.W)")
+        raise ConfigError("W: must be a twostage.sets.core.Polytope (e.g. problem.W)")
     return W
 
 
@@ -196,7 +196,7 @@ class TrialRecord:
     ``Ns_star``/``plan_costs`` per outer step; ``solve_kinds``/``solve_iterations`` the kind of start
     (``cold``/``warm-Ns``/``warm-shift``) and IPOPT iterations of the first call of every sub-problem;
     ``solve_outcomes`` counts the sub-problem outcomes (``ipopt``, ``warm-retry``, ``corrected``,
-    ``infeasible``, see :class:`twostage.denied.SubproblemResult`).  ``error``: empty, or the one-line
+    ``infeasible``, see :class:`twostage.denied.core.SubproblemResult`).  ``error``: empty, or the one-line
     :class:`twostage.SolverError` that stopped the trial (then it is a failure: ``success``,
     ``proper_switch`` and ``target_reached`` are False, ``states`` end where it stopped and
     ``switch_step = N`` = the last step reached).
@@ -544,14 +544,14 @@ def summarize(records: Sequence[TrialRecord]) -> dict:
 
 # ============================================================================ command line
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m twostage.simulate``: Monte Carlo on the thesis example (5.61)-(5.63)."""
+    """``python -m twostage.denied.simulation``: Monte Carlo on the thesis example (5.61)-(5.63)."""
     import argparse
     import functools
     import json
 
-    from . import denied
+    from twostage.denied import core as denied
 
-    ap = argparse.ArgumentParser(prog="python -m twostage.simulate", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m twostage.denied.simulation", description=main.__doc__)
     ap.add_argument("--controller", choices=["robust-mpc", "nominal", "robust-plan"], default="robust-mpc")
     ap.add_argument("--sampler", choices=["uniform", "vertex"], default="uniform")
     ap.add_argument("--trials", type=int, default=20)
