@@ -28,7 +28,8 @@ CASES = {
     "bat": ["bat", "--example", "--no-plots"],
 }
 
-VOLATILE = {"timing", "wall_s", "total_wall_s", "step_ms", "step_ms_median", "step_ms_max", "trial_s_median",
+from twostage.jsonio import VOLATILE_KEYS
+VOLATILE = set(VOLATILE_KEYS) | {
             "workers", "solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total", "build_s",
             "wall_time", "elapsed_s", "started", "finished", "data_dir", "directory", "command", "pid", "flight_s",
             "us", "ms", "seconds", "compile_s", "cached"}

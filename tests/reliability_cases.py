@@ -22,7 +22,8 @@ import yaml
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from twostage import SolverError, cli
+from twostage import SolverError
+from twostage.cli import app as cli
 
 #: Cases tried per entry point, and the outcomes (``COUNTS[entry][outcome]``).
 COUNTS: dict[str, Counter] = defaultdict(Counter)

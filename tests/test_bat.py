@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twostage import ConfigError, cli_bat
+from twostage import ConfigError
+from twostage.cli import bat as cli_bat
 from twostage.bat.analysis import (
     TARGET_RADIUS,
     analyze_dataset,

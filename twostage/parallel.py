@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable, Iterator
 from twostage.errors import ConfigError
 
 __all__ = ["Executor", "ExecutorError", "InProcessExecutor", "PoolExecutor", "DaskExecutor", "make_executor",
-           "KINDS", "THREAD_ENV"]
+           "KINDS", "THREAD_ENV", "Setup", "Interrupted", "run_tasks"]
 
 #: Executor kinds accepted by :func:`make_executor`.
 KINDS = ("inprocess", "pool", "dask")
@@ -130,11 +130,13 @@ class InProcessExecutor(Executor):
 
 
 # ============================================================================ process pool
-def _pool_worker_init(parent: int) -> None:
+def _pool_worker_init(parent: int, setup: "Setup | None" = None) -> None:
     """Pool workers ignore Ctrl-C (the parent catches it, cancels the queue and shuts the pool down)
     and exit when the parent dies without shutting them down (SIGKILL, OOM killer): they would
-    otherwise wait for work forever."""
+    otherwise wait for work forever. ``setup`` (a :class:`Setup`) builds the per-worker state once."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if setup is not None:
+        _STATE[setup.token] = setup.build()
 
     def watch() -> None:
         while True:
@@ -150,7 +152,7 @@ class PoolExecutor(Executor):
 
     kind = "pool"
 
-    def __init__(self, workers: int | None = None, *, mp_context: str = "spawn"):
+    def __init__(self, workers: int | None = None, *, mp_context: str = "spawn", setup: Any = None):
         super().__init__()
         workers = (os.cpu_count() or 1) if workers is None else int(workers)
         if workers < 1:
@@ -164,7 +166,7 @@ class PoolExecutor(Executor):
         for k in THREAD_ENV:
             os.environ[k] = "1"
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(mp_context),
-                                         initializer=_pool_worker_init, initargs=(os.getpid(),))
+                                         initializer=_pool_worker_init, initargs=(os.getpid(), setup))
 
     def describe(self) -> str:
         return f"process pool ({self.workers} worker process{'es' if self.workers != 1 else ''}, {self.mp_context})"
@@ -206,6 +208,17 @@ class PoolExecutor(Executor):
         finally:
             for fut in pending:
                 fut.cancel()
+
+    def terminate(self) -> None:
+        """Stop now: cancel the queue and kill the worker processes (the running tasks are dropped)."""
+        procs = list((getattr(self._pool, "_processes", None) or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            try:
+                proc.terminate()
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        self.close()
 
     def close(self) -> None:
         if self._closed:
@@ -355,13 +368,15 @@ class DaskExecutor(Executor):
 
 
 # ============================================================================ factory
-def make_executor(kind: str | None = None, workers: int | None = None, scheduler: Any = None) -> Executor:
+def make_executor(kind: str | None = None, workers: int | None = None, scheduler: Any = None, *,
+                  setup: "Setup | None" = None) -> Executor:
     """An executor from command-line style settings.
 
     ``kind``: ``"inprocess"``, ``"pool"``, ``"dask"`` or None (automatic: a ``scheduler`` -> Dask;
     ``workers == 1`` -> in-process; otherwise a process pool of ``workers`` processes, default
     ``os.cpu_count()``).  ``scheduler`` (Dask): ``"local"`` (default for ``kind="dask"``), an address
-    or a ``distributed.Client``.  ``workers``: processes of the pool / the LocalCluster.
+    or a ``distributed.Client``.  ``workers``: processes of the pool / the LocalCluster.  ``setup``: a
+    :class:`Setup` a process pool builds once in every worker when it starts (:func:`run_tasks`).
     """
     if workers is not None:
         if isinstance(workers, bool) or int(workers) != workers:
@@ -380,6 +395,120 @@ def make_executor(kind: str | None = None, workers: int | None = None, scheduler
             raise ConfigError(f"--workers: the in-process executor has 1 worker, got {workers}")
         return InProcessExecutor()
     if kind == "pool":
-        return PoolExecutor(workers)
+        return PoolExecutor(workers, setup=setup)
     return DaskExecutor("local" if scheduler is None else scheduler, workers)
 
+
+
+# ============================================================================ tasks with per-worker state
+_STATE: dict[str, Any] = {}
+_TOKENS = iter(range(1 << 62))
+
+
+class Setup:
+    """Per-worker state built once per process: ``build()`` calls ``fn(*args)``.
+
+    ``fn`` and ``args`` must be picklable (a module-level function, a class, a ``functools.partial``).
+    The state (e.g. a problem with its solvers built) is what :func:`run_tasks` passes to the task
+    function as its first argument. ``token`` identifies it in a worker's cache.
+    """
+
+    def __init__(self, fn: Callable[..., Any], *args: Any):
+        self.fn, self.args = fn, args
+        self.token = f"{os.getpid()}-{next(_TOKENS)}-{id(self)}"
+
+    def build(self) -> Any:
+        return self.fn(*self.args)
+
+
+class _Built:
+    """Stands for a :class:`Setup` that the pool's initializer has already built in every worker."""
+
+    def __init__(self, token: str):
+        self.token = token
+
+
+def _state(setup: "Setup | _Built | None") -> Any:
+    if setup is None:
+        return None
+    if isinstance(setup, _Built):
+        return _STATE[setup.token]
+    if setup.token not in _STATE:
+        if len(_STATE) >= 4:                # a long-lived worker (Dask) serves several runs: keep a few
+            _STATE.pop(next(iter(_STATE)))
+        _STATE[setup.token] = setup.build()
+    return _STATE[setup.token]
+
+
+def _call(payload: tuple) -> tuple:
+    """Worker side of :func:`run_tasks`: ``(index, fn(state, item))``."""
+    fn, setup, index, item = payload
+    return index, fn(_state(setup), item)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`run_tasks`. ``results``: ``{index: result}`` of the tasks finished before it
+    (worker processes ignore SIGINT and are stopped; queued and running tasks are dropped)."""
+
+    def __init__(self, results: dict, total: int):
+        super().__init__(f"interrupted after {len(results)} of {total} tasks")
+        self.results, self.total = results, total
+
+
+def run_tasks(fn: Callable[[Any, Any], Any], items: Iterable[Any], *, setup: Setup | None = None,
+              executor: Executor | None = None, workers: int | None = 1, scheduler: Any = None,
+              progress: Callable[[int, int, Any], Any] | None = None) -> list:
+    """``[fn(state, item) for item in items]`` on an executor, with ``state = setup.build()`` once per worker.
+
+    Parameters
+    ----------
+    fn : callable
+        Module-level (picklable) ``fn(state, item) -> result``; ``state`` is None without ``setup``.
+    items : iterable
+        The tasks' inputs (picklable); their order is the order of the returned list.
+    setup : Setup, optional
+        Per-worker state, built once in each worker process (in this process when in-process).
+    executor : Executor, optional
+        Use this executor (not closed here). Default: one from ``workers``/``scheduler`` through
+        :func:`make_executor`, closed at the end (``workers=1``: in this process).
+    workers, scheduler : optional
+        As for :func:`make_executor`.
+    progress : callable, optional
+        ``progress(done, total, result)`` after every finished task (in completion order).
+
+    Returns
+    -------
+    list
+        The results in the order of ``items`` (the same for any executor and worker count).
+
+    Raises
+    ------
+    Interrupted
+        On Ctrl-C (also one raised by ``progress``), with the results finished so far.
+    """
+    items = list(items)
+    total = len(items)
+    own = executor is None
+    if own:
+        if workers is not None and scheduler is None and int(workers) > 1:
+            workers = min(int(workers), max(1, total))
+        executor = make_executor(workers=workers, scheduler=scheduler, setup=setup)
+    # a pool made here has built the state in each worker: the tasks carry only its token
+    sent = _Built(setup.token) if own and setup is not None and isinstance(executor, PoolExecutor) else setup
+    done: dict[int, Any] = {}
+    try:
+        payloads = ((fn, sent, i, item) for i, item in enumerate(items))
+        for index, result in executor.map_unordered(_call, payloads):
+            done[index] = result
+            if progress is not None:
+                progress(len(done), total, result)
+    except KeyboardInterrupt:
+        if own and isinstance(executor, PoolExecutor):
+            executor.terminate()
+        raise Interrupted(dict(sorted(done.items())), total) from None
+    finally:
+        if own:
+            executor.close()
+        if setup is not None:
+            _STATE.pop(setup.token, None)     # the in-process state of this run
+    return [done[i] for i in range(total)]

@@ -26,10 +26,8 @@ worker counts); what remains is byte-identical for the same configuration and se
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
-import re
 import sys
 import traceback
 import warnings
@@ -40,7 +38,7 @@ from typing import Any, Callable, Mapping, Sequence, TextIO
 
 from twostage import __version__
 from twostage.errors import ConfigError, SolverError
-from twostage.jsonio import to_jsonable as _jsonable
+from twostage.jsonio import VOLATILE_KEYS, dumps as _dumps, strip_volatile, to_jsonable as _jsonable  # noqa: F401
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_SOLVER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 PROG = "twostage"
@@ -58,23 +56,6 @@ class PartialResult(KeyboardInterrupt):
 
 class _Interrupted(KeyboardInterrupt):
     """Ctrl-C after a partial result.json was written: ``str()`` is the one-line message."""
-
-
-#: Keys of ``result.json`` whose values depend on the machine, its load or the worker count, never on
-#: the configuration and seed (wall/step times, worker counts). :func:`strip_volatile` removes them,
-#: at any depth, for reproducibility checks: two runs of one configuration and seed then give
-#: byte-identical JSON, whatever ``--workers``.
-VOLATILE_KEYS = frozenset({"timing", "wall_s", "total_wall_s", "step_ms", "step_ms_median", "step_ms_max",
-                           "trial_s_median", "workers"})
-
-
-def strip_volatile(record: Any) -> Any:
-    """``record`` (a parsed ``result.json``) without the :data:`VOLATILE_KEYS`, recursively."""
-    if isinstance(record, Mapping):
-        return {k: strip_volatile(v) for k, v in record.items() if k not in VOLATILE_KEYS}
-    if isinstance(record, list):
-        return [strip_volatile(v) for v in record]
-    return record
 
 
 # ----------------------------------------------------------------------------- problem registry
@@ -683,16 +664,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ----------------------------------------------------------------------------- commands
-
-
-_NUMBER_LIST = re.compile(r"\[\n\s*((?:-?[0-9][0-9.eE+-]*|null|true|false)(?:,\n\s*(?:-?[0-9][0-9.eE+-]*|null|true|false))*)\n\s*\]")
-
-
-def _dumps(record: Any) -> str:
-    """Strict JSON (no NaN), indented, with every list of plain numbers on one line (a matrix: one row
-    per line)."""
-    text = json.dumps(record, indent=1, allow_nan=False)
-    return _NUMBER_LIST.sub(lambda m: "[" + re.sub(r",\n\s*", ", ", m.group(1)) + "]", text)
 
 
 def _prepare_out(out: str) -> Path:

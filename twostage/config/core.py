@@ -60,10 +60,8 @@ The builder returns the :class:`~twostage.denied.core.DeniedAreaProblem` and the
 from __future__ import annotations
 
 import difflib
-import math
 import os
 import re
-from numbers import Real
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
@@ -71,6 +69,8 @@ import numpy as np
 import yaml
 
 from twostage.errors import ConfigError
+from twostage.values import (_as_list, _choice, _flag, _is_number, _kind, _section, check_keys,
+                             parse_int, parse_matrix, parse_number, parse_vector)
 
 __all__ = [
     "BUILDERS",
@@ -176,174 +176,6 @@ def load_config(source: str | os.PathLike | Mapping | Any) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{label}: the top level must be a mapping of keys, got {_kind(data)}")
     return data
-
-
-# ----------------------------------------------------------------------------- scalar / vector / matrix parsing
-def _kind(value: Any) -> str:
-    """Human name of a YAML value's type, for error messages."""
-    if value is None:
-        return "nothing (null)"
-    if isinstance(value, bool):
-        return f"a boolean ({str(value).lower()})"
-    if isinstance(value, str):
-        return f"a string ({value!r})"
-    if isinstance(value, Mapping):
-        return "a mapping"
-    if isinstance(value, (list, tuple)):
-        return "a list"
-    if isinstance(value, Real):
-        return f"the number {value!r}"
-    return f"a {type(value).__name__}"
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (Real, np.number)) and not isinstance(value, (bool, np.bool_))
-
-
-def parse_number(value: Any, key: str) -> float:
-    """A finite real number (ints and floats; not bools, strings or null)."""
-    if not _is_number(value):
-        raise ConfigError(f"{key}: must be a number, got {_kind(value)}")
-    try:
-        x = float(value)
-    except OverflowError:  # a YAML integer beyond the float range
-        raise ConfigError(f"{key}: must be finite, got an integer with {len(str(abs(int(value))))} digits") from None
-    if not math.isfinite(x):
-        raise ConfigError(f"{key}: must be finite, got {x}")
-    return x
-
-
-def parse_int(value: Any, key: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
-    """An integer (an integral float such as ``200.0`` is accepted; integers are kept exact)."""
-    if _is_number(value) and isinstance(value, (int, np.integer)):
-        x = int(value)
-    else:
-        f = parse_number(value, key)
-        if not f.is_integer():
-            raise ConfigError(f"{key}: must be an integer, got {value!r}")
-        x = int(f)
-    if minimum is not None and x < minimum:
-        raise ConfigError(f"{key}: must be at least {minimum}, got {x}")
-    if maximum is not None and x > maximum:
-        shown = x if len(str(x)) <= 20 else f"an integer with {len(str(x))} digits"
-        raise ConfigError(f"{key}: must be at most {maximum}, got {shown}")
-    return x
-
-
-def _as_list(value: Any) -> Any:
-    """numpy arrays (API callers) are read like YAML lists."""
-    return value.tolist() if isinstance(value, np.ndarray) else value
-
-
-def parse_vector(value: Any, key: str, size: int | None = None, *, what: str = "") -> np.ndarray:
-    """A flat list of finite numbers, optionally of a given length (``what`` explains it)."""
-    value = _as_list(value)
-    if not isinstance(value, (list, tuple)):
-        raise ConfigError(f"{key}: must be a list of numbers, got {_kind(value)}")
-    if len(value) == 0:
-        raise ConfigError(f"{key}: must not be empty")
-    out = np.array([parse_number(x, f"{key}[{i}]") for i, x in enumerate(value)], dtype=float)
-    if size is not None and out.size != size:
-        raise ConfigError(f"{key}: expected {size} entries{what}, got {out.size}")
-    return out
-
-
-def _rows(value: list, key: str) -> np.ndarray:
-    """A list of rows -> 2-D array; rejects ragged, empty and non-numeric rows."""
-    rows = []
-    for i, row in enumerate(value):
-        row = _as_list(row)
-        if not isinstance(row, (list, tuple)):
-            raise ConfigError(
-                f"{key}: mixes numbers and lists (row {i} is {_kind(row)}); "
-                "write a list of rows, a flat list (diagonal) or a number (multiple of I)"
-            )
-        if len(row) == 0:
-            raise ConfigError(f"{key}[{i}]: row must not be empty")
-        rows.append([parse_number(x, f"{key}[{i}][{j}]") for j, x in enumerate(row)])
-    widths = {len(r) for r in rows}
-    if len(widths) > 1:
-        raise ConfigError(
-            f"{key}: ragged rows (row lengths {[len(r) for r in rows]}); all rows need the same length"
-        )
-    return np.array(rows, dtype=float)
-
-
-def parse_matrix(value: Any, key: str, shape: tuple[int, int] | None = None, *, what: str = "") -> np.ndarray:
-    """Parse a matrix written as a list of rows, a number ``s`` (``s I``) or a flat list (diagonal).
-
-    ``shape`` is the shape the context requires (``None``: any shape; then a plain
-    number is rejected because its size is unknown). A number or flat list can only
-    stand for a square matrix. ``what`` is appended to shape errors to explain where
-    the required shape comes from (e.g. ``" (n = 4)"``).
-
-    >>> parse_matrix(2, "R", (2, 2)).tolist()
-    [[2.0, 0.0], [0.0, 2.0]]
-    >>> parse_matrix([1, 3], "D_p", (2, 2)).tolist()
-    [[1.0, 0.0], [0.0, 3.0]]
-    """
-    value = _as_list(value)
-    square = shape is None or shape[0] == shape[1]
-    if _is_number(value):
-        if shape is None:
-            raise ConfigError(f"{key}: a single number needs a known size here; write a list of rows")
-        if not square:
-            raise ConfigError(f"{key}: a single number means a multiple of I, but {key} must be {shape[0]}x{shape[1]}; "
-                              "write a list of rows")
-        return parse_number(value, key) * np.eye(shape[0])
-    if not isinstance(value, (list, tuple)):
-        raise ConfigError(
-            f"{key}: must be a number (multiple of I), a flat list (diagonal) or a list of rows, got {_kind(value)}"
-        )
-    if len(value) == 0:
-        raise ConfigError(f"{key}: must not be empty")
-    if all(_is_number(_as_list(x)) for x in value):
-        if not square:
-            raise ConfigError(f"{key}: a flat list means a diagonal matrix, but {key} must be "
-                              f"{shape[0]}x{shape[1]}; write a list of rows")
-        diag = parse_vector(value, key)
-        if shape is not None and diag.size != shape[0]:
-            raise ConfigError(f"{key}: diagonal has {diag.size} entries, expected {shape[0]}{what}")
-        return np.diag(diag)
-    if not any(isinstance(_as_list(x), (list, tuple)) for x in value):
-        # neither numbers nor rows: name the first offending entry
-        bad = next(i for i, x in enumerate(value) if not _is_number(x))
-        parse_number(value[bad], f"{key}[{bad}]")
-    M = _rows(list(value), key)
-    if shape is not None and M.shape != tuple(shape):
-        raise ConfigError(f"{key}: expected shape {tuple(shape)}{what}, got {M.shape}")
-    return M
-
-
-# ----------------------------------------------------------------------------- key checks
-def _section(cfg: Any, key: str) -> dict:
-    if not isinstance(cfg, Mapping):
-        raise ConfigError(f"{key}: must be a mapping of keys, got {_kind(cfg)}")
-    return dict(cfg)
-
-
-def _join(prefix: str, key: Any) -> str:
-    return f"{prefix}.{key}" if prefix else str(key)
-
-
-def check_keys(cfg: Mapping, prefix: str, required: Iterable[str], optional: Iterable[str] = ()) -> None:
-    """Reject unknown keys (with a 'did you mean') and missing required keys of one section."""
-    required, optional = list(required), list(optional)
-    allowed = required + optional
-    unknown = [k for k in cfg if k not in allowed]
-    if unknown:
-        names = ", ".join(_join(prefix, k) for k in unknown)
-        hint = ""
-        if len(unknown) == 1:
-            close = difflib.get_close_matches(str(unknown[0]), allowed, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-        noun = "unknown key" if len(unknown) == 1 else "unknown keys"
-        raise ConfigError(f"{names}: {noun} (allowed: {', '.join(allowed)}){hint}")
-    missing = [k for k in required if k not in cfg]
-    if missing:
-        names = ", ".join(_join(prefix, k) for k in missing)
-        noun = "missing required key" if len(missing) == 1 else "missing required keys"
-        raise ConfigError(f"{names}: {noun}")
 
 
 def _reprefixed(err: ConfigError, paths: Mapping[str, str]) -> ConfigError:
@@ -552,22 +384,6 @@ _DA_PATHS = {
 #: Defaults of the ``simulation`` section.
 DA_SIMULATION_DEFAULTS = {"trials": 100, "seed": 0, "sampler": "uniform", "workers": 1,
                           "compare_nominal": False, "compare_rules": False}
-
-
-def _choice(value: Any, key: str, choices: Iterable[str]) -> str:
-    choices = list(choices)
-    if not isinstance(value, str) or value not in choices:
-        shown = repr(value) if isinstance(value, str) else _kind(value)
-        close = difflib.get_close_matches(value, choices, n=1) if isinstance(value, str) else []
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got {shown}{hint}")
-    return value
-
-
-def _flag(value: Any, key: str) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ConfigError(f"{key}: must be true or false, got {_kind(value)}")
-    return bool(value)
 
 
 def _build_da_dynamics(cfg: Any) -> tuple[Any, float]:

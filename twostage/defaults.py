@@ -1,0 +1,43 @@
+"""The one defaults table shared by the Python API, the configuration schema and the command line.
+
+Every default that a user can see (a constructor keyword, a YAML key left out, a command-line option
+not given) is read from here, so that ``twostage.solve(config)``, ``RobustMPCController(problem)`` and
+``twostage solve config.yaml`` behave the same.
+"""
+from __future__ import annotations
+
+from types import MappingProxyType
+
+__all__ = ["LIMITS", "TIME_COSTLY_SOLVER", "DENIED_CONTROLLER", "DENIED_SIMULATION", "SWITCH_RULES",
+           "SWITCH_MARGIN", "CONFIG_MAX_BYTES", "CONFIG_MAX_DEPTH"]
+
+#: Upper limits of the counts (a larger value is an error naming the key, not a hang or a crash).
+LIMITS = MappingProxyType({
+    "scan_points": 100_000,
+    "steps": 1000,          # controller.Ns_max, controller.inner_steps
+    "trials": 1_000_000,
+    "workers": 1024,
+})
+
+#: ``solver`` section of ``time_costly`` (keywords of ``solve_time_costly``).
+TIME_COSTLY_SOLVER = MappingProxyType({"tolerance": 1e-4, "scan_points": 200, "qc2qp_solver": "CLARABEL"})
+
+#: Switching rules of the robust MPC: ``planned`` (the default, a safeguard beyond the thesis) and the
+#: thesis's ``definition-5.2``.
+SWITCH_RULES = ("planned", "definition-5.2")
+
+#: ``controller`` section of ``denied_area`` (and the controllers' keywords).
+DENIED_CONTROLLER = MappingProxyType({"Ns_max": 30, "inner_steps": 5, "switch_rule": "planned", "feedback": True})
+
+#: Proper switch: ``d1 <= |x_s,p|_{D_p} <= d1 + SWITCH_MARGIN``.
+SWITCH_MARGIN = 1.5
+
+#: ``simulation`` section of ``denied_area``.
+DENIED_SIMULATION = MappingProxyType({"trials": 100, "seed": 0, "sampler": "uniform", "workers": 1,
+                                      "switch_margin": SWITCH_MARGIN, "compare_nominal": False,
+                                      "compare_rules": False})
+
+#: Configuration files larger than this are refused before parsing.
+CONFIG_MAX_BYTES = 5 * 1024 * 1024
+#: Deepest nesting of mappings and lists a configuration may have.
+CONFIG_MAX_DEPTH = 12
