@@ -17,7 +17,20 @@ from typing import Any, Mapping
 
 from twostage import jsonio
 
-__all__ = ["Result"]
+__all__ = ["Result", "PartialResult", "save_figures"]
+
+
+class PartialResult(KeyboardInterrupt):
+    """Ctrl-C during a solve that has something worth saving.
+
+    ``result`` is a :class:`Result` over what finished (its ``to_dict()`` has ``"partial": true``);
+    ``what`` says what it holds (e.g. ``"3 finished trial(s)"``) for the one-line message. The command
+    line writes ``result.json`` from it and exits with status 130.
+    """
+
+    def __init__(self, result: "Result", what: str):
+        super().__init__(what)
+        self.result, self.what = result, what
 
 
 class Result:
