@@ -1,0 +1,208 @@
+"""The front door: one call per thing the command line does.
+
+``twostage solve``      -> :func:`solve`
+``twostage sweep``      -> :func:`sweep`
+``twostage bat``        -> :func:`analyze_bat`
+``twostage examples``   -> :func:`examples`, :func:`example`
+
+Every result has ``summary()`` (what the command line prints), ``to_dict()`` (exactly the
+``result.json`` it writes), ``save(out_dir, plots=True)``, ``plot()`` (``{file name: Figure}``) and a
+short repr (:class:`twostage.results.Result`).
+"""
+from __future__ import annotations
+
+import os
+import warnings as _warnings
+from collections import Counter
+from pathlib import Path
+from typing import Any, Mapping
+
+from twostage import __version__
+from twostage.config import registry
+from twostage.config.core import load_config as _load_config
+from twostage.defaults import LIMITS
+from twostage.errors import ConfigError
+from twostage.examples import example_description, example_path, list_examples
+from twostage.results import PartialResult, Result
+
+__all__ = ["example", "examples", "load_config", "solve", "sweep", "analyze_bat", "resolve_config",
+           "count_warnings"]
+
+
+def examples() -> dict[str, str]:
+    """The embedded examples: ``{name: one-line description}``."""
+    return {name: example_description(name) for name in list_examples()}
+
+
+def example(name: str) -> dict:
+    """The configuration of an embedded example (a fresh dict: edit it and pass it to :func:`solve`).
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`examples` (``thesis-ch4``, ``thesis-ch5``, ``thesis-ch6``, ``sweep-ch5``).
+
+    Returns
+    -------
+    dict
+        The parsed YAML mapping.
+    """
+    return _load_config(example_path(name))
+
+
+def load_config(source: str | os.PathLike | Mapping) -> dict:
+    """Read a configuration: a YAML file path or a mapping (copied).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or too large file, bad YAML, a top level that is not a mapping, too deep nesting.
+    """
+    return _load_config(source)
+
+
+def resolve_config(config: Any) -> tuple[dict, str]:
+    """``(configuration mapping, source label)`` from a path, a mapping or an example name.
+
+    The label is what ``result.json`` records as ``config_source``: ``example:NAME``, the path, or
+    ``mapping``.
+    """
+    if isinstance(config, Mapping):
+        return _load_config(config), "mapping"
+    if isinstance(config, str) and not os.path.exists(config) and config in list_examples():
+        return example(config), f"example:{config}"
+    if isinstance(config, (str, os.PathLike)):
+        return _load_config(config), str(config)
+    raise ConfigError(f"config: expected a file path, a mapping or an example name, got {type(config).__name__}")
+
+
+def count_warnings(records) -> list[dict]:
+    """Distinct warnings (category, one-line message, where) with their counts, as ``result.json`` has them."""
+    counts = Counter((w.category.__name__, " ".join(str(w.message).split()), Path(w.filename).name, w.lineno)
+                     for w in records)
+    return [{"category": c, "message": m, "where": f"{f}:{ln}", "count": k} for (c, m, f, ln), k in counts.items()]
+
+
+def solve(config: Any, *, trials: int | None = None, seed: int | None = None, workers: int | None = None,
+          scheduler: Any = None, progress: Any = None) -> Result:
+    """Solve a configuration of any problem type, as ``twostage solve`` does.
+
+    Parameters
+    ----------
+    config : str, path or mapping
+        A YAML file, a configuration mapping, or the name of an embedded example.
+    trials, seed, workers : int, optional
+        Override ``simulation.trials``, ``simulation.seed``, ``simulation.workers`` (Monte Carlo problem
+        types only, as the command-line options ``--trials/--seed/--workers``).
+    scheduler : str or distributed.Client, optional
+        Run the Monte Carlo trials on Dask (``"local"`` or a scheduler address).
+    progress : object, optional
+        ``start(label)``, ``__call__(done, total, record)``, ``finish()``: told about each finished trial.
+
+    Returns
+    -------
+    Result
+        The problem type's result (``TimeCostlyResult``, ``DeniedAreaResult``,
+        ``QuadrotorDeniedAreaResult``), with the configuration and the warnings raised while solving
+        recorded, so that ``result.to_dict()`` is the command line's ``result.json``.
+
+    Raises
+    ------
+    ConfigError
+        Invalid configuration or arguments (the message starts with the key path).
+    SolverError
+        A solver failed in a way that leaves no answer.
+    PartialResult
+        Ctrl-C during a Monte Carlo: ``.result`` holds the finished trials.
+    """
+    cfg, source = resolve_config(config)
+    kind = registry.get(cfg)
+    given = {k: v for k, v in (("trials", trials), ("seed", seed), ("workers", workers), ("scheduler", scheduler))
+             if v is not None}
+    with _warnings.catch_warnings(record=True) as build_records:  # e.g. numpy overflow on huge inputs:
+        _warnings.simplefilter("always")                           # recorded, never multi-line stderr
+        problem, options = kind.build(cfg)
+    build_warnings = count_warnings(build_records)
+    if given:
+        options = _overrides(kind, cfg, options, given)
+    try:
+        with _warnings.catch_warnings(record=True) as records:
+            _warnings.simplefilter("always")
+            result = kind.solve(problem, progress=progress, **options)
+    except PartialResult as intr:
+        intr.result.with_provenance(config=cfg, source=source, warnings=build_warnings, version=__version__)
+        raise
+    return result.with_provenance(config=cfg, source=source, warnings=build_warnings + count_warnings(records),
+                                  version=__version__)
+
+
+def _overrides(kind: Any, cfg: Mapping, options: dict, given: dict) -> dict:
+    """Apply ``trials/seed/workers/scheduler`` to a Monte Carlo problem type's options (checked)."""
+    name = cfg.get("problem")
+    for key, val in given.items():
+        if kind.overrides is None:
+            raise ConfigError(f"{key}: only for Monte Carlo problem types (denied_area, quadrotor_denied_area); "
+                              f"this one is {name}")
+        if key == "scheduler":
+            continue
+        if isinstance(val, bool) or not isinstance(val, int):
+            raise ConfigError(f"{key}: must be an integer, got {val!r}")
+        lo = 0 if key == "seed" else 1
+        if val < lo:
+            raise ConfigError(f"{key}: must be at least {lo}, got {val}")
+        top = LIMITS.get(key)
+        if top is not None and val > top:
+            raise ConfigError(f"{key}: must be at most {top}, got {val}")
+    return kind.overrides(options, given)
+
+
+def sweep(config: Any, out_dir: str | os.PathLike, *, workers: int | None = None, scheduler: Any = None,
+          resume: bool = False, max_trials: int | None = None, retry_errors: bool = False,
+          progress: Any = None):
+    """Run a Monte Carlo campaign (a ``denied_area`` configuration with a ``sweep`` section), as
+    ``twostage sweep`` does: rows go to ``out_dir/trials.jsonl`` as trials finish.
+
+    Parameters
+    ----------
+    config : str, path or mapping
+        The campaign configuration, or an example name (``sweep-ch5``).
+    out_dir : path
+        The campaign directory (``--resume`` continues it).
+    workers, scheduler : optional
+        Worker processes / a Dask scheduler (``"local"`` or an address).
+    resume, max_trials, retry_errors : optional
+        As the command-line options of the same names.
+    progress : callable, optional
+        Called as trials finish.
+
+    Returns
+    -------
+    CampaignResult
+        ``summary()`` is the table the command line prints; ``plot()`` the heat map.
+    """
+    from twostage.campaign import run_sweep
+
+    if isinstance(config, str) and not os.path.exists(config) and config in list_examples():
+        config = example_path(config)
+    return run_sweep(config, out_dir, workers=workers, scheduler=scheduler, resume=resume, max_trials=max_trials,
+                     retry_errors=retry_errors, progress=progress)
+
+
+def analyze_bat(data_dir: str | os.PathLike | None = None, *, example: bool = False):
+    """Analyse a bat data set (thesis Chapter 2), as ``twostage bat`` does.
+
+    Parameters
+    ----------
+    data_dir : path, optional
+        One CSV per trial (``t, x, y, z``) and a trials file (format in ``docs/bat.md``).
+    example : bool
+        Analyse the shipped SYNTHETIC demo data set instead.
+
+    Returns
+    -------
+    BatResult
+        Table 2.1, the per-trial metrics and the optimal inner-stage comparison.
+    """
+    from twostage.bat.study import analyze_bat as _analyze
+
+    return _analyze(data_dir, example=example)
