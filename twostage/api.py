@@ -3,7 +3,7 @@
 ``twostage solve``      -> :func:`solve`
 ``twostage sweep``      -> :func:`sweep`
 ``twostage bat``        -> :func:`analyze_bat`
-``twostage examples``   -> :func:`examples`, :func:`example`
+``twostage examples``   -> :func:`list_examples`, :func:`example`
 
 Every result has ``summary()`` (what the command line prints), ``to_dict()`` (exactly the
 ``result.json`` it writes), ``save(out_dir, plots=True)``, ``plot()`` (``{file name: Figure}``) and a
@@ -22,16 +22,17 @@ from twostage.config import registry
 from twostage.config.core import load_config as _load_config
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
-from twostage.examples import example_description, example_path, list_examples
+from twostage.examples import example_description, example_path
+from twostage.examples import list_examples as _names
 from twostage.results import PartialResult, Result
 
-__all__ = ["example", "examples", "load_config", "solve", "sweep", "analyze_bat", "resolve_config",
+__all__ = ["example", "list_examples", "load_config", "solve", "sweep", "analyze_bat", "resolve_config",
            "count_warnings"]
 
 
-def examples() -> dict[str, str]:
+def list_examples() -> dict[str, str]:
     """The embedded examples: ``{name: one-line description}``."""
-    return {name: example_description(name) for name in list_examples()}
+    return {name: example_description(name) for name in _names()}
 
 
 def example(name: str) -> dict:
@@ -40,7 +41,7 @@ def example(name: str) -> dict:
     Parameters
     ----------
     name : str
-        One of :func:`examples` (``thesis-ch4``, ``thesis-ch5``, ``thesis-ch6``, ``sweep-ch5``).
+        One of :func:`list_examples` (``thesis-ch4``, ``thesis-ch5``, ``thesis-ch6``, ``sweep-ch5``).
 
     Returns
     -------
@@ -69,7 +70,7 @@ def resolve_config(config: Any) -> tuple[dict, str]:
     """
     if isinstance(config, Mapping):
         return _load_config(config), "mapping"
-    if isinstance(config, str) and not os.path.exists(config) and config in list_examples():
+    if isinstance(config, str) and not os.path.exists(config) and config in _names():
         return example(config), f"example:{config}"
     if isinstance(config, (str, os.PathLike)):
         return _load_config(config), str(config)
@@ -182,7 +183,7 @@ def sweep(config: Any, out_dir: str | os.PathLike, *, workers: int | None = None
     """
     from twostage.campaign import run_sweep
 
-    if isinstance(config, str) and not os.path.exists(config) and config in list_examples():
+    if isinstance(config, str) and not os.path.exists(config) and config in _names():
         config = example_path(config)
     return run_sweep(config, out_dir, workers=workers, scheduler=scheduler, resume=resume, max_trials=max_trials,
                      retry_errors=retry_errors, progress=progress)
