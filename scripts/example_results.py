@@ -18,6 +18,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from twostage.jsonio import VOLATILE_KEYS
+
 #: name -> command-line arguments (small trial counts so that the whole set runs in about a minute)
 CASES = {
     "thesis-ch4": ["solve", "--example", "thesis-ch4", "--no-plots"],
@@ -28,11 +30,9 @@ CASES = {
     "bat": ["bat", "--example", "--no-plots"],
 }
 
-from twostage.jsonio import VOLATILE_KEYS
-VOLATILE = set(VOLATILE_KEYS) | {
-            "workers", "solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total", "build_s",
-            "wall_time", "elapsed_s", "started", "finished", "data_dir", "directory", "command", "pid", "flight_s",
-            "us", "ms", "seconds", "compile_s", "cached"}
+#: twostage.jsonio.VOLATILE_KEYS plus what else depends on the machine or the run directory
+VOLATILE = set(VOLATILE_KEYS) | {"wall_time", "elapsed_s", "started", "finished", "data_dir", "directory",
+                                 "command"}
 _TIMING_LINE = re.compile(r"(ms|µs|us| s\b|Wall time|Wrote |elapsed|wall|took)", re.IGNORECASE)
 
 
