@@ -1,0 +1,42 @@
+"""Linear systems and fixed-endpoint linear-quadratic control (the mathematics of Chapters 4-5).
+
+* :mod:`~twostage.linear.lti` - :class:`LTISystem` ``x' = A x + B u`` (4.1), reachability, ZOH (5.2);
+* :mod:`~twostage.linear.lq` - continuous-time closed forms: gramian of (EP1), outer-stage cost (4.31),
+  gains (4.34), inner control (4.13);
+* :mod:`~twostage.linear.riccati` - the Riccati route (4.33)-(4.34) (CasADi integrator);
+* :mod:`~twostage.linear.discrete` - discrete-time recursions (5.4) with the lookup (5.28);
+* :mod:`~twostage.linear.outer_cost` - :class:`OuterCost`, the quadratic cost-to-go they share.
+
+No I/O, no plotting.
+"""
+from twostage.linear.discrete import DiscreteLQ
+from twostage.linear.lq import (
+    MAX_E12_CONDITION,
+    hamiltonian_matrix,
+    inner_control,
+    inner_cost,
+    outer_cost_matrices,
+    outer_cost_matrices_closed_form,
+    outer_cost_matrices_grid,
+    outer_costate0,
+    outer_feedback_gains,
+    reachability_gramian,
+    transition_matrix,
+)
+from twostage.linear.lti import LTISystem, controllability_matrix, discretize_zoh, double_integrator, is_reachable
+from twostage.linear.outer_cost import OuterCost
+from twostage.linear.riccati import (
+    RiccatiSolution,
+    riccati_feedback_gains,
+    riccati_outer_cost_matrices,
+    riccati_solution,
+)
+
+__all__ = [
+    "LTISystem", "double_integrator", "controllability_matrix", "is_reachable", "discretize_zoh",
+    "OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "hamiltonian_matrix",
+    "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_grid", "outer_costate0",
+    "outer_feedback_gains", "inner_cost", "inner_control",
+    "RiccatiSolution", "riccati_solution", "riccati_outer_cost_matrices", "riccati_feedback_gains",
+    "DiscreteLQ",
+]

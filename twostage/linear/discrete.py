@@ -79,7 +79,7 @@ import scipy.linalg as sla
 
 from twostage import _validate as v
 from twostage.errors import ConfigError, SolverError
-from twostage.linear.lq import OuterCost
+from twostage.linear.outer_cost import OuterCost
 from twostage.linear.lti import discretize_zoh
 
 __all__ = ["DiscreteLQ"]

@@ -13,16 +13,21 @@ Closed forms use matrix exponentials (scipy.linalg.expm):
   quadratic form in ``(x0, r)``.
 
 The Riccati route (4.33)-(4.34) is implemented independently in
-:mod:`twostage.linear.riccati` and used by the tests as a cross-check.
+:mod:`twostage.linear.riccati`: it is the fallback when the exponential is ill-conditioned
+(:func:`outer_cost_matrices`) and the tests' cross-check.
 """
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 
 from twostage.errors import ConfigError
+from twostage.linear.outer_cost import OuterCost
+from twostage.linear.riccati import riccati_outer_cost_matrices, riccati_solution
+
+__all__ = ["OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "hamiltonian_matrix",
+           "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_grid", "outer_costate0",
+           "outer_feedback_gains", "inner_cost", "inner_control"]
 
 
 def _sym(M: np.ndarray) -> np.ndarray:
@@ -53,26 +58,6 @@ def hamiltonian_matrix(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarra
     return np.block([[A, -G], [-Q, -A.T]])
 
 
-@dataclass(frozen=True)
-class OuterCost:
-    """Minimum outer-stage cost ``|x0|^2_Xi1 + 2 x0^T Xi2 r + |r|^2_Xi3`` of (EP2).
-
-    Attributes
-    ----------
-    Xi1, Xi2, Xi3 : (n, n) arrays, (4.31a)-(4.31c).
-    horizon : float, the outer-stage duration ``t0``.
-    """
-
-    Xi1: np.ndarray
-    Xi2: np.ndarray
-    Xi3: np.ndarray
-    horizon: float
-
-    def cost(self, x0: np.ndarray, r: np.ndarray) -> float:
-        """The quadratic cost for initial state ``x0`` and switching state ``r``."""
-        return float(x0 @ self.Xi1 @ x0 + 2 * x0 @ self.Xi2 @ r + r @ self.Xi3 @ r)
-
-
 def _hamiltonian_blocks(A, B, Q, R, tau):
     n = A.shape[0]
     E = sla.expm(hamiltonian_matrix(A, B, Q, R) * tau)
@@ -94,8 +79,6 @@ def outer_cost_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
     oc = outer_cost_matrices_closed_form(A, B, Q, R, t0)
     if oc is not None:
         return oc
-    from twostage.linear.riccati import riccati_outer_cost_matrices
-
     return riccati_outer_cost_matrices(A, B, Q, R, t0)
 
 
@@ -135,8 +118,6 @@ def outer_cost_matrices_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.
     out = [outer_cost_matrices_closed_form(A, B, Q, R, t0 - t) for t in times]
     if all(oc is not None for oc in out):
         return out
-    from twostage.linear.riccati import riccati_solution
-
     sol = riccati_solution(A, B, Q, R, t0, list(times))
     return [sol.outer_cost(i) for i in range(len(times))]
 

@@ -1,8 +1,9 @@
 """Fixed-endpoint LQ by the Riccati route (4.33)-(4.34), integrated with CasADi.
 
 This module is an *independent* implementation of the outer-stage quantities of
-Section 4.3.2; :mod:`twostage.linear.lq` computes the same objects through matrix
-exponentials and the tests compare the two.
+Section 4.3.2 (it shares only the :class:`~twostage.linear.outer_cost.OuterCost` container with
+:mod:`twostage.linear.lq`, which computes the same objects through matrix exponentials and
+falls back to this route when they are ill-conditioned); the tests compare the two.
 
 Problem (outer stage of (P2)): from ``x(t) = x`` reach ``x(t0) = r`` minimising
 ``1/2 int_t^t0 |u|_R^2 + |x|_Q^2``, with ``x' = A x + B u``.
@@ -68,7 +69,7 @@ import scipy.linalg as sla
 
 from twostage import _validate as v
 from twostage.errors import ConfigError, SolverError
-from twostage.linear.lq import OuterCost
+from twostage.linear.outer_cost import OuterCost
 
 __all__ = [
     "RiccatiSolution",
