@@ -59,3 +59,11 @@ def test_unknown_suite_is_a_usage_error(capsys, tmp_path):
     assert main(["bench", "nosuch", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nosuch" in err[0]
+
+
+def test_bench_run_smoke():
+    """The montecarlo suite's measurement: thesis-ch5 trials on a fresh executor, rows without timings."""
+    res = bench.bench_run("inprocess", 1, 2, Ns_max=12)
+    assert res["executor"] == "inprocess" and res["n_trials"] == 2 and res["builds"] == 1
+    assert res["trials_per_s"] > 0 and res["errors"] == 0 and len(res["results"]) == 2
+    assert all("wall_s" not in r for r in res["results"])

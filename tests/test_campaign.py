@@ -1,4 +1,4 @@
-"""Monte Carlo campaigns (twostage.campaign.core, twostage.parallel, twostage sweep / sweep-summary).
+"""Monte Carlo campaigns (twostage.campaign, twostage.parallel, twostage sweep / sweep-summary).
 
 Asserted:
 
@@ -11,7 +11,10 @@ Asserted:
   unfinished trials run and the final rows equal an uninterrupted run; changed grids/base configs
   are refused, added replicates are allowed;
 * grid / random expansion counts, seed derivation, and every spec error names its key;
-* the summary table matches a hand count on hand-written rows; the heat map is a PNG.
+* the summary table matches a hand count on hand-written rows; the heat map is a PNG;
+* run_sweep (the library call behind ``twostage sweep``) on sweep-ch5: its rows equal an independent
+  re-run of a trial through simulate_trial and the CLI's rows; CampaignResult.summary() is what the
+  CLI prints (timings aside); Ctrl-C gives a PartialResult holding the finished rows.
 """
 from __future__ import annotations
 
@@ -20,13 +23,16 @@ import io
 import json
 import math
 import os
+import re
 import time
 
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
 from twostage import ConfigError
-from twostage.campaign import core as cp
+from twostage.results import PartialResult
+from twostage import campaign as cp
 from twostage.cli import sweep as cli_sweep
 from twostage import parallel as ex
 from twostage.config.core import build_denied_area, load_config
@@ -436,10 +442,17 @@ def test_summary_matches_hand_count(tmp_path):
     # pooled over d2: one axis
     s1 = cp.summarize_campaign(tmp_path, axes=["d2"])
     assert [(g["labels"]["d2"], g["success"], g["finished"]) for g in s1.groups] == [("2", 3, 4), ("2.5", 1, 5)]
-    png = cp.plot_heatmap(s, tmp_path / "h.png")
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    res = cp.CampaignResult(s)
+    assert isinstance(res.heatmap(), Figure) and list(res.plot()) == ["heatmap-success.png"]
+    png, = res.save(tmp_path / "h")
+    assert png == tmp_path / "h" / "heatmap-success.png" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ConfigError, match=r"^--x: 'foo' is not an axis"):
-        cp.plot_heatmap(s, tmp_path / "h2.png", x="foo")
+        res.heatmap(x="foo")
+    # the result's data and text are the summary's
+    data = cp.CampaignResult.from_directory(tmp_path).to_dict()
+    assert data["groups"] == json.loads(json.dumps(s.to_dict()["groups"])) and data["run"] is None
+    assert data["kind"] == "campaign" and data["campaign"]["trials"] == 12 and data["total"]["finished"] == 9
+    assert cp.CampaignResult(s).summary() == table + "\n"
 
 
 def test_summary_bins_random_parameters(tmp_path):
@@ -455,7 +468,7 @@ def test_summary_bins_random_parameters(tmp_path):
     assert [a.name for a in s.axes] == ["box"] and any("x0: a vector parameter" in n for n in s.notes)
     lo = sum(c.params["box"] < 0.1 for c in camp.cells)
     assert [(g["finished"], g["success"]) for g in s.groups] == [(lo, lo), (20 - lo, 0)]
-    assert cp.plot_heatmap(s, tmp_path / "r.png").exists()
+    assert [p.name for p in cp.CampaignResult(s).save(tmp_path / "r")] == ["heatmap-success.png"]
     # three scalar random parameters: the first two are the axes, the third is pooled (or picked)
     camp3 = cp.load_campaign(base_config(random={"samples": 4, "box": {"uniform": [0.05, 0.15]},
                                                  "d2": {"uniform": [2, 3]}, "Ns_max": {"integers": [10, 12]}}))
@@ -623,8 +636,111 @@ def test_make_executor_errors():
     assert _no_children()
 
 
-def test_bench_run_smoke():
-    res = cp.bench_run("inprocess", 1, 2, Ns_max=12)
-    assert res["executor"] == "inprocess" and res["n_trials"] == 2 and res["builds"] == 1
-    assert res["trials_per_s"] > 0 and res["errors"] == 0 and len(res["results"]) == 2
-    assert all("wall_s" not in r for r in res["results"])
+
+# ============================================================================ run_sweep / CampaignResult
+def _untimed(text: str) -> list[str]:
+    """Lines without timings: the 'ran' line's duration/rate/executor, the table's solve-ms column."""
+    out = []
+    for ln in text.splitlines():
+        if ln.startswith("ran "):
+            ln = re.sub(r" in .*\);", " in T;", ln)
+        elif "%" in ln:
+            ln = " ".join(ln.split()[:-1])
+        out.append(ln)
+    return out
+
+
+@pytest.fixture(scope="module")
+def sweep_ch5(tmp_path_factory):
+    """sweep-ch5, 4 trials: through run_sweep (a pool of 2) and through the CLI (in-process)."""
+    d = tmp_path_factory.mktemp("sweep_ch5")
+    result = cp.run_sweep("sweep-ch5", d / "api", workers=2, max_trials=4)
+    out = io.StringIO()
+    code = cli_sweep.run_sweep(_parse(["sweep", "--example", "sweep-ch5", "--out", str(d / "cli"), "--workers", "1",
+                                       "--max-trials", "4", "--no-plots", "--progress", "1000"]), out)
+    assert code == 0
+    return result, out.getvalue(), d
+
+
+def test_run_sweep_rows(sweep_ch5):
+    result, _, d = sweep_ch5
+    run = result.run
+    assert (run.planned, run.ran, run.errors, run.remaining, run.executor) == (30, 4, 0, 26, "pool(2)")
+    rows = result.rows()
+    assert [(r["cell"], r["replicate"]) for r in rows] == [(0, 0), (0, 1), (0, 2), (0, 3)]
+    cli_rows = _sorted(cp.TrialStore(d / "cli").read_rows())
+    assert [cp.comparable(r) for r in rows] == [cp.comparable(r) for r in cli_rows]      # any executor
+    # trial (0, 2) re-run independently: the example's configuration with cell 0's parameters, the seed
+    # derived by hand, the controller and sampler built directly
+    from twostage.denied.core import RobustMPCController
+    from twostage.denied.simulation import UniformSampler, simulate_trial
+
+    row = rows[2]
+    cfg = load_config(example_path("sweep-ch5"))
+    del cfg["sweep"]
+    cfg["perturbation"] = {"box": 0.05}
+    cfg["areas"]["d2"] = 2.0
+    assert row["params"] == {"box": 0.05, "d2": 2.0}
+    seed = int(np.random.SeedSequence(0, spawn_key=(0, 0, 2)).generate_state(1, np.uint64)[0])
+    assert row["seed"] == seed
+    pr, _ = build_denied_area(cfg)
+    rec = simulate_trial(pr, None, UniformSampler(pr.W), np.random.default_rng(seed),
+                         controller=RobustMPCController(pr, switch_rule="planned"), switch_margin=1.5)
+    assert (rec.success, rec.proper_switch, rec.target_reached, rec.switch_step, rec.N) == \
+        (row["success"], row["proper_switch"], row["target_reached"], row["switch_step"], row["N"])
+    assert rec.cost == row["cost"] and rec.terminal_norm == row["terminal_norm"]
+    assert rec.switch_distance == row["switch_distance"] and rec.false_infeasible == row["false_infeasible"]
+
+
+def test_run_sweep_result(sweep_ch5):
+    result, cli_out, d = sweep_ch5
+    data = result.to_dict()
+    json.dumps(data, allow_nan=False)
+    assert data["kind"] == "campaign" and data["axes"] == ["box", "d2"] and len(data["groups"]) == 6
+    assert data["total"]["finished"] == 4 and data["total"]["planned"] == 30
+    assert data["groups"][0]["finished"] == 4 and data["groups"][0]["success"] == sum(r["success"]
+                                                                                     for r in result.rows())
+    assert data["run"]["ran"] == 4 and data["run"]["remaining"] == 26 and data["campaign"]["trials"] == 30
+    # summary() is what the CLI printed after its progress lines (timings aside), then the CLI's own lines
+    api = _untimed(result.summary())
+    cli = _untimed(cli_out)
+    i = next(k for k, ln in enumerate(cli) if ln.startswith("ran "))
+    assert cli[i:i + len(api)] == api
+    assert cli[i + len(api):] == ["", f"Wrote {d / 'cli' / cp.ROWS_FILE}",
+                                  f"26 trials left; continue with: twostage sweep --example sweep-ch5 --out "
+                                  f"{d / 'cli'} --resume"]
+    assert cli[:3] == ["twostage 0.1.0: sweep example:sweep-ch5",
+                       "  campaign: 6 cells (box (3) x d2 (2)) x 5 replicates = 30 trials, campaign seed 0",
+                       f"  store: {d / 'cli' / cp.ROWS_FILE} (4 to run)"]
+    # plot / save / repr
+    figs = result.plot()
+    assert list(figs) == ["heatmap-success.png"] and isinstance(figs["heatmap-success.png"], Figure)
+    written = result.save(d / "copy")
+    assert [p.name for p in written] == [cp.MANIFEST_FILE, cp.ROWS_FILE, "heatmap-success.png"]
+    assert (d / "copy" / cp.ROWS_FILE).read_bytes() == (d / "api" / cp.ROWS_FILE).read_bytes()
+    assert result.save() == [d / "api" / "heatmap-success.png"]
+    text = repr(result)
+    assert text.startswith("<CampaignResult campaign:") and "\n" not in text and len(text) < 300
+
+
+def test_run_sweep_interrupt_and_resume(tmp_path):
+    """Ctrl-C (from the progress callback) -> PartialResult with the finished rows; resume continues."""
+    def stop(done, total, row):
+        if done == 2:
+            raise KeyboardInterrupt
+
+    cfg = base_config(grid={"x0": [X_NEAR]}, replicates=3)
+    with pytest.raises(PartialResult) as info:
+        cp.run_sweep(cfg, tmp_path, workers=1, progress=stop)
+    res = info.value.result
+    assert isinstance(res, cp.CampaignResult) and res.run.interrupted and res.run.ran == 2
+    assert res.to_dict()["run"]["interrupted"] is True and res.table.total["finished"] == 2
+    assert info.value.what == "2 trial(s) of this run saved, 1 left"
+    again = cp.run_sweep(cfg, tmp_path, workers=1, resume=True)
+    assert again.run.finished_before == 2 and again.run.ran == 1 and again.table.total["finished"] == 3
+    nothing = cp.run_sweep(cfg, tmp_path, workers=1, resume=True)
+    assert nothing.run.ran == 0 and nothing.summary().startswith("nothing to run: every trial is finished\n\n")
+    with pytest.raises(ConfigError, match=r"^--retry-errors: only with --resume$"):
+        cp.run_sweep(cfg, tmp_path, retry_errors=True)
+    with pytest.raises(ConfigError, match=r"^config: expected a campaign, a mapping"):
+        cp.run_sweep(42, tmp_path)

@@ -358,17 +358,81 @@ def _pmpc_suite(quick: bool) -> Suite:
                  describe=lambda a: a)
 
 
+def thesis_campaign(replicates: int, *, Ns_max: int | None = None, seed: int = 0) -> campaign.Campaign:
+    """The thesis-ch5 example (robust MPC, planned rule, uniform perturbations) as a one-cell campaign.
+
+    Parameters
+    ----------
+    replicates : int
+        Trials of the one cell.
+    Ns_max : int, optional
+        Override ``controller.Ns_max`` (smaller: faster trials).
+    seed : int
+        The campaign seed.
+
+    Returns
+    -------
+    twostage.campaign.Campaign
+    """
+    cfg = load_config(example_path("thesis-ch5"))
+    cfg["simulation"] = {"sampler": "uniform", "seed": seed}
+    if Ns_max is not None:
+        cfg["controller"]["Ns_max"] = int(Ns_max)
+    cfg["sweep"] = {"replicates": int(replicates)}
+    return campaign.load_campaign(cfg, label="example:thesis-ch5")
+
+
+def bench_run(kind: str, workers: int | None, n_trials: int, *, seed: int = 0, Ns_max: int | None = None,
+              scheduler: Any = None) -> dict:
+    """``n_trials`` thesis-ch5 trials on a fresh executor, closed afterwards (the ``montecarlo`` suite).
+
+    Parameters
+    ----------
+    kind : str
+        ``inprocess``, ``pool`` or ``dask`` (:func:`twostage.parallel.make_executor`).
+    workers : int, optional
+        Worker processes.
+    n_trials : int
+        Trials (replicates of the one cell).
+    seed, Ns_max : optional
+        As for :func:`thesis_campaign`.
+    scheduler : optional
+        Dask only: ``"local"`` or an address.
+
+    Returns
+    -------
+    dict
+        ``executor`` (label), ``workers``, ``n_trials``, ``startup_s`` (executor start), ``run_s``
+        (first submit to last row: includes the per-process solver builds), ``trials_per_s = n /
+        run_s``, ``builds`` (solver builds), ``errors`` and ``results`` (the rows without timing
+        fields, in trial order).
+    """
+    camp = thesis_campaign(n_trials, Ns_max=Ns_max, seed=seed)
+    t0 = time.perf_counter()
+    ex = make_executor(kind, workers=workers, scheduler=scheduler if kind == "dask" else None)
+    try:
+        if kind == "inprocess":
+            campaign.clear_cache()                         # count the build like the other executors do
+        t1 = time.perf_counter()
+        rows = list(campaign.iter_rows(camp, ex))
+        t2 = time.perf_counter()
+        label, n_workers = ex.label, ex.workers
+    finally:
+        ex.close()
+    rows.sort(key=lambda r: (r["cell"], r["replicate"]))
+    return {"executor": label, "workers": n_workers, "n_trials": len(rows), "startup_s": t1 - t0,
+            "run_s": t2 - t1, "trials_per_s": len(rows) / (t2 - t1), "builds": sum(bool(r["built"]) for r in rows),
+            "errors": sum(r["error"] is not None for r in rows), "results": [campaign.comparable(r) for r in rows]}
+
+
 def _montecarlo_suite(quick: bool) -> Suite:
     """thesis-ch5 Monte Carlo trials per second per executor and worker count (identical rows required)."""
-    from twostage.campaign import core as campaign
-    from twostage.errors import ConfigError
-
     n = 2 if quick else 16
 
     def on(kind, workers):
         def run(n_trials):
             try:
-                res = campaign.bench_run(kind, workers, n_trials, seed=0)
+                res = bench_run(kind, workers, n_trials, seed=0)
             except ConfigError as exc:  # e.g. Dask not installed
                 if "not installed" in str(exc):
                     raise Skip from None

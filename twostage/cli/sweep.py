@@ -2,9 +2,10 @@
 
 ``twostage sweep CONFIG.yaml|--example NAME [--out DIR] [--workers N | --scheduler local|ADDRESS]
 [--resume] [--max-trials K] [--retry-errors] [--no-plots] [--progress SECONDS]`` expands the ``sweep``
-section of a ``denied_area`` configuration into trials (:mod:`twostage.campaign.core`), runs the unfinished
-ones on an executor (:mod:`twostage.parallel`) and appends one row per trial to ``DIR/trials.jsonl``;
-then prints the per-cell table and writes ``DIR/heatmap-success.png``.
+section of a ``denied_area`` configuration into trials and runs the unfinished ones
+(:func:`twostage.campaign.run_sweep`, which appends one row per trial to ``DIR/trials.jsonl``); then
+prints the per-cell table and writes ``DIR/heatmap-success.png`` (:class:`~twostage.campaign.CampaignResult`).
+This module only parses the options and prints.
 
 Executor: ``--scheduler local`` starts a Dask LocalCluster of ``--workers N`` processes (default: one
 per CPU); ``--scheduler tcp://HOST:PORT`` uses a running Dask cluster; otherwise ``--workers N``
@@ -31,8 +32,11 @@ import time
 from pathlib import Path
 from typing import Any, Sequence, TextIO
 
-from twostage import __version__
+from twostage import __version__, campaign
 from twostage.errors import ConfigError
+from twostage.examples import example_path
+from twostage.parallel import ExecutorError
+from twostage.results import PartialResult, save_figures
 
 __all__ = ["add_parsers", "run_sweep", "run_summary", "main", "DEFAULT_OUT"]
 
@@ -100,34 +104,13 @@ def _duration(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def _load(args: argparse.Namespace):
-    from twostage.campaign.core import load_campaign
-    from twostage.examples import example_path
-
+def _source(args: argparse.Namespace):
+    """The configuration the arguments name (``--example NAME`` is the example even if a file has that name)."""
     if args.example is not None:
-        return load_campaign(example_path(args.example), label=f"example:{args.example}")
+        return campaign.load_campaign(example_path(args.example), label=f"example:{args.example}")
     if args.config is None:
         raise ConfigError("give a configuration file or --example NAME (see 'twostage sweep --help')")
-    return load_campaign(args.config, label=str(args.config))
-
-
-def _executor_factory(args: argparse.Namespace, camp):
-    from twostage.parallel import make_executor
-
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers: must be at least 1, got {args.workers}")
-    if args.workers is not None or args.scheduler is not None:
-        workers, scheduler, origin = args.workers, args.scheduler, "--"
-    else:
-        workers, scheduler, origin = camp.workers, camp.scheduler, "sweep."
-    if scheduler is not None and scheduler != "local" and workers is not None:
-        raise ConfigError(f"{origin}workers: not with {origin}scheduler {scheduler} (the cluster's workers are used; "
-                          "workers applies to the local pool or --scheduler local)")
-    if scheduler is not None:
-        from twostage.parallel import _import_distributed
-
-        _import_distributed()          # a missing Dask is an input error before anything runs
-    return lambda: make_executor(None, workers=workers, scheduler=scheduler)
+    return campaign.load_campaign(args.config, label=str(args.config))
 
 
 def _resume_hint(args: argparse.Namespace) -> str:
@@ -135,84 +118,73 @@ def _resume_hint(args: argparse.Namespace) -> str:
     return f"twostage sweep {src} --out {args.out} --resume"
 
 
-def _heatmap_path(directory: Path, metric: str) -> Path:
-    return directory / f"heatmap-{metric}.png"
+class _Printer:
+    """The progress of ``twostage sweep`` on ``out`` (the ``progress`` protocol of ``run_sweep``)."""
 
+    def __init__(self, args: argparse.Namespace, out: TextIO):
+        self.args, self.out = args, out
+        self.t0, self.last, self.errors = time.perf_counter(), -math.inf, 0
 
-# ----------------------------------------------------------------------------- sweep
-def _sweep(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from twostage.campaign.core import format_summary, plot_heatmap, run_campaign, summarize_campaign
-    from twostage.parallel import ExecutorError
+    def begin(self, camp) -> None:
+        self.out.write(f"twostage {__version__}: sweep {camp.source}\n")
+        self.out.write(f"  campaign: {camp.describe()}\n")
+        self.out.flush()
 
-    if args.max_trials is not None and args.max_trials < 1:
-        raise ConfigError(f"--max-trials: must be at least 1, got {args.max_trials}")
-    if args.progress < 0:
-        raise ConfigError(f"--progress: must be >= 0 seconds, got {args.progress:g}")
-    if args.retry_errors and not args.resume:
-        raise ConfigError("--retry-errors: only with --resume")
-    camp = _load(args)
-    factory = _executor_factory(args, camp)
-    directory = Path(args.out)
-    if directory.exists() and not directory.is_dir():
-        raise ConfigError(f"--out: {args.out} exists and is not a directory")
-    w = out.write
-    w(f"twostage {__version__}: sweep {camp.source}\n")
-    w(f"  campaign: {camp.describe()}\n")
-    out.flush()
-    state = {"t0": time.perf_counter(), "last": -math.inf, "errors": 0}
-
-    def on_start(info: dict) -> None:
-        rows = directory / "trials.jsonl"
-        if args.resume and info["finished_before"]:
+    def start(self, info: dict) -> None:
+        rows = Path(self.args.out) / campaign.ROWS_FILE
+        if self.args.resume and info["finished_before"]:
             what = f"resuming: {info['finished_before']} finished, {info['to_run']} to run"
         else:
             what = f"{info['to_run']} to run"
         if info["dropped_partial"]:
             what += "; dropped a truncated last line"
-        w(f"  store: {rows} ({what})\n")
+        self.out.write(f"  store: {rows} ({what})\n")
         ex = info["executor"]
         if ex is not None:
-            w(f"  executor: {ex.describe()}\n")
-        out.flush()
-        state["t0"] = time.perf_counter()
+            self.out.write(f"  executor: {ex.describe()}\n")
+        self.out.flush()
+        self.t0 = time.perf_counter()
 
-    def progress(done: int, total: int, row: dict) -> None:
-        state["errors"] += row.get("error") is not None
+    def __call__(self, done: int, total: int, row: dict) -> None:
+        self.errors += row.get("error") is not None
         now = time.perf_counter()
-        if done < total and now - state["last"] < args.progress:
+        if done < total and now - self.last < self.args.progress:
             return
-        state["last"] = now
-        el = now - state["t0"]
+        self.last = now
+        el = now - self.t0
         rate = done / el if el > 0 else math.nan
         eta = (total - done) / rate if rate > 0 else math.nan
-        w(f"  [{done}/{total}] {100 * done / total:.0f}% | {rate:.3g} trials/s | elapsed {_duration(el)}"
-          f"{'' if done == total else ' | ETA ' + _duration(eta)} | {state['errors']} error"
-          f"{'s' if state['errors'] != 1 else ''}\n")
-        out.flush()
+        self.out.write(f"  [{done}/{total}] {100 * done / total:.0f}% | {rate:.3g} trials/s | elapsed {_duration(el)}"
+                       f"{'' if done == total else ' | ETA ' + _duration(eta)} | {self.errors} error"
+                       f"{'s' if self.errors != 1 else ''}\n")
+        self.out.flush()
 
+
+# ----------------------------------------------------------------------------- sweep
+def _sweep(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    if args.progress < 0:
+        raise ConfigError(f"--progress: must be >= 0 seconds, got {args.progress:g}")
+    interrupted = False
     try:
-        run = run_campaign(camp, directory, factory, resume=args.resume, max_trials=args.max_trials,
-                           retry_errors=args.retry_errors, progress=progress, on_start=on_start)
+        result = campaign.run_sweep(_source(args), args.out, workers=args.workers, scheduler=args.scheduler,
+                                    resume=args.resume, max_trials=args.max_trials, retry_errors=args.retry_errors,
+                                    progress=_Printer(args, out))
     except ExecutorError as exc:
-        return _fail("twostage sweep", f"{exc}; finished trials are saved in {directory / 'trials.jsonl'}; "
+        return _fail("twostage sweep", f"{exc}; finished trials are saved in {Path(args.out) / campaign.ROWS_FILE}; "
                      f"continue with: {_resume_hint(args)}", err, EXIT_EXECUTOR)
-    if run.ran:
-        w(f"ran {run.ran} trial{'s' if run.ran != 1 else ''} in {run.wall_s:.1f} s ({run.trials_per_s:.3g} trials/s, "
-          f"{run.executor}); {run.errors} with an error\n")
-    elif not run.interrupted:
-        w("nothing to run: every trial is finished\n")
-    summary = summarize_campaign(directory)
-    w("\n" + format_summary(summary) + "\n")
-    for note in summary.notes:
-        w(f"note: {note}\n")
-    w(f"\nWrote {run.directory / 'trials.jsonl'}\n")
-    if not args.no_plots and summary.total["finished"]:
-        w(f"Wrote {plot_heatmap(summary, _heatmap_path(directory, 'success'))}\n")
-    if run.interrupted:
+    except PartialResult as intr:
+        result, interrupted = intr.result, True
+    run = result.run
+    out.write(result.summary())
+    out.write(f"\nWrote {run.directory / campaign.ROWS_FILE}\n")
+    for path in result.save(plots=not args.no_plots):
+        out.write(f"Wrote {path}\n")
+    if interrupted:
         return _fail("twostage sweep", f"interrupted: {run.ran} trial(s) of this run saved, {run.remaining} left; "
                      f"continue with: {_resume_hint(args)}", err, EXIT_INTERRUPTED)
     if run.remaining:
-        w(f"{run.remaining} trial{'s' if run.remaining != 1 else ''} left; continue with: {_resume_hint(args)}\n")
+        out.write(f"{run.remaining} trial{'s' if run.remaining != 1 else ''} left; continue with: "
+                  f"{_resume_hint(args)}\n")
     return EXIT_OK
 
 
@@ -229,60 +201,33 @@ def run_sweep(args: argparse.Namespace, out: TextIO | None = None, err: TextIO |
 
 
 # ----------------------------------------------------------------------------- summary
-def _json_ready(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_ready(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def _summary(args: argparse.Namespace, out: TextIO) -> int:
-    from twostage.campaign.core import format_summary, plot_heatmap, summarize_campaign
-
     directory = Path(args.dir)
     if not directory.is_dir():
         raise ConfigError(f"DIR: {args.dir} is not a directory")
-    axes = None
-    if args.x is not None or args.y is not None:
-        s0 = summarize_campaign(directory, bins=args.bins)
-        names = s0.available
-        for opt, val in (("--x", args.x), ("--y", args.y)):
-            if val is not None and val not in names:
-                raise ConfigError(f"{opt}: {val!r} is not a parameter of this campaign (axes: "
-                                  f"{', '.join(names) or 'none'})")
-        if args.x is not None and args.x == args.y:
-            raise ConfigError("--y: must differ from --x")
-        chosen = [a for a in (args.x, args.y) if a is not None]
-        rest = [a.name for a in s0.axes if a.name not in chosen]
-        axes = chosen + rest[: max(0, 2 - len(chosen))] if not s0.manifest.get("grid") else chosen + rest
-    s = summarize_campaign(directory, axes=axes, bins=args.bins)
+    result = campaign.CampaignResult.from_directory(directory, x=args.x, y=args.y, bins=args.bins)
+    s = result.table
     m = s.manifest
     w = out.write
     w(f"twostage {__version__}: campaign {directory} ({m.get('source', '?')})\n")
     w(f"  {len(m['cells'])} cells x {m.get('replicates', 1)} replicates; {s.total['finished']}/{s.total['planned']} "
       f"trials finished, {s.total['errors']} with an error; rates over finished trials (an error counts as a "
       "failure)\n\n")
-    w(format_summary(s) + "\n")
-    for note in s.notes:
-        w(f"note: {note}\n")
+    w(result.summary())
     if args.json:
-        data = {"directory": str(directory), "axes": [a.name for a in s.axes],
-                "groups": s.groups, "total": s.total, "notes": s.notes}
         try:
-            Path(args.json).write_text(json.dumps(_json_ready(data), indent=1, allow_nan=False) + "\n",
-                                       encoding="utf-8")
+            Path(args.json).write_text(json.dumps(s.to_dict(), indent=1, allow_nan=False) + "\n", encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"--json: cannot write {args.json}: {exc.strerror or exc}") from None
         w(f"\nWrote {args.json}\n")
     if not args.no_plot:
-        path = Path(args.out) if args.out else _heatmap_path(directory, args.metric)
+        path = Path(args.out) if args.out else directory / f"heatmap-{args.metric}.png"
         if path.exists() and path.is_dir():
             raise ConfigError(f"--out: {path} is a directory (give a PNG file name)")
+        figure = result.heatmap(x=args.x, y=args.y, metric=args.metric)
         try:
-            written = plot_heatmap(s, path, x=args.x, y=args.y, metric=args.metric)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            written, = save_figures({path.name: figure}, path.parent, dpi=campaign.HEATMAP_DPI)
         except OSError as exc:
             raise ConfigError(f"--out: cannot write {path}: {exc.strerror or exc}") from None
         w(f"{'' if args.json else chr(10)}Wrote {written}\n")
