@@ -22,6 +22,12 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from twostage import campaign
+from twostage.config.core import load_config
+from twostage.errors import ConfigError
+from twostage.examples import example_path
+from twostage.parallel import make_executor
+
 
 @dataclass
 class Timed:
@@ -591,8 +597,6 @@ def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | 
     names = list(SUITES) if not suites else list(suites)
     unknown = [n for n in names if n not in SUITES]
     if unknown:
-        from twostage.errors import ConfigError
-
         raise ConfigError(f"suite: unknown benchmark suite(s) {', '.join(unknown)}; available: {', '.join(SUITES)}")
     records: list[Record] = []
     figures = []
