@@ -1,11 +1,17 @@
-"""Figures of Chapter 2 (PNG; matplotlib's Agg canvas, no pyplot, no windows).
+"""Figures of Chapter 2 (matplotlib object API: :class:`~matplotlib.figure.Figure`, no pyplot, no windows).
 
-* :func:`plot_radius` - Fig. 2.4 for one denied-area radius: horizontal projection of the
+The figures need the analysed trajectories, which ``result.json`` does not hold: they take the
+analysis (:class:`twostage.bat.analysis.BatAnalysis`, or the :class:`~twostage.bat.study.BatResult`
+holding it) and return figures; nothing is written or shown.
+
+* :func:`figure_radius` - Fig. 2.4 for one denied-area radius: horizontal projection of the
   smoothed trajectories, the denied ball and the 0.1 m target ball (centred on the target,
   drawn at the origin), entry points (diamonds) and target points (stars);
-* :func:`plot_comparison` - one successful trial beside the optimal inner stage (Ch. 4/5
+* :func:`figure_comparison` - one successful trial beside the optimal inner stage (Ch. 4/5
   machinery in 3-D): top view, side view and the distance between the paths;
-* :func:`plot_bat` - all of them into one directory.
+* :func:`figures_bat` - all of them, keyed by their PNG file name (:func:`radius_figure_name`,
+  :func:`comparison_figure_name`);
+* :func:`plot_bat` - writes them into a directory (130 dpi).
 
 Every figure of a synthetic data set says so in its title.
 """
@@ -14,30 +20,22 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from twostage.bat.analysis import BatAnalysis, TrialAnalysis
+from twostage.plotting._common import write_figures
 
-__all__ = ["plot_radius", "plot_comparison", "plot_bat", "radius_figure_name", "comparison_figure_name"]
+__all__ = ["DPI", "comparison_figure_name", "figure_comparison", "figure_radius", "figures_bat", "plot_bat",
+           "radius_figure_name"]
 
 DENIED_COLOR = "tab:blue"
 TARGET_COLOR = "tab:green"
 BAT_COLOR = "tab:red"
 OPTIMAL_COLOR = "k"
-
-
-_DPI = 130
-
-
-def _save(fig: Figure, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=_DPI)
-    return path
+#: resolution of the PNG files of Chapter 2
+DPI = 130
 
 
 def _safe(text: str) -> str:
@@ -45,10 +43,12 @@ def _safe(text: str) -> str:
 
 
 def radius_figure_name(radius: float) -> str:
+    """The file name of Fig. 2.4 for the denied-area ``radius`` (m): ``fig2_4_radius_{radius:g}m.png``."""
     return f"fig2_4_radius_{radius:g}m.png"
 
 
 def comparison_figure_name(trial_id: str) -> str:
+    """The file name of a trial's optimal comparison: ``comparison_{id}.png`` (unsafe characters -> ``_``)."""
     return f"comparison_{_safe(trial_id)}.png"
 
 
@@ -66,8 +66,23 @@ def _tag(synthetic: bool) -> str:
     return " - SYNTHETIC data" if synthetic else ""
 
 
-def plot_radius(analysis: BatAnalysis, radius: float, path: str | os.PathLike) -> Path:
-    """Fig. 2.4 for the trials of one denied-area radius (x-y projection relative to the target)."""
+def figure_radius(analysis: Any, radius: float) -> Figure:
+    """Fig. 2.4 for the trials of one denied-area radius (x-y projection relative to the target).
+
+    Parameters
+    ----------
+    analysis : BatAnalysis
+        The analysed data set (its ``trials`` and ``synthetic`` flag).
+    radius : float
+        The denied-area radius (m); the trials of that radius are drawn.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: the denied and target discs, each trial's smoothed path relative to its target
+        (successful ones coloured, the others dotted grey), entry points (diamonds) and target points
+        (stars).
+    """
     trials = [tr for tr in analysis.trials if abs(tr.spec.radius - radius) < 1e-9]
     fig = Figure(figsize=(7.5, 7), layout="constrained")
     ax = fig.add_subplot()
@@ -108,11 +123,25 @@ def plot_radius(analysis: BatAnalysis, radius: float, path: str | os.PathLike) -
     ax.set_ylabel("y - y_target (m)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
-    return _save(fig, path)
+    return fig
 
 
-def plot_comparison(trial: TrialAnalysis, path: str | os.PathLike, *, synthetic: bool = False) -> Path:
-    """A successful trial's path beside the optimal inner stage from its entry state."""
+def figure_comparison(trial: Any, *, synthetic: bool = False) -> Figure:
+    """A successful trial's path beside the optimal inner stage from its entry state.
+
+    Parameters
+    ----------
+    trial : TrialAnalysis
+        An analysed trial with an optimal ``comparison`` (ValueError otherwise).
+    synthetic : bool
+        Say "SYNTHETIC data" in the title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three axes: top view (x-y), side view (x-z), and the distance between the paths over the
+        normalised time.
+    """
     cmp = trial.comparison
     if cmp is None:
         raise ValueError(f"trial {trial.spec.id}: no optimal comparison to plot")
@@ -161,14 +190,51 @@ def plot_comparison(trial: TrialAnalysis, path: str | os.PathLike, *, synthetic:
     ax.legend(loc="upper left", fontsize=8)
     fig.suptitle(f"Trial {trial.spec.id} (radius {R:g} m, speaker {trial.spec.condition}): bat versus the "
                  f"minimum-effort inner stage from its entry state{_tag(synthetic)}", fontsize=11)
-    return _save(fig, path)
+    return fig
 
 
-def plot_bat(analysis: BatAnalysis, out_dir: str | os.PathLike) -> list[Path]:
-    """Fig. 2.4 per radius and one comparison figure per successful trial; returns the paths."""
-    out = Path(out_dir)
-    paths = [plot_radius(analysis, row.radius, out / radius_figure_name(row.radius)) for row in analysis.table]
+def _analysis(analysis_or_result: Any) -> Any:
+    if isinstance(analysis_or_result, Mapping):
+        raise TypeError("the bat figures need the analysed trajectories, which result.json does not hold: pass "
+                        "the BatAnalysis (or the result of twostage.analyze_bat)")
+    return getattr(analysis_or_result, "analysis", analysis_or_result)
+
+
+def figures_bat(analysis: Any) -> dict[str, Figure]:
+    """Fig. 2.4 per radius and one comparison figure per successful trial, keyed by PNG file name.
+
+    Parameters
+    ----------
+    analysis : BatAnalysis or BatResult
+        The analysed data set, or the result holding it (its ``analysis``).
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        ``fig2_4_radius_{r}m.png`` per row of Table 2.1 (``analysis.table``), then
+        ``comparison_{trial id}.png`` per trial with an optimal comparison.
+    """
+    analysis = _analysis(analysis)
+    figs = {radius_figure_name(row.radius): figure_radius(analysis, row.radius) for row in analysis.table}
     for tr in analysis.trials:
         if tr.comparison is not None:
-            paths.append(plot_comparison(tr, out / comparison_figure_name(tr.spec.id), synthetic=analysis.synthetic))
-    return paths
+            figs[comparison_figure_name(tr.spec.id)] = figure_comparison(tr, synthetic=analysis.synthetic)
+    return figs
+
+
+def plot_bat(analysis: Any, out_dir: str | os.PathLike) -> list[Path]:
+    """Write the figures of :func:`figures_bat` into ``out_dir`` (created if needed).
+
+    Parameters
+    ----------
+    analysis : BatAnalysis or BatResult
+        As for :func:`figures_bat`.
+    out_dir : path
+        The directory.
+
+    Returns
+    -------
+    list of Path
+        The PNG files written (130 dpi), in the order of :func:`figures_bat`.
+    """
+    return write_figures(figures_bat(analysis), out_dir, DPI)

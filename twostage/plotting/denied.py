@@ -1,21 +1,22 @@
-"""Figures of Chapter 5 (PNG files; matplotlib's Agg canvas, no pyplot, no windows).
+"""Figures of Chapter 5 (matplotlib object API: :class:`~matplotlib.figure.Figure`, no pyplot, no windows).
 
 Every function takes the ``result.json`` dict written by ``twostage solve`` for a ``denied_area``
-configuration (problem data under ``problem_data``, Monte Carlo runs under ``runs``) and an output
-path, and returns the path written.  Positions are drawn in the ``x_1``-``x_2`` plane (for p = 3 the
+configuration (problem data under ``problem_data``, Monte Carlo runs under ``runs``), or a result
+whose ``to_dict()`` is that dict, and returns the figure; nothing is written or shown.  Positions are drawn in the ``x_1``-``x_2`` plane (for p = 3 the
 projection; the areas are then the shadows of the ellipsoids and the polygons the projected hulls).
 
-* :func:`plot_trial` - Fig. 5.5, one successful trial (outer steps as small circles, inner stage red);
-* :func:`plot_plans` - Fig. 5.6, the planned trajectories at every step with the PSSS (blue) and
+* :func:`figure_trial` - Fig. 5.5, one successful trial (outer steps as small circles, inner stage red);
+* :func:`figure_plans` - Fig. 5.6, the planned trajectories at every step with the PSSS (blue) and
   PSTS (red) polygons, with an enlarged view;
-* :func:`plot_ns_cost` - Fig. 5.7, ``N_s*`` and the (P-MPC) cost at every step;
-* :func:`plot_all_trials` - Fig. 5.8, all trials of the primary controller (one panel per sampler);
-* :func:`plot_nominal` - Fig. 5.1, the nominal controller (5.5): trajectories, (A) switching positions
+* :func:`figure_ns_cost` - Fig. 5.7, ``N_s*`` and the (P-MPC) cost at every step;
+* :func:`figure_all_trials` - Fig. 5.8, all trials of the primary controller (one panel per sampler);
+* :func:`figure_nominal` - Fig. 5.1, the nominal controller (5.5): trajectories, (A) switching positions
   near the denied boundary, (B) terminal positions near the target, inside/outside coloured;
-* :func:`plot_rule_comparison` - Definition 5.2 versus the ``planned`` safeguard on the same seeds
+* :func:`figure_rule_comparison` - Definition 5.2 versus the ``planned`` safeguard on the same seeds
   (cf. Fig. 5.9: the plans of a trial that fails under Definition 5.2 and of the same trial under the
   safeguard);
-* :func:`plot_denied_area` - all that apply into one directory.
+* :func:`figures_denied_area` - all that apply, keyed by their PNG file name (:data:`FIGURES`);
+* :func:`plot_denied_area` - writes them into a directory.
 """
 from __future__ import annotations
 
@@ -24,14 +25,18 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
-from twostage.plotting.timecostly import INNER_COLOR, OUTER_COLOR, _save, ellipse_points, projected_shape
+from twostage.plotting._common import DPI, INNER_COLOR, OUTER_COLOR, result_dict, write_figures
+from twostage.plotting.timecostly import ellipse_points, projected_shape
+from twostage.sets.core import Polytope
 
-__all__ = ["FIGURES", "plot_all_trials", "plot_denied_area", "plot_nominal", "plot_ns_cost", "plot_plans",
-           "plot_rule_comparison", "plot_trial"]
+__all__ = ["FIGURES", "figure_all_trials", "figure_nominal", "figure_ns_cost", "figure_plans",
+           "figure_rule_comparison", "figure_trial", "figures_denied_area", "plot_denied_area"]
 
+#: figure -> PNG file name (the keys of :func:`figures_denied_area`)
 FIGURES = {
     "trial": "fig5_5_trial.png",
     "plans": "fig5_6_plans.png",
@@ -85,15 +90,11 @@ def _hull2(V: Any) -> np.ndarray | None:
     V = np.asarray(V, dtype=float)
     if V.size == 0:
         return None
-    from twostage.sets.core import Polytope
-
     return np.asarray(Polytope(V[:, :2]).vertices)
 
 
 def _polygon(ax, V: Any, color: str, *, alpha: float = 0.06, label: str | None = None, lw: float = 0.8) -> None:
     """Filled (light) polygon with a visible edge: many overlapping ones stay readable."""
-    from matplotlib.colors import to_rgba
-
     H = _hull2(V)
     if H is None:
         return
@@ -154,8 +155,20 @@ def _rate_text(run: Mapping) -> str:
 
 
 # ----------------------------------------------------------------------------- Fig. 5.5
-def plot_trial(data: Mapping, path: str | os.PathLike) -> Path:
-    """Fig. 5.5: the featured trial (the first successful one of the primary run)."""
+def figure_trial(data: Mapping) -> Figure:
+    """Fig. 5.5: the featured trial (the first successful one of the primary run).
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``denied_area`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: the two areas, the outer and inner stages of ``featured_trial`` (its ``states``), the markers.
+    """
+    data = result_dict(data)
     ft = data["featured_trial"]
     run = _run(data, ft["run"])
     tr = run["trials"][ft["index"]]
@@ -170,7 +183,7 @@ def plot_trial(data: Mapping, path: str | os.PathLike) -> Path:
     ok = "successful" if tr["success"] else "UNSUCCESSFUL"
     _finish(ax, f"Trajectory of a {ok} trial (cf. thesis Fig. 5.5)\n{_label(run)}, trial {ft['index']}, "
                 f"cost {tr['cost']:.1f}")
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- Fig. 5.6
@@ -213,8 +226,20 @@ def _draw_plans(ax, plans: Sequence[Mapping], xs: np.ndarray | None, *, labels: 
     return pts
 
 
-def plot_plans(data: Mapping, path: str | os.PathLike) -> Path:
-    """Fig. 5.6: the plans of every outer step of the featured trial, with an enlarged view."""
+def figure_plans(data: Mapping) -> Figure:
+    """Fig. 5.6: the plans of every outer step of the featured trial, with an enlarged view.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``denied_area`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes (whole view with a frame around the enlarged region, enlarged view).
+    """
+    data = result_dict(data)
     ft = data["featured_trial"]
     run = _run(data, ft["run"])
     tr = run["trials"][ft["index"]]
@@ -241,12 +266,24 @@ def plot_plans(data: Mapping, path: str | os.PathLike) -> Path:
     ax2.set_ylabel("$x_2$ (position)")
     ax2.grid(True, alpha=0.3)
     ax2.set_title("Enlarged: PSSS (blue) outside the denied area, PSTS (red) inside the target", fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- Fig. 5.7
-def plot_ns_cost(data: Mapping, path: str | os.PathLike) -> Path:
-    """Fig. 5.7: ``N_s*`` and the optimal (P-MPC) cost at every step of the featured trial."""
+def figure_ns_cost(data: Mapping) -> Figure:
+    """Fig. 5.7: ``N_s*`` and the optimal (P-MPC) cost at every step of the featured trial.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``denied_area`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes sharing the step axis: ``N_s*`` and the steps to go (top), the (P-MPC) cost (bottom).
+    """
+    data = result_dict(data)
     ft = data["featured_trial"]
     run = _run(data, ft["run"])
     tr = run["trials"][ft["index"]]
@@ -273,7 +310,7 @@ def plot_ns_cost(data: Mapping, path: str | os.PathLike) -> Path:
     ax2.legend(fontsize=8, loc="best")
     if len(j):
         ax2.set_xticks(np.arange(0, max(int(j.max()), s) + 1, 1 if max(int(j.max()), s) <= 25 else 2))
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- Fig. 5.8
@@ -299,8 +336,20 @@ def _draw_all(ax, data: Mapping, run: Mapping, *, legend: bool = True) -> None:
             ax.plot([], [], "-", color="0.35", label="unsuccessful trial")
 
 
-def plot_all_trials(data: Mapping, path: str | os.PathLike) -> Path:
-    """Fig. 5.8: every trial of the primary controller, one panel per sampler."""
+def figure_all_trials(data: Mapping) -> Figure:
+    """Fig. 5.8: every trial of the primary controller, one panel per sampler.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``denied_area`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes per run of the first run's controller (one per sampler).
+    """
+    data = result_dict(data)
     label = data["runs"][0]["controller"]["label"]
     runs = [r for r in data["runs"] if r["controller"]["label"] == label]
     fig = Figure(figsize=(6.5 * len(runs), 6.2), layout="constrained")
@@ -310,7 +359,7 @@ def plot_all_trials(data: Mapping, path: str | os.PathLike) -> Path:
         _finish(ax, f"{_label(run)}: {run['summary']['trials']} trials\n{_rate_text(run)}",
                 legend=ax is axes[0], loc="upper left")
     fig.suptitle("All trials (cf. thesis Fig. 5.8)", fontsize=11)
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- Fig. 5.1
@@ -334,9 +383,21 @@ def _zoom(ax, data: Mapping, P: np.ndarray, good: np.ndarray, *, which: str, ok_
     return xl, yl
 
 
-def plot_nominal(data: Mapping, path: str | os.PathLike) -> Path:
+def figure_nominal(data: Mapping) -> Figure:
     """Fig. 5.1: the nominal controller (5.5) under perturbations, one row per sampler: all trajectories,
-    (A) switching positions near the denied boundary, (B) terminal positions near the target."""
+    (A) switching positions near the denied boundary, (B) terminal positions near the target.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``denied_area`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One row of three axes per nominal run. Raises ValueError when there is no nominal run.
+    """
+    data = result_dict(data)
     runs = [r for r in data["runs"] if r["controller"]["type"] == "nominal"]
     if not runs:
         raise ValueError("result has no nominal-controller run (set simulation.compare_nominal: true)")
@@ -372,7 +433,7 @@ def plot_nominal(data: Mapping, path: str | os.PathLike) -> Path:
         axB.set_title(f"(B) terminal positions near the target (d2 = {d2:g})\n{int(np.sum(reached))}/{n} inside",
                       fontsize=10)
     fig.suptitle("Failure of the nominal controller (5.5) under perturbations (cf. thesis Fig. 5.1)", fontsize=11)
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- rule comparison (Fig. 5.9)
@@ -385,10 +446,22 @@ def _rule_runs(data: Mapping) -> dict:
     return out
 
 
-def plot_rule_comparison(data: Mapping, path: str | os.PathLike) -> Path:
+def figure_rule_comparison(data: Mapping) -> Figure:
     """Definition 5.2 (left) versus the ``planned`` safeguard (right) on the same seeds: every trial per
     sampler, and (last row, cf. Fig. 5.9) the plans of the first trial that fails under Definition 5.2
-    next to the same trial under the safeguard."""
+    next to the same trial under the safeguard.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``denied_area`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes per sampler, plus a row for ``rule_comparison``. Raises ValueError without runs of both rules.
+    """
+    data = result_dict(data)
     rr = _rule_runs(data)
     if not {"definition-5.2", "planned"} <= set(rr):
         raise ValueError("result has no run of both switching rules (set simulation.compare_rules: true)")
@@ -425,22 +498,54 @@ def plot_rule_comparison(data: Mapping, path: str | os.PathLike) -> Path:
             ax.set_aspect("equal", adjustable="box")
     fig.suptitle("Switching rule: Definition 5.2 (left) versus the 'planned' safeguard (right), same seeds "
                  "(cf. thesis Fig. 5.9)", fontsize=11)
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- all
-def plot_denied_area(data: Mapping, out_dir: str | os.PathLike) -> list[Path]:
-    """Write every Chapter 5 figure that ``data`` supports into ``out_dir``; returns the paths."""
-    out = Path(out_dir)
-    paths = []
+def figures_denied_area(data: Mapping) -> dict[str, Figure]:
+    """Every Chapter 5 figure that ``data`` supports, keyed by its PNG file name.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``denied_area`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        In this order: ``fig5_5_trial.png`` and ``fig5_6_plans.png`` (when there is a featured trial),
+        ``fig5_7_ns_cost.png`` (when it has a feasible plan), ``fig5_8_all_trials.png``,
+        ``fig5_1_nominal.png`` (with a nominal run), ``fig5_9_rule_comparison.png`` (with runs of both
+        switching rules).
+    """
+    data = result_dict(data)
+    figs = {}
     if data.get("featured_trial"):
-        paths.append(plot_trial(data, out / FIGURES["trial"]))
-        paths.append(plot_plans(data, out / FIGURES["plans"]))
+        figs[FIGURES["trial"]] = figure_trial(data)
+        figs[FIGURES["plans"]] = figure_plans(data)
         if any(pl.get("Ns_star") is not None for pl in data["featured_trial"]["plans"]):
-            paths.append(plot_ns_cost(data, out / FIGURES["ns_cost"]))
-    paths.append(plot_all_trials(data, out / FIGURES["all_trials"]))
+            figs[FIGURES["ns_cost"]] = figure_ns_cost(data)
+    figs[FIGURES["all_trials"]] = figure_all_trials(data)
     if any(r["controller"]["type"] == "nominal" for r in data["runs"]):
-        paths.append(plot_nominal(data, out / FIGURES["nominal"]))
+        figs[FIGURES["nominal"]] = figure_nominal(data)
     if {"definition-5.2", "planned"} <= set(_rule_runs(data)):
-        paths.append(plot_rule_comparison(data, out / FIGURES["rules"]))
-    return paths
+        figs[FIGURES["rules"]] = figure_rule_comparison(data)
+    return figs
+
+
+def plot_denied_area(data: Mapping, out_dir: str | os.PathLike) -> list[Path]:
+    """Write every Chapter 5 figure that ``data`` supports into ``out_dir`` (created if needed).
+
+    Parameters
+    ----------
+    data : mapping or result
+        As for :func:`figures_denied_area`.
+    out_dir : path
+        The directory.
+
+    Returns
+    -------
+    list of Path
+        The PNG files written (150 dpi), in the order of :func:`figures_denied_area`.
+    """
+    return write_figures(figures_denied_area(data), out_dir, DPI)

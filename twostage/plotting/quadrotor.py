@@ -1,19 +1,23 @@
-"""Figures of the Section 6.4.7 experiment (PNG; matplotlib's Agg canvas, no pyplot, no windows).
+"""Figures of the Section 6.4.7 experiment (matplotlib object API: :class:`~matplotlib.figure.Figure`,
+no pyplot, no windows).
 
-Every function takes the ``result.json`` dict of a ``quadrotor_denied_area`` run
-(:meth:`~twostage.quadrotor.experiment.QuadrotorDeniedAreaResult.to_dict`) and an output path:
+Every function takes the ``result.json`` dict of a ``quadrotor_denied_area`` run (or a result whose
+``to_dict()`` is that dict) and returns the figure; nothing is written or shown:
 
-* :func:`plot_trajectory` - Fig. 6.11: one flight with the denied (blue) and target (red) circles, the
+* :func:`figure_trajectory` - Fig. 6.11: one flight with the denied (blue) and target (red) circles, the
   start (pentagon), the planned outer trajectory (dashed) with the optimal switching position (circle)
   and planned terminal position (square), the flown outer stage (blue), the actual switching position
   (triangle), the (P9) predicted set of terminal states ``s_N,p + pW`` (red polygon), the open-loop inner
   stage (red), its model prediction (dotted) and the terminal position at ``N`` (asterisk);
-* :func:`plot_all_trials` - every flight of the Monte Carlo run, terminal positions coloured by success;
-* :func:`plot_terminal_errors` - ``p_N - s_N,p`` of every flight against the PSTS polygon ``pW``
+* :func:`figure_all_trials` - every flight of the Monte Carlo run, terminal positions coloured by success;
+* :func:`figure_terminal_errors` - ``p_N - s_N,p`` of every flight against the PSTS polygon ``pW``
   (does the propagated set cover the realised open-loop errors?);
-* :func:`plot_attitude` - Fig. 6.12: the open-loop attitude commands ``(phi_des, theta_des)`` and the
+* :func:`figure_attitude` - Fig. 6.12: the open-loop attitude commands ``(phi_des, theta_des)`` and the
   vehicle's attitude in the inner stage;
-* :func:`plot_quadrotor_denied_area` - all of them into one directory.
+* :func:`figures_quadrotor_denied_area` - all of them, keyed by their PNG file name (:data:`FIGURES`);
+* :func:`plot_quadrotor_denied_area` - writes them into a directory.
+
+The flight drawn in Figs. 6.11/6.12 is :func:`featured_flight` unless an index is given.
 """
 from __future__ import annotations
 
@@ -25,11 +29,12 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from twostage.plotting.timecostly import INNER_COLOR, OUTER_COLOR, _save
+from twostage.plotting._common import DPI, INNER_COLOR, OUTER_COLOR, result_dict, write_figures
 
-__all__ = ["FIGURES", "figure_trial", "plot_all_trials", "plot_attitude", "plot_quadrotor_denied_area",
-           "plot_terminal_errors", "plot_trajectory"]
+__all__ = ["FIGURES", "featured_flight", "figure_all_trials", "figure_attitude", "figure_terminal_errors",
+           "figure_trajectory", "figures_quadrotor_denied_area", "plot_quadrotor_denied_area"]
 
+#: figure -> PNG file name (the keys of :func:`figures_quadrotor_denied_area`)
 FIGURES = {
     "trajectory": "fig6_11_trajectory.png",
     "all_trials": "fig6_11_all_trials.png",
@@ -44,8 +49,19 @@ def _circle(r: float, num: int = 400) -> np.ndarray:
     return r * np.column_stack([np.cos(th), np.sin(th)])
 
 
-def figure_trial(data: Mapping) -> int:
-    """Index (into ``trials``) of the flight drawn in Figs. 6.11/6.12: the first successful one, else 0."""
+def featured_flight(data: Mapping) -> int:
+    """The flight drawn in Figs. 6.11/6.12.
+
+    Parameters
+    ----------
+    data : mapping
+        The ``result.json`` dict of a ``quadrotor_denied_area`` run.
+
+    Returns
+    -------
+    int
+        Index into ``trials`` of the first flight that switched outside and reached the target, else 0.
+    """
     trials = data["trials"]
     for i, tr in enumerate(trials):
         if tr["success"] and tr["switch_outside"]:
@@ -68,10 +84,26 @@ def _stages(tr: Mapping, pd: Mapping) -> tuple[np.ndarray, int, int]:
     return P, int(pd["Ns"]), int(pd["N"])
 
 
-def plot_trajectory(data: Mapping, path: str | os.PathLike, index: int | None = None) -> Path:
-    """Fig. 6.11 for trial ``index`` (default :func:`figure_trial`)."""
+def figure_trajectory(data: Mapping, index: int | None = None) -> Figure:
+    """Fig. 6.11: one flight with the areas, the plan, the (P9) prediction and its terminal set.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``quadrotor_denied_area`` run (or a result with ``to_dict()``).
+    index : int, optional
+        The flight (index into ``trials``); default :func:`featured_flight`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: the denied and target circles, the planned trajectory (EP5), the flown outer and
+        inner stages, the (P9) model prediction and its predicted set of terminal states (a polygon
+        patch), the start, switching and terminal markers.
+    """
+    data = result_dict(data)
     pd = data["problem_data"]
-    i = figure_trial(data) if index is None else int(index)
+    i = featured_flight(data) if index is None else int(index)
     tr = data["trials"][i]
     P, Ns, N = _stages(tr, pd)
     pl = tr["planner"]
@@ -109,11 +141,23 @@ def plot_trajectory(data: Mapping, path: str | os.PathLike, index: int | None = 
     ax.grid(True, alpha=0.3)
     ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8, framealpha=0.85)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
-def plot_all_trials(data: Mapping, path: str | os.PathLike) -> Path:
-    """Every flight: outer (blue) and inner (red) stages, switching and terminal positions."""
+def figure_all_trials(data: Mapping) -> Figure:
+    """Every flight: outer (blue) and inner (red) stages, switching and terminal positions.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``quadrotor_denied_area`` run (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes: all flights, and the inner stage enlarged.
+    """
+    data = result_dict(data)
     pd, s = data["problem_data"], data["summary"]
     Ns, N = int(pd["Ns"]), int(pd["N"])
     fig = Figure(figsize=(12.0, 6.0))
@@ -147,11 +191,23 @@ def plot_all_trials(data: Mapping, path: str | os.PathLike) -> Path:
         a.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=7, framealpha=0.85)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
-def plot_terminal_errors(data: Mapping, path: str | os.PathLike) -> Path:
-    """``p_N - s_N,p`` of every flight with the PSTS polygon ``pW`` (centred at the origin)."""
+def figure_terminal_errors(data: Mapping) -> Figure:
+    """``p_N - s_N,p`` of every flight with the PSTS polygon ``pW`` (centred at the origin).
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``quadrotor_denied_area`` run (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: the polygon ``pW`` and the errors inside (dots) and outside (crosses) it.
+    """
+    data = result_dict(data)
     pd, s = data["problem_data"], data["summary"]
     V = np.asarray(pd["psts_vertices"], dtype=float)
     E = np.array([np.asarray(tr["terminal_position"]) - np.asarray(tr["p9"]["s_N"][:2])
@@ -177,17 +233,32 @@ def plot_terminal_errors(data: Mapping, path: str | os.PathLike) -> Path:
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
 def _pct(x) -> str:
     return "-" if x is None else f"{100.0 * float(x):.0f} %"
 
 
-def plot_attitude(data: Mapping, path: str | os.PathLike, index: int | None = None) -> Path:
-    """Fig. 6.12: commanded and actual pitch ``phi`` and roll ``theta`` around the inner stage."""
+def figure_attitude(data: Mapping, index: int | None = None) -> Figure:
+    """Fig. 6.12: commanded and actual pitch ``phi`` and roll ``theta`` around the inner stage.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``quadrotor_denied_area`` run (or a result with ``to_dict()``).
+    index : int, optional
+        The flight (index into ``trials``); default :func:`featured_flight`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes (pitch, roll) over time: the position controller's commands, the open-loop commands
+        (6.38) and the vehicle's attitude, in degrees.
+    """
+    data = result_dict(data)
     pd = data["problem_data"]
-    i = figure_trial(data) if index is None else int(index)
+    i = featured_flight(data) if index is None else int(index)
     tr = data["trials"][i]
     Ts, Ns, N = float(pd["Ts"]), int(pd["Ns"]), int(pd["N"])
     t = np.asarray(tr["t"], dtype=float)
@@ -222,15 +293,45 @@ def plot_attitude(data: Mapping, path: str | os.PathLike, index: int | None = No
     fig.suptitle(f"Trial {tr['index']}: attitude commands and attitude in the inner stage "
                  f"({Ns * Ts:g} s to {N * Ts:g} s)", fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
+
+
+def figures_quadrotor_denied_area(data: Mapping) -> dict[str, Figure]:
+    """All figures of the run, keyed by their PNG file name.
+
+    Parameters
+    ----------
+    data : mapping or result
+        The ``result.json`` dict of a ``quadrotor_denied_area`` run (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        ``fig6_11_trajectory.png``, ``fig6_11_all_trials.png``, ``fig6_11_terminal_errors.png``,
+        ``fig6_12_attitude.png``; empty when there is no flight.
+    """
+    data = result_dict(data)
+    if not data.get("trials"):
+        return {}
+    return {FIGURES["trajectory"]: figure_trajectory(data),
+            FIGURES["all_trials"]: figure_all_trials(data),
+            FIGURES["errors"]: figure_terminal_errors(data),
+            FIGURES["attitude"]: figure_attitude(data)}
 
 
 def plot_quadrotor_denied_area(data: Mapping, out_dir: str | os.PathLike) -> list[Path]:
-    """All figures of the run into ``out_dir``; returns the paths written."""
-    out = Path(out_dir)
-    if not data.get("trials"):
-        return []
-    return [plot_trajectory(data, out / FIGURES["trajectory"]),
-            plot_all_trials(data, out / FIGURES["all_trials"]),
-            plot_terminal_errors(data, out / FIGURES["errors"]),
-            plot_attitude(data, out / FIGURES["attitude"])]
+    """Write all figures of the run into ``out_dir`` (created if needed).
+
+    Parameters
+    ----------
+    data : mapping or result
+        As for :func:`figures_quadrotor_denied_area`.
+    out_dir : path
+        The directory.
+
+    Returns
+    -------
+    list of Path
+        The PNG files written (150 dpi), in the order of :func:`figures_quadrotor_denied_area`.
+    """
+    return write_figures(figures_quadrotor_denied_area(data), out_dir, DPI)

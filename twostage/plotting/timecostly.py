@@ -1,14 +1,15 @@
-"""Figures of Chapter 4 (PNG files; matplotlib's Agg canvas, no pyplot, no windows).
+"""Figures of Chapter 4 (matplotlib object API: :class:`~matplotlib.figure.Figure`, no pyplot, no windows).
 
-Every function takes a result - a :class:`~twostage.timecostly.core.TimeCostlyResult`, or
-the dict of ``result.json`` written by ``twostage solve`` (which carries the problem
-data under ``problem_data``) - and an output path, and returns the path written.
+Every function takes the dict of ``result.json`` written by ``twostage solve`` for a ``time_costly``
+configuration (which carries the problem data under ``problem_data``), or a result whose
+``to_dict()`` is that dict, and returns the figure; nothing is written or shown.
 
-* :func:`plot_trajectory` - Fig. 4.5, the trajectory in the position plane;
-* :func:`plot_trajectory_3d` - the same in 3-D axes (position dimension p = 3);
-* :func:`plot_objective` - Fig. 4.4, ``J*(tf) + phi(tf - t0)`` over the scan;
-* :func:`plot_bisection` - Fig. 4.3, cost and terminal time per bisection iteration;
-* :func:`plot_time_costly` - all of them into one directory.
+* :func:`figure_trajectory` - Fig. 4.5, the trajectory in the position plane;
+* :func:`figure_trajectory_3d` - the same in 3-D axes (position dimension p = 3);
+* :func:`figure_objective` - Fig. 4.4, ``J*(tf) + phi(tf - t0)`` over the scan;
+* :func:`figure_bisection` - Fig. 4.3, cost and terminal time per bisection iteration;
+* :func:`figures_time_costly` - all that apply, keyed by their PNG file name (:data:`FIGURES`);
+* :func:`plot_time_costly` - writes them into a directory.
 """
 from __future__ import annotations
 
@@ -17,35 +18,28 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["plot_bisection", "plot_objective", "plot_time_costly", "plot_trajectory", "plot_trajectory_3d"]
+from twostage.plotting._common import DPI, INNER_COLOR, OUTER_COLOR, result_dict, write_figures
 
-OUTER_COLOR = "tab:blue"
-INNER_COLOR = "tab:red"
-_DPI = 150
+__all__ = ["FIGURES", "ellipse_points", "figure_bisection", "figure_objective", "figure_trajectory",
+           "figure_trajectory_3d", "figures_time_costly", "plot_time_costly", "projected_shape"]
+
+#: figure -> PNG file name (the keys of :func:`figures_time_costly`)
+FIGURES = {
+    "trajectory": "fig4_5_trajectory.png",
+    "trajectory_3d": "fig4_5_trajectory_3d.png",
+    "objective": "fig4_4_objective.png",
+    "bisection": "fig4_3_bisection.png",
+}
 
 
 # ----------------------------------------------------------------------------- data access
-def _as_dict(result: Any) -> dict:
-    """The ``result.json`` dict of a result object (with ``problem_data``), or the dict itself."""
-    if isinstance(result, Mapping):
-        return dict(result)
-    if hasattr(result, "to_dict"):
-        from twostage.config.core import problem_to_dict
-
-        data = result.to_dict()
-        data["problem_data"] = problem_to_dict(result.problem)
-        return data
-    raise TypeError(f"expected a TimeCostlyResult or its result.json dict, got {type(result).__name__}")
-
-
 def _areas(data: Mapping) -> tuple[np.ndarray, float, float]:
     pd = data.get("problem_data")
     if not isinstance(pd, Mapping) or not {"D_p", "d1", "d2"} <= set(pd):
-        raise ValueError("result has no problem_data (D_p, d1, d2): pass the TimeCostlyResult or the result.json "
-                         "written by 'twostage solve'")
+        raise ValueError("result has no problem_data (D_p, d1, d2): pass the result.json written by "
+                         "'twostage solve' (or the result of twostage.solve)")
     return np.asarray(pd["D_p"], dtype=float), float(pd["d1"]), float(pd["d2"])
 
 
@@ -64,7 +58,22 @@ def _split(t: np.ndarray, t0: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def ellipse_points(D: np.ndarray, d: float, num: int = 400) -> np.ndarray:
-    """``(num, 2)`` points of the ellipse ``{z : z^T D z = d^2}`` for a 2x2 PD ``D``."""
+    """Points of the ellipse ``{z : z^T D z = d^2}``.
+
+    Parameters
+    ----------
+    D : (2, 2) array
+        Symmetric positive definite shape matrix.
+    d : float
+        Level (the ellipse's "radius" in the ``D``-norm).
+    num : int
+        Number of points (the first and last coincide).
+
+    Returns
+    -------
+    (num, 2) array
+        The points, counter-clockwise.
+    """
     w, V = np.linalg.eigh(0.5 * (D + D.T))
     theta = np.linspace(0.0, 2 * np.pi, num)
     circle = np.vstack([np.cos(theta), np.sin(theta)])
@@ -76,18 +85,20 @@ def projected_shape(D_p: np.ndarray) -> np.ndarray:
 
     The ellipsoid is ``{z : z^T E^-1 z <= d^2}`` with ``E = D_p^-1``; its projection onto
     the first two coordinates is the ellipse with shape ``(E[:2, :2])^-1``.
+
+    Parameters
+    ----------
+    D_p : (2, 2) or (3, 3) array
+        Symmetric positive definite shape matrix of the area.
+
+    Returns
+    -------
+    (2, 2) array
+        ``D_p`` itself for p = 2, the shadow's shape for p = 3.
     """
     if D_p.shape == (2, 2):
         return D_p
     return np.linalg.inv(np.linalg.inv(D_p)[:2, :2])
-
-
-def _save(fig: Figure, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=_DPI)
-    return path
 
 
 # ----------------------------------------------------------------------------- Fig. 4.5
@@ -114,20 +125,31 @@ def _draw_plane(ax, data: Mapping) -> None:
     ax.legend(loc="best", fontsize=8, framealpha=0.9)
 
 
-def plot_trajectory(result: Any, path: str | os.PathLike) -> Path:
+def figure_trajectory(result: Any) -> Figure:
     """Fig. 4.5: optimal trajectory in the position plane with the two area boundaries.
 
     Outer arc blue, inner arc red; time-costly boundary dashed, target boundary dotted
     (ellipses from ``D_p``, ``d1``, ``d2``); initial position a circle, switching
     position a square, terminal position a triangle. For p = 3 the x-y projection is
     drawn (the boundaries are the shadows of the ellipsoids).
+
+    Parameters
+    ----------
+    result : mapping or result
+        The ``result.json`` dict of a ``time_costly`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes; its lines, in order: the two boundaries, the outer and inner arcs, then the
+        initial, switching and terminal markers.
     """
-    data = _as_dict(result)
+    data = result_dict(result)
     fig = Figure(figsize=(7, 6.5), layout="constrained")
     ax = fig.add_subplot()
     _draw_plane(ax, data)
     ax.set_title("Optimal two-stage trajectory (cf. thesis Fig. 4.5)")
-    return _save(fig, path)
+    return fig
 
 
 def _ellipsoid_mesh(D_p: np.ndarray, d: float, nu: int = 40, nv: int = 20) -> tuple[np.ndarray, ...]:
@@ -145,13 +167,24 @@ def _draw_ellipsoid(ax, D_p: np.ndarray, d: float, color: str, style: str, alpha
     ax.plot_wireframe(X, Y, Z, color=color, rcount=7, ccount=12, linewidth=0.5, linestyle=style, alpha=0.45)
 
 
-def plot_trajectory_3d(result: Any, path: str | os.PathLike) -> Path:
-    """Fig. 4.5 in 3-D axes (p = 3): trajectory and the two ellipsoids, equal axis scales."""
-    data = _as_dict(result)
+def figure_trajectory_3d(result: Any) -> Figure:
+    """Fig. 4.5 in 3-D axes (p = 3): trajectory and the two ellipsoids, equal axis scales.
+
+    Parameters
+    ----------
+    result : mapping or result
+        The ``result.json`` dict of a ``time_costly`` solve with a 3-D position.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One 3-D axes: the two ellipsoids (surface and wireframe), the outer and inner arcs, the markers.
+    """
+    data = result_dict(result)
     D_p, d1, d2 = _areas(data)
     t, xp, t0, p = _trajectory(data)
     if p != 3:
-        raise ValueError(f"plot_trajectory_3d needs a 3-D position (p = 3), got p = {p}")
+        raise ValueError(f"figure_trajectory_3d needs a 3-D position (p = 3), got p = {p}")
     outer, inner = _split(t, t0)
     fig = Figure(figsize=(8, 7), layout="constrained")
     ax = fig.add_subplot(projection="3d")
@@ -182,7 +215,7 @@ def plot_trajectory_3d(result: Any, path: str | os.PathLike) -> Path:
     ax.set_zlabel("$x_3$")
     ax.set_title("Optimal two-stage trajectory in 3-D (cf. thesis Fig. 4.5)")
     ax.legend(loc="upper left", fontsize=8)
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- Fig. 4.4
@@ -196,9 +229,20 @@ def _objective_ylim(cost: np.ndarray, marks: list[float]) -> tuple[float, float]
     return low - pad, high + pad
 
 
-def plot_objective(result: Any, path: str | os.PathLike) -> Path:
-    """Fig. 4.4: ``J*(tf) + phi(tf - t0)`` on the scan, with the bisection and global results."""
-    data = _as_dict(result)
+def figure_objective(result: Any) -> Figure:
+    """Fig. 4.4: ``J*(tf) + phi(tf - t0)`` on the scan, with the bisection and global results.
+
+    Parameters
+    ----------
+    result : mapping or result
+        The ``result.json`` dict of a ``time_costly`` solve (``global_search.scan``, ``bisection_result``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One axes: the scanned cost curve, the bisection result (circle), the global result (cross).
+    """
+    data = result_dict(result)
     scan = data["global_search"]["scan"]
     tf = np.asarray(scan["tf"], dtype=float)
     cost = np.asarray(scan["cost"], dtype=float)
@@ -217,13 +261,25 @@ def plot_objective(result: Any, path: str | os.PathLike) -> Path:
     ax.set_title("Cost versus terminal time (cf. thesis Fig. 4.4)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=9)
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- Fig. 4.3
-def plot_bisection(result: Any, path: str | os.PathLike) -> Path:
-    """Fig. 4.3: minimum cost and terminal time per bisection iteration, with the intervals."""
-    data = _as_dict(result)
+def figure_bisection(result: Any) -> Figure:
+    """Fig. 4.3: minimum cost and terminal time per bisection iteration, with the intervals.
+
+    Parameters
+    ----------
+    result : mapping or result
+        The ``result.json`` dict of a ``time_costly`` solve (its ``bisection`` steps).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two axes sharing the iteration axis: the cost per iteration (top), ``tf`` with its bisection
+        interval as error bars (bottom).
+    """
+    data = result_dict(result)
     steps = data["bisection"]
     k = np.arange(1, len(steps) + 1)
     tf = np.array([s["tf"] for s in steps], dtype=float)
@@ -243,25 +299,46 @@ def plot_bisection(result: Any, path: str | os.PathLike) -> Path:
     ax2.grid(True, alpha=0.3)
     ax2.legend(loc="best", fontsize=9)
     ax2.set_xticks(k if len(k) <= 30 else k[:: max(1, len(k) // 15)])
-    return _save(fig, path)
+    return fig
 
 
 # ----------------------------------------------------------------------------- all
-FIGURES = {
-    "trajectory": "fig4_5_trajectory.png",
-    "trajectory_3d": "fig4_5_trajectory_3d.png",
-    "objective": "fig4_4_objective.png",
-    "bisection": "fig4_3_bisection.png",
-}
+def figures_time_costly(result: Any) -> dict[str, Figure]:
+    """Every Chapter 4 figure of a result, keyed by its PNG file name.
+
+    Parameters
+    ----------
+    result : mapping or result
+        The ``result.json`` dict of a ``time_costly`` solve (or a result with ``to_dict()``).
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        ``fig4_5_trajectory.png``, ``fig4_5_trajectory_3d.png`` (only for p = 3),
+        ``fig4_4_objective.png``, ``fig4_3_bisection.png``, in that order.
+    """
+    data = result_dict(result)
+    figs = {FIGURES["trajectory"]: figure_trajectory(data)}
+    if len(data["switching_state"]) // 2 == 3:
+        figs[FIGURES["trajectory_3d"]] = figure_trajectory_3d(data)
+    figs[FIGURES["objective"]] = figure_objective(data)
+    figs[FIGURES["bisection"]] = figure_bisection(data)
+    return figs
 
 
 def plot_time_costly(result: Any, out_dir: str | os.PathLike) -> list[Path]:
-    """Write every Chapter 4 figure of ``result`` into ``out_dir``; returns the paths."""
-    data = _as_dict(result)
-    out = Path(out_dir)
-    paths = [plot_trajectory(data, out / FIGURES["trajectory"])]
-    if len(data["switching_state"]) // 2 == 3:
-        paths.append(plot_trajectory_3d(data, out / FIGURES["trajectory_3d"]))
-    paths.append(plot_objective(data, out / FIGURES["objective"]))
-    paths.append(plot_bisection(data, out / FIGURES["bisection"]))
-    return paths
+    """Write every Chapter 4 figure of ``result`` into ``out_dir`` (created if needed).
+
+    Parameters
+    ----------
+    result : mapping or result
+        As for :func:`figures_time_costly`.
+    out_dir : path
+        The directory.
+
+    Returns
+    -------
+    list of Path
+        The PNG files written (150 dpi), in the order of :func:`figures_time_costly`.
+    """
+    return write_figures(figures_time_costly(result), out_dir, DPI)
