@@ -1,4 +1,4 @@
-"""Tests of :mod:`twostage.sets.core`: polytopes, zonotopes, implicit Minkowski sums and the
+"""Tests of :mod:`twostage.sets`: polytopes, zonotopes, implicit Minkowski sums and the
 propagated perturbation sets of Chapter 5 ((5.10), (5.14), (5.15), (5.30), Lemma 5.1).
 
 Independent references used here: explicit Qhull hulls of all vertex sums / sign combinations,
@@ -18,7 +18,7 @@ from scipy.spatial import ConvexHull
 from twostage.errors import ConfigError
 from twostage.linear.discrete import DiscreteLQ
 from twostage.linear.lti import discretize_zoh, double_integrator
-from twostage.sets.core import (
+from twostage.sets import (
     LiftedMembership,
     MinkowskiSumOfMaps,
     Polytope,

@@ -1,0 +1,367 @@
+"""Convex polytopes with both representations (:class:`Polytope`): V (irredundant vertices) and H
+(``G x <= g``, unit-norm rows), lower-dimensional sets included.  Low dimension only (pairwise vertex
+sums and Qhull); large Minkowski sums are kept implicit in :mod:`twostage.sets.sums`.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+
+from twostage import _validate as v
+from twostage.errors import ConfigError, SolverError
+from twostage.sets.geometry import _hull_2d, _linprog, _points, _projector, _ro, polygon_minkowski_sum
+
+__all__ = ["Polytope"]
+
+
+class Polytope:
+    """Immutable convex polytope in ``R^d`` with V- and H-representations.
+
+    Build it with ``Polytope(vertices)`` (any finite point set; the convex hull is taken),
+    :meth:`from_halfspaces` (``G x <= g``, must be bounded and non-empty) or :meth:`box`.
+
+    Attributes / shapes
+    -------------------
+    vertices : (nv, d) irredundant vertices.  For a 2-D polygon (full-dimensional in ``R^2``) they are
+        in counter-clockwise order.  Vertices are rows of the input (no rounding) when built from
+        points.
+    H : tuple ``(G (m, d), g (m,))`` with unit-norm rows; ``x in P  <=>  G x <= g``.  For a
+        lower-dimensional set the affine hull is described by pairs of opposite rows.
+    dim : ambient dimension ``d``;  affine_dim : dimension of the affine hull (0..d).
+    box_bounds : ``(lo, hi)`` if the polytope is an axis-aligned box (then H is exactly ``[I; -I]``),
+        else ``None``.
+
+    Methods ``contains`` and ``support`` are vectorised over rows of their argument.
+    Minkowski sums and linear maps go through pairwise vertex sums and a re-hull: fine in low
+    dimension and for few vertices; for the large propagated sets use :class:`MinkowskiSumOfMaps`.
+
+    Lower-dimensional inputs: the points are expressed in an orthonormal basis of their affine hull
+    (SVD, relative tolerance ``rtol``), the hull is taken there (monotone chain in 2-D, Qhull above,
+    end points in 1-D) and mapped back.
+    """
+
+    __slots__ = ("_V", "_G", "_g", "_dim", "_adim", "_box", "_volume")
+
+    def __init__(self, vertices, *, rtol: float = 1e-10) -> None:
+        V = v.finite_array(vertices, "vertices")
+        if V.ndim == 1:
+            V = V[:, None]
+        if V.ndim != 2 or V.shape[0] == 0 or V.shape[1] == 0:
+            raise ConfigError(f"vertices: expected a non-empty (N, d) array, got shape {V.shape}")
+        self._init_from_points(V, rtol)
+
+    # ------------------------------------------------------------------ construction
+    def _set(self, V, G, g, adim, box=None) -> None:
+        self._V, self._G, self._g = _ro(V), _ro(np.asarray(G) + 0.0), _ro(np.asarray(g) + 0.0)
+        self._dim = int(self._V.shape[1])
+        self._adim = int(adim)
+        self._box = None if box is None else (_ro(box[0]), _ro(box[1]))
+        self._volume = None
+
+    def _init_from_points(self, V: np.ndarray, rtol: float) -> None:
+        N, d = V.shape
+        c = V.mean(axis=0)
+        Y0 = V - c
+        scale = float(np.max(np.abs(Y0)))
+        if scale == 0.0:
+            self._set(V[:1], np.vstack([np.eye(d), -np.eye(d)]), np.concatenate([V[0], -V[0]]), 0)
+            return
+        if N > 1:
+            _, s, Vt = np.linalg.svd(Y0, full_matrices=N < d)  # only Vt is needed: never an (N, N) U
+            r = int(np.sum(s > rtol * scale * np.sqrt(N)))
+        else:  # pragma: no cover - scale > 0 needs N > 1
+            r, Vt = 0, np.eye(d)
+        if r == d:
+            U = np.eye(d)
+            perp = np.zeros((0, d))
+        else:
+            U = Vt[:r].T              # (d, r) basis of the affine hull directions
+            perp = Vt[r:]             # (d - r, d) normals of the affine hull
+        Y = Y0 @ U                    # reduced coordinates (N, r)
+        if r == 1:
+            i_lo, i_hi = int(np.argmin(Y[:, 0])), int(np.argmax(Y[:, 0]))
+            idx = np.array([i_lo, i_hi])
+            normals = np.array([[-1.0], [1.0]])
+        elif r == 2:
+            H2 = _hull_2d(Y, rtol)
+            # map hull points back to input rows (exact coordinates)
+            idx = np.array([int(np.argmin(np.sum((Y - p) ** 2, axis=1))) for p in H2])
+            P = Y[idx]
+            E = np.roll(P, -1, axis=0) - P
+            normals = np.column_stack([E[:, 1], -E[:, 0]])
+            normals /= np.linalg.norm(normals, axis=1)[:, None]
+        else:
+            try:
+                hull = ConvexHull(Y)
+            except QhullError as exc:  # pragma: no cover - rank detection should prevent this
+                raise SolverError(f"Qhull failed on a {r}-D point set: {exc}") from None
+            idx = np.sort(hull.vertices)
+            normals = _dedupe_rows(hull.equations[:, :-1], rtol=1e-9)
+        # normals in ambient coordinates, snapped to exact zeros / +-1 where within round-off
+        Gn = normals @ U.T if r < d else normals
+        Gn = np.where(np.abs(Gn) < 1e-13, 0.0, Gn)
+        Gn = np.where(np.abs(np.abs(Gn) - 1.0) < 1e-13, np.sign(Gn), Gn)
+        Gn /= np.linalg.norm(Gn, axis=1)[:, None]
+        if perp.shape[0]:
+            Pp = np.where(np.abs(perp) < 1e-13, 0.0, perp)
+            Pp = np.where(np.abs(np.abs(Pp) - 1.0) < 1e-13, np.sign(Pp), Pp)
+            Pp /= np.linalg.norm(Pp, axis=1)[:, None]
+            Gn = np.vstack([Gn, Pp, -Pp])
+        Vv = V[idx]
+        g = np.max(Vv @ Gn.T, axis=0)
+        box = None
+        if r == d and Vv.shape[0] == 2 ** d:
+            lo, hi = Vv.min(axis=0), Vv.max(axis=0)
+            tol = rtol * max(1.0, scale)
+            at = (np.abs(Vv - lo) <= tol) | (np.abs(Vv - hi) <= tol)
+            patterns = {tuple(row) for row in (np.abs(Vv - hi) <= tol)}
+            if np.all(at) and len(patterns) == 2 ** d:
+                box = (lo, hi)
+                Gn = np.vstack([np.eye(d), -np.eye(d)])
+                g = np.concatenate([hi, -lo])
+        self._set(Vv, Gn, g, r, box)
+
+    @classmethod
+    def box(cls, half_widths, center=None) -> "Polytope":
+        """Axis-aligned box ``{x : |x_i - c_i| <= h_i}``; ``half_widths`` (d,) >= 0, ``center`` (d,).
+
+        Vertices (2^d of them for positive widths) and H-rep ``[I; -I] x <= [c + h; h - c]`` are exact.
+        """
+        h = v.vector(half_widths, "half_widths")
+        if h.size == 0 or np.any(h < 0):
+            raise ConfigError("half_widths: must be a non-empty vector of non-negative numbers")
+        c = np.zeros_like(h) if center is None else v.vector(center, "center", h.size)
+        d = h.size
+        live = np.nonzero(h > 0)[0]
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=live.size))).reshape(-1, live.size)
+        V = np.tile(c, (corners.shape[0], 1))
+        V[:, live] += corners * h[live]
+        if d == 2 and live.size == 2:
+            V = V[[0, 2, 3, 1]]                 # CCW, like every 2-D polygon
+        obj = cls.__new__(cls)
+        obj._set(V, np.vstack([np.eye(d), -np.eye(d)]), np.concatenate([c + h, h - c]), live.size,
+                 (c - h, c + h))
+        return obj
+
+    @classmethod
+    def from_halfspaces(cls, G, g, *, tol: float = 1e-9) -> "Polytope":
+        """Polytope ``{x : G x <= g}``; ``G`` (m, d), ``g`` (m,).  Must be non-empty and bounded.
+
+        Vertices by :class:`scipy.spatial.HalfspaceIntersection` from the Chebyshev center (LP).  A
+        set without interior (inscribed radius <= ``tol``) is reduced to its affine hull: implicit
+        equalities are found by one LP per row and the enumeration is repeated in the reduced
+        coordinates.  Axis-aligned boxes given by ``+-e_i`` rows are handled exactly.
+        """
+        G = v.matrix(G, "G")
+        g = v.vector(g, "g", G.shape[0])
+        d = G.shape[1]
+        norms = np.linalg.norm(G, axis=1)
+        zero = norms <= 1e-14 * max(1.0, float(np.max(norms, initial=0.0)))
+        if np.any(g[zero] < -tol):
+            raise ConfigError("G, g: the polytope is empty (a zero row with negative right-hand side)")
+        G, g = G[~zero] / norms[~zero, None], g[~zero] / norms[~zero]
+        if G.shape[0] == 0:
+            raise ConfigError("G, g: the polyhedron is unbounded (no constraints)")
+        # exact boxes: every row is +-e_i
+        nz = np.abs(G) > 1e-15
+        if np.all(nz.sum(axis=1) == 1):
+            axis = np.argmax(nz, axis=1)
+            sign = G[np.arange(G.shape[0]), axis]
+            if np.all(np.abs(np.abs(sign) - 1.0) < 1e-15):
+                hi = np.full(d, np.inf)
+                lo = np.full(d, -np.inf)
+                for a, s, b in zip(axis, sign, g):
+                    if s > 0:
+                        hi[a] = min(hi[a], b)
+                    else:
+                        lo[a] = max(lo[a], -b)
+                if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+                    raise ConfigError("G, g: the polyhedron is unbounded")
+                if np.any(lo > hi + tol):
+                    raise ConfigError("G, g: the polytope is empty")
+                hi = np.maximum(hi, lo)
+                return cls.box(0.5 * (hi - lo), 0.5 * (hi + lo))
+        return cls(_enumerate_vertices(G, g, tol))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def vertices(self) -> np.ndarray:
+        """(nv, d) irredundant vertices (CCW for 2-D polygons)."""
+        return self._V
+
+    @property
+    def H(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(G, g)`` with ``x in P <=> G x <= g``, rows of unit norm; shapes (m, d), (m,)."""
+        return self._G, self._g
+
+    @property
+    def dim(self) -> int:
+        return self._dim
+
+    @property
+    def affine_dim(self) -> int:
+        return self._adim
+
+    @property
+    def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self._box
+
+    @property
+    def is_box(self) -> bool:
+        return self._box is not None
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self._V.shape[0])
+
+    def __repr__(self) -> str:
+        return (f"Polytope(dim={self._dim}, affine_dim={self._adim}, vertices={self.num_vertices}, "
+                f"facets={self._G.shape[0]}{', box' if self.is_box else ''})")
+
+    # ------------------------------------------------------------------ queries
+    def contains(self, x, tol: float = 1e-9):
+        """Membership ``G x <= g + tol``; ``x`` (d,) -> bool, (N, d) -> (N,) bool array."""
+        X, single = _points(x, self._dim, "x")
+        ok = np.all(X @ self._G.T <= self._g + tol, axis=1)
+        return bool(ok[0]) if single else ok
+
+    def contains_origin(self, tol: float = 1e-9) -> bool:
+        return bool(np.all(self._g >= -tol))
+
+    def support(self, direction):
+        """Support function ``h_P(d) = max_{x in P} d^T x``; (d,) -> float, (N, d) -> (N,)."""
+        D, single = _points(direction, self._dim, "direction")
+        h = np.max(D @ self._V.T, axis=1)
+        return float(h[0]) if single else h
+
+    @property
+    def volume(self) -> float:
+        """Lebesgue measure in ``R^d`` (length in 1-D, area in 2-D); 0 for lower-dimensional sets."""
+        if self._volume is None:
+            if self._adim < self._dim:
+                vol = 0.0
+            elif self._dim == 1:
+                vol = float(self._V.max() - self._V.min())
+            elif self._dim == 2:
+                P = self._V
+                vol = 0.5 * abs(float(np.dot(P[:, 0], np.roll(P[:, 1], -1)) - np.dot(P[:, 1], np.roll(P[:, 0], -1))))
+            else:
+                vol = float(ConvexHull(self._V).volume)
+            self._volume = vol
+        return self._volume
+
+    def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` per coordinate, each (d,)."""
+        return self._V.min(axis=0), self._V.max(axis=0)
+
+    # ------------------------------------------------------------------ operations
+    def linear_map(self, M) -> "Polytope":
+        """Image ``M P`` for ``M`` (q, d): vertices mapped, then re-hulled."""
+        M = v.matrix(M, "M")
+        if M.shape[1] != self._dim:
+            raise ConfigError(f"M: expected {self._dim} columns, got shape {M.shape}")
+        return Polytope(self._V @ M.T)
+
+    def translate(self, t) -> "Polytope":
+        t = v.vector(t, "t", self._dim)
+        obj = Polytope.__new__(Polytope)
+        box = None if self._box is None else (self._box[0] + t, self._box[1] + t)
+        obj._set(self._V + t, self._G, self._g + self._G @ t, self._adim, box)
+        return obj
+
+    def minkowski_sum(self, other: "Polytope") -> "Polytope":
+        """``P (+) Q`` by pairwise vertex sums and a re-hull (low dimension / few vertices only)."""
+        if not isinstance(other, Polytope):
+            raise ConfigError("other: must be a Polytope")
+        if other.dim != self._dim:
+            raise ConfigError(f"other: dimension {other.dim} differs from {self._dim}")
+        if self._box is not None and other._box is not None:
+            lo, hi = self._box[0] + other._box[0], self._box[1] + other._box[1]
+            return Polytope.box(0.5 * (hi - lo), 0.5 * (hi + lo))
+        if self._dim == 2 and self._adim == 2 and other._adim == 2:
+            return Polytope(polygon_minkowski_sum([self._V, other._V]))
+        S = (self._V[:, None, :] + other._V[None, :, :]).reshape(-1, self._dim)
+        return Polytope(S)
+
+    def project(self, dims) -> "Polytope":
+        """Projection onto the coordinates ``dims`` (e.g. ``(0, 1)`` for the 2-D position)."""
+        return self.linear_map(_projector(dims, self._dim))
+
+    def equals(self, other: "Polytope", tol: float = 1e-8) -> bool:
+        """Set equality up to ``tol`` (each contains the other's vertices)."""
+        return bool(np.all(self.contains(other.vertices, tol)) and np.all(other.contains(self.vertices, tol)))
+
+
+def _dedupe_rows(N: np.ndarray, rtol: float) -> np.ndarray:
+    """Unique rows of (normalised) facet normals up to ``rtol`` (Qhull triangulates facets)."""
+    N = N / np.linalg.norm(N, axis=1)[:, None]
+    kept: list[np.ndarray] = []
+    for row in N:
+        if not kept or not np.any(np.all(np.abs(np.array(kept) - row) <= rtol, axis=1)):
+            kept.append(row)
+    return np.array(kept)
+
+
+def _enumerate_vertices(G: np.ndarray, g: np.ndarray, tol: float) -> np.ndarray:
+    """Vertices of the bounded, non-empty ``{x : G x <= g}`` (rows of ``G`` of unit norm)."""
+    m, d = G.shape
+    # boundedness and emptiness: bound every coordinate
+    lo, hi = np.empty(d), np.empty(d)
+    for i in range(d):
+        for sgn in (1.0, -1.0):
+            c = np.zeros(d)
+            c[i] = -sgn
+            res = _linprog(c, A_ub=G, b_ub=g, bounds=[(None, None)] * d)
+            if res.status == 2:
+                raise ConfigError("G, g: the polytope is empty")
+            if res.status == 3:
+                raise ConfigError("G, g: the polyhedron is unbounded")
+            if res.status != 0:
+                raise SolverError(f"bounding LP failed: {res.message}")
+            if sgn > 0:
+                hi[i] = res.x[i]
+            else:
+                lo[i] = res.x[i]
+    if d == 1:
+        return np.array([[lo[0]], [hi[0]]])
+    # Chebyshev center
+    c = np.zeros(d + 1)
+    c[-1] = -1.0
+    res = _linprog(c, A_ub=np.hstack([G, np.ones((m, 1))]), b_ub=g, bounds=[(None, None)] * d + [(0, None)])
+    if res.status != 0:
+        raise SolverError(f"Chebyshev-center LP failed: {res.message}")
+    center, radius = res.x[:d], float(res.x[-1])
+    scale = max(1.0, float(np.max(hi - lo)))
+    if radius > tol * scale:
+        try:
+            hs = HalfspaceIntersection(np.hstack([G, -g[:, None]]), center)
+        except QhullError as exc:  # pragma: no cover
+            raise SolverError(f"halfspace intersection failed: {exc}") from None
+        pts = hs.intersections
+        return pts[np.all(np.isfinite(pts), axis=1)]
+    # no interior: find the implicit equalities and recurse on the affine hull
+    gap = np.empty(m)
+    for i in range(m):
+        r = _linprog(G[i], A_ub=G, b_ub=g, bounds=[(None, None)] * d)
+        if r.status != 0:
+            raise SolverError(f"implicit-equality LP failed: {r.message}")
+        gap[i] = g[i] - r.fun
+    eq = gap <= 4.0 * tol * scale
+    if not np.any(eq):  # thin but full-dimensional: enumerate anyway
+        hs = HalfspaceIntersection(np.hstack([G, -g[:, None]]), center)
+        return hs.intersections
+    E, e = G[eq], g[eq]
+    xp = np.linalg.lstsq(E, e, rcond=None)[0]
+    _, s, Vt = np.linalg.svd(E)
+    rank = int(np.sum(s > 1e-10 * s[0]))
+    Nb = Vt[rank:].T                          # (d, r) null-space basis
+    if Nb.shape[1] == 0:
+        return xp[None, :]
+    # project xp onto the face (least-squares solution already satisfies E x = e for consistent data)
+    Gr, gr = G[~eq] @ Nb, g[~eq] - G[~eq] @ xp
+    nr = np.linalg.norm(Gr, axis=1)
+    keep = nr > 1e-12
+    Y = _enumerate_vertices(Gr[keep] / nr[keep, None], gr[keep] / nr[keep], tol)
+    return xp + Y @ Nb.T
