@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import warnings as _warnings
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -26,7 +27,8 @@ from twostage.examples import example_description, example_path
 from twostage.examples import list_examples as _names
 from twostage.results import PartialResult, Result
 
-__all__ = ["example", "list_examples", "load_config", "solve", "sweep", "analyze_bat", "resolve_config",
+__all__ = ["example", "list_examples", "load_config", "prepare", "Prepared", "solve", "sweep", "analyze_bat",
+           "resolve_config",
            "count_warnings"]
 
 
@@ -84,6 +86,70 @@ def count_warnings(records) -> list[dict]:
     return [{"category": c, "message": m, "where": f"{f}:{ln}", "count": k} for (c, m, f, ln), k in counts.items()]
 
 
+@dataclass
+class Prepared:
+    """A configuration built into a problem, ready to solve (the first half of :func:`solve`).
+
+    Attributes
+    ----------
+    name : str
+        The problem type (``time_costly``, ``denied_area``, ``quadrotor_denied_area``).
+    problem : object
+        The problem object (``TimeCostlyProblem``, ``DeniedAreaProblem``, ...).
+    options : dict
+        The keyword options of the problem type's solve function, defaults filled in.
+    config : dict
+        The configuration as given.
+    source : str
+        Where it came from (``example:NAME``, a path, or ``mapping``).
+    warnings : list of dict
+        Warnings raised while building.
+    """
+
+    name: str
+    kind: Any
+    problem: Any
+    options: dict
+    config: dict
+    source: str
+    warnings: list = field(default_factory=list)
+
+    def solve(self, *, progress: Any = None) -> Result:
+        """Solve the problem; the result records the configuration and every warning raised."""
+        try:
+            with _warnings.catch_warnings(record=True) as records:
+                _warnings.simplefilter("always")
+                result = self.kind.solve(self.problem, progress=progress, **self.options)
+        except PartialResult as intr:
+            intr.result.with_provenance(config=self.config, source=self.source, warnings=self.warnings,
+                                        version=__version__)
+            raise
+        return result.with_provenance(config=self.config, source=self.source,
+                                      warnings=self.warnings + count_warnings(records), version=__version__)
+
+
+def prepare(config: Any, *, trials: int | None = None, seed: int | None = None, workers: int | None = None,
+            scheduler: Any = None, source: str | None = None) -> Prepared:
+    """Load and build a configuration without solving it (see :func:`solve` for the parameters).
+
+    ``source`` overrides the label recorded as ``config_source``.
+    """
+    cfg, label = resolve_config(config)
+    kind = registry.get(cfg)
+    given = {k: v for k, v in (("trials", trials), ("seed", seed), ("workers", workers), ("scheduler", scheduler))
+             if v is not None}
+    if given and kind.overrides is None:
+        key = next(iter(given))
+        raise ConfigError(f"{key}: only for Monte Carlo problem types (denied_area, quadrotor_denied_area); "
+                          f"this one is {cfg.get('problem')}")
+    with _warnings.catch_warnings(record=True) as build_records:  # e.g. numpy overflow on huge inputs:
+        _warnings.simplefilter("always")                           # recorded, never multi-line stderr
+        problem, options = kind.build(cfg)
+    if given:
+        options = _overrides(kind, options, given)
+    return Prepared(cfg["problem"], kind, problem, options, cfg, source or label, count_warnings(build_records))
+
+
 def solve(config: Any, *, trials: int | None = None, seed: int | None = None, workers: int | None = None,
           scheduler: Any = None, progress: Any = None) -> Result:
     """Solve a configuration of any problem type, as ``twostage solve`` does.
@@ -116,34 +182,12 @@ def solve(config: Any, *, trials: int | None = None, seed: int | None = None, wo
     PartialResult
         Ctrl-C during a Monte Carlo: ``.result`` holds the finished trials.
     """
-    cfg, source = resolve_config(config)
-    kind = registry.get(cfg)
-    given = {k: v for k, v in (("trials", trials), ("seed", seed), ("workers", workers), ("scheduler", scheduler))
-             if v is not None}
-    with _warnings.catch_warnings(record=True) as build_records:  # e.g. numpy overflow on huge inputs:
-        _warnings.simplefilter("always")                           # recorded, never multi-line stderr
-        problem, options = kind.build(cfg)
-    build_warnings = count_warnings(build_records)
-    if given:
-        options = _overrides(kind, cfg, options, given)
-    try:
-        with _warnings.catch_warnings(record=True) as records:
-            _warnings.simplefilter("always")
-            result = kind.solve(problem, progress=progress, **options)
-    except PartialResult as intr:
-        intr.result.with_provenance(config=cfg, source=source, warnings=build_warnings, version=__version__)
-        raise
-    return result.with_provenance(config=cfg, source=source, warnings=build_warnings + count_warnings(records),
-                                  version=__version__)
+    return prepare(config, trials=trials, seed=seed, workers=workers, scheduler=scheduler).solve(progress=progress)
 
 
-def _overrides(kind: Any, cfg: Mapping, options: dict, given: dict) -> dict:
+def _overrides(kind: Any, options: dict, given: dict) -> dict:
     """Apply ``trials/seed/workers/scheduler`` to a Monte Carlo problem type's options (checked)."""
-    name = cfg.get("problem")
     for key, val in given.items():
-        if kind.overrides is None:
-            raise ConfigError(f"{key}: only for Monte Carlo problem types (denied_area, quadrotor_denied_area); "
-                              f"this one is {name}")
         if key == "scheduler":
             continue
         if isinstance(val, bool) or not isinstance(val, int):
