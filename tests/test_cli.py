@@ -235,17 +235,24 @@ def test_user_yaml_3d_no_plots(tmp_path):
 
 def test_user_yaml_3d_plots(tmp_path):
     """The plotting functions on a p = 3 result: projection and 3-D axes figures."""
-    from twostage.plotting.timecostly import plot_time_costly
+    from twostage.plotting.timecostly import figures_time_costly, plot_time_costly
 
     cfg_path = tmp_path / "my3d.yaml"
     cfg_path.write_text(USER_3D.replace("scan_points: 40", "scan_points: 20"))
     code, _, err = run(["solve", str(cfg_path), "--out", str(tmp_path), "--no-plots"])
     assert code == 0, err
     res = _strict_json(tmp_path / "result.json")
+    figs = figures_time_costly(res)
+    assert list(figs) == ["fig4_5_trajectory.png", "fig4_5_trajectory_3d.png", "fig4_4_objective.png",
+                          "fig4_3_bisection.png"]
+    ax3, = figs["fig4_5_trajectory_3d.png"].axes
+    arcs = {ln.get_label(): np.column_stack(ln.get_data_3d()) for ln in ax3.get_lines()}
+    x = np.array(res["trajectory"]["x"])[:, :3]
+    k = len(arcs["outer stage"])
+    assert np.array_equal(arcs["outer stage"], x[:k]) and np.array_equal(arcs["inner stage"], x[k - 1:])
     paths = plot_time_costly(res, tmp_path / "figs")
-    names = sorted(p.name for p in paths)
-    assert names == ["fig4_3_bisection.png", "fig4_4_objective.png", "fig4_5_trajectory.png",
-                     "fig4_5_trajectory_3d.png"]
+    assert [p.name for p in paths] == list(figs)
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == sorted(figs)
     assert all(p.stat().st_size > 1000 for p in paths)
 
 

@@ -1,0 +1,473 @@
+"""Figures: every plotting module returns ``{file name: Figure}`` built from real results, the axes
+hold the result's data, and ``plot_*(data, dir)`` writes exactly those files at the documented dpi.
+
+The Chapter 4-6 results are the embedded examples' ``result.json`` saved in ``tests/data/examples``
+(what ``twostage solve --example NAME`` writes, minus timing keys); the bat analysis is run on a small
+data set written here; the campaign summary and the bench records are written by hand.
+"""
+from __future__ import annotations
+
+import ast
+import copy
+import json
+import struct
+import subprocess
+import sys
+from dataclasses import asdict
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from twostage import ConfigError
+from twostage.bat.analysis import analyze_dataset
+from twostage.bat.dataset import load_dataset
+from twostage.bench import Record
+from twostage.plotting import bat as pbat
+from twostage.plotting import denied as pden
+from twostage.plotting import quadrotor as pquad
+from twostage.plotting import timecostly as ptc
+from twostage.plotting.bench import figure_suite
+from twostage.plotting.campaign import figure_heatmap
+
+EXAMPLES = Path(__file__).parent / "data" / "examples"
+PLOTTING = Path(__file__).resolve().parents[1] / "twostage" / "plotting"
+
+
+def example_result(name: str) -> dict:
+    return json.loads((EXAMPLES / f"{name}.json").read_text())["files"]["result.json"]
+
+
+@pytest.fixture(scope="module")
+def ch4():
+    return example_result("thesis-ch4")
+
+
+@pytest.fixture(scope="module")
+def ch5():
+    return example_result("thesis-ch5")
+
+
+@pytest.fixture(scope="module")
+def ch6():
+    return example_result("thesis-ch6")
+
+
+# ----------------------------------------------------------------------------- helpers
+def line(ax, label: str):
+    """The one line of ``ax`` labelled ``label``."""
+    found = [ln for ln in ax.get_lines() if ln.get_label() == label]
+    assert len(found) == 1, (label, [ln.get_label() for ln in ax.get_lines()])
+    return found[0]
+
+
+def xy(ln) -> np.ndarray:
+    return np.column_stack([ln.get_xdata(), ln.get_ydata()]).astype(float)
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", head[16:24])
+
+
+def check_written(figs: dict, paths: list, out: Path, dpi: int) -> None:
+    """``paths`` are exactly the figures' names, in order, the only files of ``out``, at ``dpi``."""
+    sizes = {name: tuple(int(round(v * dpi)) for v in fig.get_size_inches()) for name, fig in figs.items()}
+    assert [p.name for p in paths] == list(figs)
+    assert all(p.parent == out for p in paths)
+    assert sorted(p.name for p in out.iterdir()) == sorted(figs)
+    for p in paths:
+        assert png_size(p) == sizes[p.name], p.name
+
+
+def on_ellipse(points: np.ndarray, D: np.ndarray, d: float) -> bool:
+    return np.allclose(np.einsum("ij,jk,ik->i", points, D, points), d**2, rtol=1e-9)
+
+
+def extent_along_axes(points: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Largest extent of ``points`` along each eigenvector of ``D`` (the semi-axes of a drawn ellipse)."""
+    _, V = np.linalg.eigh(D)
+    return np.abs(points @ V).max(axis=0)
+
+
+SKEWED = [[1.5, 0.4], [0.4, 0.7]]
+
+
+# ----------------------------------------------------------------------------- Chapter 4
+def test_time_costly_figures(ch4):
+    figs = ptc.figures_time_costly(ch4)
+    assert list(figs) == ["fig4_5_trajectory.png", "fig4_4_objective.png", "fig4_3_bisection.png"]
+    assert all(isinstance(f, Figure) for f in figs.values())
+    # Fig. 4.5: the two arcs are the trajectory's positions, split at t0 (both hold the switching point)
+    ax, = figs["fig4_5_trajectory.png"].axes
+    t = np.asarray(ch4["trajectory"]["t"])
+    x = np.asarray(ch4["trajectory"]["x"])[:, :2]
+    outer, inner = xy(line(ax, "outer stage")), xy(line(ax, "inner stage"))
+    k = len(outer)
+    assert np.array_equal(outer, x[:k]) and np.array_equal(inner, x[k - 1:])
+    assert t[k - 1] == pytest.approx(ch4["t0"])
+    assert np.allclose(outer[-1], ch4["switching_state"][:2]) and np.allclose(inner[-1], ch4["terminal_state"][:2])
+    pd = ch4["problem_data"]
+    D = np.asarray(pd["D_p"])
+    assert on_ellipse(xy(line(ax, "target area boundary")), D, pd["d2"])
+    assert on_ellipse(xy(line(ax, "time-costly area boundary")), D, pd["d1"])
+    # Fig. 4.4: the scan and the two optima
+    ax, = figs["fig4_4_objective.png"].axes
+    scan = ch4["global_search"]["scan"]
+    curve = xy(ax.get_lines()[0])
+    assert np.array_equal(curve, np.column_stack([scan["tf"], scan["cost"]]))
+    bis = ch4["bisection_result"]
+    assert np.array_equal(xy(ax.get_lines()[1]), [[bis["tf"], bis["cost"]]])
+    assert np.array_equal(xy(ax.get_lines()[2]), [[ch4["tf"], ch4["cost_total"]]])
+    # Fig. 4.3: one point per bisection step
+    ax1, ax2 = figs["fig4_3_bisection.png"].axes
+    steps = ch4["bisection"]
+    assert np.array_equal(ax1.get_lines()[0].get_ydata(), [s["cost"] for s in steps])
+    assert np.array_equal(ax2.get_lines()[0].get_ydata(), [s["tf"] for s in steps])
+
+
+def test_time_costly_target_ellipse_follows_D_p(ch4):
+    """A skewed D_p: the drawn target boundary is {z : z' D_p z = d2^2}, semi-axes d2 / sqrt(eig)."""
+    data = copy.deepcopy(ch4)
+    data["problem_data"]["D_p"] = SKEWED
+    ax, = ptc.figure_trajectory(data).axes
+    pts = xy(line(ax, "target area boundary"))
+    D, d2 = np.asarray(SKEWED), data["problem_data"]["d2"]
+    assert on_ellipse(pts, D, d2)
+    assert np.allclose(extent_along_axes(pts, D), d2 / np.sqrt(np.linalg.eigvalsh(D)), rtol=1e-4)
+
+
+def test_time_costly_3d_shadow_and_axes(ch4):
+    """p = 3: the plane figure draws the x-y shadow of the ellipsoids, the 3-D figure the trajectory."""
+    data = copy.deepcopy(ch4)
+    x = np.asarray(data["trajectory"]["x"])
+    z = np.linspace(1.0, 0.0, len(x))[:, None]
+    x3 = np.hstack([x[:, :2], z, x[:, 2:], -np.ones_like(z)])
+    data["trajectory"]["x"] = x3.tolist()
+    i0 = int(np.argmin(np.abs(np.asarray(data["trajectory"]["t"]) - data["t0"])))
+    data["switching_state"], data["terminal_state"] = x3[i0].tolist(), x3[-1].tolist()
+    D = np.array([[1.5, 0.2, 0.3], [0.2, 0.8, 0.1], [0.3, 0.1, 2.0]])
+    data["problem_data"]["D_p"] = D.tolist()
+    figs = ptc.figures_time_costly(data)
+    assert list(figs) == ["fig4_5_trajectory.png", "fig4_5_trajectory_3d.png", "fig4_4_objective.png",
+                          "fig4_3_bisection.png"]
+    ax, = figs["fig4_5_trajectory.png"].axes
+    pts = xy(line(ax, "target area boundary (x-y projection)"))
+    # support of the shadow in direction e_1: max x over {z' D z <= d^2} = d sqrt((D^-1)_11)
+    d2, Dinv = data["problem_data"]["d2"], np.linalg.inv(D)
+    assert pts[:, 0].max() == pytest.approx(d2 * np.sqrt(Dinv[0, 0]), rel=1e-4)
+    assert pts[:, 1].max() == pytest.approx(d2 * np.sqrt(Dinv[1, 1]), rel=1e-4)
+    ax3, = figs["fig4_5_trajectory_3d.png"].axes
+    outer, inner = line(ax3, "outer stage"), line(ax3, "inner stage")
+    drawn = np.vstack([np.column_stack(outer.get_data_3d()), np.column_stack(inner.get_data_3d())[1:]])
+    assert np.array_equal(drawn, x3[:, :3])
+    with pytest.raises(ValueError, match="p = 3"):
+        ptc.figure_trajectory_3d(ch4)
+
+
+def test_time_costly_needs_problem_data(ch4):
+    data = {k: v for k, v in ch4.items() if k != "problem_data"}
+    with pytest.raises(ValueError, match="no problem_data"):
+        ptc.figures_time_costly(data)
+
+
+def test_plot_time_costly_writes_the_figures(ch4, tmp_path):
+    out = tmp_path / "new" / "dir"
+    paths = ptc.plot_time_costly(ch4, out)
+    check_written(ptc.figures_time_costly(ch4), paths, out, dpi=150)
+
+
+# ----------------------------------------------------------------------------- Chapter 5
+CH5_NAMES = ["fig5_5_trial.png", "fig5_6_plans.png", "fig5_7_ns_cost.png", "fig5_8_all_trials.png",
+             "fig5_1_nominal.png", "fig5_9_rule_comparison.png"]
+
+
+def test_denied_area_figures(ch5):
+    figs = pden.figures_denied_area(ch5)
+    assert list(figs) == CH5_NAMES
+    assert all(isinstance(f, Figure) for f in figs.values())
+    ft = ch5["featured_trial"]
+    tr = ch5["runs"][ft["run"]]["trials"][ft["index"]]
+    X, s = np.asarray(tr["states"])[:, :2], tr["switch_step"]
+    pd = ch5["problem_data"]
+    # Fig. 5.5: the featured trial's stages, split at its switching step; the areas
+    ax, = figs["fig5_5_trial.png"].axes
+    assert np.array_equal(xy(line(ax, "outer stage (5.59)")), X[:s + 1])
+    assert np.array_equal(xy(line(ax, "inner stage (open loop)")), X[s:])
+    assert np.array_equal(xy(line(ax, f"switching position (step {s})")), X[s:s + 1])
+    assert on_ellipse(xy(line(ax, "target area")), np.asarray(pd["D_p"]), pd["d2"])
+    assert on_ellipse(xy(line(ax, "denied area")), np.asarray(pd["D_p"]), pd["d1"])
+    # Fig. 5.7: N_s* and the cost of each feasible plan
+    plans = [pl for pl in ft["plans"] if pl["Ns_star"] is not None]
+    ax1, ax2 = figs["fig5_7_ns_cost.png"].axes
+    assert np.array_equal(xy(ax1.get_lines()[0]), [[pl["j"], pl["Ns_star"]] for pl in plans])
+    assert np.array_equal(xy(ax2.get_lines()[0]), [[pl["j"], pl["cost"]] for pl in plans])
+    # Fig. 5.8: one panel per sampler of the primary controller
+    primary = ch5["runs"][0]["controller"]["label"]
+    n_primary = sum(r["controller"]["label"] == primary for r in ch5["runs"])
+    assert len(figs["fig5_8_all_trials.png"].axes) == n_primary
+    # Fig. 5.1: one row of three axes per nominal run; (A) holds the switching positions
+    nominal = [r for r in ch5["runs"] if r["controller"]["type"] == "nominal"]
+    axes = figs["fig5_1_nominal.png"].axes
+    assert len(axes) == 3 * len(nominal)
+    S = np.array([np.asarray(t["states"])[t["switch_step"], :2] for t in nominal[0]["trials"]])
+    outside = np.array([t["switched_outside"] for t in nominal[0]["trials"]])
+    ok = [ln for ln in axes[1].get_lines() if ln.get_label().startswith("outside the denied area")]
+    assert len(ok) == 1 and np.array_equal(xy(ok[0]), S[outside])
+    # rule comparison: two columns per sampler plus the Fig. 5.9 row
+    assert len(figs["fig5_9_rule_comparison.png"].axes) == 2 * 2 + 2
+
+
+def test_denied_area_ellipse_follows_D_p(ch5):
+    data = copy.deepcopy(ch5)
+    data["problem_data"]["D_p"] = SKEWED
+    ax, = pden.figure_trial(data).axes
+    pts, D, d2 = xy(line(ax, "target area")), np.asarray(SKEWED), data["problem_data"]["d2"]
+    assert on_ellipse(pts, D, d2)
+    assert np.allclose(extent_along_axes(pts, D), d2 / np.sqrt(np.linalg.eigvalsh(D)), rtol=1e-4)
+
+
+def test_denied_area_figures_that_apply(ch5):
+    """Without a featured trial, nominal runs or both switching rules, those figures are left out."""
+    data = copy.deepcopy(ch5)
+    data["runs"] = [r for r in data["runs"] if r["controller"].get("switch_rule") == "planned"]
+    data["featured_trial"] = None
+    data["rule_comparison"] = None
+    assert list(pden.figures_denied_area(data)) == ["fig5_8_all_trials.png"]
+    with pytest.raises(ValueError, match="nominal"):
+        pden.figure_nominal(data)
+    with pytest.raises(ValueError, match="both switching rules"):
+        pden.figure_rule_comparison(data)
+
+
+def test_plot_denied_area_writes_the_figures(ch5, tmp_path):
+    paths = pden.plot_denied_area(ch5, tmp_path)
+    check_written(pden.figures_denied_area(ch5), paths, tmp_path, dpi=150)
+
+
+# ----------------------------------------------------------------------------- Chapter 6
+CH6_NAMES = ["fig6_11_trajectory.png", "fig6_11_all_trials.png", "fig6_11_terminal_errors.png",
+             "fig6_12_attitude.png"]
+
+
+def test_quadrotor_figures(ch6):
+    figs = pquad.figures_quadrotor_denied_area(ch6)
+    assert list(figs) == CH6_NAMES
+    assert all(isinstance(f, Figure) for f in figs.values())
+    pd = ch6["problem_data"]
+    Ns, N = pd["Ns"], pd["N"]
+    i = pquad.featured_flight(ch6)
+    tr = ch6["trials"][i]
+    assert tr["success"] and tr["switch_outside"]
+    assert all(not (t["success"] and t["switch_outside"]) for t in ch6["trials"][:i])
+    P = np.asarray(tr["positions"])
+    # Fig. 6.11: flown stages, plan, prediction and the areas (circles of radius d1, d2)
+    ax, = figs["fig6_11_trajectory.png"].axes
+    assert np.array_equal(xy(line(ax, "outer stage (flown)")), P[:Ns + 1])
+    assert np.array_equal(xy(line(ax, "inner stage (open loop)")), P[Ns:N + 1])
+    assert np.array_equal(xy(line(ax, "planned trajectory (EP5)")), tr["planner"]["planned_positions"])
+    assert np.array_equal(xy(line(ax, "(P9) model prediction")), tr["predicted_inner_positions"])
+    assert np.allclose(np.linalg.norm(xy(line(ax, "target area")), axis=1), pd["d2"], rtol=1e-12)
+    assert np.allclose(np.linalg.norm(xy(line(ax, "denied area")), axis=1), pd["d1"], rtol=1e-12)
+    # the predicted set of terminal states: the PSTS polygon moved to s_N
+    poly, = ax.patches
+    V = np.asarray(pd["psts_vertices"]) + np.asarray(tr["p9"]["s_N"][:2])
+    assert np.allclose(poly.get_xy()[:len(V)], V)
+    # all flights: two panels, each flight's stages drawn in both
+    for panel in figs["fig6_11_all_trials.png"].axes:
+        drawn = [xy(ln) for ln in panel.get_lines() if ln.get_linewidth() == 0.6]   # the stages of each flight
+        assert len(drawn) == 2 * len(ch6["trials"])
+        for k, t in enumerate(ch6["trials"]):
+            P_k = np.asarray(t["positions"])
+            assert np.array_equal(drawn[2 * k], P_k[:Ns + 1]) and np.array_equal(drawn[2 * k + 1], P_k[Ns:N + 1])
+    # terminal errors: p_N - s_N against pW
+    ax, = figs["fig6_11_terminal_errors.png"].axes
+    E = np.array([np.asarray(t["terminal_position"]) - np.asarray(t["p9"]["s_N"][:2]) for t in ch6["trials"]])
+    inside = np.array([t["inside_psts"] for t in ch6["trials"]])
+    assert np.allclose(xy(line(ax, "inside the PSTS")), E[inside])
+    # Fig. 6.12: the vehicle's attitude in degrees around the inner stage
+    ax_phi, ax_theta = figs["fig6_12_attitude.png"].axes
+    t = np.asarray(tr["t"])
+    att = np.degrees(np.asarray(tr["attitude"]))
+    sel = (t >= (Ns - 10) * pd["Ts"] - 1e-9) & (t <= min((N + 10) * pd["Ts"], t[-1]) + 1e-9)
+    assert np.allclose(line(ax_phi, "phi (vehicle)").get_ydata(), att[sel, 0])
+    assert np.allclose(line(ax_theta, "theta (vehicle)").get_ydata(), att[sel, 1])
+
+
+def test_quadrotor_no_flights(ch6):
+    assert pquad.figures_quadrotor_denied_area({**ch6, "trials": []}) == {}
+
+
+def test_plot_quadrotor_writes_the_figures(ch6, tmp_path):
+    paths = pquad.plot_quadrotor_denied_area(ch6, tmp_path)
+    check_written(pquad.figures_quadrotor_denied_area(ch6), paths, tmp_path, dpi=150)
+
+
+# ----------------------------------------------------------------------------- Chapter 2
+DT = 1.0 / 200.0
+TARGET = np.array([0.3, -0.2, 1.0])
+BAT_TRIALS = [("hit", 0.5, True, 0.02), ("miss", 0.5, False, 0.3), ("far", 1.0, True, 0.04)]
+
+
+@pytest.fixture(scope="module")
+def bat_analysis(tmp_path_factory):
+    """Straight flights past the target (offset < 0.1 m: successful), two radii."""
+    d = tmp_path_factory.mktemp("bat")
+    lines = ["trial,radius,speaker,target_x,target_y,target_z"]
+    t = np.arange(0.0, 1.0, DT)
+    for tid, radius, speaker, offset in BAT_TRIALS:
+        lines.append(f"{tid},{radius},{'plays' if speaker else 'silent'},{TARGET[0]},{TARGET[1]},{TARGET[2]}")
+        xyz = TARGET + np.column_stack([2.0 - 3.0 * t, np.full_like(t, offset), np.zeros_like(t)])
+        rows = ["t,x,y,z"] + [f"{a:.6f},{b:.6f},{c:.6f},{e:.6f}" for a, (b, c, e) in zip(t, xyz)]
+        (d / f"{tid}.csv").write_text("\n".join(rows) + "\n")
+    (d / "trials.csv").write_text("\n".join(lines) + "\n")
+    return analyze_dataset(load_dataset(d))
+
+
+def test_bat_figures(bat_analysis):
+    figs = pbat.figures_bat(bat_analysis)
+    assert list(figs) == ["fig2_4_radius_0.5m.png", "fig2_4_radius_1m.png", "comparison_hit.png",
+                          "comparison_far.png"]
+    assert all(isinstance(f, Figure) for f in figs.values())
+    by_id = {tr.spec.id: tr for tr in bat_analysis.trials}
+    ax, = figs["fig2_4_radius_0.5m.png"].axes
+    hit = by_id["hit"]
+    assert np.array_equal(xy(line(ax, f"hit ({hit.spec.condition})")), (hit.smooth - hit.spec.target)[:, :2])
+    assert np.array_equal(xy(line(ax, "unsuccessful trials")), (by_id["miss"].smooth - TARGET)[:, :2])
+    denied, target = ax.patches[:2]      # the two discs drawn by ax.fill
+    assert np.allclose(np.linalg.norm(denied.get_xy(), axis=1), 0.5)
+    assert np.allclose(np.linalg.norm(target.get_xy(), axis=1), 0.1)
+    assert "SYNTHETIC" not in ax.get_title()
+    # the comparison: bat inside the denied area, the optimal inner stage, the distance in cm
+    top, side, dist = figs["comparison_hit.png"].axes
+    inner = hit.inner_path()[1] - TARGET
+    assert np.array_equal(xy(line(top, "bat inside the denied area")), inner[:, [0, 1]])
+    assert np.array_equal(xy(line(side, "bat inside the denied area")), inner[:, [0, 2]])
+    cmp = hit.comparison
+    assert np.array_equal(xy(dist.get_lines()[0]), np.column_stack([cmp.s, 100 * cmp.distance]))
+    assert pbat.figures_bat(SimpleNamespace(analysis=bat_analysis)).keys() == figs.keys()
+
+
+def test_bat_figures_need_the_analysis(bat_analysis):
+    with pytest.raises(TypeError, match="result.json does not hold"):
+        pbat.figures_bat(bat_analysis.to_dict())
+
+
+def test_plot_bat_writes_the_figures(bat_analysis, tmp_path):
+    paths = pbat.plot_bat(bat_analysis, tmp_path)
+    check_written(pbat.figures_bat(bat_analysis), paths, tmp_path, dpi=130)
+
+
+# ----------------------------------------------------------------------------- campaign heat map
+def _group(index, labels, planned, finished, success, proper, target):
+    rate = (lambda k: k / finished) if finished else (lambda k: float("nan"))
+    return {"index": list(index), "labels": labels, "planned": planned, "finished": finished, "success": success,
+            "success_rate": rate(success), "proper_switch_rate": rate(proper), "target_rate": rate(target)}
+
+
+def hand_summary(third_axis: bool = False):
+    """box (2 labels) x d2 (2 labels) [x seed (2 labels)]; the cell (box=0.1, d2=2.5) has nothing finished."""
+    axes = [SimpleNamespace(name="box", labels=["0.05", "0.1"]), SimpleNamespace(name="d2", labels=["2", "2.5"])]
+    if third_axis:
+        axes.append(SimpleNamespace(name="seed", labels=["a", "b"]))
+    groups = []
+    for ib, b in enumerate(["0.05", "0.1"]):
+        for i2, d2 in enumerate(["2", "2.5"]):
+            for i3, sd in enumerate(["a", "b"] if third_axis else [None]):
+                idx = [ib, i2] + ([i3] if third_axis else [])
+                labels = {"box": b, "d2": d2, **({"seed": sd} if third_axis else {})}
+                finished = 0 if (ib, i2) == (1, 1) else 4
+                success = (ib + 2 * i2 + (i3 if third_axis else 0)) % 5 if finished else 0
+                groups.append(_group(idx, labels, 4, finished, success, min(success + 1, finished), success))
+    fin = sum(g["finished"] for g in groups)
+    succ = sum(g["success"] for g in groups)
+    total = {"planned": 4 * len(groups), "finished": fin, "success": succ, "success_rate": succ / fin,
+             "proper_switch_rate": 0.5, "target_rate": succ / fin}
+    return SimpleNamespace(axes=axes, groups=groups, total=total)
+
+
+def _as_dict(s) -> dict:
+    """What CampaignSummary.to_dict() gives: axis names only, NaN -> None."""
+    def nan_none(g):
+        return {k: (None if isinstance(v, float) and v != v else v) for k, v in g.items()}
+    return {"axes": [a.name for a in s.axes], "groups": [nan_none(g) for g in s.groups], "total": s.total}
+
+
+def test_heatmap_cells_hold_the_rates():
+    s = hand_summary()
+    fig = figure_heatmap(s)
+    assert isinstance(fig, Figure)
+    ax = fig.axes[0]                      # then the colour bar
+    im, = ax.get_images()
+    Z = im.get_array()
+    expected = np.full((2, 2), np.nan)    # rows d2 (y), columns box (x)
+    for g in s.groups:
+        if g["finished"]:
+            expected[g["index"][1], g["index"][0]] = g["success"] / g["finished"]
+    assert np.array_equal(Z.mask, np.isnan(expected))
+    assert np.allclose(Z.filled(np.nan)[~np.isnan(expected)], expected[~np.isnan(expected)])
+    texts = {(round(t.get_position()[0]), round(t.get_position()[1])): t.get_text() for t in ax.texts}
+    g00 = s.groups[0]
+    assert texts[(0, 0)] == f"{100 * g00['success'] / 4:.0f}%\n{g00['success']}/4"
+    assert texts[(1, 1)] == "-\n0/4"
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0.05", "0.1"] and ax.get_xlabel() == "box"
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["2", "2.5"] and ax.get_ylabel() == "d2"
+    # the summary's to_dict() draws the same cells
+    Zd = figure_heatmap(_as_dict(s)).axes[0].get_images()[0].get_array()
+    assert np.array_equal(Zd.mask, Z.mask) and np.array_equal(Zd.filled(-1), Z.filled(-1))
+    # swapped axes, another metric
+    Zt = figure_heatmap(s, x="d2", y="box", metric="proper_switch").axes[0].get_images()[0].get_array()
+    g = s.groups[1]                       # box 0.05, d2 2.5
+    assert Zt[0, 1] == pytest.approx(g["proper_switch_rate"])
+
+
+def test_heatmap_panels_and_errors():
+    s = hand_summary(third_axis=True)
+    fig = figure_heatmap(s, x="box", y="d2")
+    panels = [a for a in fig.axes if a.get_images()]
+    assert [a.get_title() for a in panels] == ["seed=a", "seed=b"]
+    with pytest.raises(ConfigError, match=r"^--metric: must be one of success, proper_switch, target_reached"):
+        figure_heatmap(s, metric="cost")
+    with pytest.raises(ConfigError, match=r"^--x: 'foo' is not an axis of this summary"):
+        figure_heatmap(s, x="foo")
+    with pytest.raises(ConfigError, match=r"^--y: must differ from --x"):
+        figure_heatmap(s, x="box", y="box")
+    with pytest.raises(ConfigError, match=r"^--x/--y: 2 panels"):
+        figure_heatmap(s, max_panels=1)
+
+
+# ----------------------------------------------------------------------------- bench
+def test_bench_suite_figure():
+    recs = [Record("s", "reference", 1e-3, 1e-3, 2e-3, 9, 1.0, True, True, [], [1e-3, 2e-3, 5e-4]),
+            Record("s", "fast", 1e-4, 1e-4, 2e-4, 9, 0.1, False, False, [], [1e-4, 3e-4, 2e-4])]
+    for records in (recs, [asdict(r) for r in recs]):
+        fig = figure_suite("s", records, description="three instances", instance_labels=["a", "b", "c"])
+        ax, = fig.axes
+        assert ax.get_yscale() == "log" and ax.get_title() == "s: three instances"
+        assert [ln.get_label() for ln in ax.get_lines()] == ["reference", "fast (DISAGREES)"]
+        for ln, r in zip(ax.get_lines(), recs):
+            assert np.allclose(xy(ln), np.column_stack([np.arange(3), 1e3 * np.asarray(r.per_instance_median_s)]))
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["a", "b", "c"]
+    ax, = figure_suite("s", recs).axes
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0", "1", "2"]
+
+
+# ----------------------------------------------------------------------------- layering
+def test_plotting_imports_no_chapter_config_cli_or_pyplot():
+    code = ("import sys; import twostage.plotting.timecostly, twostage.plotting.denied, twostage.plotting.quadrotor, "
+            "twostage.plotting.bat, twostage.plotting.campaign, twostage.plotting.bench; "
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith(('twostage', 'matplotlib.pyplot')))))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    forbidden = ("twostage.timecostly", "twostage.denied", "twostage.quadrotor", "twostage.bat", "twostage.config",
+                 "twostage.campaign", "twostage.cli", "twostage.api", "matplotlib.pyplot")
+    assert not [m for m in loaded if m.startswith(forbidden)], loaded
+    for path in PLOTTING.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        imported += [f"{n.module}.{a.name}" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names]
+        assert not [m for m in imported if "pyplot" in m], path.name
+        calls = [ast.unparse(n.func) for n in ast.walk(tree) if isinstance(n, ast.Call)]
+        assert "matplotlib.use" not in calls, path.name
