@@ -6,7 +6,7 @@ from twostage import ConfigError, SolverError
 from twostage.linear.lq import outer_cost_matrices, outer_cost_matrices_closed_form
 from twostage.linear.riccati import riccati_outer_cost_matrices
 from twostage.linear.lti import double_integrator
-from twostage.timecostly.core import TimeCostlySolver, solve_time_costly
+from twostage.timecostly import TimeCostlySolver, solve_time_costly
 from tests.test_timecostly import reference_ep2, thesis_problem
 
 

@@ -1,4 +1,4 @@
-"""Tests of twostage.qc2qp.solver: Theorem 3.2 (QC2QP strong duality) and Algorithm 1 for (P4).
+"""Tests of twostage.qc2qp: Theorem 3.2 (QC2QP strong duality) and Algorithm 1 for (P4).
 
 Global minima are computed independently by brute force: a dense grid plus SLSQP
 polishing (n = 2), SLSQP from hundreds of random starts (n = 3), and exact
@@ -14,7 +14,7 @@ import pytest
 from scipy.optimize import brentq, minimize, minimize_scalar
 
 from twostage import ConfigError, SolverError
-from twostage.qc2qp.solver import (
+from twostage.qc2qp import (
     homogenize,
     rank_one_decomposition,
     recover_rank_one,
@@ -567,7 +567,7 @@ def test_bad_input_raises_config_error():
 def test_perturbed_solver_output_is_rejected(monkeypatch):
     """Certificates are re-verified with the exact dual function: wrong multipliers from the SDP
     solver cannot produce a claimed strong-duality certificate, and an inflated dual value is ignored."""
-    import twostage.qc2qp.solver as qmod
+    import twostage.qc2qp.relaxation as qmod  # solve_qc2qp looks _solve_sp up there
 
     inst, _, _ = random_instance(2, "ellipsoid", 0)
     good = solve_qc2qp(*inst)

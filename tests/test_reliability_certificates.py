@@ -1,10 +1,10 @@
 """Certificates are checked, not trusted (issue "Reliability", part 5).
 
-Every (P4) certificate reported by :func:`twostage.qc2qp.solver.solve_p4` - the fast dual-Newton path, the
+Every (P4) certificate reported by :func:`twostage.qc2qp.solve_p4` - the fast dual-Newton path, the
 convex branch (P4-1) and the SDP branch (P4-2) - is re-verified by
-:func:`twostage.qc2qp.solver.verify_p4_certificate` from the point and the multipliers alone (primal and dual
+:func:`twostage.qc2qp.verify_p4_certificate` from the point and the multipliers alone (primal and dual
 feasibility, complementary slackness, the gap to the exact dual function, tolerances
-:data:`twostage.qc2qp.solver.P4_CHECK_TOLERANCES`).  Perturbed solver output is rejected, and what
+:data:`twostage.qc2qp.P4_CHECK_TOLERANCES`).  Perturbed solver output is rejected, and what
 ``result.json`` and the summaries report as ``strong_duality`` is the re-verified value (time-costly
 certificate and scan, denied-area (EP5) plan).  The QC2QP re-verification itself is tested in
 ``test_qc2qp.py::test_perturbed_solver_output_is_rejected``.
@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 import reliability_cases as rc
-import twostage.qc2qp.solver as qmod
+import twostage.qc2qp.p4 as qmod  # solve_p4 looks its helpers (and solve_qc2qp) up there
 from test_qc2qp import p4_matrices, random_p4
-from twostage.qc2qp.solver import P4_CHECK_TOLERANCES, solve_p4, verify_p4_certificate
+from twostage.qc2qp import P4_CHECK_TOLERANCES, solve_p4, verify_p4_certificate
 
 #: (seed, qscale, d1, d2) of p = 1 instances: P4-1 with the target inactive / both active, P4-2 likewise.
 P41_FREE, P41_BOTH, P42_FREE, P42_BOTH = (0, 3.0, 1.0, 1.5), (3, 4.0, 0.5, 1.0), (2, 0.5, 2.0, 0.5), (6, 2.0, 1.0, 0.7)

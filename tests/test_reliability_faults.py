@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 import reliability_cases as rc
-import twostage.qc2qp.solver as qmod
+import twostage.qc2qp.fallback as nlpmod   # the IPOPT multi-start looks _nlp_solver up there
+import twostage.qc2qp.p4 as qmod           # solve_p4 (and the solve_qc2qp it calls), _fast_p4
 from twostage import SolverError
 from twostage.denied import core as dmod
-from twostage.timecostly import core as tmod
+from twostage.timecostly import simulation as tmod   # simulate looks _arc_integrator up there
 
 
 def strict_json(path):
@@ -172,8 +173,8 @@ def test_qc2qp_nlp_fallback_faults(monkeypatch, mode):
     data = _positive_gap_p4()
     ref = qmod.solve_p4(*data, fast=False)
     assert ref.method == "nlp_fallback" and not ref.strong_duality
-    orig = qmod._nlp_solver
-    monkeypatch.setattr(qmod, "_nlp_solver", lambda n: _FaultyIpopt(orig(n), mode))
+    orig = nlpmod._nlp_solver
+    monkeypatch.setattr(nlpmod, "_nlp_solver", lambda n: _FaultyIpopt(orig(n), mode))
     if mode in ("raise", "nan"):
         with pytest.raises(SolverError, match="IPOPT found no feasible point from any start"):
             qmod.solve_p4(*data, fast=False)

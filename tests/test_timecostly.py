@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize, minimize_scalar
 
+from twostage.errors import ConfigError
 from twostage.linear.lq import outer_feedback_gains
 from twostage.linear.lti import LTISystem, double_integrator
-from twostage.timecostly.core import (
+from twostage.timecostly import (
     TimeCost,
     TimeCostlyProblem,
     TimeCostlySolver,
@@ -236,3 +237,99 @@ def test_non_double_integrator_dynamics():
     s = TimeCostlySolver(pr)
     sol = s.solve(3.6)
     assert sol.cost == pytest.approx(reference_ep2(pr, 3.6) + float(pr.x0 @ s.outer.Xi1 @ pr.x0), rel=1e-6)
+
+
+# ----------------------------------------------------------------------------- constructor shortcuts
+@pytest.mark.parametrize("short, explicit", [
+    (dict(Q=1), dict(Q=np.eye(4))),
+    (dict(Q=0.5), dict(Q=0.5 * np.eye(4))),
+    (dict(Q=[1, 2, 3, 4]), dict(Q=np.diag([1.0, 2.0, 3.0, 4.0]))),
+    (dict(Q=np.array([1.0, 2.0, 3.0, 4.0])), dict(Q=np.diag([1.0, 2.0, 3.0, 4.0]))),
+    (dict(Q=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]), dict(Q=np.eye(4))),
+    (dict(R=1), dict(R=np.eye(2))),
+    (dict(R=[2, 3]), dict(R=np.diag([2.0, 3.0]))),
+    (dict(D_p=1), dict(D_p=np.eye(2))),
+    (dict(D_p=[1, 0.5]), dict(D_p=np.diag([1.0, 0.5]))),
+    (dict(time_cost=[0, 200]), dict(time_cost=TimeCost.polynomial([0, 200]))),
+    (dict(time_cost=np.array([0.0, 40.0, 10.0])), dict(time_cost=TimeCost.polynomial([0, 40, 10]))),
+    (dict(system=(double_integrator(2).A, double_integrator(2).B)), dict(system=double_integrator(2))),
+    (dict(system=[[[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], [[0, 0], [0, 0], [1, 0], [0, 1]]]),
+     dict(system=double_integrator(2))),
+])
+def test_shortcut_forms_build_the_explicit_problem(short, explicit):
+    """The YAML shortcuts (``Q: 1``, a flat list for a diagonal, ``time_cost: [0, 200]``, ``(A, B)``) give the
+    problem the explicit arguments give: same data, same time cost, same (EP2) value."""
+    a, b = thesis_problem(**short), thesis_problem(**explicit)
+    assert a.to_dict() == b.to_dict()
+    assert isinstance(a.system, LTISystem) and isinstance(a.time_cost, TimeCost)
+    for name in ("Q", "R", "D_p"):
+        assert isinstance(getattr(a, name), np.ndarray) and np.array_equal(getattr(a, name), getattr(b, name))
+    assert all(a.time_cost.phi(t) == b.time_cost.phi(t) and a.time_cost.dphi(t) == b.time_cost.dphi(t)
+               for t in (0.0, 0.3, 2.0))
+    assert TimeCostlySolver(a).solve(3.5).objective == TimeCostlySolver(b).solve(3.5).objective
+
+
+def test_scalar_shortcut_is_a_multiple_of_the_identity():
+    pr = thesis_problem(Q=2.5, R=0.5, D_p=[1.0, 4.0])
+    assert np.array_equal(pr.Q, np.diag([2.5] * 4)) and np.array_equal(pr.R, np.diag([0.5, 0.5]))
+    assert np.array_equal(pr.D_p, np.diag([1.0, 4.0]))
+
+
+_DI = double_integrator(2)
+
+
+@pytest.mark.parametrize("over, message", [
+    (dict(Q="x"), r"^Q: must be a number \(multiple of I\), a flat list \(diagonal\) or a list of rows, got a string"),
+    (dict(Q=True), r"^Q: must be a number \(multiple of I\), a flat list"),
+    (dict(Q=[1, 2]), r"^Q: diagonal has 2 entries, expected 4$"),
+    (dict(Q=[[1, 2], [3]]), r"^Q: ragged rows"),
+    (dict(Q=[1, "a", 1, 1]), r"^Q\[1\]: must be a number, got a string \('a'\)$"),
+    (dict(Q=-1), r"^Q: must be positive semidefinite"),
+    (dict(Q=float("nan")), r"^Q: must be finite"),
+    (dict(Q=np.full((4, 4), np.inf)), r"^Q: contains NaN or inf$"),
+    (dict(R=0), r"^R: must be positive definite"),
+    (dict(R=[1, 2, 3]), r"^R: diagonal has 3 entries, expected 2$"),
+    (dict(D_p=[[1, 0, 0]]), r"^D_p: expected shape \(2, 2\), got \(1, 3\)$"),
+    (dict(D_p={"a": 1}), r"^D_p: must be a number .* got a mapping$"),
+    (dict(time_cost=5), r"^time_cost: must be a TimeCost or a list of polynomial coefficients"),
+    (dict(time_cost=None), r"^time_cost: must be a TimeCost or a list .* got nothing \(null\)$"),
+    (dict(time_cost=[]), r"^time_cost: must not be empty$"),
+    (dict(time_cost=[0, "a"]), r"^time_cost\[1\]: must be a number"),
+    (dict(time_cost=[3]), r"^time_cost: phi must be strictly increasing, got a constant$"),
+    (dict(time_cost=[0, -1]), r"^time_cost: phi must be strictly increasing on \[0, T\]"),
+    (dict(system="double_integrator"), r"^system: must be a twostage.linear.lti.LTISystem .* or a pair \(A, B\)"),
+    (dict(system=(_DI.A,)), r"^system: must be .* got a list$"),
+    (dict(system=(_DI.A, _DI.B[:3])), r"^B: expected 4 rows to match A, got 3$"),
+    (dict(system=(_DI.A[:, :3], _DI.B)), r"^A: must be square"),
+    (dict(system=(np.zeros((4, 4)), _DI.B)), r"^dynamics: \(A, B\) is not reachable"),
+])
+def test_bad_arguments_are_one_line_errors_naming_the_argument(over, message):
+    with pytest.raises(ConfigError, match=message) as err:
+        thesis_problem(**over)
+    assert "\n" not in str(err.value)
+
+
+# ----------------------------------------------------------------------------- the result object
+def test_result_is_a_front_door_result(thesis_result):
+    """summary/to_dict/repr of the Result base, on the data of this result (the CLI's references are
+    compared in tests/test_api.py and scripts/example_results.py)."""
+    import json
+
+    from twostage.results import Result
+
+    res = thesis_result
+    assert isinstance(res, Result) and res.kind == "time_costly"
+    d = res.to_dict()
+    json.dumps(d, allow_nan=False)
+    assert d["problem"] == "time_costly" and d["problem_data"] == res.problem.to_dict()
+    assert d["tf"] == res.tf and d["cost_total"] == res.cost_total
+    assert d["certificate"]["strong_duality"] is res.strong_duality is True
+    assert d["trajectory"]["x"] == res.trajectory.x.tolist()
+    text = repr(res)
+    assert text.startswith("<TimeCostlyResult time_costly: tf=") and "\n" not in text and len(text) < 200
+    assert f"strong_duality={res.strong_duality}" in text
+    summary = res.summary()
+    assert summary.startswith("Time-costly problem (thesis Chapter 4)\n")
+    assert f"tf = {res.tf:.6f} (absolute)" in summary
+    assert f"total                {res.cost_total:14.6f}" in summary
+    assert "WARNING" not in summary

@@ -35,7 +35,17 @@ def _sym(M: np.ndarray) -> np.ndarray:
 
 
 def transition_matrix(A: np.ndarray, tau: float) -> np.ndarray:
-    """State-transition matrix ``Phi(t0 + tau, t0) = expm(A tau)``, shape (n, n)."""
+    """State-transition matrix ``Phi(t0 + tau, t0) = expm(A tau)``, shape (n, n).
+
+    Parameters
+    ----------
+    A : (n, n) array
+    tau : float, elapsed time.
+
+    Returns
+    -------
+    (n, n) array
+    """
     return sla.expm(A * tau)
 
 
@@ -44,6 +54,17 @@ def reachability_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float
 
     ``Delta(tau) = int_0^tau e^{A s} B R^-1 B^T e^{A^T s} ds`` by Van Loan's method:
     ``expm([[-A, G], [0, A^T]] tau) = [[*, F12], [0, F22]]`` and ``Delta = F22^T F12``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    R : (m, m) symmetric PD input weight
+    tau : float, the horizon.
+
+    Returns
+    -------
+    (n, n) symmetric array ``Delta(tau)``.
     """
     n = A.shape[0]
     G = B @ np.linalg.solve(R, B.T)
@@ -53,7 +74,19 @@ def reachability_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float
 
 
 def hamiltonian_matrix(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """``[[A, -B R^-1 B^T], [-Q, -A^T]]`` for ``x' = A x + B u``, ``u = -R^-1 B^T lambda``."""
+    """``[[A, -B R^-1 B^T], [-Q, -A^T]]`` for ``x' = A x + B u``, ``u = -R^-1 B^T lambda``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+
+    Returns
+    -------
+    (2n, 2n) array
+    """
     G = B @ np.linalg.solve(R, B.T)
     return np.block([[A, -G], [-Q, -A.T]])
 
@@ -75,6 +108,18 @@ def outer_cost_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
 
     The Hamiltonian exponential overflows or becomes ill-conditioned when ``|Ham| t0`` is large (long
     horizons, a huge ``Q`` or a tiny ``R``); the backward Riccati equations stay well posed there.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+    t0 : float > 0, the outer-stage horizon.
+
+    Returns
+    -------
+    OuterCost
     """
     oc = outer_cost_matrices_closed_form(A, B, Q, R, t0)
     if oc is not None:
@@ -92,6 +137,19 @@ def outer_cost_matrices_closed_form(A: np.ndarray, B: np.ndarray, Q: np.ndarray,
     ``Xi2 = 1/4 (E12^-1 - E21^T + (E22 E12^-1 E11)^T) = 1/2 E12^-1`` by the symplectic identities
     (``E11^T E22 - E21^T E12 = I``, ``E12^T E22`` symmetric); the short form avoids cancelling
     terms of size ``e^{2 lambda t0}`` on long horizons.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+    t0 : float > 0, the outer-stage horizon.
+
+    Returns
+    -------
+    OuterCost or None
+        None when the exponential overflows or ``cond(E12) > MAX_E12_CONDITION``.
     """
     with np.errstate(all="ignore"):
         E11, E12, _, E22 = _hamiltonian_blocks(A, B, Q, R, t0)
@@ -113,6 +171,20 @@ def outer_cost_matrices_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.
 
     Closed form for each time when all are well conditioned, else one Riccati integration (4.33) that
     outputs them all.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+    t0 : float > 0, the boundary (switching) time.
+    times : (k,) times in ``[0, t0)``.
+
+    Returns
+    -------
+    list of OuterCost
+        One per time, of horizon ``t0 - t``.
     """
     times = np.asarray(times, dtype=float)
     out = [outer_cost_matrices_closed_form(A, B, Q, R, t0 - t) for t in times]
@@ -123,7 +195,21 @@ def outer_cost_matrices_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.
 
 
 def outer_costate0(A, B, Q, R, t0: float, x0: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Initial costate ``lambda(0) = E12^-1 (r - E11 x0)`` of the optimal arc from ``x0`` to ``r``."""
+    """Initial costate ``lambda(0) = E12^-1 (r - E11 x0)`` of the optimal arc from ``x0`` to ``r``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+    t0 : float > 0, the horizon.
+    x0, r : (n,) initial and final states.
+
+    Returns
+    -------
+    (n,) array
+    """
     E11, E12, _, _ = _hamiltonian_blocks(A, B, Q, R, t0)
     return np.linalg.solve(E12, r - E11 @ x0)
 
@@ -134,6 +220,19 @@ def outer_feedback_gains(A, B, Q, R, t0: float, t: float) -> tuple[np.ndarray, n
     The cost-to-go from ``(t, x)`` to ``r`` at ``t0`` is ``|x|^2_Xi1 + 2 x^T Xi2 r + |r|^2_Xi3`` with the
     matrices of horizon ``t0 - t``, so ``u = -R^-1 B^T grad_x J = -2 R^-1 B^T (Xi1 x + Xi2 r)``:
     ``H = 2 R^-1 B^T Xi1``, ``L = 2 R^-1 B^T Xi2``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+    t0 : float > 0, the boundary time.
+    t : float in ``[0, t0)``.
+
+    Returns
+    -------
+    (H, L) : two (m, n) arrays.
     """
     if not t < t0:
         raise ConfigError(f"t: the gains are defined for t < t0 = {t0}, got {t}")
@@ -143,7 +242,20 @@ def outer_feedback_gains(A, B, Q, R, t0: float, t: float) -> tuple[np.ndarray, n
 
 
 def inner_cost(A, B, R, tau: float, r0: np.ndarray, rf: np.ndarray) -> float:
-    """Minimum effort ``1/2 |Phi(tau) r0 - rf|^2_{Delta^-1(tau)}`` to go from ``r0`` to ``rf`` in ``tau`` (EP1)."""
+    """Minimum effort ``1/2 |Phi(tau) r0 - rf|^2_{Delta^-1(tau)}`` to go from ``r0`` to ``rf`` in ``tau`` (EP1).
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    R : (m, m) symmetric PD input weight
+    tau : float > 0, the inner-stage duration.
+    r0, rf : (n,) initial and final states.
+
+    Returns
+    -------
+    float
+    """
     e = transition_matrix(A, tau) @ r0 - rf
     return 0.5 * float(e @ np.linalg.solve(reachability_gramian(A, B, R, tau), e))
 
@@ -152,6 +264,19 @@ def inner_control(A, B, R, tau: float, r0: np.ndarray, rf: np.ndarray, s: np.nda
     """Open-loop inner control (4.13) at elapsed times ``s`` (shape (k,)) in ``[0, tau)``; shape (k, m).
 
     ``u(s) = -R^-1 B^T e^{A^T (tau - s)} Delta^-1(tau) (Phi(tau) r0 - rf)``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    R : (m, m) symmetric PD input weight
+    tau : float > 0, the inner-stage duration.
+    r0, rf : (n,) initial and final states.
+    s : (k,) elapsed times.
+
+    Returns
+    -------
+    (k, m) array
     """
     nu = np.linalg.solve(reachability_gramian(A, B, R, tau), transition_matrix(A, tau) @ r0 - rf)
     RiBt = np.linalg.solve(R, B.T)

@@ -56,7 +56,16 @@ class LTISystem:
 
 
 def double_integrator(dim: int = 2) -> LTISystem:
-    """Point mass in ``dim`` dimensions: ``A = [[0, I], [0, 0]]``, ``B = [[0], [I]]`` (Section 4.4)."""
+    """Point mass in ``dim`` dimensions: ``A = [[0, I], [0, 0]]``, ``B = [[0], [I]]`` (Section 4.4).
+
+    Parameters
+    ----------
+    dim : 1, 2 or 3, the position dimension ``p``.
+
+    Returns
+    -------
+    LTISystem with ``n = 2 dim`` states and ``m = dim`` inputs.
+    """
     if dim not in (1, 2, 3):
         raise ConfigError(f"dim: must be 1, 2 or 3, got {dim!r}")
     Z, I = np.zeros((dim, dim)), np.eye(dim)
@@ -64,7 +73,17 @@ def double_integrator(dim: int = 2) -> LTISystem:
 
 
 def controllability_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``[B, AB, ..., A^{n-1} B]`` of shape (n, n m)."""
+    """``[B, AB, ..., A^{n-1} B]`` of shape (n, n m).
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+
+    Returns
+    -------
+    (n, n m) array
+    """
     blocks = [B]
     for _ in range(A.shape[0] - 1):
         blocks.append(A @ blocks[-1])
@@ -74,7 +93,18 @@ def controllability_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 def is_reachable(A: np.ndarray, B: np.ndarray, *, rtol: float = 1e-9) -> bool:
     """Assumption 4.1: ``(A, B)`` reachable (numerical rank of the controllability matrix).
 
-    Raises :class:`ConfigError` (``"A, B: ..."``) when the controllability matrix overflows."""
+    Raises :class:`ConfigError` (``"A, B: ..."``) when the controllability matrix overflows.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    rtol : relative tolerance of the smallest singular value.
+
+    Returns
+    -------
+    bool
+    """
     with np.errstate(over="ignore", invalid="ignore"):
         Cm = controllability_matrix(A, B)
     if not np.all(np.isfinite(Cm)):
@@ -84,7 +114,18 @@ def is_reachable(A: np.ndarray, B: np.ndarray, *, rtol: float = 1e-9) -> bool:
 
 
 def discretize_zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretization (5.2): ``expm([[A, B], [0, 0]] Ts) = [[A^D, B^D], [*, I]]``."""
+    """Zero-order-hold discretization (5.2): ``expm([[A, B], [0, 0]] Ts) = [[A^D, B^D], [*, I]]``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Ts : float > 0, the sampling period.
+
+    Returns
+    -------
+    (A^D, B^D) : (n, n) and (n, m) arrays.
+    """
     n, m = B.shape
     E = sla.expm(np.block([[A, B], [np.zeros((m, n)), np.zeros((m, m))]]) * Ts)
     return E[:n, :n], E[:n, n:]

@@ -242,6 +242,18 @@ def riccati_outer_cost_matrices(
     """``Xi1, Xi2, Xi3`` of (4.31) from ``S(0), V(0), P(0)`` of (4.33) (cost-to-go, see module docstring).
 
     ``kwargs`` (``solver``, ``rtol``, ``atol``) are passed to :func:`riccati_solution`.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+    t0 : float > 0, the outer-stage horizon.
+
+    Returns
+    -------
+    OuterCost
     """
     return riccati_solution(A, B, Q, R, t0, [0.0], **kwargs).outer_cost(0)
 
@@ -249,6 +261,20 @@ def riccati_outer_cost_matrices(
 def riccati_feedback_gains(
     A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, t0: float, t: float, **kwargs
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Gains ``H(t), L(t)`` of (4.34) at one time ``t < t0``; control (4.35) ``u = -H x - L r``."""
+    """Gains ``H(t), L(t)`` of (4.34) at one time ``t < t0``; control (4.35) ``u = -H x - L r``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+    B : (n, m) array
+    Q : (n, n) symmetric PSD state weight
+    R : (m, m) symmetric PD input weight
+    t0 : float > 0, the boundary time.
+    t : float < t0.
+
+    Returns
+    -------
+    (H, L) : two (m, n) arrays.
+    """
     sol = riccati_solution(A, B, Q, R, t0, [t], **kwargs)
     return sol.H[0], sol.L[0]

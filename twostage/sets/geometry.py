@@ -134,7 +134,16 @@ def polygon_minkowski_sum(polygons: Sequence[np.ndarray], rtol: float = 1e-12) -
 
     Segments (2 vertices) and points (1 vertex) are allowed.  The edge vectors of all summands are
     merged by angle (one sort, ``O(M log M)`` for ``M`` edges in total) and traced from the sum of
-    each summand's vertex whose outgoing edge has the smallest angle.  Returns CCW vertices (m, 2).
+    each summand's vertex whose outgoing edge has the smallest angle.
+
+    Parameters
+    ----------
+    polygons : sequence of (m_i, 2) arrays, CCW vertices (a segment: 2 rows, a point: 1 row).
+    rtol : relative tolerance of the final clean-up of flat or repeated vertices.
+
+    Returns
+    -------
+    (m, 2) array, the CCW vertices of the sum.
     """
     if len(polygons) == 0:
         raise ConfigError("polygons: need at least one polygon")

@@ -198,22 +198,27 @@ class Polytope:
 
     @property
     def dim(self) -> int:
+        """The ambient dimension ``d``."""
         return self._dim
 
     @property
     def affine_dim(self) -> int:
+        """The dimension of the affine hull (0..d)."""
         return self._adim
 
     @property
     def box_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(lo, hi)`` if the polytope is an axis-aligned box, else None."""
         return self._box
 
     @property
     def is_box(self) -> bool:
+        """Whether the polytope is an axis-aligned box."""
         return self._box is not None
 
     @property
     def num_vertices(self) -> int:
+        """The number of (irredundant) vertices."""
         return int(self._V.shape[0])
 
     def __repr__(self) -> str:
@@ -228,6 +233,7 @@ class Polytope:
         return bool(ok[0]) if single else ok
 
     def contains_origin(self, tol: float = 1e-9) -> bool:
+        """Whether ``0 in P`` (up to ``tol``)."""
         return bool(np.all(self._g >= -tol))
 
     def support(self, direction):
@@ -265,6 +271,7 @@ class Polytope:
         return Polytope(self._V @ M.T)
 
     def translate(self, t) -> "Polytope":
+        """``P + t`` for ``t`` (d,) (exact: no re-hull)."""
         t = v.vector(t, "t", self._dim)
         obj = Polytope.__new__(Polytope)
         box = None if self._box is None else (self._box[0] + t, self._box[1] + t)

@@ -91,6 +91,15 @@ def closed_loop_steps_to_go(Ad, Bd, H) -> np.ndarray:
     ``H`` is the (N_o, m_u, n) gain sequence ``H^D_0 .. H^D_{N_o-1}`` of (5.4f) computed with boundary
     time ``N_o`` (e.g. ``twostage.linear.discrete.DiscreteLQ(...).H``).  By (5.28) the outer-stage factor
     applied at time ``k`` for switching time ``Ns`` is ``F_{Ns-k}``.
+
+    Parameters
+    ----------
+    Ad : (n, n) ``A^D``; Bd : (n, m_u) ``B^D``.
+    H : (N_o, m_u, n) gains ``H^D_0 .. H^D_{N_o-1}``.
+
+    Returns
+    -------
+    (N_o, n, n) array, ``F_1 .. F_{N_o}``.
     """
     Ad = v.matrix(Ad, "Ad")
     n = Ad.shape[0]
@@ -124,6 +133,15 @@ def outer_transition_maps(closed_loop, horizon: int) -> np.ndarray:
     before switching.  ``closed_loop`` is either the steps-to-go sequence ``F_m`` (M >= horizon-1,
     n, n) from :func:`closed_loop_steps_to_go` or one (n, n) matrix used for every step (e.g. ``A^D``
     for the open-loop variant, which is *not* (5.30) unless ``H = 0``).
+
+    Parameters
+    ----------
+    closed_loop : (M, n, n) steps-to-go factors or one (n, n) matrix.
+    horizon : int >= 0.
+
+    Returns
+    -------
+    (horizon, n, n) array, ``Phi_0 .. Phi_{horizon-1}``.
     """
     horizon = _int(horizon, "horizon")
     arr = np.asarray(closed_loop, dtype=float)
@@ -138,7 +156,17 @@ def outer_transition_maps(closed_loop, horizon: int) -> np.ndarray:
 
 
 def inner_transition_maps(Ad, horizon: int) -> np.ndarray:
-    """``(A^D)^h`` for ``h = 0..horizon-1``; (horizon, n, n) - the maps of (5.15)."""
+    """``(A^D)^h`` for ``h = 0..horizon-1``; (horizon, n, n) - the maps of (5.15).
+
+    Parameters
+    ----------
+    Ad : (n, n) ``A^D``.
+    horizon : int >= 0, ``N - Ns``.
+
+    Returns
+    -------
+    (horizon, n, n) array
+    """
     Ad = v.matrix(Ad, "Ad")
     if Ad.shape[0] != Ad.shape[1]:
         raise ConfigError(f"Ad: must be square, got shape {Ad.shape}")
@@ -162,6 +190,16 @@ def propagated_outer_set(closed_loop, W: Polytope, horizon: int) -> MinkowskiSum
 
     By Lemma 5.1 the set depends on ``Ns - j`` only; it is ``(+)_{h=0}^{horizon-1} Phi_h W`` with
     ``Phi_h`` from :func:`outer_transition_maps`.  ``closed_loop``: see there.
+
+    Parameters
+    ----------
+    closed_loop : see :func:`outer_transition_maps`.
+    W : Polytope in ``R^n`` containing the origin.
+    horizon : int >= 0, ``Ns - j``.
+
+    Returns
+    -------
+    MinkowskiSumOfMaps
     """
     maps = outer_transition_maps(closed_loop, horizon)
     n = np.asarray(closed_loop).shape[-1]
@@ -169,19 +207,50 @@ def propagated_outer_set(closed_loop, W: Polytope, horizon: int) -> MinkowskiSum
 
 
 def propagated_inner_set(Ad, W: Polytope, horizon: int) -> MinkowskiSumOfMaps:
-    """``W^i_N = (+)_{k=Ns}^{N-1} (A^D)^{N-1-k} W`` (5.15) with ``horizon = N - Ns``."""
+    """``W^i_N = (+)_{k=Ns}^{N-1} (A^D)^{N-1-k} W`` (5.15) with ``horizon = N - Ns``.
+
+    Parameters
+    ----------
+    Ad : (n, n) ``A^D``.
+    W : Polytope in ``R^n`` containing the origin.
+    horizon : int >= 0, ``N - Ns``.
+
+    Returns
+    -------
+    MinkowskiSumOfMaps
+    """
     maps = inner_transition_maps(Ad, horizon)
     n = np.asarray(Ad).shape[-1]
     return MinkowskiSumOfMaps(list(maps), _check_W(W, n), dim=n)
 
 
 def psss(r_Ns, W_o: MinkowskiSumOfMaps) -> MinkowskiSumOfMaps:
-    """Predicted set of switching states ``X^o_{Ns|j} = r_{Ns|j} (+) W^o_{Ns|j}`` (5.10)/(5.29)."""
+    """Predicted set of switching states ``X^o_{Ns|j} = r_{Ns|j} (+) W^o_{Ns|j}`` (5.10)/(5.29).
+
+    Parameters
+    ----------
+    r_Ns : (n,) the planned switching state.
+    W_o : MinkowskiSumOfMaps, ``W^o_{Ns|j}``.
+
+    Returns
+    -------
+    MinkowskiSumOfMaps
+    """
     return W_o.translate(r_Ns)
 
 
 def psts(r_N, W_i: MinkowskiSumOfMaps) -> MinkowskiSumOfMaps:
-    """Predicted set of terminal states ``X^i_N = r_N (+) W^i_N`` (5.14)."""
+    """Predicted set of terminal states ``X^i_N = r_N (+) W^i_N`` (5.14).
+
+    Parameters
+    ----------
+    r_N : (n,) the planned terminal state.
+    W_i : MinkowskiSumOfMaps, ``W^i_N``.
+
+    Returns
+    -------
+    MinkowskiSumOfMaps
+    """
     return W_i.translate(r_N)
 
 
@@ -309,10 +378,12 @@ class PropagationTable:
         return _int(horizon, "horizon", 0, self.N_max)
 
     def set(self, horizon: int) -> MinkowskiSumOfMaps:
+        """``S_h`` as a :class:`MinkowskiSumOfMaps` (``h = horizon``)."""
         h = self._h(horizon)
         return MinkowskiSumOfMaps(list(self.maps[:h]), self.W, dim=self.n)
 
     def lifted(self, horizon: int) -> LiftedMembership:
+        """The lifted membership data of ``S_h`` (a view of the stored maps)."""
         h = self._h(horizon)
         G, g = self.W.H
         return LiftedMembership(self._M_all[:, : h * self.dw], _ro(np.zeros(self.n)), G, g, h, self.dw,
@@ -323,13 +394,16 @@ class PropagationTable:
         return self._polys[self._h(horizon)]
 
     def polygon(self, horizon: int) -> Polytope:
+        """The position polygon ``C S_h`` as a 2-D :class:`Polytope`."""
         return Polytope(self.polygon_vertices(horizon))
 
     def interval_hull(self, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)``, each (n,), of ``S_h``."""
         h = self._h(horizon)
         return self._lo[h], self._hi[h]
 
     def support(self, horizon: int, direction):
+        """The support function of ``S_h``; (n,) -> float, (N, n) -> (N,)."""
         return self.set(horizon).support(direction)
 
     def _vertices_full(self, P2: np.ndarray) -> np.ndarray:

@@ -44,6 +44,7 @@ class Zonotope:
 
     @classmethod
     def from_box(cls, half_widths, center=None) -> "Zonotope":
+        """The box ``{x : |x_i - c_i| <= h_i}`` (one generator per positive half-width)."""
         h = v.vector(half_widths, "half_widths")
         if np.any(h < 0):
             raise ConfigError("half_widths: must be non-negative")
@@ -52,6 +53,7 @@ class Zonotope:
 
     @property
     def center(self) -> np.ndarray:
+        """The center ``c``, (d,)."""
         return self._c
 
     @property
@@ -61,10 +63,12 @@ class Zonotope:
 
     @property
     def dim(self) -> int:
+        """The dimension ``d``."""
         return int(self._c.size)
 
     @property
     def num_generators(self) -> int:
+        """The number ``k`` of generators."""
         return int(self._Gen.shape[1])
 
     def __repr__(self) -> str:
@@ -77,23 +81,28 @@ class Zonotope:
         return float(h[0]) if single else h
 
     def linear_map(self, M) -> "Zonotope":
+        """The image ``M Z`` for ``M`` (q, d) (exact)."""
         M = v.matrix(M, "M")
         if M.shape[1] != self.dim:
             raise ConfigError(f"M: expected {self.dim} columns, got shape {M.shape}")
         return Zonotope(M @ self._c, M @ self._Gen)
 
     def translate(self, t) -> "Zonotope":
+        """``Z + t`` for ``t`` (d,)."""
         return Zonotope(self._c + v.vector(t, "t", self.dim), self._Gen)
 
     def minkowski_sum(self, other: "Zonotope") -> "Zonotope":
+        """``Z (+) other`` (generators concatenated)."""
         if not isinstance(other, Zonotope) or other.dim != self.dim:
             raise ConfigError("other: must be a Zonotope of the same dimension")
         return Zonotope(self._c + other._c, np.hstack([self._Gen, other._Gen]))
 
     def project(self, dims) -> "Zonotope":
+        """The projection onto the coordinates ``dims`` (or by a (q, d) matrix)."""
         return self.linear_map(_projector(dims, self.dim))
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)``, each (d,): ``c -+ sum_i |g_i|``."""
         r = np.sum(np.abs(self._Gen), axis=1)
         return self._c - r, self._c + r
 
@@ -179,14 +188,25 @@ class LiftedMembership:
 
     @property
     def dim(self) -> int:
+        """The dimension ``d`` of the set."""
         return int(self.M.shape[0])
 
     @property
     def num_variables(self) -> int:
+        """The number ``K dw`` of lifted variables."""
         return self.K * self.dw
 
     def G_block(self, sparse: bool = False):
-        """Block-diagonal ``kron(I_K, G_W)``, (K mW, K dw): all block constraints as ``G_block w <= g_block``."""
+        """Block-diagonal ``kron(I_K, G_W)``, (K mW, K dw): all block constraints as ``G_block w <= g_block``.
+
+        Parameters
+        ----------
+        sparse : return a ``scipy.sparse`` CSR matrix instead of a dense array.
+
+        Returns
+        -------
+        (K mW, K dw) array or sparse matrix
+        """
         Gb = sp.kron(sp.identity(self.K), sp.csr_matrix(self.G_W), format="csr")
         return Gb if sparse else Gb.toarray()
 
@@ -273,18 +293,22 @@ class MinkowskiSumOfMaps:
 
     @property
     def W(self) -> Polytope:
+        """The polytope ``W``."""
         return self._W
 
     @property
     def offset(self) -> np.ndarray:
+        """The translation, (d,)."""
         return self._offset
 
     @property
     def dim(self) -> int:
+        """The dimension ``d`` of the set."""
         return int(self._maps.shape[1])
 
     @property
     def num_terms(self) -> int:
+        """The number ``K`` of terms."""
         return int(self._maps.shape[0])
 
     def __repr__(self) -> str:
@@ -332,10 +356,12 @@ class MinkowskiSumOfMaps:
         return polygon_minkowski_sum(polys)
 
     def polygon(self, dims=(0, 1)) -> Polytope:
+        """The 2-D projection ``C S`` as a :class:`Polytope` (exact vertices)."""
         return Polytope(self.polygon_vertices(dims))
 
     # ------------------------------------------------------------------ operations
     def linear_map(self, M) -> "MinkowskiSumOfMaps":
+        """The image ``M S`` for ``M`` (q, d) (maps and offset multiplied)."""
         M = v.matrix(M, "M")
         if M.shape[1] != self.dim:
             raise ConfigError(f"M: expected {self.dim} columns, got shape {M.shape}")
@@ -343,6 +369,7 @@ class MinkowskiSumOfMaps:
         return MinkowskiSumOfMaps(list(maps), self._W, offset=M @ self._offset, dim=M.shape[0])
 
     def translate(self, t) -> "MinkowskiSumOfMaps":
+        """``S + t`` for ``t`` (d,)."""
         t = v.vector(t, "t", self.dim)
         return MinkowskiSumOfMaps(list(self._maps), self._W, offset=self._offset + t, dim=self.dim)
 

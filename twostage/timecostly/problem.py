@@ -1,0 +1,228 @@
+"""Problem (P) of Chapter 4: the data of the time-costly two-stage problem and its elapsed-time cost.
+
+Steer ``x' = A x + B u`` from ``x0`` to the boundary of the time-costly ellipsoid
+``|x_p|^2_{D_p} = d1^2`` at the fixed switching time ``t0`` and then into the target
+``|x_p|^2_{D_p} <= d2^2`` at a free terminal time ``tf in (t0, t0 + T]``, minimising
+
+    1/2 int_0^t0 |u|_R^2 + |x|_Q^2 dt + 1/2 int_t0^tf |u|_R^2 dt + phi(tf - t0).
+
+The constructor accepts the values of the YAML keys (:mod:`twostage.values`): ``Q=1`` (``1 * I``), a flat
+list for a diagonal, ``time_cost=[0, 200]`` (polynomial coefficients) and ``system=(A, B)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from twostage import _validate as v
+from twostage.errors import ConfigError
+from twostage.linear.lti import LTISystem, is_reachable
+from twostage.values import kind_of, parse_matrix, parse_vector
+
+__all__ = ["TimeCost", "TimeCostlyProblem"]
+
+
+# ----------------------------------------------------------------------------- time cost
+@dataclass(frozen=True)
+class TimeCost:
+    """Elapsed-time cost ``phi`` of (4.12): a strictly increasing C^1 function with derivative.
+
+    Build it from polynomial coefficients with :meth:`polynomial` (ascending powers,
+    ``[c0, c1, c2]`` means ``c0 + c1 t + c2 t^2``) or from any callable pair.
+
+    Attributes
+    ----------
+    phi : callable, ``phi(t)`` for the inner-stage duration ``t = tf - t0``.
+    dphi : callable, its derivative.
+    coefficients : the polynomial coefficients (ascending powers), or None for a callable pair.
+    """
+
+    phi: Callable[[float], float]
+    dphi: Callable[[float], float]
+    coefficients: tuple[float, ...] | None = None
+
+    @classmethod
+    def polynomial(cls, coefficients: Sequence[float], name: str = "time_cost") -> "TimeCost":
+        """The polynomial ``c0 + c1 t + c2 t^2 + ...``.
+
+        Parameters
+        ----------
+        coefficients : sequence of floats, ascending powers (at least one).
+        name : the argument name used in error messages.
+
+        Returns
+        -------
+        TimeCost
+        """
+        c = v.vector(coefficients, name)
+        if c.size == 0:
+            raise ConfigError(f"{name}: needs at least one coefficient")
+        poly = np.polynomial.Polynomial(c)
+        dpoly = poly.deriv()
+        return cls(lambda t: float(poly(t)), lambda t: float(dpoly(t)), tuple(float(x) for x in c))
+
+    def check_increasing(self, T: float, name: str = "time_cost") -> None:
+        """Reject ``phi`` that is not strictly increasing on ``[0, T]`` (needed by Remark 4.1).
+
+        Parameters
+        ----------
+        T : float, the maximal inner-stage duration.
+        name : the argument name used in error messages.
+
+        Raises
+        ------
+        ConfigError
+            ``phi`` is constant or decreasing somewhere on ``[0, T]``.
+        """
+        if self.coefficients is not None:
+            dpoly = np.polynomial.Polynomial(self.coefficients).deriv()
+            if len(self.coefficients) < 2 or not np.any(dpoly.coef):
+                raise ConfigError(f"{name}: phi must be strictly increasing, got a constant")
+            # dphi may touch 0 at isolated points and stay strictly increasing; it may not go negative
+            pts = np.concatenate([[0.0, T], np.linspace(0.0, T, 201)])
+            scale = float(np.max(np.abs(dpoly.coef)))
+            try:  # normalised: tiny (denormal) leading coefficients would overflow the companion matrix
+                roots = np.polynomial.Polynomial(dpoly.coef / scale).roots()
+            except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+                roots = np.linspace(0.0, T, 20001)  # no reliable roots: a dense grid instead
+            crit = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and 0 <= r.real <= T]
+            pts = np.concatenate([pts, crit, np.array(crit) + 1e-9 * T, np.array(crit) - 1e-9 * T])
+            pts = pts[(pts >= 0) & (pts <= T)]
+            if np.min(dpoly(pts)) < 0:
+                raise ConfigError(f"{name}: phi must be strictly increasing on [0, T]; its derivative is negative there")
+        else:
+            ts = np.linspace(0.0, T, 201)
+            d = np.array([self.dphi(t) for t in ts])
+            if not np.all(np.isfinite(d)) or np.min(d) < 0:
+                raise ConfigError(f"{name}: phi must be strictly increasing on [0, T] (dphi < 0 somewhere)")
+
+
+# ----------------------------------------------------------------------------- argument shortcuts
+def _matrix_arg(value: Any, name: str, shape: tuple[int, int]) -> np.ndarray:
+    """A 2-D array as given (today's checks), else a YAML-style value: a number ``s`` (``s I``), a flat
+    list (diagonal) or a list of rows (:func:`twostage.values.parse_matrix`)."""
+    if isinstance(value, np.ndarray) and value.ndim == 2:
+        return v.matrix(value, name, shape)
+    return parse_matrix(value, name, shape)
+
+
+def _system_arg(value: Any) -> LTISystem:
+    """An :class:`LTISystem` or a pair ``(A, B)`` of arrays (or lists of rows)."""
+    if isinstance(value, LTISystem):
+        return value
+    if isinstance(value, (tuple, list)) and len(value) == 2:
+        A, B = value
+        return LTISystem(A, B)
+    raise ConfigError("system: must be a twostage.linear.lti.LTISystem (e.g. double_integrator(2)) or a pair "
+                      f"(A, B) of arrays, got {kind_of(value)}")
+
+
+def _time_cost_arg(value: Any) -> TimeCost:
+    """A :class:`TimeCost` or polynomial coefficients (ascending powers) as a list or 1-D array."""
+    if isinstance(value, TimeCost):
+        return value
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return TimeCost.polynomial(parse_vector(value, "time_cost"), "time_cost")
+    raise ConfigError("time_cost: must be a TimeCost or a list of polynomial coefficients (ascending powers, "
+                      f"e.g. [0, 200]), got {kind_of(value)}")
+
+
+# ----------------------------------------------------------------------------- problem
+@dataclass(frozen=True)
+class TimeCostlyProblem:
+    """Problem (P) of Section 4.2 in general form (position dimension p = 2 or 3).
+
+    Parameters and attributes
+    -------------------------
+    system : LTISystem with ``n = 2p`` states (position block first) and ``m`` inputs, or a pair
+        ``(A, B)``; stored as an LTISystem.
+    Q : (n, n) PSD state weight of the outer stage; a number ``s`` means ``s I``, a flat list a diagonal.
+    R : (m, m) PD input weight (same shortcuts).
+    D_p : (p, p) PD shape of the areas (4.4)-(4.7) (same shortcuts).
+    d1, d2 : radii of the time-costly area and the target, ``d1 > d2 > 0``.
+    x0 : (n,) initial state, outside the time-costly area.
+    t0 : switching time (fixed, > 0).
+    T : maximal inner-stage duration; ``tf in (t0, t0 + T]``.
+    time_cost : :class:`TimeCost`, or its polynomial coefficients (``[0, 200]`` is ``phi(t) = 200 t``).
+
+    Raises
+    ------
+    ConfigError
+        One line starting with the argument name (``Q: must be positive semidefinite ...``).
+    """
+
+    system: LTISystem
+    Q: np.ndarray
+    R: np.ndarray
+    D_p: np.ndarray
+    d1: float
+    d2: float
+    x0: np.ndarray
+    t0: float
+    T: float
+    time_cost: TimeCost
+
+    def __post_init__(self) -> None:
+        set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731 (frozen dataclass)
+        set_("system", _system_arg(self.system))
+        n, m, p = self.system.n, self.system.m, self.system.p
+        set_("Q", v.positive_semidefinite(_matrix_arg(self.Q, "Q", (n, n)), "Q"))
+        set_("R", v.positive_definite(_matrix_arg(self.R, "R", (m, m)), "R"))
+        set_("D_p", v.positive_definite(_matrix_arg(self.D_p, "D_p", (p, p)), "D_p"))
+        set_("d1", v.positive_scalar(self.d1, "d1"))
+        set_("d2", v.positive_scalar(self.d2, "d2"))
+        if not self.d2 < self.d1:
+            raise ConfigError(f"d2: the target radius must be smaller than d1 = {self.d1}, got {self.d2}")
+        set_("x0", v.vector(self.x0, "x0", n))
+        set_("t0", v.positive_scalar(self.t0, "t0"))
+        set_("T", v.positive_scalar(self.T, "T"))
+        if not is_reachable(self.system.A, self.system.B):
+            raise ConfigError("dynamics: (A, B) is not reachable (Assumption 4.1)")
+        if not np.isfinite(self.d1 * self.d1):
+            raise ConfigError(f"d1: too large (d1^2 overflows), got {self.d1:g}")
+        xp = self.x0[:p]
+        with np.errstate(over="ignore", invalid="ignore"):
+            xDx = float(xp @ self.D_p @ xp)
+        if not np.isfinite(xDx):
+            raise ConfigError("x0: too large (|x0_p|^2_D_p overflows)")
+        if xDx <= self.d1 * self.d1:
+            raise ConfigError(
+                f"x0: must start outside the time-costly area (|x0_p|_D_p = {np.sqrt(xp @ self.D_p @ xp):.4g} <= d1 = {self.d1})"
+            )
+        set_("time_cost", _time_cost_arg(self.time_cost))
+        self.time_cost.check_increasing(self.T)
+
+    @property
+    def D(self) -> np.ndarray:
+        """(n, n) ``blkdiag(D_p, 0)`` of (4.5)."""
+        n, p = self.system.n, self.system.p
+        D = np.zeros((n, n))
+        D[:p, :p] = self.D_p
+        return D
+
+    def to_dict(self) -> dict:
+        """The normalised problem data (``problem_data`` of ``result.json``).
+
+        Returns
+        -------
+        dict
+            ``A``, ``B``, ``Q``, ``R``, ``D_p`` (lists of rows), ``d1``, ``d2``, ``x0``, ``t0``, ``T`` and
+            ``time_cost`` (the polynomial coefficients, or None for a callable time cost).
+        """
+        sysm = self.system
+        coeffs = self.time_cost.coefficients
+        return {
+            "A": sysm.A.tolist(),
+            "B": sysm.B.tolist(),
+            "Q": np.asarray(self.Q).tolist(),
+            "R": np.asarray(self.R).tolist(),
+            "D_p": np.asarray(self.D_p).tolist(),
+            "d1": float(self.d1),
+            "d2": float(self.d2),
+            "x0": np.asarray(self.x0).tolist(),
+            "t0": float(self.t0),
+            "T": float(self.T),
+            "time_cost": list(coeffs) if coeffs is not None else None,
+        }

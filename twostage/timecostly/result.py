@@ -1,0 +1,314 @@
+"""The result of the time-costly problem and the records it holds: (EP2) at one terminal time, the
+bisection steps, the simulated trajectory; the human summary of its ``result.json``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence, TextIO
+
+import numpy as np
+
+from twostage.qc2qp import P4Result
+from twostage.results import Result
+from twostage.timecostly.problem import TimeCostlyProblem
+
+__all__ = ["EP2Solution", "BisectionStep", "Trajectory", "TimeCostlyResult", "summarize_time_costly"]
+
+
+# ----------------------------------------------------------------------------- records
+@dataclass
+class EP2Solution:
+    """Solution of (EP2) for one terminal time (absolute ``tf``).
+
+    ``cost`` is J*(tf) of (4.42) including the constant ``|x0|^2_Xi1``; ``objective`` adds
+    ``phi(tf - t0)``; ``dcost`` is (4.43) and ``dobjective`` adds ``dphi``.
+
+    Attributes
+    ----------
+    tf : the absolute terminal time.
+    r0, rf : (n,) the switching state ``r*(t0)`` and the terminal state ``r*(tf)``.
+    cost_outer, cost_inner, cost_time : the three terms of the objective of (P).
+    dcost, dtime : ``dJ*/dtf`` (4.43) and ``dphi(tf - t0)``.
+    lambda2 : the multiplier of the target constraint (4.44).
+    p4 : the :class:`~twostage.qc2qp.P4Result` of (P4) with its certificate.
+    """
+
+    tf: float
+    r0: np.ndarray
+    rf: np.ndarray
+    cost_outer: float
+    cost_inner: float
+    cost_time: float
+    dcost: float
+    dtime: float
+    lambda2: float
+    p4: P4Result
+
+    @property
+    def cost(self) -> float:
+        """``J*(tf)`` of (4.42): outer plus inner cost."""
+        return self.cost_outer + self.cost_inner
+
+    @property
+    def objective(self) -> float:
+        """``J*(tf) + phi(tf - t0)``, the objective of (P3)."""
+        return self.cost + self.cost_time
+
+    @property
+    def dobjective(self) -> float:
+        """The derivative of :attr:`objective` in ``tf`` (4.45)."""
+        return self.dcost + self.dtime
+
+
+@dataclass
+class BisectionStep:
+    """One iteration of the bisection of Section 4.3.3 (Fig. 4.3)."""
+
+    tf: float
+    cost: float
+    derivative: float
+    interval: tuple[float, float]
+
+
+@dataclass
+class Trajectory:
+    """Simulated optimal trajectory: ``t`` (k,), ``x`` (k, n), ``u`` (k, m) and the recomputed costs.
+
+    Attributes
+    ----------
+    t, x, u : the time grid (outer stage then inner stage), the states and the controls on it.
+    cost_outer, cost_inner : the stage costs integrated along the simulation.
+    switch_error, terminal_error : ``max |x(t0) - r*(t0)|`` and ``max |x(tf) - r*(tf)|``.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    cost_outer: float
+    cost_inner: float
+    switch_error: float
+    terminal_error: float
+
+
+# ----------------------------------------------------------------------------- result
+@dataclass(repr=False)
+class TimeCostlyResult(Result):
+    """Solution of (P) (:func:`~twostage.timecostly.solve_time_costly`), a :class:`twostage.results.Result`.
+
+    Costs follow (P): ``cost_total = outer + inner + phi(tf - t0)`` with the constant ``|x0|^2_Xi1``
+    included in ``outer``.  ``summary()``, ``to_dict()`` (the ``result.json`` of ``twostage solve``),
+    ``plot()``, ``save()`` come from :class:`~twostage.results.Result`.
+
+    Attributes
+    ----------
+    problem : the :class:`~twostage.timecostly.TimeCostlyProblem`.
+    solution : the :class:`EP2Solution` at the reported ``tf``.
+    bisection : the iterations of the bisection of Section 4.3.3 (:class:`BisectionStep`).
+    bisection_tf, right_endpoint : the bisection's answer and its right endpoint ``t_r``.
+    candidates : every refined local minimum of the global scan.
+    scan_tf, scan_cost, scan_derivative : the scan grid and ``J* + phi``, its derivative there.
+    trajectory : the simulated optimal trajectory (:class:`Trajectory`).
+    scan_certified : per scan point, whether (EP2) was certified.
+    failed_scan_points : ``{"tf", "error"}`` of the scan points whose (EP2) solve failed.
+    timing : seconds per phase and the number of (EP2) solves.
+    """
+
+    kind = "time_costly"
+
+    problem: TimeCostlyProblem
+    solution: EP2Solution
+    bisection: list[BisectionStep]
+    bisection_tf: float
+    right_endpoint: float
+    candidates: list[float]
+    scan_tf: np.ndarray
+    scan_cost: np.ndarray
+    scan_derivative: np.ndarray
+    trajectory: Trajectory
+    scan_certified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    failed_scan_points: list = field(default_factory=list)
+    timing: dict = field(default_factory=dict)
+
+    @property
+    def tf(self) -> float:
+        """The reported (absolute) terminal time."""
+        return self.solution.tf
+
+    @property
+    def cost_total(self) -> float:
+        """The objective of (P) at :attr:`tf`."""
+        return self.solution.objective
+
+    @property
+    def strong_duality(self) -> bool:
+        """Whether (EP2) at :attr:`tf` is certified globally optimal."""
+        return bool(self.solution.p4.strong_duality)
+
+    @property
+    def bisection_cost(self) -> float:
+        """The objective at the bisection's answer."""
+        return self.bisection[-1].cost
+
+    def certificate(self) -> dict:
+        """The certificate of (EP2) at :attr:`tf`: ``method``, ``strong_duality``, ``gap``, ``branch``,
+        ``details`` (the :class:`~twostage.qc2qp.P4Result` as a dict)."""
+        p4 = self.solution.p4
+        return {"method": p4.method, "strong_duality": bool(p4.strong_duality), "gap": float(p4.gap),
+                "branch": p4.branch, "details": p4.to_dict()}
+
+    #: Tolerance of the simulation checks (switching/terminal state error, relative cost error).
+    CHECK_TOL = 1e-5
+
+    def checks(self) -> dict:
+        """The simulated trajectory against the closed form; ``ok`` is False when any error exceeds
+        :attr:`CHECK_TOL` or is not finite (e.g. a NaN from the integrator)."""
+        s, tr = self.solution, self.trajectory
+        cost_sim = tr.cost_outer + tr.cost_inner + s.cost_time
+        out = {"switch_error": tr.switch_error, "terminal_error": tr.terminal_error, "cost_simulated": cost_sim,
+               "cost_rel_error": abs(cost_sim - s.objective) / abs(s.objective)}
+        out["ok"] = bool(all(float(out[k]) <= self.CHECK_TOL for k in ("switch_error", "terminal_error",
+                                                                       "cost_rel_error")))
+        out["tolerance"] = self.CHECK_TOL
+        return out
+
+    # -- the Result hooks
+    def _export(self) -> dict:
+        """The ``result.json`` content of ``twostage solve`` (besides the provenance)."""
+        s, tr, pr = self.solution, self.trajectory, self.problem
+        return {
+            "problem": "time_costly",
+            "tf": s.tf,
+            "t0": pr.t0,
+            "switching_state": s.r0.tolist(),
+            "terminal_state": s.rf.tolist(),
+            "cost_total": s.objective,
+            "cost_terms": {"outer": s.cost_outer, "inner": s.cost_inner, "time": s.cost_time},
+            "derivative": {"dJ": s.dcost, "dphi": s.dtime, "lambda2": s.lambda2},
+            "certificate": self.certificate(),
+            "bisection": [{"tf": b.tf, "cost": b.cost, "derivative": b.derivative, "interval": list(b.interval)}
+                          for b in self.bisection],
+            "bisection_result": {"tf": self.bisection_tf, "cost": self.bisection_cost,
+                                 "right_endpoint": self.right_endpoint},
+            "scan_certificates": {
+                "points": int(len(self.scan_tf)),
+                "certified": int(np.sum(self.scan_certified)),
+                "uncertified_tf": [float(t) for t, c in zip(self.scan_tf, self.scan_certified) if not c],
+                "failed": list(self.failed_scan_points),
+            },
+            "global_search": {"candidates": list(self.candidates),
+                              "scan": {"tf": self.scan_tf.tolist(), "cost": self.scan_cost.tolist(),
+                                       "derivative": self.scan_derivative.tolist()}},
+            "checks": self.checks(),
+            "trajectory": {"t": tr.t.tolist(), "x": tr.x.tolist(), "u": tr.u.tolist()},
+            "timing": dict(self.timing),
+            "problem_data": pr.to_dict(),
+        }
+
+    def _summarize(self, data: Mapping, out: TextIO) -> None:
+        summarize_time_costly(data, out)
+
+    def _figures(self, data: Mapping) -> dict:
+        from twostage.plotting.timecostly import figures_time_costly  # matplotlib: loaded on demand
+
+        return figures_time_costly(data)
+
+    def _repr_fields(self) -> dict:
+        return {"tf": self.tf, "cost_total": self.cost_total, "strong_duality": self.strong_duality}
+
+
+# ----------------------------------------------------------------------------- summary
+def _fmt_vec(values: Sequence[float], digits: int = 4) -> str:
+    return "[" + ", ".join(f"{float(v):.{digits}f}" for v in values) + "]"
+
+
+def _yes(flag: Any) -> str:
+    return "yes" if flag else "NO"
+
+
+def summarize_time_costly(data: Mapping, out: TextIO) -> None:
+    """Write the human summary of a time-costly ``result.json`` dict (what ``twostage solve`` prints).
+
+    Parameters
+    ----------
+    data : mapping, :meth:`TimeCostlyResult.to_dict` (or a ``result.json`` read back).
+    out : text stream.
+    """
+    pd = data.get("problem_data", {})
+    t0, tf = float(data["t0"]), float(data["tf"])
+    n = len(data["switching_state"])
+    T = pd.get("T")
+    w = out.write
+    w("Time-costly problem (thesis Chapter 4)\n")
+    if T is not None:
+        w(f"  n = {n} states, p = {n // 2} position coordinates, switching time t0 = {t0:g}, "
+          f"tf in ({t0:g}, {t0 + float(T):g}]\n")
+    w("\nOptimum\n")
+    w(f"  terminal time        tf = {tf:.6f} (absolute); inner-stage duration tf - t0 = {tf - t0:.6f}\n")
+    w(f"  switching state      r*(t0) = {_fmt_vec(data['switching_state'])}\n")
+    w(f"  terminal state       r*(tf) = {_fmt_vec(data['terminal_state'])}\n")
+    c = data["cost_terms"]
+    w("\nCost\n")
+    w(f"  outer stage          {c['outer']:14.6f}\n")
+    w(f"  inner stage          {c['inner']:14.6f}\n")
+    w(f"  time cost phi        {c['time']:14.6f}\n")
+    w(f"  total                {data['cost_total']:14.6f}\n")
+    cert = data["certificate"]
+    w("\nCertificate of (EP2) at the reported tf\n")
+    w(f"  branch {cert.get('branch')}, method {cert.get('method')}, strong duality: "
+      f"{_yes(cert.get('strong_duality'))}, duality gap {float(cert.get('gap', math.nan)):.3g}\n")
+    _summarize_search(data, w)
+    _summarize_checks(data, w)
+    tm = data.get("timing", {})
+    if tm:
+        w("\nTiming\n")
+        w(f"  scan {tm.get('scan_s', 0):.2f} s, search {tm.get('search_s', 0):.2f} s, simulation "
+          f"{tm.get('simulate_s', 0):.2f} s, total {tm.get('total_s', 0):.2f} s "
+          f"({tm.get('ep2_solves', '?')} (EP2) solves)\n")
+    if not cert.get("strong_duality"):
+        w("\nWARNING: strong duality was not certified at the reported tf; the (EP2) solution may not be "
+          "globally optimal.\n")
+
+
+def _summarize_search(data: Mapping, w: Callable[[str], Any]) -> None:
+    bis, steps = data["bisection_result"], data["bisection"]
+    gs = data["global_search"]
+    tf, cost = float(data["tf"]), float(data["cost_total"])
+    w("\nTerminal-time search\n")
+    w(f"  bisection (Sec. 4.3.3)  {len(steps)} iterations, tf = {bis['tf']:.6f}, cost {bis['cost']:.6f} "
+      f"(right endpoint t_r = {bis['right_endpoint']:.6f})\n")
+    cands = ", ".join(f"{t:.6f}" for t in gs["candidates"])
+    w(f"  global scan             {len(gs['scan']['tf'])} points, local minima at tf = {cands}\n")
+    sc = data.get("scan_certificates")
+    if sc:
+        unc = sc["uncertified_tf"]
+        w(f"  certified (EP2) solves  {sc['certified']} of {sc['points']} scan points"
+          + (f" (not certified at tf = {', '.join(f'{t:.4g}' for t in unc[:5])}{' ...' if len(unc) > 5 else ''})"
+             if unc else "") + "\n")
+    if sc and sc.get("failed"):
+        f0 = sc["failed"][0]
+        w(f"  FAILED (EP2) solves     {len(sc['failed'])} scan point(s) dropped from the search (first at "
+          f"tf = {float(f0['tf']):.6g}: {_one_line(f0['error'])})\n")
+    w(f"  reported                tf = {tf:.6f}, cost {cost:.6f}\n")
+    dtf, dcost = float(bis["tf"]) - tf, float(bis["cost"]) - cost
+    T = float(data.get("problem_data", {}).get("T", 1.0))
+    if abs(dtf) > 1e-3 * T or dcost > 1e-6 * max(1.0, abs(cost)):
+        w(f"  NOTE: the bisection result differs from the global one: bisection tf is {dtf:+.6f} away and "
+          f"its cost is {dcost:+.6f} higher; the global minimiser is reported.\n")
+    else:
+        w(f"  the bisection result agrees with the global one (tf differs by {dtf:+.2e}, cost by {dcost:+.2e})\n")
+
+
+def _summarize_checks(data: Mapping, w: Callable[[str], Any]) -> None:
+    ch = data["checks"]
+    w("\nSimulation checks (CasADi integration of the optimal controls)\n")
+    w(f"  switching-state error {ch['switch_error']:.2e}, terminal-state error {ch['terminal_error']:.2e}\n")
+    w(f"  simulated total cost {ch['cost_simulated']:.6f} (relative error {ch['cost_rel_error']:.2e})\n")
+    bad = [k for k in ("switch_error", "terminal_error", "cost_rel_error") if not float(ch[k]) <= 1e-5]
+    if bad:
+        w(f"WARNING: simulation disagrees with the closed-form solution ({', '.join(bad)} > 1e-5)\n")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+

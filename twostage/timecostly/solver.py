@@ -1,0 +1,353 @@
+"""Solving the time-costly problem (P): (EP2)/(P4) at a fixed terminal time, its derivative (4.43), the
+bisection of Section 4.3.3 and the global scan that guards it.
+
+For a fixed ``tf`` the problem reduces to (EP2)/(P4), solved with a certificate by Algorithm 1
+(:func:`twostage.qc2qp.solve_p4`). The terminal time is searched by the bisection of Section 4.3.3 on
+the first-order condition (4.45), using the exact derivative (4.43), and guarded by a scan of the whole
+interval so the reported ``tf`` is the best local minimiser found on a uniform grid (not only the
+first one).
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from twostage import _validate as v
+from twostage.defaults import TIME_COSTLY_SOLVER
+from twostage.errors import ConfigError, SolverError
+from twostage.linear.lq import OuterCost, outer_cost_matrices, reachability_gramian, transition_matrix
+from twostage.qc2qp import solve_p4
+from twostage.timecostly.problem import TimeCostlyProblem
+from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
+from twostage.timecostly.simulation import simulate
+
+__all__ = ["TimeCostlySolver", "bisection_search", "global_scan", "solve_time_costly"]
+
+
+# ----------------------------------------------------------------------------- (EP2) at fixed tf
+class TimeCostlySolver:
+    """Evaluates (EP2) and its derivative for any terminal time of one :class:`TimeCostlyProblem`.
+
+    The outer-stage matrices ``Xi`` (4.31) depend only on ``t0`` and are computed once.
+    """
+
+    def __init__(self, problem: TimeCostlyProblem, *, qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"]):
+        self.problem = problem
+        self.qc2qp_solver = qc2qp_solver
+        sysm = problem.system
+        try:
+            self.outer: OuterCost = outer_cost_matrices(sysm.A, sysm.B, problem.Q, problem.R, problem.t0)
+        except (SolverError, np.linalg.LinAlgError) as exc:
+            raise SolverError(f"outer stage over [0, t0 = {problem.t0:.6g}]: {exc}") from None
+        if not all(np.all(np.isfinite(X)) for X in (self.outer.Xi1, self.outer.Xi2, self.outer.Xi3)):
+            raise SolverError(f"outer stage over [0, t0 = {problem.t0:.6g}]: the cost matrices Xi (4.31) are not "
+                              "finite (overflow: weights or t0 too large?)")
+        n = sysm.n
+        D = problem.D
+        self.Gamma1 = np.block([[D, np.zeros((n, n))], [np.zeros((n, n)), np.zeros((n, n))]])
+        self.Gamma2 = np.block([[np.zeros((n, n)), np.zeros((n, n))], [np.zeros((n, n)), D]])
+        self.G = sysm.B @ np.linalg.solve(problem.R, sysm.B.T)
+        self._cache: dict[float, EP2Solution] = {}
+        self._last_mu: tuple[float, float] | None = None
+
+    def p4_data(self, tf: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``M, q`` of (4.36)-(4.37) and ``Phi(tf, t0)``, ``Delta(tf)``.
+
+        Parameters
+        ----------
+        tf : float, the absolute terminal time.
+
+        Returns
+        -------
+        (M, q, Phi, Delta) : (2n, 2n), (2n,), (n, n), (n, n) arrays.
+        """
+        pr, sysm = self.problem, self.problem.system
+        tau = tf - pr.t0
+        Phi = transition_matrix(sysm.A, tau)
+        Delta = reachability_gramian(sysm.A, sysm.B, pr.R, tau)
+        Dinv_Phi = np.linalg.solve(Delta, Phi)
+        M1 = self.outer.Xi3 + 0.5 * Phi.T @ Dinv_Phi  # (4.37a)
+        M2 = -0.5 * Dinv_Phi.T  # (4.37b)  (Delta symmetric)
+        M3 = 0.5 * np.linalg.inv(Delta)  # (4.37c)
+        M = np.block([[M1, M2], [M2.T, M3]])
+        M = 0.5 * (M + M.T)
+        q = np.concatenate([self.outer.Xi2.T @ pr.x0, np.zeros(sysm.n)])  # (4.36b): q^T y = x0^T Xi2 r0
+        return M, q, Phi, Delta
+
+    def p4_data_deviation(self, tf: float):
+        """(P4) in the well-conditioned variables ``(r0, e~)`` with ``rf = Phi r0 + sqrt(2) C e~``.
+
+        ``Delta(tf) = C C^T`` (Cholesky). The inner cost ``1/2 |Phi r0 - rf|^2_{Delta^-1}`` becomes
+        ``|e~|^2``, so the objective matrix is ``blkdiag(Xi3, I)`` and does not blow up like
+        ``(tf - t0)^-3`` as ``tf -> t0`` (the form (4.36)-(4.37) cancels huge terms there); the target
+        constraint becomes ``|T y'|^2_D <= d2^2`` with ``T = [Phi, sqrt(2) C]``. Same minimiser.
+
+        Parameters
+        ----------
+        tf : float, the absolute terminal time.
+
+        Returns
+        -------
+        (M', q', Gamma1', Gamma2', T, C) : the (P4) data in the new variables, ``T`` (n, 2n) and the
+            Cholesky factor ``C`` (n, n) of ``Delta(tf)``.
+        """
+        pr, sysm = self.problem, self.problem.system
+        n = sysm.n
+        tau = tf - pr.t0
+        Phi = transition_matrix(sysm.A, tau)
+        C = np.linalg.cholesky(reachability_gramian(sysm.A, sysm.B, pr.R, tau))
+        T = np.hstack([Phi, np.sqrt(2.0) * C])
+        Z = np.zeros((n, n))
+        M = np.block([[self.outer.Xi3, Z], [Z, np.eye(n)]])
+        q = np.concatenate([self.outer.Xi2.T @ pr.x0, np.zeros(n)])
+        return M, q, self.Gamma1, T.T @ self.problem.D @ T, T, C
+
+    def solve(self, tf: float) -> EP2Solution:
+        """(EP2) at absolute terminal time ``tf in (t0, t0 + T]`` by Algorithm 1 (cached per ``tf``).
+
+        Parameters
+        ----------
+        tf : float in ``(t0, t0 + T]``.
+
+        Returns
+        -------
+        EP2Solution
+
+        Raises
+        ------
+        SolverError
+            ``Delta(tf)`` is not usable or (P4) could not be solved (the message names ``tf``).
+        """
+        key = float(tf)
+        if key in self._cache:
+            return self._cache[key]
+        pr, sysm = self.problem, self.problem.system
+        if not pr.t0 < tf <= pr.t0 + pr.T * (1 + 1e-12):
+            raise ValueError(f"tf: must lie in (t0, t0 + T] = ({pr.t0}, {pr.t0 + pr.T}], got {tf}")
+        try:
+            M, q, G1, G2, T, C = self.p4_data_deviation(tf)
+        except np.linalg.LinAlgError as exc:  # Delta(tf) not numerically positive definite, or not finite
+            raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}): the reachability gramian "
+                              f"Delta is not usable ({exc})") from None
+        try:
+            res = solve_p4(M, q, G1, G2, pr.d1, pr.d2, solver=self.qc2qp_solver, warm_start=self._last_mu)
+        except (SolverError, ConfigError) as exc:  # ConfigError here: the (P4) data overflowed (not finite)
+            cond = float(np.linalg.cond(C @ C.T)) if np.all(np.isfinite(C)) else float("inf")
+            raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}, cond Delta = {cond:.2g}): {exc}"
+                              ) from None
+        if res.method == "dual_newton":
+            self._last_mu = res.dual_multipliers  # nearby terminal times have nearby multipliers
+        n = sysm.n
+        r0, et = res.y[:n], res.y[n:]
+        rf = T @ res.y
+        x0 = pr.x0
+        cost_outer = self.outer.cost(x0, r0)
+        cost_inner = float(et @ et)
+        # nu = Delta^-1 (Phi r0 - rf) = -sqrt(2) C^-T e~ = 2 lambda2 D rf  (4.44)
+        nu = -np.sqrt(2.0) * np.linalg.solve(C.T, et)
+        # (4.43) in its general envelope form dV/dtau = nu^T A rf - 1/2 nu^T G nu, which equals
+        # |rf|^2_Theta2 when nu = 2 lambda2 D rf and 0 when the target constraint is inactive.
+        dcost = float(nu @ sysm.A @ rf - 0.5 * nu @ self.G @ nu)
+        Drf = pr.D @ rf
+        lam2 = float(Drf @ nu / (2 * Drf @ Drf)) if Drf @ Drf > 0 else 0.0
+        tau = tf - pr.t0
+        sol = EP2Solution(
+            tf=float(tf),
+            r0=r0,
+            rf=rf,
+            cost_outer=cost_outer,
+            cost_inner=cost_inner,
+            cost_time=pr.time_cost.phi(tau),
+            dcost=dcost,
+            dtime=pr.time_cost.dphi(tau),
+            lambda2=lam2,
+            p4=res,
+        )
+        self._cache[key] = sol
+        return sol
+
+    def theta2(self, sol: EP2Solution) -> np.ndarray:
+        """``Theta2 = -2 lambda2^2 D B R^-1 B^T D + lambda2 (A^T D + D A)`` of (4.43).
+
+        Parameters
+        ----------
+        sol : EP2Solution
+
+        Returns
+        -------
+        (n, n) array
+        """
+        D, A, lam = self.problem.D, self.problem.system.A, sol.lambda2
+        return -2 * lam**2 * D @ self.G @ D + lam * (A.T @ D + D @ A)
+
+
+# ----------------------------------------------------------------------------- terminal-time search
+def bisection_search(solver: TimeCostlySolver, *, tolerance: float = TIME_COSTLY_SOLVER["tolerance"], scan: Sequence[float] | None = None,
+                     max_iter: int = 60) -> tuple[float, list[BisectionStep], float]:
+    """Bisection on (4.45) with the right-endpoint heuristic of Section 4.3.3.
+
+    The right endpoint ``t_r`` is the first point of ``scan`` (ascending absolute times in
+    ``(t0, t0 + T]``) where ``dJ*/dtf + dphi`` turns positive; the left endpoint is ``t0``
+    (where ``J* -> inf``). Stops when two consecutive costs differ by at most ``tolerance``.
+    If the derivative never turns positive, ``tf = t0 + T``.
+
+    Parameters
+    ----------
+    solver : TimeCostlySolver
+    tolerance : the stopping rule epsilon.
+    scan : ascending absolute times for ``t_r`` (default: 40 uniform points).
+    max_iter : largest number of bisection steps.
+
+    Returns
+    -------
+    (tf, steps, t_r) : the answer, the list of :class:`BisectionStep`, the right endpoint.
+    """
+    pr = solver.problem
+    if scan is None:
+        scan = pr.t0 + pr.T * np.arange(1, 41) / 40
+    t_r = None
+    for t in scan:
+        if solver.solve(t).dobjective > 0:
+            t_r = float(t)
+            break
+    if t_r is None:
+        end = pr.t0 + pr.T
+        s = solver.solve(end)
+        return end, [BisectionStep(end, s.objective, s.dobjective, (pr.t0, end))], end
+    a, b = pr.t0, t_r
+    steps: list[BisectionStep] = []
+    prev = None
+    for _ in range(max_iter):
+        mid = 0.5 * (a + b)
+        s = solver.solve(mid)
+        steps.append(BisectionStep(mid, s.objective, s.dobjective, (a, b)))
+        if s.dobjective > 0:
+            b = mid
+        else:
+            a = mid
+        if prev is not None and abs(s.objective - prev) <= tolerance:
+            break
+        prev = s.objective
+    return steps[-1].tf, steps, t_r
+
+
+def _refine(solver: TimeCostlySolver, a: float, b: float, *, xtol: float) -> float:
+    """Root of the derivative of (P3) in ``[a, b]`` (sign change - to +) by bisection to ``xtol``."""
+    while b - a > xtol:
+        mid = 0.5 * (a + b)
+        if solver.solve(mid).dobjective > 0:
+            b = mid
+        else:
+            a = mid
+    return 0.5 * (a + b)
+
+
+def global_scan(solver: TimeCostlySolver, scan: np.ndarray, *, xtol: float = 1e-7) -> tuple[float, list[float]]:
+    """Guard against a merely local ``tf``: evaluate (P3) on ``scan`` and refine every local minimum.
+
+    Each grid cell where the derivative changes sign from - to + is refined by bisection
+    on the exact derivative (4.43); the right end ``t0 + T`` is a candidate when the
+    derivative is still negative there.
+
+    Parameters
+    ----------
+    solver : TimeCostlySolver
+    scan : ascending absolute times in ``(t0, t0 + T]``.
+    xtol : the length of the refined intervals.
+
+    Returns
+    -------
+    (best, candidates) : the best candidate ``tf`` and all of them.
+    """
+    pr = solver.problem
+    d = np.array([solver.solve(t).dobjective for t in scan])
+    candidates = []
+    grid = np.concatenate([[pr.t0], scan])
+    dgrid = np.concatenate([[-np.inf], d])
+    for i in range(1, len(grid)):
+        if dgrid[i - 1] <= 0 < dgrid[i]:
+            candidates.append(_refine(solver, grid[i - 1] if i > 1 else pr.t0 + 1e-9 * pr.T, grid[i], xtol=xtol))
+    if d[-1] <= 0:
+        candidates.append(float(scan[-1]))
+    if not candidates:  # derivative positive everywhere on the grid: minimum in the first cell
+        candidates.append(_refine(solver, pr.t0 + 1e-9 * pr.T, float(scan[0]), xtol=xtol))
+    best = min(candidates, key=lambda t: solver.solve(t).objective)
+    return best, candidates
+
+
+# ----------------------------------------------------------------------------- (P)
+def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COSTLY_SOLVER["tolerance"],
+                      scan_points: int = TIME_COSTLY_SOLVER["scan_points"],
+                      qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"], progress: Any = None) -> TimeCostlyResult:
+    """Solve (P): bisection of Section 4.3.3 plus a global scan of ``(t0, t0 + T]``.
+
+    The reported ``tf`` is the best of the bisection result and every refined local minimum of the
+    scan, so a bisection that stops at a worse local minimum is overridden (and both are reported).
+    Defaults: :data:`twostage.defaults.TIME_COSTLY_SOLVER` (the ``solver`` section of the YAML).
+
+    Parameters
+    ----------
+    problem : TimeCostlyProblem
+    tolerance : float > 0, the thesis's stopping rule epsilon for the bisection.
+    scan_points : int >= 2, uniform points of the global scan.
+    qc2qp_solver : ``"CLARABEL"`` or ``"SCS"``, the conic solver of Algorithm 1.
+    progress : accepted for a uniform call from the problem registry; not used (the solve is short).
+
+    Returns
+    -------
+    TimeCostlyResult
+
+    Raises
+    ------
+    ConfigError
+        Bad options, or ``T`` too small for ``t0``.
+    SolverError
+        (EP2) failed at every scan point, or the simulation of the optimal controls failed.
+    """
+    if scan_points < 2:
+        raise ConfigError(f"scan_points: must be at least 2, got {scan_points}")
+    tol = v.positive_scalar(tolerance, "tolerance")
+    t_start = time.perf_counter()
+    solver = TimeCostlySolver(problem, qc2qp_solver=qc2qp_solver)
+    scan = problem.t0 + problem.T * np.arange(1, scan_points + 1) / scan_points
+    if not scan[0] > problem.t0:
+        raise ConfigError(f"T: too small for t0 = {problem.t0:g}: t0 + T / scan_points rounds to t0 (T = {problem.T:g})")
+    failed: list[dict] = []
+    ok = []
+    for t in scan:  # a failed (EP2) solve drops that scan point (reported) instead of the whole search
+        try:
+            solver.solve(t)
+            ok.append(t)
+        except SolverError as exc:
+            failed.append({"tf": float(t), "error": str(exc)})
+    if not ok:
+        raise SolverError(f"(EP2) failed at every scan point; first: {failed[0]['error']}")
+    scan = np.array(ok)
+    sols = [solver.solve(t) for t in scan]
+    t_scan = time.perf_counter()
+    tf_bis, steps, t_r = bisection_search(solver, tolerance=tol, scan=scan)
+    best, candidates = global_scan(solver, scan)
+    best = min([best, tf_bis], key=lambda t: solver.solve(t).objective)
+    sol = solver.solve(best)
+    t_search = time.perf_counter()
+    try:
+        traj = simulate(problem, sol)
+    except RuntimeError as exc:  # CasADi/CVODES failure: no trustworthy check of the solution
+        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise SolverError(f"simulation of the optimal controls (CVODES) failed at tf = {sol.tf:.9g}: {first}") from None
+    if not (np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.u))
+            and np.isfinite(traj.cost_outer + traj.cost_inner)):
+        raise SolverError(f"simulation of the optimal controls (CVODES) returned non-finite values at "
+                          f"tf = {sol.tf:.9g}; the solution cannot be checked")
+    t_end = time.perf_counter()
+    return TimeCostlyResult(
+        problem=problem, solution=sol, bisection=steps, bisection_tf=tf_bis, right_endpoint=t_r,
+        candidates=candidates, scan_tf=scan, scan_cost=np.array([s.objective for s in sols]),
+        scan_derivative=np.array([s.dobjective for s in sols]), trajectory=traj,
+        scan_certified=np.array([bool(s.p4.strong_duality) for s in sols]),
+        timing={"scan_s": t_scan - t_start, "search_s": t_search - t_scan, "simulate_s": t_end - t_search,
+                "total_s": t_end - t_start, "ep2_solves": len(solver._cache)},
+        failed_scan_points=failed,
+    )
