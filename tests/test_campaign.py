@@ -444,8 +444,9 @@ def test_summary_matches_hand_count(tmp_path):
     assert [(g["labels"]["d2"], g["success"], g["finished"]) for g in s1.groups] == [("2", 3, 4), ("2.5", 1, 5)]
     res = cp.CampaignResult(s)
     assert isinstance(res.heatmap(), Figure) and list(res.plot()) == ["heatmap-success.png"]
-    png, = res.save(tmp_path / "h")
-    assert png == tmp_path / "h" / "heatmap-success.png" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    written = res.save(tmp_path / "h")                          # another directory: the store is copied too
+    assert [p.name for p in written] == [cp.MANIFEST_FILE, cp.ROWS_FILE, "heatmap-success.png"]
+    assert written[-1].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ConfigError, match=r"^--x: 'foo' is not an axis"):
         res.heatmap(x="foo")
     # the result's data and text are the summary's
@@ -468,7 +469,7 @@ def test_summary_bins_random_parameters(tmp_path):
     assert [a.name for a in s.axes] == ["box"] and any("x0: a vector parameter" in n for n in s.notes)
     lo = sum(c.params["box"] < 0.1 for c in camp.cells)
     assert [(g["finished"], g["success"]) for g in s.groups] == [(lo, lo), (20 - lo, 0)]
-    assert [p.name for p in cp.CampaignResult(s).save(tmp_path / "r")] == ["heatmap-success.png"]
+    assert cp.CampaignResult(s).save() == [tmp_path / "heatmap-success.png"]
     # three scalar random parameters: the first two are the axes, the third is pooled (or picked)
     camp3 = cp.load_campaign(base_config(random={"samples": 4, "box": {"uniform": [0.05, 0.15]},
                                                  "d2": {"uniform": [2, 3]}, "Ns_max": {"integers": [10, 12]}}))

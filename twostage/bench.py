@@ -27,6 +27,7 @@ from twostage.config.core import load_config
 from twostage.errors import ConfigError
 from twostage.examples import example_path
 from twostage.parallel import make_executor
+from twostage.results import save_figures
 
 
 @dataclass
@@ -568,27 +569,13 @@ def _fmt_s(s: float) -> str:
 
 
 def _plot_suite(suite: Suite, records: list[Record], path: Path) -> Path:
-    import matplotlib
+    """Write the suite's figure (:func:`twostage.plotting.bench.figure_suite`) to ``path``."""
+    from twostage.plotting import bench as plots  # matplotlib is heavy: loaded only when plotting
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5))
     labels = suite.instance_labels or [str(i) for i in range(len(suite.instances))]
-    x = np.arange(len(labels))
-    for r in records:
-        y = np.array(r.per_instance_median_s)
-        ax.plot(x, y * 1e3, marker="o", label=r.contender + ("" if r.agrees else " (DISAGREES)"))
-    ax.set_yscale("log")
-    ax.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("median time per call [ms]")
-    ax.set_title(f"{suite.name}: {suite.description}", fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    fig = plots.figure_suite(suite.name, records, description=suite.description, instance_labels=labels)
+    written, = save_figures({path.name: fig}, path.parent, dpi=plots.DPI)
+    return written
 
 
 def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | Path | None = None,

@@ -33,11 +33,10 @@ _EXPORTS = {
     "TIMING_FIELDS": "run", "ROW_FIELDS": "run", "CACHE_SIZE": "run", "clear_cache": "run", "trial_task": "run",
     "run_trial": "run", "comparable": "run", "iter_rows": "run", "CampaignRun": "run", "run_campaign": "run",
     # summary
-    "METRICS": "summary", "Axis": "summary", "CampaignSummary": "summary", "summarize_campaign": "summary",
+    "Axis": "summary", "CampaignSummary": "summary", "summarize_campaign": "summary",
     "format_summary": "summary",
     # result
     "CampaignResult": "result", "run_sweep": "result", "resolve_campaign": "result", "executor_factory": "result",
-    "HEATMAP_DPI": "result",
 }
 
 __all__ = list(_EXPORTS)

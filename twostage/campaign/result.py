@@ -22,10 +22,7 @@ from twostage.examples import example_path, list_examples
 from twostage.parallel import Executor, _import_distributed, make_executor
 from twostage.results import PartialResult, Result, save_figures
 
-__all__ = ["CampaignResult", "run_sweep", "resolve_campaign", "executor_factory", "HEATMAP_DPI"]
-
-#: Resolution of the heat map PNG files.
-HEATMAP_DPI = 120
+__all__ = ["CampaignResult", "run_sweep", "resolve_campaign", "executor_factory"]
 
 
 def resolve_campaign(config: Any) -> Campaign:
@@ -244,6 +241,23 @@ class CampaignResult(Result):
 
         return figure_heatmap(self.table, x=x, y=y, metric=metric)
 
+    def save_heatmap(self, path: str | os.PathLike, *, x: str | None = None, y: str | None = None,
+                     metric: str = "success") -> Path:
+        """Write :meth:`heatmap` to the PNG file ``path`` (what ``twostage sweep-summary`` writes).
+
+        Returns
+        -------
+        Path
+            ``path``.
+        """
+        from twostage.plotting import campaign as plots  # matplotlib is heavy: loaded on use
+
+        path = Path(path)
+        figure = self.heatmap(x=x, y=y, metric=metric)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        written, = save_figures({path.name: figure}, path.parent, dpi=plots.DPI)
+        return written
+
     # -- Result hooks
     def _export(self) -> dict:
         m = self.table.manifest
@@ -314,6 +328,6 @@ class CampaignResult(Result):
             for name in (MANIFEST_FILE, ROWS_FILE):
                 if (self.directory / name).exists():
                     written.append(Path(shutil.copyfile(self.directory / name, out / name)))
-        if plots:
-            written += save_figures(self._figures(self.to_dict()), out, dpi=HEATMAP_DPI)
+        if plots and self.table.total["finished"]:
+            written.append(self.save_heatmap(out / "heatmap-success.png"))
         return written

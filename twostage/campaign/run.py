@@ -27,8 +27,7 @@ from twostage.campaign.spec import Campaign, Cell, Trial, canonical, one_line
 from twostage.campaign.store import ROWS_FILE, TrialStore, check_resume, latest_rows
 from twostage.config.core import build_denied_area
 from twostage.defaults import SWITCH_MARGIN
-from twostage.denied import core as denied
-from twostage.denied.simulation import UniformSampler, VertexSampler, simulate_trial
+from twostage.denied import make_controller_factory, make_sampler, simulate_trial
 from twostage.errors import ConfigError
 from twostage.jsonio import to_jsonable
 from twostage.parallel import InProcessExecutor
@@ -68,15 +67,6 @@ def _cache() -> OrderedDict:
     return c
 
 
-def _make_controller(problem, spec: Mapping):
-    t = spec["type"]
-    if t == "robust_mpc":
-        return denied.RobustMPCController(problem, switch_rule=spec["switch_rule"])
-    if t == "robust_plan":
-        return denied.RobustPlanController(problem, Ns=spec.get("Ns"))
-    return denied.NominalController(problem, Ns=spec.get("Ns"), feedback=spec.get("feedback", True))
-
-
 class _Setup:
     """A cell's problem, controller and samplers in one worker (``error``: the build failed)."""
 
@@ -87,14 +77,14 @@ class _Setup:
         try:
             self.problem, settings = build_denied_area(copy.deepcopy(cfg))
             self.controller_spec = settings["controller"]
-            self.controller = _make_controller(self.problem, self.controller_spec)
+            self.controller = make_controller_factory(self.controller_spec)(self.problem)
         except Exception as exc:  # noqa: BLE001 - becomes the error of every trial of the cell
             self.error = _error_text(exc)
         self.build_s = time.perf_counter() - t0
 
     def sampler(self, name: str):
         if name not in self.samplers:
-            self.samplers[name] = UniformSampler(self.problem.W) if name == "uniform" else VertexSampler(self.problem.W)
+            self.samplers[name] = make_sampler(name, self.problem.W)
         return self.samplers[name]
 
 

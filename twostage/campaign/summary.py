@@ -22,10 +22,7 @@ from twostage.campaign.store import MANIFEST_FILE, ROWS_FILE, TrialStore, latest
 from twostage.errors import ConfigError
 from twostage.jsonio import to_jsonable
 
-__all__ = ["METRICS", "Axis", "CampaignSummary", "summarize_campaign", "format_summary"]
-
-#: Rates a heat map can show: metric name -> key of a group's statistics.
-METRICS = {"success": "success_rate", "proper_switch": "proper_switch_rate", "target_reached": "target_rate"}
+__all__ = ["Axis", "CampaignSummary", "summarize_campaign", "format_summary"]
 
 
 @dataclass

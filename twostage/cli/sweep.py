@@ -36,7 +36,7 @@ from twostage import __version__, campaign
 from twostage.errors import ConfigError
 from twostage.examples import example_path
 from twostage.parallel import ExecutorError
-from twostage.results import PartialResult, save_figures
+from twostage.results import PartialResult
 
 __all__ = ["add_parsers", "run_sweep", "run_summary", "main", "DEFAULT_OUT"]
 
@@ -224,10 +224,8 @@ def _summary(args: argparse.Namespace, out: TextIO) -> int:
         path = Path(args.out) if args.out else directory / f"heatmap-{args.metric}.png"
         if path.exists() and path.is_dir():
             raise ConfigError(f"--out: {path} is a directory (give a PNG file name)")
-        figure = result.heatmap(x=args.x, y=args.y, metric=args.metric)
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            written, = save_figures({path.name: figure}, path.parent, dpi=campaign.HEATMAP_DPI)
+            written = result.save_heatmap(path, x=args.x, y=args.y, metric=args.metric)
         except OSError as exc:
             raise ConfigError(f"--out: cannot write {path}: {exc.strerror or exc}") from None
         w(f"{'' if args.json else chr(10)}Wrote {written}\n")
