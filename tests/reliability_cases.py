@@ -24,6 +24,7 @@ from hypothesis import strategies as st
 
 from twostage import SolverError
 from twostage.cli import app as cli
+from twostage.config import registry
 
 #: Cases tried per entry point, and the outcomes (``COUNTS[entry][outcome]``).
 COUNTS: dict[str, Counter] = defaultdict(Counter)
@@ -70,19 +71,23 @@ class _Stubbed(SolverError):
 @contextlib.contextmanager
 def build_only():
     """Stub every problem type's solve (raises a marked SolverError): the CLI then stops after the
-    configuration is built, with exit 3 and the marker on stderr."""
-    saved = dict(cli.PROBLEM_KINDS)
+    configuration is built, with exit 3 and the marker on stderr. The stub goes into the registry
+    (:data:`twostage.config.registry.PROBLEMS`) and into any table the CLI keeps of its own."""
+    tables = [registry.PROBLEMS] + ([cli.PROBLEM_KINDS] if hasattr(cli, "PROBLEM_KINDS") else [])
+    saved = [dict(t) for t in tables]
 
     def stub(problem, **options):
         raise _Stubbed("stub: built, not solved in this test")
 
     try:
-        for name, kind in saved.items():
-            cli.PROBLEM_KINDS[name] = dataclasses.replace(kind, solve=stub)
+        for table, old in zip(tables, saved):
+            for name, kind in old.items():
+                table[name] = dataclasses.replace(kind, solve=stub)
         yield
     finally:
-        cli.PROBLEM_KINDS.clear()
-        cli.PROBLEM_KINDS.update(saved)
+        for table, old in zip(tables, saved):
+            table.clear()
+            table.update(old)
 
 
 def one_line(err: str) -> str:

@@ -7,6 +7,8 @@ message).
 from __future__ import annotations
 
 import copy
+import os
+import time
 
 import numpy as np
 import pytest
@@ -14,15 +16,10 @@ import yaml
 
 from twostage import ConfigError
 from twostage.cli.app import main
-from twostage.config.core import (
-    BUILDERS,
-    build,
-    build_time_costly,
-    load_config,
-    parse_matrix,
-    parse_vector,
-    problem_to_dict,
-)
+from twostage.config.loader import load_config
+from twostage.config.registry import PROBLEMS, build
+from twostage.config.time_costly import build_time_costly
+from twostage.values import parse_matrix, parse_vector
 from twostage.examples import example_description, example_path, list_examples
 
 
@@ -153,14 +150,14 @@ def test_build_accepts_mapping_path_and_dispatches(tmp_path):
     p1, o1 = build_time_costly(cfg)
     p2, o2 = build_time_costly(write_yaml(tmp_path, cfg))
     name, p3, o3 = build(cfg)
-    assert name == "time_costly" and set(BUILDERS) >= {"time_costly"}
+    assert name == "time_costly" and set(PROBLEMS) >= {"time_costly"}
     assert o1 == o2 == o3 == {}
     for p in (p2, p3):
         np.testing.assert_array_equal(p.Q, p1.Q)
         np.testing.assert_array_equal(p.R, p1.R)
     np.testing.assert_array_equal(p1.Q, np.diag([1.0, 1, 2, 2]))
     np.testing.assert_array_equal(p1.D_p, [[1, 0.2], [0.2, 2]])
-    d = problem_to_dict(p1)
+    d = p1.to_dict()
     assert d["D_p"] == [[1, 0.2], [0.2, 2]] and d["time_cost"] == [0.0, 200.0]
 
 
@@ -337,7 +334,7 @@ def test_load_config_rejects_other_types():
 
 
 def test_thesis_ch5_example_matches_section_5_5():
-    from twostage.config.core import build_denied_area
+    from twostage.config.denied_area import build_denied_area
     from twostage.linear.lti import discretize_zoh
 
     assert "thesis-ch5" in list_examples() and "5.5" in example_description("thesis-ch5")
@@ -356,3 +353,132 @@ def test_thesis_ch5_example_matches_section_5_5():
     assert settings["controller"] == {"type": "robust_mpc", "Ns_max": 30, "inner_steps": 5, "switch_rule": "planned"}
     sim = settings["simulation"]
     assert (sim["sampler"], sim["compare_nominal"], sim["compare_rules"], sim["trials"]) == ("both", True, True, 100)
+
+
+# ----------------------------------------------------------------------------- hostile input
+def _nested(depth: int, leaf=1):
+    value = leaf
+    for _ in range(depth - 1):
+        value = [value]
+    return value
+
+
+def test_file_over_the_size_limit_is_refused_before_reading(tmp_path, capsys, monkeypatch):
+    from twostage.defaults import CONFIG_MAX_BYTES
+
+    path = tmp_path / "huge.yaml"
+    with open(path, "wb") as fh:            # sparse: no time spent writing it
+        fh.truncate(CONFIG_MAX_BYTES + 1)
+    line = cli_error(capsys, ["solve", str(path), "--out", str(tmp_path / "out")])
+    assert line == (f"twostage: error: {path}: the file has {CONFIG_MAX_BYTES + 1} bytes, more than the "
+                    f"{CONFIG_MAX_BYTES} bytes (5 MiB) a configuration may have; refused without reading it")
+    import pathlib
+
+    def no_reading(self, *args, **kwargs):
+        raise AssertionError("the file was opened")
+
+    monkeypatch.setattr(pathlib.Path, "open", no_reading)
+    monkeypatch.setattr(pathlib.Path, "read_text", no_reading)
+    with pytest.raises(ConfigError, match="refused without reading it"):
+        load_config(path)
+
+
+def test_big_matrix_file_is_refused_quickly(tmp_path, capsys):
+    """The issue's case: a 2000 x 2000 matrix (8 MB of YAML) took minutes and GBs before an error."""
+    row = "[" + ", ".join(["0"] * 2000) + "]"
+    path = tmp_path / "big.yaml"
+    path.write_text("problem: time_costly\nweights:\n  Q: [" + ", ".join([row] * 2000) + "]\n")
+    t0 = time.perf_counter()
+    line = cli_error(capsys, ["solve", str(path), "--out", str(tmp_path / "out")])
+    assert time.perf_counter() - t0 < 5
+    assert line.startswith(f"twostage: error: {path}: the file has ") and "refused without reading it" in line
+
+
+def test_file_at_the_size_limit_is_read(tmp_path):
+    from twostage.defaults import CONFIG_MAX_BYTES
+
+    head = "problem: time_costly\n"
+    path = tmp_path / "limit.yaml"
+    path.write_text(head + "#" * (CONFIG_MAX_BYTES - len(head) - 1) + "\n")
+    assert path.stat().st_size == CONFIG_MAX_BYTES
+    assert load_config(path) == {"problem": "time_costly"}
+
+
+def test_reading_stops_at_the_limit(tmp_path, monkeypatch):
+    """A file that grows while it is read (or a device without a size) is cut off at the limit."""
+    from twostage.config import loader
+
+    monkeypatch.setattr(loader, "CONFIG_MAX_BYTES", 100)
+    path = tmp_path / "grows.yaml"
+    path.write_text("problem: time_costly\n" + "#" * 200 + "\n")
+    monkeypatch.setattr(type(path), "stat", lambda self: os.stat_result((0o100644, 0, 0, 1, 0, 0, 10, 0, 0, 0)))
+    with pytest.raises(ConfigError, match=r"grows.yaml: the file is larger than the 100 bytes .*; refused$"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("depth", [13, 100, 5000, 100_000])
+def test_deep_nesting_in_a_file_is_one_line(tmp_path, capsys, depth):
+    path = write_yaml(tmp_path, "problem: time_costly\nx0: " + "[" * depth + "]" * depth + "\n")
+    line = cli_error(capsys, ["solve", str(path), "--out", str(tmp_path / "out")])
+    assert line.startswith(f"twostage: error: {path}: invalid YAML: "), line
+    assert "nested deeper than 12 levels of mappings and lists" in line or "maximum nesting depth" in line
+    assert "RecursionError" not in line and "internal error" not in line
+
+
+def test_nesting_at_the_limit_is_accepted(tmp_path):
+    path = write_yaml(tmp_path, "a: " + "[" * 11 + "]" * 11 + "\n")
+    assert load_config(path) == {"a": _nested(11, [])}
+    path = write_yaml(tmp_path, "a: " + "[" * 12 + "]" * 12 + "\n")
+    with pytest.raises(ConfigError, match=r"a(\[0\]){10}: nested deeper than 12 levels .*\(line 1, column 15\)$"):
+        load_config(path)
+
+
+def test_deep_nesting_in_a_mapping_is_one_line():
+    deep: dict = {}
+    node = deep
+    for _ in range(5000):
+        node["a"] = {}
+        node = node["a"]
+    for cfg in (dict(thesis_cfg(), sweep=deep), dict(thesis_cfg(), x0=_nested(20))):
+        with pytest.raises(ConfigError) as info:
+            build(cfg)
+        assert "nested deeper than 12 levels of mappings and lists" in str(info.value)
+        assert str(info.value).startswith(("config: sweep.a.a.a", "config: x0[0][0]"))
+    assert load_config({"a": _nested(11)}) == {"a": _nested(11)}
+
+
+def test_structures_that_contain_themselves_are_refused(tmp_path):
+    loop: list = []
+    loop.append(loop)
+    with pytest.raises(ConfigError, match=r"^config: x\[0\].*nested deeper than 12 levels"):
+        load_config({"x": loop})
+    path = write_yaml(tmp_path, "problem: time_costly\nx0: &a [1, *a]\n")
+    with pytest.raises(ConfigError, match="nested deeper than 12 levels"):
+        load_config(path)
+
+
+def test_yaml_alias_bomb_is_refused_quickly(tmp_path):
+    lines = ["a0: &a0 [0, 0, 0, 0, 0, 0, 0, 0, 0, 0]"]
+    for i in range(1, 9):
+        lines.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]")
+    path = write_yaml(tmp_path, "\n".join(lines) + "\n")
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"cfg.yaml: more than \d+ values once YAML aliases are expanded"):
+        load_config(path)
+    assert time.perf_counter() - t0 < 5
+
+
+def test_missing_key_next_to_a_big_aliased_matrix_is_quick(tmp_path, capsys):
+    """A small file whose aliases make a 1000 x 1000 matrix: the missing key is reported before the
+    matrix is parsed."""
+    row = "[" + ", ".join(["0"] * 1000) + "]"
+    cfg = thesis_cfg()
+    del cfg["areas"]["d2"]
+    text = yaml.safe_dump(dict(cfg, weights={"R": 1}), sort_keys=False)
+    text = text.replace("weights:\n  R: 1\n", "weights:\n  R: 1\n  Q: [&r " + row + ", " + ", ".join(["*r"] * 999) + "]\n")
+    path = write_yaml(tmp_path, text)
+    assert path.stat().st_size < 10_000
+    t0 = time.perf_counter()
+    line = cli_error(capsys, ["solve", str(path), "--out", str(tmp_path / "out")])
+    assert line == "twostage: error: areas.d2: missing required key"
+    assert time.perf_counter() - t0 < 10

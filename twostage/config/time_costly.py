@@ -1,0 +1,98 @@
+"""``problem: time_costly`` (thesis Chapter 4): the schema and the builder.
+
+::
+
+    problem: time_costly
+    dynamics: {A: matrix, B: list of rows}   # or {preset: double_integrator, dim: 2 | 3}
+    weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD)}
+    areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # d1 > d2 > 0
+    x0: [n numbers]              # outside the time-costly area
+    t0: number                   # switching time
+    T: number                    # maximal inner-stage duration, tf in (t0, t0 + T]
+    time_cost: [c0, c1, ...]     # phi(t) = c0 + c1 t + ..., strictly increasing
+    solver:                      # optional
+      tolerance: 1.0e-4          # bisection stopping rule epsilon
+      scan_points: 200           # global scan of (t0, t0 + T]
+      qc2qp: CLARABEL            # or SCS
+
+Matrices may be written as a list of rows, a number ``s`` (``s I``) or a flat list (a diagonal).
+``twostage schema time_costly`` prints every key with its type, default and meaning.
+"""
+from __future__ import annotations
+
+import os
+from typing import Mapping
+
+from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, weights_spec, x0_spec
+from twostage.config.loader import load_config
+from twostage.config.schema import Choice, Const, Integer, Number, Schema, Section, Vector, check_problem, reprefix
+from twostage.defaults import LIMITS, TIME_COSTLY_SOLVER
+from twostage.errors import ConfigError
+from twostage.timecostly import TimeCost, TimeCostlyProblem
+
+__all__ = ["NAME", "SCHEMA", "QC2QP_SOLVERS", "build_time_costly"]
+
+NAME = "time_costly"
+#: Conic solvers of the QC2QP relaxation (``solver.qc2qp``).
+QC2QP_SOLVERS = ("CLARABEL", "SCS")
+
+_AREA = "time-costly area"
+
+SCHEMA = Schema(NAME, "thesis Chapter 4: reach a target inside a time-costly area (optimal terminal time)", Section(
+    "a time_costly configuration", {
+        "problem": Const(NAME, "the problem type", required=True),
+        "dynamics": dynamics_spec(sampled=False),
+        "weights": weights_spec(sampled=False),
+        "areas": areas_spec(area=_AREA),
+        "x0": x0_spec(area=_AREA),
+        "t0": Number("switching time (fixed, s)", gt=0, enforce=False, required=True),
+        "T": Number("maximal inner-stage duration: tf in (t0, t0 + T]", gt=0, enforce=False, required=True),
+        "time_cost": Vector("phi(t) = c0 + c1 t + ... (ascending powers), strictly increasing on [0, T] (4.12)",
+                            required=True),
+        "solver": Section("the terminal-time search (optional; only the keys given are passed on)", {
+            "tolerance": Number("bisection stopping rule epsilon (Section 4.3.3)", gt=0,
+                                default=TIME_COSTLY_SOLVER["tolerance"]),
+            "scan_points": Integer("points of the global scan of (t0, t0 + T]", ge=2, le=LIMITS["scan_points"],
+                                   default=TIME_COSTLY_SOLVER["scan_points"]),
+            "qc2qp": Choice("conic solver of the QC2QP relaxation (P4-1)", choices=QC2QP_SOLVERS, upper=True,
+                            message="unknown solver {shown!r} (known: {known})",
+                            default=TIME_COSTLY_SOLVER["qc2qp_solver"], field="qc2qp_solver"),
+        }, fill_defaults=False),
+    }))
+
+
+def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[TimeCostlyProblem, dict]:
+    """Configuration (mapping or YAML path) -> ``(TimeCostlyProblem, solve options)``.
+
+    Parameters
+    ----------
+    cfg : mapping, str or path
+        A ``time_costly`` configuration.
+
+    Returns
+    -------
+    problem : TimeCostlyProblem
+    options : dict
+        Keyword arguments of :func:`twostage.timecostly.core.solve_time_costly`: only those the
+        configuration's ``solver`` section sets (``tolerance``, ``scan_points``, ``qc2qp_solver``).
+
+    Raises
+    ------
+    ConfigError
+        One line starting with the key path (the problem's argument-named errors are re-prefixed).
+    """
+    cfg = load_config(cfg)
+    check_problem(cfg, [NAME])
+    v = SCHEMA.walk(cfg)
+    dyn, weights, areas = v["dynamics"], v["weights"], v["areas"]
+    solver = v.get("solver", {})
+    fields = SCHEMA.root.keys["solver"].keys
+    options = {fields[k].field or k: val for k, val in solver.items()}
+    try:
+        time_cost = TimeCost.polynomial(v["time_cost"], "time_cost")
+        problem = TimeCostlyProblem(system=dyn["system"], Q=weights["Q"], R=weights["R"], D_p=areas["D_p"],
+                                    d1=areas["d1"], d2=areas["d2"], x0=v["x0"], t0=v["t0"], T=v["T"],
+                                    time_cost=time_cost)
+    except ConfigError as err:
+        raise reprefix(err, API_PATHS) from None
+    return problem, options
