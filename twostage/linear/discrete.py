@@ -196,7 +196,20 @@ class DiscreteLQ:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_continuous(cls, A, B, Q, R, Ts: float, N_o: int, **kwargs) -> "DiscreteLQ":
-        """ZOH discretisation (5.2) with ``Q^D = Ts Q``, ``R^D = Ts R``."""
+        """ZOH discretisation (5.2) with ``Q^D = Ts Q``, ``R^D = Ts R``.
+
+        Parameters
+        ----------
+        A, B : (n, n), (n, m) continuous-time system matrices.
+        Q, R : (n, n) PSD and (m, m) PD continuous-time weights.
+        Ts : float > 0, the sampling period.
+        N_o : int, the boundary time of the recursions (steps).
+        **kwargs : passed to :class:`DiscreteLQ` (``rank_rtol``).
+
+        Returns
+        -------
+        DiscreteLQ with the attribute ``Ts``.
+        """
         Ts = v.positive_scalar(Ts, "Ts")
         Ad, Bd = discretize_zoh(v.matrix(A, "A"), v.matrix(B, "B"), Ts)
         obj = cls(Ad, Bd, Ts * v.matrix(Q, "Q"), Ts * v.matrix(R, "R"), N_o, **kwargs)
@@ -228,6 +241,14 @@ class DiscreteLQ:
 
         ``Xi1 = 1/2 (S_k - V_k P_k^-1 V_k^T)``, ``Xi2 = 1/2 V_k P_k^-1``, ``Xi3 = -1/2 P_k^-1``; equal to the
         sums (5.3a)-(5.3c) (see :meth:`outer_cost_sums`).  ``horizon`` is ``Ns`` (steps).
+
+        Parameters
+        ----------
+        Ns : int in ``[1, N_o]``, the switching time (steps). At least ``min_horizon``.
+
+        Returns
+        -------
+        OuterCost
         """
         Ns = self._check_Ns(Ns, need_invertible=True)
         k = self.N_o - Ns
@@ -235,7 +256,16 @@ class DiscreteLQ:
         return OuterCost(_sym(0.5 * (S + V @ W @ V.T)), -0.5 * V @ W, _sym(0.5 * W), float(Ns))
 
     def gains(self, Ns: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(H_{k[Ns]}, L_{k[Ns]})`` for ``k = 0..Ns-1``, each (Ns, m, n), by the lookup (5.28)."""
+        """``(H_{k[Ns]}, L_{k[Ns]})`` for ``k = 0..Ns-1``, each (Ns, m, n), by the lookup (5.28).
+
+        Parameters
+        ----------
+        Ns : int in ``[1, N_o]``, the switching time (steps).
+
+        Returns
+        -------
+        (H, L) : two (Ns, m, n) arrays (views).
+        """
         Ns = self._check_Ns(Ns, need_invertible=False)
         k0 = self.N_o - Ns
         return self.H[k0:], self.L[k0:]
@@ -245,6 +275,14 @@ class DiscreteLQ:
 
         The closed loop of (5.5a) is ``x_k = Phibar(k, 0) x_0 - Lbar_k r_Ns`` with
         ``Phibar(k+1, 0) = (A - B H_k) Phibar(k, 0)`` and ``Lbar_{k+1} = (A - B H_k) Lbar_k + B L_k``.
+
+        Parameters
+        ----------
+        Ns : int in ``[1, N_o]``, the switching time (steps).
+
+        Returns
+        -------
+        (Phibar, Lbar) : two (Ns+1, n, n) arrays.
         """
         H, L = self.gains(Ns)
         n = self.n
@@ -258,7 +296,17 @@ class DiscreteLQ:
         return Phi, Lb
 
     def transition(self, Ns: int, k: int, j: int) -> np.ndarray:
-        """``Phibar_[Ns](k, j) = (A - B H_{k-1[Ns]}) ... (A - B H_{j[Ns]})`` for ``0 <= j <= k <= Ns`` (5.4h)."""
+        """``Phibar_[Ns](k, j) = (A - B H_{k-1[Ns]}) ... (A - B H_{j[Ns]})`` for ``0 <= j <= k <= Ns`` (5.4h).
+
+        Parameters
+        ----------
+        Ns : int in ``[1, N_o]``, the switching time (steps).
+        k, j : ints with ``0 <= j <= k <= Ns``.
+
+        Returns
+        -------
+        (n, n) array
+        """
         H, _ = self.gains(Ns)
         if not 0 <= j <= k <= Ns:
             raise ConfigError(f"(k, j): need 0 <= j <= k <= Ns = {Ns}, got ({k}, {j})")
@@ -268,7 +316,16 @@ class DiscreteLQ:
         return M
 
     def outer_cost_sums(self, Ns: int) -> OuterCost:
-        """``Xi1^D..Xi3^D`` by the sums (5.3a)-(5.3c) over the closed loop, ``k = 0..Ns-1`` (typo-corrected)."""
+        """``Xi1^D..Xi3^D`` by the sums (5.3a)-(5.3c) over the closed loop, ``k = 0..Ns-1`` (typo-corrected).
+
+        Parameters
+        ----------
+        Ns : int in ``[1, N_o]``, the switching time (steps). At least ``min_horizon``.
+
+        Returns
+        -------
+        OuterCost
+        """
         Ns = self._check_Ns(Ns, need_invertible=True)
         H, L = self.gains(Ns)
         Phi, Lb = self.closed_loop(Ns)
@@ -284,7 +341,18 @@ class DiscreteLQ:
         return OuterCost(_sym(0.5 * X1), 0.5 * X2, _sym(0.5 * X3), float(Ns))
 
     def outer_control(self, k: int, x_k, Ns: int, r_Ns) -> np.ndarray:
-        """One step of (5.5a): ``u_k = -H_{k[Ns]} x_k - L_{k[Ns]} r_Ns`` for ``0 <= k < Ns``; shape (m,)."""
+        """One step of (5.5a): ``u_k = -H_{k[Ns]} x_k - L_{k[Ns]} r_Ns`` for ``0 <= k < Ns``; shape (m,).
+
+        Parameters
+        ----------
+        k : int in ``[0, Ns)``; x_k : (n,) the current state.
+        Ns : int in ``[1, N_o]``, the switching time (steps).
+        r_Ns : (n,) the switching state.
+
+        Returns
+        -------
+        (m,) array
+        """
         H, L = self.gains(Ns)
         if not 0 <= k < Ns:
             raise ConfigError(f"k: must be in [0, Ns = {Ns}), got {k}")
@@ -293,7 +361,18 @@ class DiscreteLQ:
         return -H[k] @ x_k - L[k] @ r_Ns
 
     def outer_controls(self, x0, Ns: int, r_Ns) -> tuple[np.ndarray, np.ndarray]:
-        """Apply (5.5a) from ``x0`` for ``Ns`` steps; returns ``(u (Ns, m), x (Ns+1, n))`` with ``x[Ns] = r_Ns``."""
+        """Apply (5.5a) from ``x0`` for ``Ns`` steps; returns ``(u (Ns, m), x (Ns+1, n))`` with ``x[Ns] = r_Ns``.
+
+        Parameters
+        ----------
+        x0 : (n,) initial state.
+        Ns : int in ``[1, N_o]``, the switching time (steps).
+        r_Ns : (n,) the switching state.
+
+        Returns
+        -------
+        (u, x) : (Ns, m) controls and (Ns+1, n) states.
+        """
         H, L = self.gains(Ns)
         x0 = v.vector(x0, "x0", self.n)
         r_Ns = v.vector(r_Ns, "r_Ns", self.n)
@@ -307,7 +386,16 @@ class DiscreteLQ:
 
     # ------------------------------------------------------------------ inner stage
     def delta(self, n_steps: int) -> np.ndarray:
-        """``Delta^D(Ns, N)`` of (5.3d) with ``n_steps = N - Ns`` (it depends on the difference only)."""
+        """``Delta^D(Ns, N)`` of (5.3d) with ``n_steps = N - Ns`` (it depends on the difference only).
+
+        Parameters
+        ----------
+        n_steps : int >= 0, ``N - Ns``.
+
+        Returns
+        -------
+        (n, n) symmetric array
+        """
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
             raise ConfigError(f"n_steps: must be a non-negative integer, got {n_steps!r}")
         while len(self._delta) <= n_steps:
@@ -326,7 +414,17 @@ class DiscreteLQ:
         return e, nu
 
     def inner_cost(self, n_steps: int, r_Ns, r_N) -> float:
-        """``1/2 |(A^D)^{N-Ns} r_Ns - r_N|^2_{Delta^D(Ns,N)^-1}`` (EP5), ``n_steps = N - Ns``."""
+        """``1/2 |(A^D)^{N-Ns} r_Ns - r_N|^2_{Delta^D(Ns,N)^-1}`` (EP5), ``n_steps = N - Ns``.
+
+        Parameters
+        ----------
+        n_steps : int > 0, ``N - Ns``.
+        r_Ns, r_N : (n,) switching and terminal states.
+
+        Returns
+        -------
+        float
+        """
         e, nu = self._inner_nu(n_steps, r_Ns, r_N)
         return 0.5 * float(e @ nu)
 
@@ -335,6 +433,11 @@ class DiscreteLQ:
 
         ``u_k = -(R^D)^-1 B^T (A^T)^{N-k-1} Delta^D(Ns,N)^-1 ((A^D)^{N-Ns} r_Ns - r_N)``.
         Returns ``(u (n_steps, m), x (n_steps+1, n))`` with ``x[0] = r_Ns`` and ``x[-1] = r_N``.
+
+        Parameters
+        ----------
+        n_steps : int > 0, ``N - Ns``.
+        r_Ns, r_N : (n,) switching and terminal states.
         """
         _, nu = self._inner_nu(n_steps, r_Ns, r_N)
         RiBt = self._RDinv @ self.Bd.T

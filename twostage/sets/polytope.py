@@ -128,6 +128,15 @@ class Polytope:
         """Axis-aligned box ``{x : |x_i - c_i| <= h_i}``; ``half_widths`` (d,) >= 0, ``center`` (d,).
 
         Vertices (2^d of them for positive widths) and H-rep ``[I; -I] x <= [c + h; h - c]`` are exact.
+
+        Parameters
+        ----------
+        half_widths : (d,) non-negative half-widths ``h``.
+        center : (d,) center ``c`` (default 0).
+
+        Returns
+        -------
+        Polytope
         """
         h = v.vector(half_widths, "half_widths")
         if h.size == 0 or np.any(h < 0):
@@ -153,6 +162,19 @@ class Polytope:
         set without interior (inscribed radius <= ``tol``) is reduced to its affine hull: implicit
         equalities are found by one LP per row and the enumeration is repeated in the reduced
         coordinates.  Axis-aligned boxes given by ``+-e_i`` rows are handled exactly.
+
+        Parameters
+        ----------
+        G : (m, d) array; g : (m,) array.
+        tol : inscribed-radius threshold below which the set is treated as lower-dimensional.
+
+        Returns
+        -------
+        Polytope
+
+        Raises
+        ------
+        ConfigError : the set is empty or unbounded.
         """
         G = v.matrix(G, "G")
         g = v.vector(g, "g", G.shape[0])
@@ -227,7 +249,17 @@ class Polytope:
 
     # ------------------------------------------------------------------ queries
     def contains(self, x, tol: float = 1e-9):
-        """Membership ``G x <= g + tol``; ``x`` (d,) -> bool, (N, d) -> (N,) bool array."""
+        """Membership ``G x <= g + tol``; ``x`` (d,) -> bool, (N, d) -> (N,) bool array.
+
+        Parameters
+        ----------
+        x : (d,) point or (N, d) points.
+        tol : slack of the inequalities.
+
+        Returns
+        -------
+        bool or (N,) bool array
+        """
         X, single = _points(x, self._dim, "x")
         ok = np.all(X @ self._G.T <= self._g + tol, axis=1)
         return bool(ok[0]) if single else ok
@@ -237,7 +269,16 @@ class Polytope:
         return bool(np.all(self._g >= -tol))
 
     def support(self, direction):
-        """Support function ``h_P(d) = max_{x in P} d^T x``; (d,) -> float, (N, d) -> (N,)."""
+        """Support function ``h_P(d) = max_{x in P} d^T x``; (d,) -> float, (N, d) -> (N,).
+
+        Parameters
+        ----------
+        direction : (d,) or (N, d).
+
+        Returns
+        -------
+        float or (N,) array
+        """
         D, single = _points(direction, self._dim, "direction")
         h = np.max(D @ self._V.T, axis=1)
         return float(h[0]) if single else h
@@ -264,7 +305,16 @@ class Polytope:
 
     # ------------------------------------------------------------------ operations
     def linear_map(self, M) -> "Polytope":
-        """Image ``M P`` for ``M`` (q, d): vertices mapped, then re-hulled."""
+        """Image ``M P`` for ``M`` (q, d): vertices mapped, then re-hulled.
+
+        Parameters
+        ----------
+        M : (q, d) array.
+
+        Returns
+        -------
+        Polytope in ``R^q``
+        """
         M = v.matrix(M, "M")
         if M.shape[1] != self._dim:
             raise ConfigError(f"M: expected {self._dim} columns, got shape {M.shape}")
@@ -279,7 +329,16 @@ class Polytope:
         return obj
 
     def minkowski_sum(self, other: "Polytope") -> "Polytope":
-        """``P (+) Q`` by pairwise vertex sums and a re-hull (low dimension / few vertices only)."""
+        """``P (+) Q`` by pairwise vertex sums and a re-hull (low dimension / few vertices only).
+
+        Parameters
+        ----------
+        other : Polytope of the same dimension.
+
+        Returns
+        -------
+        Polytope
+        """
         if not isinstance(other, Polytope):
             raise ConfigError("other: must be a Polytope")
         if other.dim != self._dim:
@@ -293,7 +352,16 @@ class Polytope:
         return Polytope(S)
 
     def project(self, dims) -> "Polytope":
-        """Projection onto the coordinates ``dims`` (e.g. ``(0, 1)`` for the 2-D position)."""
+        """Projection onto the coordinates ``dims`` (e.g. ``(0, 1)`` for the 2-D position).
+
+        Parameters
+        ----------
+        dims : tuple of coordinate indices, or a (q, d) matrix.
+
+        Returns
+        -------
+        Polytope
+        """
         return self.linear_map(_projector(dims, self._dim))
 
     def equals(self, other: "Polytope", tol: float = 1e-8) -> bool:

@@ -444,7 +444,17 @@ class PropagatedSets:
     @classmethod
     def from_lq(cls, lq, W: Polytope, N_max: int, *, inner_max: int | None = None,
                 position_dims=(0, 1)) -> "PropagatedSets":
-        """Take ``A^D, B^D, H^D`` from a ``DiscreteLQ`` (needs ``lq.N_o >= N_max``)."""
+        """Take ``A^D, B^D, H^D`` from a ``DiscreteLQ`` (needs ``lq.N_o >= N_max``).
+
+        Parameters
+        ----------
+        lq : :class:`twostage.linear.discrete.DiscreteLQ` with ``N_o >= N_max``.
+        W, N_max, inner_max, position_dims : as for :class:`PropagatedSets`.
+
+        Returns
+        -------
+        PropagatedSets
+        """
         if lq.N_o < N_max:
             raise ConfigError(f"N_max: {N_max} exceeds the LQ boundary time N_o = {lq.N_o}")
         F = closed_loop_steps_to_go(lq.Ad, lq.Bd, lq.H)
@@ -452,7 +462,16 @@ class PropagatedSets:
 
     # ------------------------------------------------------------------ sets
     def outer_set(self, horizon: int) -> MinkowskiSumOfMaps:
-        """``W^o_{Ns|j}`` with ``horizon = Ns - j`` (5.30)."""
+        """``W^o_{Ns|j}`` with ``horizon = Ns - j`` (5.30).
+
+        Parameters
+        ----------
+        horizon : int in ``[0, N_max]``, ``Ns - j``.
+
+        Returns
+        -------
+        MinkowskiSumOfMaps
+        """
         return self.outer.set(horizon)
 
     def outer_set_at(self, Ns: int, j: int) -> MinkowskiSumOfMaps:
@@ -463,18 +482,45 @@ class PropagatedSets:
         return self.outer_set(Ns - j)
 
     def inner_set(self, horizon: int) -> MinkowskiSumOfMaps:
-        """``W^i_N`` with ``horizon = N - Ns`` (5.15)."""
+        """``W^i_N`` with ``horizon = N - Ns`` (5.15).
+
+        Parameters
+        ----------
+        horizon : int in ``[0, inner_max]``, ``N - Ns``.
+
+        Returns
+        -------
+        MinkowskiSumOfMaps
+        """
         return self.inner.set(horizon)
 
     def psss_constraints(self, horizon: int) -> PSSSConstraints:
-        """Constraint data of the PSSS for ``horizon = Ns - j`` ((P8), (P-MPC(Ns)))."""
+        """Constraint data of the PSSS for ``horizon = Ns - j`` ((P8), (P-MPC(Ns))).
+
+        Parameters
+        ----------
+        horizon : int in ``[0, N_max]``, ``Ns - j``.
+
+        Returns
+        -------
+        PSSSConstraints
+        """
         t = self.outer
         P2 = t.polygon_vertices(horizon)
         return PSSSConstraints(int(horizon), t.lifted(horizon), P2, _ro(t._vertices_full(P2)),
                                Polytope(P2), t.C)
 
     def psts_constraints(self, horizon: int) -> PSTSConstraints:
-        """Constraint data of the PSTS for ``horizon = N - Ns`` ((P7), (P8))."""
+        """Constraint data of the PSTS for ``horizon = N - Ns`` ((P7), (P8)).
+
+        Parameters
+        ----------
+        horizon : int in ``[0, inner_max]``, ``N - Ns``.
+
+        Returns
+        -------
+        PSTSConstraints
+        """
         t = self.inner
         P2 = t.polygon_vertices(horizon)
         return PSTSConstraints(int(horizon), t.lifted(horizon), P2, _ro(t._vertices_full(P2)),

@@ -134,8 +134,10 @@ def _time_cost_arg(value: Any) -> TimeCost:
 class TimeCostlyProblem:
     """Problem (P) of Section 4.2 in general form (position dimension p = 2 or 3).
 
-    Parameters and attributes
-    -------------------------
+    The attributes hold the checked values (arrays, an :class:`LTISystem`, a :class:`TimeCost`).
+
+    Parameters
+    ----------
     system : LTISystem with ``n = 2p`` states (position block first) and ``m`` inputs, or a pair
         ``(A, B)``; stored as an LTISystem.
     Q : (n, n) PSD state weight of the outer stage; a number ``s`` means ``s I``, a flat list a diagonal.
