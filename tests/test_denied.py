@@ -21,10 +21,10 @@ from scipy.optimize import brentq, minimize_scalar
 from scipy.spatial import ConvexHull
 
 from twostage import ConfigError
-from twostage.denied.core import (DeniedAreaProblem, NominalController, PMPCSolver, RobustMPCController,
-                             RobustPlanController, example_3d, feasibility_oracle, thesis_example)
-from twostage.sets.core import Polytope
-from twostage.denied.simulation import SequenceSampler, check_record, simulate_trial
+from twostage.denied import (DeniedAreaProblem, NominalController, PMPCSolver, RobustMPCController,
+                             RobustPlanController, SequenceSampler, UniformSampler, VertexSampler, check_record,
+                             example_3d, feasibility_oracle, simulate_trial, thesis_example)
+from twostage.sets import Polytope
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +74,45 @@ def test_problem_validation():
     P1 = DeniedAreaProblem(**{**base, "W": (np.vstack([np.eye(4), -np.eye(4)]), np.full(8, 0.1))})
     P2 = DeniedAreaProblem(**{**base, "W": W.vertices})
     assert np.allclose(P1.outer_vertices(2), P2.outer_vertices(2))
+
+
+def test_problem_accepts_the_configuration_shortcuts():
+    """Q=1, flat-list diagonals, D_p=1 and W as a box half-width mean what they mean in a YAML file."""
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 4))]])
+    B = np.vstack([np.zeros((2, 2)), np.eye(2)])
+    full = DeniedAreaProblem(A, B, 0.1, np.diag([1.0, 2, 3, 4]), 2 * np.eye(2), np.eye(2), 4.0, 2.0, [10.0, 0, 2, -5],
+                             Polytope.box([0.1, 0.1, 0.05, 0.05]), Ns_max=12)
+    short = DeniedAreaProblem(A.tolist(), B.tolist(), 0.1, [1, 2, 3, 4], 2, 1, 4, 2, [10, 0, 2, -5],
+                              [0.1, 0.1, 0.05, 0.05], Ns_max=12.0)
+    assert short.to_dict() == full.to_dict()
+    box = Polytope.box([0.1] * 4)
+    ref = DeniedAreaProblem(A, B, 0.1, np.eye(4), np.eye(2), np.eye(2), 4.0, 2.0, [10.0, 0, 2, -5], box, Ns_max=12)
+    for W in (0.1, [0.1] * 4, np.full(4, 0.1), {"box": 0.1}, {"vertices": box.vertices},
+              {"G": box.H[0], "g": box.H[1]}):
+        pr = DeniedAreaProblem(A, B, 0.1, 1, 1, 1, 4, 2, [10, 0, 2, -5], W, Ns_max=12)
+        assert pr.W.box_bounds is not None
+        np.testing.assert_allclose(pr.W.box_bounds, ref.W.box_bounds, atol=1e-15)
+        assert pr.to_dict()["horizons"] == ref.to_dict()["horizons"]
+    base = dict(A=A, B=B, Ts=0.1, Q=1, R=1, D_p=1, d1=4, d2=2, x0=[10, 0, 2, -5], W=0.1, Ns_max=12)
+
+    def bad(match, **kw):
+        with pytest.raises(ConfigError, match=match):
+            DeniedAreaProblem(**{**base, **kw})
+
+    bad(r"^Q: expected shape \(4, 4\) \(n = 4 states\), got \(2, 2\)", Q=[[1, 0], [0, 1]])
+    bad("^Q: diagonal has 3 entries, expected 4", Q=[1, 1, 1])
+    bad("^R: must be positive definite", R=0)
+    bad(r"^D_p: must be a number \(multiple of I\), a flat list \(diagonal\) or a list of rows", D_p="1")
+    bad("^W: box half-widths must be positive", W=-0.1)
+    bad("^W: box half-widths must be positive", W=[0.1, 0.1, 0.0, 0.1])
+    bad("^W: expected 4 entries", W=[0.1] * 3)
+    bad("^W: must be a Polytope", W=True)
+    bad("^W: a mapping needs exactly one of", W={"box": 0.1, "vertices": [[0, 0, 0, 0]]})
+    bad("^Ns_max: must be an integer", Ns_max=12.5)
+    bad("^Ns_max: must be at most 1000", Ns_max=10 ** 6)
+    bad("^d1: must be a number", d1="4")
+    bad("^x0: expected 4 entries", x0=[10, 0, 2])
+    assert repr(ref).startswith("DeniedAreaProblem(n=4, m=2, p=2, Ts=0.1, d1=4, d2=2") and "\n" not in repr(ref)
 
 
 # ============================================================================ (EP5) and (5.5)
@@ -408,7 +447,7 @@ def test_false_infeasibility_in_the_controller_is_detected_and_corrected(pr):
 
 
 def test_confirmed_infeasible_switch_records_reason(pr):
-    ctrl = RobustMPCController(pr)
+    ctrl = RobustMPCController(pr, switch_rule="definition-5.2")
     x = np.array([4.05, 0.0, -1.0, 0.0])      # annulus thinner than W: nothing feasible
     ctrl.reset(pr.x0)
     ctrl.control(0, x)
@@ -481,7 +520,6 @@ def test_3d_oracle_and_pmpc(pr3):
 
 
 def test_3d_robust_mpc_trial(pr3):
-    from twostage.denied.simulation import UniformSampler, VertexSampler
     ctrl = RobustMPCController(pr3, switch_rule="planned")
     for i, sam in enumerate((UniformSampler(pr3.W), VertexSampler(pr3.W))):
         rec = simulate_trial(pr3, None, sam, np.random.default_rng(i), controller=ctrl)

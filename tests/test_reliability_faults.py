@@ -16,7 +16,7 @@ import reliability_cases as rc
 import twostage.qc2qp.fallback as nlpmod   # the IPOPT multi-start looks _nlp_solver up there
 import twostage.qc2qp.p4 as qmod           # solve_p4 (and the solve_qc2qp it calls), _fast_p4
 from twostage import SolverError
-from twostage.denied import core as dmod
+from twostage import denied as dmod
 from twostage.timecostly import simulation as tmod   # simulate looks _arc_integrator up there
 
 

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from twostage import ConfigError
-from twostage.denied.core import NominalController, RobustMPCController, thesis_example
-from twostage.sets.core import Polytope
-from twostage.denied.simulation import (SequenceSampler, UniformSampler, VertexSampler, check_record, run_monte_carlo,
-                               simulate_trial, summarize, trial_rngs)
+from twostage.defaults import DENIED_CONTROLLER
+from twostage.denied import (NominalController, RobustMPCController, SequenceSampler, UniformSampler, VertexSampler,
+                             check_record, run_monte_carlo, simulate_trial, summarize, thesis_example, trial_rngs)
+from twostage.sets import Polytope
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +106,17 @@ def test_monte_carlo_arguments(pr):
         run_monte_carlo(pr, NominalController, VertexSampler(pr.W), 0)
     with pytest.raises(ConfigError, match="^workers"):
         run_monte_carlo(pr, NominalController, VertexSampler(pr.W), 2, workers=0)
-    with pytest.raises(ConfigError, match="^mp_context"):
-        run_monte_carlo(pr, NominalController, VertexSampler(pr.W), 2, mp_context="threads")
+    with pytest.raises(ConfigError, match="^workers"):
+        run_monte_carlo(pr, NominalController, VertexSampler(pr.W), 2, workers=1.5)
+
+
+def test_controller_defaults_are_the_configuration_defaults(pr):
+    """RobustMPCController(problem) switches like a configuration without switch_rule: 'planned'."""
+    assert DENIED_CONTROLLER["switch_rule"] == "planned"
+    assert RobustMPCController(pr, build=False).switch_rule == "planned"
+    assert NominalController(pr).feedback is DENIED_CONTROLLER["feedback"]
+    with pytest.raises(ConfigError, match="^switch_rule: must be one of planned, definition-5.2"):
+        RobustMPCController(pr, switch_rule="definition 5.2", build=False)
 
 
 # ============================================================================ thesis example
@@ -148,7 +157,7 @@ def test_robust_mpc_planned_rule_succeeds_in_every_trial(pr):
 def test_definition_5_2_rule_can_switch_inside_with_exact_solves(pr):
     """The thesis's switching rule, every (P-MPC(Ns)) confirmed: target always reached, but some
     trials switch inside the denied area after a plan whose predicted path crosses it."""
-    ctrl = RobustMPCController(pr)
+    ctrl = RobustMPCController(pr, switch_rule="definition-5.2")
     sam = VertexSampler(pr.W)
     n_inside = 0
     for i, ss in enumerate(trial_rngs(0, 10)):

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from twostage.denied.switching import _disk_intersection_support, switching_feasibility
+from twostage.denied.oracle import _disk_intersection_support, switching_feasibility
 
 
 def brute_margin(V, rho, Dp, d1, n_theta=360, n_c=161):

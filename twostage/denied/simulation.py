@@ -1,7 +1,7 @@
 """Monte Carlo simulation of the denied-area controllers under the perturbed dynamics (5.6).
 
 ``x_{k+1} = A^D x_k + B^D u_k + w_k`` with ``w_k`` drawn from the perturbation polytope ``W`` by a
-*sampler*; a controller from :mod:`twostage.denied.core` is asked for ``u_k`` at every step with the
+*sampler*; a controller from :mod:`twostage.denied.controllers` is asked for ``u_k`` at every step with the
 measurement ``x_k`` while it has not switched and ``None`` afterwards (no measurement inside the
 denied area).  The trial ends at the controller's terminal step ``N = switch_step + inner_steps``.
 
@@ -15,16 +15,16 @@ Samplers (``sampler(rng, k) -> w_k``, stateless, so every trial is reproducible 
 * :class:`SequenceSampler` - a user-given sequence (checked to lie in ``W``).
 
 :func:`simulate_trial` runs one trial and returns a :class:`TrialRecord`; :func:`run_monte_carlo` runs
-many, optionally in worker processes (``concurrent.futures.ProcessPoolExecutor``, each worker builds
-its controller - and so its IPOPT instances - once).  Trial ``i`` always uses the generator of
-``SeedSequence(seed).spawn(n_trials)[i]``, so the records do not depend on the worker count.
-:func:`summarize` gives the rates and statistics.
+many through the one executor layer :func:`twostage.parallel.run_tasks` (in this process, a process
+pool or Dask; each worker builds its controller - and so its IPOPT instances - once).  Trial ``i``
+always uses the generator of ``SeedSequence(seed).spawn(n_trials)[i]``, so the records do not depend
+on the worker count.  :func:`summarize` gives the rates and statistics.
 
 Success criteria (per trial):
 
 * proper switch: the switching position (the state at ``switch_step``, where the inner stage starts)
   is outside the denied area and within ``switch_margin`` of it:
-  ``d1 <= |x_p|_{D_p} <= d1 + switch_margin`` (default :data:`DEFAULT_SWITCH_MARGIN`);
+  ``d1 <= |x_p|_{D_p} <= d1 + switch_margin`` (default :data:`twostage.defaults.SWITCH_MARGIN`);
   ``switched_outside`` is the first inequality alone;
 * target reached: ``|x_N,p|_{D_p} <= d2``;
 * success: both.
@@ -32,18 +32,19 @@ Success criteria (per trial):
 from __future__ import annotations
 
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-import multiprocessing as mp
 import numpy as np
+from scipy.optimize import linprog
 
 from twostage import _validate as v
+from twostage import parallel
+from twostage.defaults import LIMITS, SWITCH_MARGIN
 from twostage.errors import ConfigError, SolverError
-from twostage.sets.core import Polytope
+from twostage.sets import Polytope
+from twostage.values import parse_int
 
 __all__ = [
     "DEFAULT_SWITCH_MARGIN",
@@ -61,17 +62,18 @@ __all__ = [
 ]
 
 
-#: Default ``switch_margin`` (position units beyond ``d1``).  The optimisers place the PSSS where the
-#: cost trade-off puts it - (5.41) is often inactive - up to ~1.1 beyond the boundary in the thesis
-#: example; a margin of 1.5 accepts that and still flags switching far away (Fig. 5.9).  The summary
-#: reports the switching-distance distribution and the plain "outside" rate as well.
-DEFAULT_SWITCH_MARGIN = 1.5
+#: The default ``switch_margin`` is :data:`twostage.defaults.SWITCH_MARGIN` (position units beyond
+#: ``d1``): the optimisers place the PSSS where the cost trade-off puts it - (5.41) is often inactive -
+#: somewhat beyond the boundary; the margin accepts that and still flags switching far away
+#: (Fig. 5.9).  The summary reports the switching-distance distribution and the plain "outside" rate
+#: as well.  (Kept under its old name until the configuration and campaign modules use the defaults.)
+DEFAULT_SWITCH_MARGIN = SWITCH_MARGIN
 
 
 # ============================================================================ samplers
 def _polytope(W) -> Polytope:
     if not isinstance(W, Polytope):
-        raise ConfigError("W: must be a twostage.sets.core.Polytope (e.g. problem.W)")
+        raise ConfigError("W: must be a twostage.sets.Polytope (e.g. problem.W)")
     return W
 
 
@@ -108,7 +110,6 @@ class UniformSampler:
             self.center = self._chebyshev_center()
 
     def _chebyshev_center(self) -> np.ndarray:
-        from scipy.optimize import linprog
         G, g = self.G, self.g
         d = G.shape[1]
         norms = np.linalg.norm(G, axis=1)
@@ -196,7 +197,7 @@ class TrialRecord:
     ``Ns_star``/``plan_costs`` per outer step; ``solve_kinds``/``solve_iterations`` the kind of start
     (``cold``/``warm-Ns``/``warm-shift``) and IPOPT iterations of the first call of every sub-problem;
     ``solve_outcomes`` counts the sub-problem outcomes (``ipopt``, ``warm-retry``, ``corrected``,
-    ``infeasible``, see :class:`twostage.denied.core.SubproblemResult`).  ``error``: empty, or the one-line
+    ``infeasible``, see :class:`twostage.denied.pmpc.SubproblemResult`).  ``error``: empty, or the one-line
     :class:`twostage.SolverError` that stopped the trial (then it is a failure: ``success``,
     ``proper_switch`` and ``target_reached`` are False, ``states`` end where it stopped and
     ``switch_step = N`` = the last step reached).
@@ -268,7 +269,7 @@ def check_record(problem, record: TrialRecord, *, tol: float = 1e-9) -> float:
 
 # ============================================================================ one trial
 def simulate_trial(problem, controller_factory: Callable | None, sampler: Callable, rng: np.random.Generator, *,
-                   controller=None, x0=None, switch_margin: float = DEFAULT_SWITCH_MARGIN, index: int = 0,
+                   controller=None, x0=None, switch_margin: float = SWITCH_MARGIN, index: int = 0,
                    max_steps: int | None = None, record_errors: bool = True) -> TrialRecord:
     """Run one trial of (5.6) under ``controller_factory(problem)`` (or a given ``controller``, which is
     reset).  ``sampler(rng, k)`` gives ``w_k``.  See the module docstring for the success criteria.
@@ -347,21 +348,19 @@ def trial_rngs(seed: int, n_trials: int) -> list[np.random.SeedSequence]:
     return np.random.SeedSequence(int(seed)).spawn(int(n_trials))
 
 
-_WORKER: dict[str, Any] = {}
+class _TrialState:
+    """What every worker builds once (:class:`twostage.parallel.Setup`): the controller and the run settings."""
+
+    def __init__(self, problem, controller_factory, sampler, switch_margin, x0):
+        self.problem, self.sampler, self.switch_margin, self.x0 = problem, sampler, switch_margin, x0
+        self.controller = controller_factory(problem)
 
 
-def _worker_init(problem, controller_factory, sampler, switch_margin, x0) -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it keeps the finished trials
-    _WORKER.update(problem=problem, controller=controller_factory(problem), sampler=sampler,
-                   switch_margin=switch_margin, x0=x0)
-
-
-def _worker_run(index: int, seedseq: np.random.SeedSequence) -> TrialRecord:
-    W = _WORKER
-    return simulate_trial(W["problem"], None, W["sampler"], np.random.default_rng(seedseq),
-                          controller=W["controller"], x0=W["x0"], switch_margin=W["switch_margin"], index=index)
+def _run_trial(state: _TrialState, item: tuple) -> "TrialRecord":
+    """Task of :func:`run_monte_carlo`: trial ``index`` from its own seed sequence."""
+    index, seedseq = item
+    return simulate_trial(state.problem, None, state.sampler, np.random.default_rng(seedseq),
+                          controller=state.controller, x0=state.x0, switch_margin=state.switch_margin, index=index)
 
 
 @dataclass
@@ -397,92 +396,62 @@ class MonteCarloInterrupted(KeyboardInterrupt):
         self.result = result
 
 
-def _stop_pool(ex: ProcessPoolExecutor) -> None:
-    """Cancel the queued trials and stop the worker processes now (the running trials are dropped)."""
-    ex.shutdown(wait=False, cancel_futures=True)
-    for proc in list((getattr(ex, "_processes", None) or {}).values()):
-        try:
-            proc.terminate()
-        except Exception:  # noqa: BLE001 - already gone
-            pass
-
-
 def run_monte_carlo(problem, controller_factory: Callable, sampler: Callable, n_trials: int, *, seed: int = 0,
-                    workers: int = 1, progress: Callable | None = None, mp_context: str = "spawn",
-                    switch_margin: float = DEFAULT_SWITCH_MARGIN, x0=None) -> MonteCarloResult:
-    """``n_trials`` trials; trial ``i`` uses ``default_rng(SeedSequence(seed).spawn(n_trials)[i])``.
+                    workers: int = 1, progress: Callable | None = None, switch_margin: float = SWITCH_MARGIN,
+                    x0=None, executor: "parallel.Executor | None" = None, scheduler: Any = None) -> MonteCarloResult:
+    """``n_trials`` trials of (5.6); trial ``i`` uses ``default_rng(SeedSequence(seed).spawn(n_trials)[i])``.
 
-    ``controller_factory(problem) -> controller`` is called once per process (in-process for
-    ``workers == 1``); it, ``problem`` and ``sampler`` must be picklable for ``workers > 1`` (a
-    controller class or a ``functools.partial`` of one is).  ``progress(done, total, record)`` is
-    called after every trial (in completion order).  ``mp_context``: ``"spawn"`` or ``"fork"``.
+    Parameters
+    ----------
+    problem : DeniedAreaProblem
+        The problem.
+    controller_factory : callable
+        ``controller_factory(problem) -> controller``, called once per worker (in this process for
+        ``workers == 1``); with worker processes it, ``problem`` and ``sampler`` must be picklable (a
+        controller class or a ``functools.partial`` of one is; see
+        :func:`twostage.denied.study.make_controller_factory`).
+    sampler : callable
+        ``sampler(rng, k) -> w_k`` (:class:`UniformSampler`, :class:`VertexSampler`, ...).
+    n_trials : int
+        Number of trials.
+    seed : int
+        The root seed.
+    workers : int
+        Worker processes (1: this process).
+    progress : callable, optional
+        ``progress(done, total, record)`` after every trial (in completion order).
+    switch_margin : float
+        Proper switch: ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin``.
+    x0 : array_like, optional
+        Initial state (default: the problem's).
+    executor, scheduler : optional
+        An executor of :mod:`twostage.parallel` to run on, or a Dask scheduler (``"local"`` or an address).
 
-    Ctrl-C (a ``KeyboardInterrupt`` in this process, also one raised by ``progress``) stops the run and
-    raises :class:`MonteCarloInterrupted` carrying the trials finished so far (worker processes ignore
-    SIGINT and are stopped).
+    Returns
+    -------
+    MonteCarloResult
+        The records in trial order (the same for any worker count), the summary and the settings.
+
+    Raises
+    ------
+    MonteCarloInterrupted
+        On Ctrl-C (a ``KeyboardInterrupt`` in this process, also one raised by ``progress``), carrying
+        the trials finished so far (worker processes ignore SIGINT and are stopped).
     """
-    n_trials = int(n_trials)
-    if n_trials < 1:
-        raise ConfigError(f"n_trials: must be >= 1, got {n_trials}")
-    workers = int(workers)
-    if workers < 1:
-        raise ConfigError(f"workers: must be >= 1, got {workers}")
-    if mp_context not in ("spawn", "fork", "forkserver"):
-        raise ConfigError(f"mp_context: must be 'spawn', 'fork' or 'forkserver', got {mp_context!r}")
+    n_trials = parse_int(n_trials, "n_trials", minimum=1, maximum=LIMITS["trials"])
+    workers = parse_int(workers, "workers", minimum=1, maximum=LIMITS["workers"])
     seeds = trial_rngs(seed, n_trials)
     t0 = time.perf_counter()
-    records: list[TrialRecord] = []
-
-    def interrupted() -> MonteCarloInterrupted:
-        done = sorted({r.index: r for r in records}.values(), key=lambda r: r.index)
-        return MonteCarloInterrupted(MonteCarloResult(done, summarize(done) if done else None, int(seed), n_trials,
-                                                      workers, time.perf_counter() - t0, partial=True))
-
-    if workers == 1:
-        try:
-            ctrl = controller_factory(problem)
-            for i, ss in enumerate(seeds):
-                rec = simulate_trial(problem, None, sampler, np.random.default_rng(ss), controller=ctrl, x0=x0,
-                                     switch_margin=switch_margin, index=i)
-                records.append(rec)
-                if progress is not None:
-                    progress(len(records), n_trials, rec)
-        except KeyboardInterrupt:
-            raise interrupted() from None
-    else:
-        saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-        for k in saved:
-            os.environ[k] = "1"          # one BLAS thread per worker (inherited by the children)
-        ex, futs = None, []
-        try:
-            ex = ProcessPoolExecutor(max_workers=min(workers, n_trials), mp_context=mp.get_context(mp_context),
-                                     initializer=_worker_init,
-                                     initargs=(problem, controller_factory, sampler, switch_margin, x0))
-            futs = [ex.submit(_worker_run, i, ss) for i, ss in enumerate(seeds)]
-            for f in as_completed(futs):
-                records.append(f.result())
-                if progress is not None:
-                    progress(len(records), n_trials, records[-1])
-            ex.shutdown(wait=True)
-            ex = None
-        except KeyboardInterrupt:
-            # keep every trial that has finished (also those not handed over yet), drop the rest
-            for f in futs:
-                if f.done() and not f.cancelled() and f.exception() is None:
-                    records.append(f.result())
-            if ex is not None:
-                _stop_pool(ex)
-                ex = None
-            raise interrupted() from None
-        finally:
-            if ex is not None:              # an error other than Ctrl-C: do not wait for the queue
-                _stop_pool(ex)
-            for k, val in saved.items():
-                if val is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = val
-        records.sort(key=lambda r: r.index)
+    setup = parallel.Setup(_TrialState, problem, controller_factory, sampler, switch_margin, x0)
+    try:
+        records = parallel.run_tasks(_run_trial, list(enumerate(seeds)), setup=setup, executor=executor,
+                                     workers=None if scheduler is not None and workers == 1 else workers,
+                                     scheduler=scheduler,
+                                     progress=progress)
+    except parallel.Interrupted as intr:
+        done = [intr.results[i] for i in sorted(intr.results)]
+        raise MonteCarloInterrupted(MonteCarloResult(done, summarize(done) if done else None, int(seed), n_trials,
+                                                     workers, time.perf_counter() - t0, partial=True)) from None
     return MonteCarloResult(records, summarize(records), int(seed), n_trials, workers, time.perf_counter() - t0)
 
 
@@ -540,50 +509,3 @@ def summarize(records: Sequence[TrialRecord]) -> dict:
                         for k in sorted({k for r in records for k in r.solve_outcomes})},
         switch_reasons=reasons,
     )
-
-
-# ============================================================================ command line
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m twostage.denied.simulation``: Monte Carlo on the thesis example (5.61)-(5.63)."""
-    import argparse
-    import functools
-    import json
-
-    from twostage.denied import core as denied
-
-    ap = argparse.ArgumentParser(prog="python -m twostage.denied.simulation", description=main.__doc__)
-    ap.add_argument("--controller", choices=["robust-mpc", "nominal", "robust-plan"], default="robust-mpc")
-    ap.add_argument("--sampler", choices=["uniform", "vertex"], default="uniform")
-    ap.add_argument("--trials", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--switch-margin", type=float, default=DEFAULT_SWITCH_MARGIN)
-    ap.add_argument("--switch-rule", choices=["definition-5.2", "planned"], default="definition-5.2",
-                    help="robust-mpc only: Definition 5.2 (thesis) or also switch when the planned Ns* is reached")
-    ap.add_argument("--json", help="write the summary (and records) to this file")
-    a = ap.parse_args(argv)
-    pr = denied.thesis_example()
-    factory = {"robust-mpc": denied.RobustMPCController, "nominal": denied.NominalController,
-               "robust-plan": denied.RobustPlanController}[a.controller]
-    sampler = UniformSampler(pr.W) if a.sampler == "uniform" else VertexSampler(pr.W)
-
-    def progress(done, total, rec):
-        print(f"\r{done}/{total} trials", end="", flush=True)
-
-    kwargs = {"switch_rule": a.switch_rule} if a.controller == "robust-mpc" else {}
-    res = run_monte_carlo(pr, functools.partial(factory, **kwargs), sampler, a.trials, seed=a.seed, workers=a.workers,
-                          progress=progress, switch_margin=a.switch_margin)
-    print()
-    s = res.summary
-    print(f"{a.controller}{' (' + a.switch_rule + ')' if kwargs else ''} / {sampler.describe()}: success {s['success_rate']:.3f}, proper switch "
-          f"{s['proper_switch_rate']:.3f} (outside {s['outside_rate']:.3f}), target {s['target_rate']:.3f}; step ms median {s['step_ms_median']:.1f} "
-          f"max {s['step_ms_max']:.1f}; false infeasibilities {s['false_infeasible']}; wall {res.wall_time:.1f} s")
-    print(json.dumps({k: s[k] for k in ("switch_step", "switch_reasons", "iterations", "cost")}, indent=1))
-    if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(res.to_dict(with_records=True), fh, default=float)
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -1,0 +1,688 @@
+"""The denied-area problem of Chapter 5: data, precomputed sets, the nominal plan (EP5) and (P7).
+
+Problem
+-------
+Discrete dynamics (5.1)/(5.6) ``x_{k+1} = A^D x_k + B^D u_k + w_k`` (ZOH (5.2), ``Q^D = Ts Q``,
+``R^D = Ts R``), state ``x = [x_p; x_v]`` with the ``p``-dimensional position first (``p = 2`` or ``3``),
+``D = blkdiag(D_p, 0)``.  The denied area is ``|x_p|_{D_p} <= d1``, the target ``|x_p|_{D_p} <= d2``
+(``d1 > d2 > 0``); no measurement is available once the agent has switched to the inner stage.
+``w_k`` lies in a polytope ``W`` (5.7) containing the origin.
+
+What is here
+------------
+* :class:`DeniedAreaProblem` - the data (accepting the configuration shortcuts of
+  :mod:`twostage.values`: ``Q=1``, a flat list for a diagonal, ``W`` as a box half-width), the
+  discrete LQ recursions, the propagated sets ``W^o`` / ``W^i`` (position projections), the
+  candidate horizons, the residuals of (5.24), (5.41), (5.42), (5.44);
+* :meth:`DeniedAreaProblem.nominal_plan` - the nominal plan (EP5) cast into (P4) exactly as (EP2) in
+  :mod:`twostage.timecostly.core` (``M``, ``q`` of (4.36)-(4.37) with ``Xi^D``, ``(A^D)^{N-Ns}``,
+  ``Delta^D``) and solved by Algorithm 1 (:func:`twostage.qc2qp.solve_p4`, with certificate);
+  the controls (5.5a)-(5.5b);
+* :meth:`DeniedAreaProblem.solve_p7` - the inner-stage plan (P7), convex (IPOPT on a convex QCQP);
+* the IPOPT options shared by every solve of the chapter (:data:`IPOPT_DEFAULTS`, ...).
+
+Short horizons and dead-beat saturation (deliberate deviations)
+---------------------------------------------------------------
+* Horizons shorter than the controllability index ``c = DiscreteLQ.min_horizon`` (``c = 2`` for the
+  double integrator, so ``Ns = j + 1``): the fixed-endpoint control (5.27) reaches only the affine set
+  ``{r : N^T (r - V^T x_j) = 0}`` (``P`` singular); (P-MPC(Ns)) then gets these linear equalities and
+  the cost matrices with the pseudo-inverse of ``P`` (exact on that set, see :class:`OuterTerms`).
+  Such a horizon is a candidate only if every *position* is still reachable (true for the double
+  integrator), so that the position-only feasibility test stays exact; ``problem.horizons`` lists the
+  candidates.  (EP5) has a free full-state ``r_Ns`` and is only posed for ``Ns >= c``.
+* The fixed-endpoint loop reaches ``r_Ns`` from any state ``c`` or more steps ahead, so ``M_m = 0``
+  for ``m >= c`` and ``W^o`` is the same set for every horizon ``h >= c`` (Lemma 5.1 holds with
+  equality beyond ``c``; for the thesis example ``W^o = W`` for ``h = 1`` and ``W (+) F_1 W`` for every
+  ``h >= 2``).  The position projections of ``W^o`` are exact polygons
+  (:class:`twostage.sets.PropagatedSets`) for ``p = 2``; for ``p = 3`` they are built here by
+  Minkowski sums of the projected terms.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+from scipy.optimize import minimize
+
+from twostage import _validate as v
+from twostage.defaults import DENIED_CONTROLLER, LIMITS
+from twostage.errors import ConfigError, SolverError
+from twostage.linear import DiscreteLQ, is_reachable
+from twostage.qc2qp import P4Result, solve_p4
+from twostage.sets import (Polytope, PropagatedSets, closed_loop_steps_to_go, inner_transition_maps,
+                           outer_transition_maps)
+from twostage.values import as_list, is_number, kind_of, parse_int, parse_matrix, parse_number, parse_vector
+
+__all__ = ["DeniedAreaProblem", "NominalPlan", "P7Result", "OuterTerms", "BACKOFF", "IPOPT_DEFAULTS",
+           "IPOPT_WARM", "SQP_DEFAULTS"]
+
+IPOPT_DEFAULTS: dict[str, Any] = {
+    "print_level": 0,
+    "sb": "yes",
+    "tol": 1e-9,
+    "acceptable_tol": 1e-6,
+    "max_iter": 500,
+}
+#: CasADi ``sqpmethod`` options (the alternative NLP solver of :class:`PMPCSolver`): exact Hessian
+#: regularised to be positive definite, ``qrqp`` QPs, quiet.
+SQP_DEFAULTS: dict[str, Any] = {
+    "qpsol": "qrqp",
+    "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
+    "convexify_strategy": "regularize",
+    "max_iter": 100,
+    "tol_pr": 1e-9,
+    "tol_du": 1e-9,
+    "print_header": False,
+    "print_iteration": False,
+    "print_status": False,
+    "print_time": False,
+    "error_on_fail": False,
+}
+#: Extra options of the warm-started instances (not ``warm_start_same_structure``, casadi#3666).
+IPOPT_WARM: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+    "mu_init": 1e-6,
+}
+_OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: Relative back-off of the vertex inequalities (5.41), (5.44), (5.24) in the IPOPT problems.
+BACKOFF = 1e-7
+
+
+def _sym(M):
+    return 0.5 * (M + M.T)
+
+
+def _positive(value, name: str) -> float:
+    x = parse_number(value, name)
+    if not x > 0:
+        raise ConfigError(f"{name}: must be positive, got {x:g}")
+    return x
+
+
+def _int(value, name: str, lo: int) -> int:
+    """An integer count ``>= lo`` (at most ``LIMITS["steps"]``); ``30.0`` is accepted, ``True`` is not."""
+    return parse_int(value, name, minimum=lo, maximum=LIMITS["steps"])
+
+
+def _box(half, n: int) -> Polytope:
+    """The box ``[-h, h]`` from one half-width (every coordinate) or ``n`` of them."""
+    half = as_list(half)
+    if is_number(half):
+        h = np.full(n, parse_number(half, "W"))
+    else:
+        h = parse_vector(half, "W", n, what=f" (box half-widths, n = {n} states; or one number)")
+    if np.any(h <= 0):
+        raise ConfigError(f"W: box half-widths must be positive, got {h.tolist()}")
+    return Polytope.box(h)
+
+
+def _flat_numbers(value) -> bool:
+    value = as_list(value)
+    return is_number(value) or (isinstance(value, (list, tuple)) and len(value) > 0
+                                and all(is_number(as_list(x)) for x in value))
+
+
+def _as_polytope(W, n: int) -> Polytope:
+    """``W`` from a Polytope, a box half-width (a number or ``n`` numbers), a (k, n) vertex array, a
+    ``(G, g)`` pair or a mapping ``{"box": ..}`` / ``{"vertices": ..}`` / ``{"G": .., "g": ..}`` (the
+    forms of the ``perturbation`` section of a configuration)."""
+    try:
+        if isinstance(W, Polytope):
+            P = W
+        elif isinstance(W, Mapping):
+            keys = [k for k in ("box", "vertices", "G", "g") if k in W]
+            if keys == ["box"]:
+                P = _box(W["box"], n)
+            elif keys == ["vertices"]:
+                P = Polytope(W["vertices"])
+            elif keys == ["G", "g"]:
+                P = Polytope.from_halfspaces(W["G"], W["g"])
+            else:
+                raise ConfigError("W: a mapping needs exactly one of 'box', 'vertices', or 'G' and 'g'")
+        elif _flat_numbers(W):
+            P = _box(W, n)
+        elif isinstance(W, tuple) and len(W) == 2:
+            P = Polytope.from_halfspaces(W[0], W[1])
+        elif isinstance(W, (bool, np.bool_, str)) or W is None:
+            raise ConfigError(f"W: must be a Polytope, a box half-width (a number or {n} numbers), a vertex array "
+                              f"or (G, g), got {kind_of(W)}")
+        else:
+            P = Polytope(W)
+    except ConfigError as exc:
+        msg = str(exc)
+        raise ConfigError(msg if msg.startswith("W") else f"W: {msg}") from None
+    if P.dim != n:
+        raise ConfigError(f"W: dimension {P.dim} differs from the state dimension {n}")
+    if not P.contains_origin():
+        G, g = P.H                     # unit-norm rows: -g_i is the distance of 0 beyond facet i
+        i = int(np.argmin(g))
+        raise ConfigError(f"W: must contain the origin (assumption after (5.7)); the origin lies {-float(g[i]):.4g} "
+                          f"outside W (beyond facet {i}: G[{i}] w <= {float(g[i]):.4g})")
+    return P
+
+
+def _describe_W(W: Polytope) -> str:
+    box = W.box_bounds
+    if box is not None:
+        lo, hi = box
+        if np.allclose(-lo, hi) and np.allclose(hi, hi[0]):
+            return f"box {float(hi[0]):g}"
+        return f"box {np.round(lo, 6).tolist()}..{np.round(hi, 6).tolist()}"
+    return f"polytope with {len(W.vertices)} vertices"
+
+
+# ============================================================================ set data
+def _hull_vertices(points: np.ndarray, scale: float) -> np.ndarray:
+    """Vertices of the hull of ``points`` (k, p), p = 2 or 3, robust to lower dimension."""
+    return np.asarray(Polytope(points, rtol=1e-10).vertices, dtype=float)
+
+
+def _projected_sum(maps: np.ndarray, W: Polytope, C: np.ndarray) -> list[np.ndarray]:
+    """Vertices of ``C (+)_{m<h} M_m W`` for h = 0..len(maps) (any position dimension).
+
+    Terms whose projected image is below 1e-13 of the running size are skipped (the dead-beat
+    terms of the outer loop, ~1e-15): their contribution is below round-off.
+    """
+    Vw = W.vertices
+    p = C.shape[0]
+    out = [np.zeros((1, p))]
+    cur = out[0]
+    for Mk in maps:
+        img = Vw @ (C @ Mk).T
+        size = float(np.max(np.abs(img))) if img.size else 0.0
+        ref = max(float(np.max(np.abs(cur))), float(np.max(np.abs(Vw))), 1e-300)
+        if size > 1e-13 * ref:
+            term = _hull_vertices(img, ref)
+            pts = (cur[:, None, :] + term[None, :, :]).reshape(-1, p)
+            cur = _hull_vertices(pts, ref)
+        out.append(cur)
+    return out
+
+
+class _SetData:
+    """Lifted maps and position-projection vertices of ``W^o`` (per horizon) and ``W^i``."""
+
+    def __init__(self, lq: DiscreteLQ, W: Polytope, Ns_max: int, inner_steps: int, p: int):
+        n = lq.n
+        self.C = np.hstack([np.eye(p), np.zeros((p, n - p))])
+        F = closed_loop_steps_to_go(lq.Ad, lq.Bd, lq.H)
+        if p == 2:
+            ps = PropagatedSets(W, Ns_max, closed_loop=F, Ad=lq.Ad, inner_max=inner_steps)
+            self.outer_maps = np.array(ps.outer.maps)
+            self.inner_maps = np.array(ps.inner.maps[:inner_steps])
+            self.outer_vertices = [np.array(ps.outer.polygon_vertices(h)) for h in range(Ns_max + 1)]
+            self.inner_vertices = np.array(ps.inner.polygon_vertices(inner_steps))
+            self.propagated = ps
+        else:
+            self.outer_maps = outer_transition_maps(F, Ns_max)
+            self.inner_maps = inner_transition_maps(lq.Ad, inner_steps)
+            self.outer_vertices = _projected_sum(self.outer_maps, W, self.C)
+            self.inner_vertices = _projected_sum(self.inner_maps, W, self.C)[-1]
+            self.propagated = None
+        self.m_outer = max(len(V) for V in self.outer_vertices[1:])
+        self.m_inner = len(self.inner_vertices)
+
+    def padded_outer(self, h: int) -> np.ndarray:
+        V = self.outer_vertices[h]
+        if len(V) == self.m_outer:
+            return V
+        return np.vstack([V, np.repeat(V.mean(axis=0, keepdims=True), self.m_outer - len(V), axis=0)])
+
+    def lifted(self, h: int) -> np.ndarray:
+        """``[M_0, .., M_{h-1}]`` (n, h n)."""
+        maps = self.outer_maps[:h]
+        n = maps.shape[1]
+        return np.transpose(maps, (1, 0, 2)).reshape(n, h * maps.shape[2])
+
+
+# ============================================================================ results
+@dataclass
+class NominalPlan:
+    """(EP5) for one ``Ns`` and the controls (5.5a)-(5.5b) applied to the noiseless system (5.1).
+
+    ``value`` is the total (P5) cost ``|x0|^2_Xi1 + y^T M y + 2 q^T y``; ``u`` (N, m) and ``x``
+    (N+1, n) with ``x[Ns] = r_Ns``, ``x[N] = r_N``.
+    """
+
+    Ns: int
+    N: int
+    r_Ns: np.ndarray
+    r_N: np.ndarray
+    value: float
+    outer_cost: float
+    inner_cost: float
+    u: np.ndarray
+    x: np.ndarray
+    p4: P4Result
+
+
+@dataclass
+class P7Result:
+    """(P7) from ``x0i``: ``r_N``, value, controls (5.26) (T, m) and planned states (T+1, n)."""
+
+    r_N: np.ndarray
+    value: float
+    u: np.ndarray
+    x: np.ndarray
+    status: str
+    iterations: int
+
+
+@dataclass
+class OuterTerms:
+    """Outer stage with ``h`` steps to go, from the one-shot recursions (5.4) at ``k = N_o - h``.
+
+    Cost-to-go ``|x|^2_Xi1 + 2 x^T Xi2 r + |r|^2_Xi3`` with ``Xi1 = 1/2 (S + V W V^T)``,
+    ``Xi2 = -1/2 V W``, ``Xi3 = 1/2 W`` and ``W = (-P)^+`` (see :mod:`twostage.linear.discrete`).  For
+    ``h >= c`` (controllability index) ``P`` is invertible and these are ``DiscreteLQ.outer_cost(h)``.
+    For ``h < c`` only the affine set ``{r : N^T (r - V^T x) = 0}`` (``N`` a basis of the null space of
+    ``P``) is reachable; on it the formula and the controls (5.27) (pseudo-inverse gains) are exact, so
+    (P-MPC(Ns)) with ``Ns - j = h < c`` adds the linear equalities ``N^T (r - V^T x_j) = 0``.
+    ``positions_reachable``: every position is reachable in ``h`` steps (rank ``C Y = p`` with ``Y`` a
+    basis of the range of ``P``); only then is the position-only feasibility test of (5.41)-(5.44)
+    exact for this horizon and only then is ``h`` a candidate.
+    """
+
+    h: int
+    Xi1: np.ndarray
+    Xi2: np.ndarray
+    Xi3: np.ndarray
+    Vt: np.ndarray          # V_k^T: r - Vt x must lie in range(P)
+    N: np.ndarray           # (n, n - rank) null-space basis (empty for h >= c)
+    Y: np.ndarray           # (n, rank) range basis
+    positions_reachable: bool
+
+    @classmethod
+    def build(cls, lq: DiscreteLQ, h: int, C: np.ndarray) -> "OuterTerms":
+        n = lq.n
+        if not 1 <= h <= lq.N_o:
+            raise ConfigError(f"h: must be in [1, {lq.N_o}], got {h}")
+        k = lq.N_o - h
+        rank = int(lq.P_rank[k])
+        w, U = np.linalg.eigh(_sym(-lq.P[k]))
+        Y, Nb = U[:, n - rank:], U[:, : n - rank]
+        if rank == n:
+            oc = lq.outer_cost(h)
+            X1, X2, X3 = oc.Xi1, oc.Xi2, oc.Xi3
+            Y, Nb = np.eye(n), np.zeros((n, 0))
+        else:
+            Wp = _sym((Y / w[n - rank:]) @ Y.T)
+            S, V = lq.S[k], lq.V[k]
+            X1, X2, X3 = _sym(0.5 * (S + V @ Wp @ V.T)), -0.5 * V @ Wp, _sym(0.5 * Wp)
+        reach = bool(np.linalg.matrix_rank(C @ Y, tol=1e-9 * max(1.0, float(np.abs(C @ Y).max(initial=0.0)))) == C.shape[0])
+        return cls(h, X1, X2, X3, lq.V[k].T.copy(), Nb, Y, reach)
+
+    def reach_residual(self, x, r) -> np.ndarray:
+        """``N^T (r - V^T x)`` (empty when every state is reachable)."""
+        return self.N.T @ (np.asarray(r, float) - self.Vt @ np.asarray(x, float))
+
+
+# ============================================================================ the problem
+@dataclass(eq=False, repr=False)
+class DeniedAreaProblem:
+    """Problem data of Chapter 5 and everything precomputed once.
+
+    The values are read like the keys of a ``denied_area`` configuration (:mod:`twostage.values`):
+    a matrix is a list of rows, a number ``s`` (``s I``) or a flat list (a diagonal), so
+    ``Q=1, R=1, D_p=1`` is the thesis example's weighting.  Errors are :class:`twostage.ConfigError`
+    with a one-line message starting with the argument's name.
+
+    Parameters
+    ----------
+    A, B : array_like
+        Continuous ``(n, n)``, ``(n, m)`` with ``n = 2p``, ``p in {2, 3}`` (position block first).
+    Ts : float
+        Sampling time of the zero-order hold (5.2).
+    Q, R : matrix
+        ``Q`` (n, n) PSD, ``R`` (m, m) PD: ``Q^D = Ts Q``, ``R^D = Ts R``.
+    D_p : matrix
+        (p, p) PD shape of the areas; ``D = blkdiag(D_p, 0)``.
+    d1, d2 : float
+        Radii of the denied area and of the target, ``d1 > d2 > 0``.
+    x0 : array_like
+        (n,) initial state, outside the denied area (``|x0_p|_{D_p} > d1``).
+    W : Polytope, number, list, (G, g) or mapping
+        The perturbation polytope (5.7), containing the origin: a
+        :class:`twostage.sets.Polytope`; a box half-width (one number, or ``n`` numbers); a
+        (k, n) vertex array; ``(G, g)``; or ``{"box": ..}`` / ``{"vertices": ..}`` /
+        ``{"G": .., "g": ..}`` as in the ``perturbation`` section of a configuration.
+    Ns_max : int
+        Largest switching time (>= the controllability index); default
+        ``twostage.defaults.DENIED_CONTROLLER["Ns_max"]``.
+    inner_steps : int
+        ``N - Ns``, the open-loop inner-stage steps; default ``DENIED_CONTROLLER["inner_steps"]``.
+    feas_tol : float
+        Absolute tolerance (position units) of the own constraint checks.
+
+    Notes
+    -----
+    Precomputed: ``lq`` (:class:`DiscreteLQ` with ``N_o = Ns_max``), ``Ad, Bd, QD, RD``, ``c``
+    (controllability index = smallest candidate horizon), ``horizons`` (the candidate horizons
+    ``Ns - j``), ``sets`` (lifted maps ``M_m`` and position vertices of ``W^o`` for horizons
+    1..Ns_max and of ``W^i`` for ``inner_steps``), ``Delta``, ``Delta_inv`` and
+    ``A_inner = (A^D)^{inner_steps}``.  :meth:`to_dict` gives the normalised data (``problem_data``
+    of ``result.json``).
+    """
+
+    A: Any
+    B: Any
+    Ts: float
+    Q: Any
+    R: Any
+    D_p: Any
+    d1: float
+    d2: float
+    x0: Any
+    W: Any
+    Ns_max: int = DENIED_CONTROLLER["Ns_max"]
+    inner_steps: int = DENIED_CONTROLLER["inner_steps"]
+    feas_tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        A = v.matrix(self.A, "A")
+        if A.shape[0] != A.shape[1]:
+            raise ConfigError(f"A: must be square, got shape {A.shape}")
+        n = A.shape[0]
+        if n not in (4, 6):
+            raise ConfigError(f"A: state dimension must be 2p with p = 2 or 3, got {n}")
+        p = n // 2
+        B = v.matrix(self.B, "B")
+        if B.shape[0] != n:
+            raise ConfigError(f"B: expected {n} rows to match A, got {B.shape[0]}")
+        m = B.shape[1]
+        Ts = _positive(self.Ts, "Ts")
+        Q = v.positive_semidefinite(parse_matrix(self.Q, "Q", (n, n), what=f" (n = {n} states)"), "Q")
+        R = v.positive_definite(parse_matrix(self.R, "R", (m, m), what=f" (m = {m} inputs)"), "R")
+        D_p = v.positive_definite(parse_matrix(self.D_p, "D_p", (p, p), what=f" (p = {p} position coordinates)"),
+                                  "D_p")
+        d1 = _positive(self.d1, "d1")
+        d2 = _positive(self.d2, "d2")
+        if not d1 > d2:
+            raise ConfigError(f"d2: must be smaller than d1 = {d1} (target inside the denied area), got {d2}")
+        x0 = parse_vector(self.x0, "x0", n, what=f" (n = {n} states)")
+        if float(np.sqrt(x0[:p] @ D_p @ x0[:p])) <= d1:
+            raise ConfigError("x0: must lie outside the denied area (|x0_p|_D_p > d1)")
+        Ns_max = _int(self.Ns_max, "Ns_max", 1)
+        inner_steps = _int(self.inner_steps, "inner_steps", 1)
+        self.feas_tol = _positive(self.feas_tol, "feas_tol")
+        if not is_reachable(A, B):
+            raise ConfigError("A, B: the pair must be reachable (Assumption 4.1)")
+        W = _as_polytope(self.W, n)
+        self.A, self.B, self.Ts, self.Q, self.R, self.D_p = A, B, Ts, Q, R, D_p
+        self.d1, self.d2, self.x0, self.W = d1, d2, x0, W
+        self.Ns_max, self.inner_steps = Ns_max, inner_steps
+        self.n, self.m, self.p = n, m, p
+
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                self.lq = DiscreteLQ.from_continuous(A, B, Q, R, Ts, Ns_max)
+        except (SolverError, np.linalg.LinAlgError, ConfigError, ValueError) as exc:  # e.g. huge unstable A
+            radius = float(np.max(np.abs(np.linalg.eigvals(A)))) * Ts if np.all(np.isfinite(A)) else math.inf
+            raise ConfigError(f"A, B: the discrete LQ recursions (5.4) fail numerically over Ns_max = {Ns_max} "
+                              f"steps ({' '.join(str(exc).split())}); max |eig(A)| Ts = {radius:.3g}: the model "
+                              "is too fast or unstable for this sampling time and horizon") from None
+        self.Ad, self.Bd, self.QD, self.RD = self.lq.Ad, self.lq.Bd, self.lq.QD, self.lq.RD
+        c = self.lq.min_horizon
+        if c is None or Ns_max < c:
+            raise ConfigError(f"Ns_max: must be at least the controllability index {c}")
+        if inner_steps < c:
+            raise ConfigError(f"inner_steps: must be at least the controllability index {c} (Delta^D singular)")
+        self.c = int(c)
+        self._outer_terms: dict[int, "OuterTerms"] = {}
+        # candidate horizons: h >= c, and shorter ones whose reachable switching states still cover
+        # every position (rank C [B, AB, .., A^{h-1} B] = p), see OuterTerms
+        self.D = np.zeros((n, n))
+        self.D[:p, :p] = D_p
+        self.Delta = self.lq.delta(inner_steps)
+        self.Delta_inv = _sym(np.linalg.inv(self.Delta))
+        self.A_inner = np.linalg.matrix_power(self.Ad, inner_steps)
+        with np.errstate(over="ignore", invalid="ignore"):
+            self.sets = _SetData(self.lq, W, Ns_max, inner_steps, p)
+        if not (np.all(np.isfinite(self.sets.inner_vertices))
+                and all(np.all(np.isfinite(V)) for V in self.sets.outer_vertices)):
+            raise ConfigError(f"W: too large: the propagated sets W^o, W^i overflow (max |w_i| = "
+                              f"{float(np.max(np.abs(W.vertices))):.3g})")
+        self.C = self.sets.C
+        self.horizons = [h for h in range(1, Ns_max + 1) if h >= self.c or self.outer_terms(h).positions_reachable]
+        # (5.24) must be satisfiable: the PSTS position set fits in the target
+        rad = self._min_enclosing_radius(self.sets.inner_vertices)
+        if not rad <= d2 * (1 - 1e-9):           # NaN-safe
+            raise ConfigError(f"W: the predicted set of terminal states (5.14) does not fit in the target "
+                              f"(needs radius {rad:.4g} > d2 = {d2:g}, too large by {rad - d2:.3g} = "
+                              f"{100 * (rad - d2) / d2:.3g}% of d2); (P7) is infeasible")
+        self._nominal_cache: dict[int, NominalPlan] = {}
+        self._p7 = None
+
+    # ------------------------------------------------------------------ pickling (solvers are rebuilt)
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d["_p7"] = None
+        return d
+
+    # ------------------------------------------------------------------ views
+    def __repr__(self) -> str:
+        return (f"DeniedAreaProblem(n={self.n}, m={self.m}, p={self.p}, Ts={self.Ts:g}, d1={self.d1:g}, "
+                f"d2={self.d2:g}, x0={np.round(self.x0, 6).tolist()}, W={_describe_W(self.W)}, "
+                f"Ns_max={self.Ns_max}, inner_steps={self.inner_steps})")
+
+    def to_dict(self) -> dict:
+        """The normalised problem data (``problem_data`` of ``result.json``), JSON-able lists.
+
+        Returns
+        -------
+        dict
+            ``A, B, Ts, Ad, Bd`` (the discretised model (5.2)), ``Q, R, D_p, d1, d2, x0``, ``W`` (``G``,
+            ``g``, ``vertices`` and ``box`` = ``{lower, upper}`` or None), ``Ns_max``, ``inner_steps``,
+            ``controllability_index``, ``horizons`` (candidate horizons), ``n, m, p`` and
+            ``psts_vertices`` (position vertices of ``W^i``).
+        """
+        G, g = self.W.H
+        box = self.W.box_bounds
+        W = {"G": np.asarray(G).tolist(), "g": np.asarray(g).tolist(), "vertices": np.asarray(self.W.vertices).tolist(),
+             "box": None if box is None else {"lower": box[0].tolist(), "upper": box[1].tolist()}}
+        return {
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "Ts": float(self.Ts),
+            "Ad": self.Ad.tolist(),
+            "Bd": self.Bd.tolist(),
+            "Q": np.asarray(self.Q).tolist(),
+            "R": np.asarray(self.R).tolist(),
+            "D_p": np.asarray(self.D_p).tolist(),
+            "d1": float(self.d1),
+            "d2": float(self.d2),
+            "x0": np.asarray(self.x0).tolist(),
+            "W": W,
+            "Ns_max": int(self.Ns_max),
+            "inner_steps": int(self.inner_steps),
+            "controllability_index": int(self.c),
+            "horizons": [int(h) for h in self.horizons],
+            "n": int(self.n),
+            "m": int(self.m),
+            "p": int(self.p),
+            "psts_vertices": np.asarray(self.inner_vertices).tolist(),
+        }
+
+    # ------------------------------------------------------------------ small helpers
+    def _min_enclosing_radius(self, V: np.ndarray) -> float:
+        """``min_c max_k |c + v_k|_{D_p}`` (convex; Nelder-Mead on a convex function, then polished)."""
+        Lc = np.linalg.cholesky(self.D_p)
+        f = lambda c: float(np.max(np.linalg.norm((c + V) @ Lc, axis=1)))
+        best = minimize(f, -V.mean(axis=0), method="Nelder-Mead",
+                        options=dict(xatol=1e-12, fatol=1e-14, maxiter=20000))
+        return float(best.fun)
+
+    def d_norm(self, x) -> float:
+        """``|x_p|_{D_p}`` (equals ``sqrt(x^T D x)``)."""
+        xp = np.asarray(x, dtype=float)[: self.p]
+        return float(np.sqrt(xp @ self.D_p @ xp))
+
+    def position(self, x) -> np.ndarray:
+        return np.asarray(x, dtype=float)[..., : self.p]
+
+    def outer_vertices(self, h: int) -> np.ndarray:
+        """Exact vertices (k, p) of the position projection of ``W^o`` for horizon ``h = Ns - j``."""
+        return self.sets.outer_vertices[h]
+
+    @property
+    def inner_vertices(self) -> np.ndarray:
+        """Exact vertices (k, p) of the position projection of ``W^i`` (``inner_steps``)."""
+        return self.sets.inner_vertices
+
+    def gains_at(self, steps_to_go: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(H, L)`` of (5.28) for a step with ``steps_to_go = Ns - k`` left."""
+        k = self.lq.N_o - int(steps_to_go)
+        return self.lq.H[k], self.lq.L[k]
+
+    def outer_control(self, x, steps_to_go: int, r_Ns) -> np.ndarray:
+        """(5.27)/(5.59): ``u = -H_{k[Ns]} x - L_{k[Ns]} r_Ns`` with ``Ns - k = steps_to_go``."""
+        H, L = self.gains_at(steps_to_go)
+        return -H @ np.asarray(x, dtype=float) - L @ np.asarray(r_Ns, dtype=float)
+
+    def outer_trajectory(self, x, h: int, r_Ns) -> np.ndarray:
+        """Planned (noiseless) states (h+1, n) under (5.27) from ``x`` with ``h`` steps to ``r_Ns``."""
+        X = np.empty((h + 1, self.n))
+        X[0] = x
+        for i in range(h):
+            X[i + 1] = self.Ad @ X[i] + self.Bd @ self.outer_control(X[i], h - i, r_Ns)
+        return X
+
+    def inner_controls(self, x0i, r_N) -> tuple[np.ndarray, np.ndarray]:
+        """(5.26)/(5.8b) open-loop controls (T, m) from ``x0i`` to ``r_N`` and the noiseless states."""
+        return self.lq.inner_controls(self.inner_steps, np.asarray(x0i, float), np.asarray(r_N, float))
+
+    def outer_terms(self, h: int) -> "OuterTerms":
+        """Cost matrices and reachable set of the outer stage with ``h`` steps to go (see :class:`OuterTerms`)."""
+        h = int(h)
+        if h not in self._outer_terms:
+            self._outer_terms[h] = OuterTerms.build(self.lq, h, self.C)
+        return self._outer_terms[h]
+
+    def outer_cost_value(self, x, h: int, r_Ns) -> float:
+        oc = self.outer_terms(h)
+        x = np.asarray(x, float)
+        r = np.asarray(r_Ns, float)
+        return float(x @ oc.Xi1 @ x + 2 * x @ oc.Xi2 @ r + r @ oc.Xi3 @ r)
+
+    def inner_cost_value(self, x0i, r_N) -> float:
+        e = self.A_inner @ np.asarray(x0i, float) - np.asarray(r_N, float)
+        return 0.5 * float(e @ self.Delta_inv @ e)
+
+    def realized_cost(self, x: np.ndarray, u: np.ndarray, switch_step: int) -> float:
+        """``1/2 sum_{k<Ns} (|u_k|^2_{R^D} + |x_k|^2_{Q^D}) + 1/2 sum_{k>=Ns} |u_k|^2_{R^D}`` ((P5) cost)."""
+        s = int(switch_step)
+        outer = sum(u[k] @ self.RD @ u[k] + x[k] @ self.QD @ x[k] for k in range(s))
+        inner = sum(u[k] @ self.RD @ u[k] for k in range(s, len(u)))
+        return 0.5 * float(outer + inner)
+
+    # ------------------------------------------------------------------ (EP5)
+    def ep5_data(self, Ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``M, q, Gamma1, Gamma2`` of (P4) for (EP5) with switching time ``Ns`` (cf. (4.36)-(4.37))."""
+        n = self.n
+        oc = self.lq.outer_cost(Ns)
+        Ap, Dinv = self.A_inner, self.Delta_inv
+        M1 = oc.Xi3 + 0.5 * Ap.T @ Dinv @ Ap
+        M2 = -0.5 * Ap.T @ Dinv
+        M3 = 0.5 * Dinv
+        M = _sym(np.block([[M1, M2], [M2.T, M3]]))
+        q = np.concatenate([oc.Xi2.T @ self.x0, np.zeros(n)])
+        Z = np.zeros((n, n))
+        G1 = np.block([[self.D, Z], [Z, Z]])
+        G2 = np.block([[Z, Z], [Z, self.D]])
+        return M, q, G1, G2
+
+    def nominal_plan(self, Ns: int) -> NominalPlan:
+        """(EP5) by Algorithm 1 for switching time ``Ns`` (N = Ns + inner_steps) and the controls (5.5)."""
+        Ns = _int(Ns, "Ns", self.c)
+        if Ns > self.Ns_max:
+            raise ConfigError(f"Ns: must be <= Ns_max = {self.Ns_max}, got {Ns}")
+        if Ns in self._nominal_cache:
+            return self._nominal_cache[Ns]
+        M, q, G1, G2 = self.ep5_data(Ns)
+        res = solve_p4(M, q, G1, G2, self.d1, self.d2)
+        n = self.n
+        r_Ns, r_N = res.y[:n].copy(), res.y[n:].copy()
+        uo, xo = self.lq.outer_controls(self.x0, Ns, r_Ns)
+        ui, xi = self.inner_controls(xo[-1], r_N)
+        outer = self.outer_cost_value(self.x0, Ns, r_Ns)
+        inner = self.inner_cost_value(r_Ns, r_N)
+        plan = NominalPlan(Ns, Ns + self.inner_steps, r_Ns, r_N, float(self.x0 @ self.lq.outer_cost(Ns).Xi1 @ self.x0
+                                                                        + res.value),
+                           outer, inner, np.vstack([uo, ui]), np.vstack([xo, xi[1:]]), res)
+        self._nominal_cache[Ns] = plan
+        return plan
+
+    def best_nominal_plan(self) -> NominalPlan:
+        """The (EP5) plan of the ``Ns in [c, Ns_max]`` with the smallest total cost."""
+        plans = [self.nominal_plan(Ns) for Ns in range(self.c, self.Ns_max + 1)]
+        return min(plans, key=lambda pl: pl.value)
+
+    # ------------------------------------------------------------------ (P7)
+    def _p7_solver(self):
+        if self._p7 is None:
+            import casadi as ca
+            n, p = self.n, self.p
+            rN = ca.SX.sym("rN", n)
+            a = ca.SX.sym("a", n)
+            e = a - rN
+            f = 0.5 * ca.mtimes([e.T, ca.DM(self.Delta_inv), e])
+            Dp = ca.DM(self.D_p)
+            g = []
+            for vk in self.inner_vertices:
+                y = rN[:p] + ca.DM(vk)
+                g.append(self.d2 ** 2 - ca.mtimes([y.T, Dp, y]))
+            S = ca.nlpsol("p7", "ipopt", {"x": rN, "p": a, "f": f, "g": ca.vertcat(*g)},
+                          {"ipopt": dict(IPOPT_DEFAULTS), "print_time": False})
+            self._p7 = (S, len(g))
+        return self._p7
+
+    def solve_p7(self, x0i) -> P7Result:
+        """(P7) from the inner-stage initial state ``x0i`` (convex), controls (5.26)."""
+        x0i = v.vector(x0i, "x0i", self.n)
+        S, ng = self._p7_solver()
+        a = self.A_inner @ x0i
+        # start at the target centre with the velocity of the unconstrained optimum
+        z0 = a.copy()
+        z0[: self.p] = -self.inner_vertices.mean(axis=0)
+        out = S(x0=z0, p=a, lbg=BACKOFF * self.d2 ** 2, ubg=np.inf)
+        st = S.stats()
+        r_N = np.array(out["x"]).ravel()
+        viol = float(np.max(-self.psts_residuals(r_N), initial=0.0)) if np.all(np.isfinite(r_N)) else math.inf
+        if not viol <= self.feas_tol:  # NaN-safe: a non-finite point is never accepted
+            what = f"violation {viol:.3g}" if math.isfinite(viol) else "a non-finite point"
+            raise SolverError(f"(P7): IPOPT returned {st['return_status']} with {what}")
+        u, x = self.inner_controls(x0i, r_N)
+        return P7Result(r_N, self.inner_cost_value(x0i, r_N), u, x, st["return_status"], int(st["iter_count"]))
+
+    # ------------------------------------------------------------------ residuals (own checks)
+    def psts_residuals(self, r_N) -> np.ndarray:
+        """(5.24) in distance units: ``d2 - |r_N + v_k|_{D_p}`` over the PSTS vertices (>= 0 feasible)."""
+        Lc = np.linalg.cholesky(self.D_p)
+        P = np.asarray(r_N, float)[: self.p] + self.inner_vertices
+        return self.d2 - np.linalg.norm(P @ Lc, axis=1)
+
+    def psss_residuals(self, h: int, x_j, r_Ns, r_s, *, ball: bool = True) -> dict[str, np.ndarray]:
+        """(5.41), (5.42), (5.44) in distance units (>= 0 / == 0 feasible) over the exact vertices.
+
+        ``sep``: ``(r_Ns + v_k - r_s)^T D r_s / |D_p r_s|``; ``sphere``: ``|r_s|_{D_p} - d1``;
+        ``ball``: ``|x_j|_p - |r_Ns + v_k|_p``.
+        """
+        V = self.outer_vertices(h)
+        c = np.asarray(r_Ns, float)[: self.p]
+        s = np.asarray(r_s, float)[: self.p]
+        nvec = self.D_p @ s
+        nn = max(float(np.linalg.norm(nvec)), 1e-300)
+        out = {"sep": ((c + V - s) @ nvec) / nn,
+               "sphere": np.array([float(np.sqrt(max(s @ self.D_p @ s, 0.0))) - self.d1])}
+        if ball:
+            rho = float(np.linalg.norm(np.asarray(x_j, float)[: self.p]))
+            out["ball"] = rho - np.linalg.norm(c + V, axis=1)
+        return out
+
