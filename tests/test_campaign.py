@@ -35,7 +35,8 @@ from twostage.results import PartialResult
 from twostage import campaign as cp
 from twostage.cli import sweep as cli_sweep
 from twostage import parallel as ex
-from twostage.config.core import build_denied_area, load_config
+from twostage.config import build_denied_area, load_config
+from twostage.denied import RobustMPCController, UniformSampler, simulate_trial
 from twostage.examples import example_path
 
 X_FAR, X_NEAR = [10, 0, 2, -5], [7, 0, 1, -2]
@@ -119,9 +120,6 @@ def test_rows_fields_and_seeds(runs, small):
 
 def test_row_reproduced_from_its_seed(runs, small):
     """Independent path: the builder + simulate_trial on default_rng(row['seed'])."""
-    from twostage.denied.core import RobustMPCController
-    from twostage.denied.simulation import UniformSampler, simulate_trial
-
     row = runs["dask"][0][-1]
     pr, settings = build_denied_area(copy.deepcopy(small.cells[row["cell"]].config))
     ctrl = RobustMPCController(pr, switch_rule=settings["controller"]["switch_rule"])
@@ -356,6 +354,10 @@ def test_random_expansion():
     ({"grid": {"Ns_max": [12.5]}}, r"^sweep.grid.Ns_max\[0\]: must be an integer, got 12.5$"),
     ({"grid": {"bogus.key": [1]}}, r"^sweep.grid.bogus.key: a key path must start with one of dynamics"),
     ({"grid": {"areas.d2.x": [1]}}, r"^sweep.grid.areas.d2.x: areas.d2 is not a mapping in the base"),
+    ({"grid": {"weights.S": [1]}}, r"^sweep.grid.weights.S: not a key of denied_area \(keys of weights: Q, R\)"),
+    ({"random": {"samples": 2, "controller.Nss": {"integers": [15, 19]}}},
+     r"^sweep.random.controller.Nss: not a key of denied_area \(keys of controller: type, .*; did you mean "
+     r"'controller.Ns'\?$"),
     ({"grid": [1, 2]}, r"^sweep.grid: must be a mapping of parameter: \[values\], got a list$"),
     ({"replicates": 0}, r"^sweep.replicates: must be at least 1, got 0$"),
     ({"replicate": 2}, r"^sweep.replicate: unknown key .*; did you mean 'replicates'\?$"),
@@ -673,9 +675,6 @@ def test_run_sweep_rows(sweep_ch5):
     assert [cp.comparable(r) for r in rows] == [cp.comparable(r) for r in cli_rows]      # any executor
     # trial (0, 2) re-run independently: the example's configuration with cell 0's parameters, the seed
     # derived by hand, the controller and sampler built directly
-    from twostage.denied.core import RobustMPCController
-    from twostage.denied.simulation import UniformSampler, simulate_trial
-
     row = rows[2]
     cfg = load_config(example_path("sweep-ch5"))
     del cfg["sweep"]

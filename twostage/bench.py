@@ -20,14 +20,22 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import casadi as ca
 import numpy as np
 
-from twostage import campaign
-from twostage.config.core import load_config
+from twostage import campaign, codegen, denied
+from twostage.config.loader import load_config
 from twostage.errors import ConfigError
 from twostage.examples import example_path
+from twostage.linear import discretize_zoh, double_integrator
 from twostage.parallel import make_executor
+from twostage.qc2qp import solve_p4
+from twostage.quadrotor.integrate import rk4_step
+from twostage.quadrotor.models import dynamics, hover_rotor_speed, hover_state, hummingbird_params
+from twostage.quadrotor.p9 import thesis_example as p9_thesis_example
 from twostage.results import save_figures
+from twostage.sets import MinkowskiSumOfMaps, Polytope, inner_transition_maps
+from twostage.timecostly import TimeCost, TimeCostlyProblem, TimeCostlySolver
 
 
 @dataclass
@@ -159,10 +167,6 @@ def run_suite(suite: Suite, *, rounds: int | None = None) -> list[Record]:
 # ----------------------------------------------------------------------------- suites
 def _qc2qp_suite(quick: bool) -> Suite:
     """Algorithm 1 via cvxpy (Clarabel, SCS) against the certified dual-Newton path on (P4) instances."""
-    from twostage.linear.lti import double_integrator
-    from twostage.qc2qp.solver import solve_p4
-    from twostage.timecostly.core import TimeCost, TimeCostlyProblem, TimeCostlySolver
-
     thesis = TimeCostlyProblem(system=double_integrator(2), Q=np.eye(4), R=np.eye(2), D_p=np.eye(2), d1=4.0,
                                d2=1.0, x0=np.array([8.0, -3.0, 0.0, 2.0]), t0=3.0, T=2.0,
                                time_cost=TimeCost.polynomial([0, 200]))
@@ -199,9 +203,6 @@ def _qc2qp_suite(quick: bool) -> Suite:
 
 def _sets_suite(quick: bool) -> Suite:
     """Propagated perturbation sets: exact implicit form vs explicit 4-D hull (Qhull) by horizon."""
-    from twostage.linear.lti import discretize_zoh, double_integrator
-    from twostage.sets.core import MinkowskiSumOfMaps, Polytope, inner_transition_maps
-
     sysm = double_integrator(2)
     Ad, _ = discretize_zoh(sysm.A, sysm.B, 0.1)
     # a rotated box: with an axis-aligned box the double integrator's axes decouple and the 4-D hull
@@ -245,10 +246,6 @@ def _p9_batched(p9, k: int):
     The contender is self-timed: the call's time divided by ``k`` per solve, and it answers for the
     instance it is given from the batch.
     """
-    import casadi as ca
-
-    from twostage import codegen
-
     if p9.backend != "compiled":
         def skip(s):
             raise Skip
@@ -286,9 +283,7 @@ def _p9_batched(p9, k: int):
 
 def _p9_suite(quick: bool) -> Suite:
     """(P9) of Section 6.4.7: generated C (DAQP) through ``Function.buffer()`` vs interpreted and reference QPs."""
-    from twostage.quadrotor.p9 import thesis_example
-
-    p9 = thesis_example(16)
+    p9 = p9_thesis_example(16)
     rng = np.random.default_rng(1)
     states = [np.array([1.6, 0.4, -1.2, -0.3]) + rng.normal(scale=[0.1, 0.1, 0.2, 0.2]) for _ in range(
         5 if quick else 40)]
@@ -333,9 +328,6 @@ def _p9_suite(quick: bool) -> Suite:
 
 def _pmpc_suite(quick: bool) -> Suite:
     """One step of the thesis-ch5 robust MPC: IPOPT warm vs cold vs CasADi sqpmethod (per-step times)."""
-    from twostage.denied import core as denied
-    from twostage.denied import simulation as simulate
-
     pr = denied.thesis_example()
     seeds = [0] if quick else list(range(6))
     ctrls = {}
@@ -345,7 +337,7 @@ def _pmpc_suite(quick: bool) -> Suite:
             if name not in ctrls:
                 ctrls[name] = denied.RobustMPCController(pr, switch_rule="planned", **kw)
             c = ctrls[name]
-            rec = simulate.simulate_trial(pr, lambda _p: c, simulate.UniformSampler(pr.W), np.random.default_rng(seed))
+            rec = denied.simulate_trial(pr, lambda _p: c, denied.UniformSampler(pr.W), np.random.default_rng(seed))
             outer = [t for k, t in enumerate(c.step_times) if k < (rec.switch_step or len(c.step_times))]
             ans = {"success": bool(rec.success), "switch_step": rec.switch_step, "cost": float(rec.cost),
                    "iterations": int(np.sum(c.step_iterations)), "false_infeasible": int(c.false_infeasible)}
@@ -465,12 +457,6 @@ def _montecarlo_suite(quick: bool) -> Suite:
 
 def _simulate_suite(quick: bool) -> Suite:
     """12-state Hummingbird, RK4 at 1 kHz for 1000 steps: Python loop vs mapaccum vs generated C."""
-    import casadi as ca
-
-    from twostage import codegen
-    from twostage.quadrotor.integrate import rk4_step
-    from twostage.quadrotor.models import dynamics, hover_rotor_speed, hover_state, hummingbird_params
-
     par = hummingbird_params()
     f = dynamics(par)
     step = rk4_step(f)

@@ -25,7 +25,7 @@ import numpy as np
 
 from twostage.campaign.spec import Campaign, Cell, Trial, canonical, one_line
 from twostage.campaign.store import ROWS_FILE, TrialStore, check_resume, latest_rows
-from twostage.config.core import build_denied_area
+from twostage.config.denied_area import build_denied_area
 from twostage.defaults import SWITCH_MARGIN
 from twostage.denied import make_controller_factory, make_sampler, simulate_trial
 from twostage.errors import ConfigError

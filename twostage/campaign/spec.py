@@ -42,7 +42,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from twostage.config.core import load_config, problem_name
+from twostage.config.loader import load_config
+from twostage.config.registry import problem_name, schema_for
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
 from twostage.jsonio import to_jsonable
@@ -149,6 +150,10 @@ def _param_kind(name: Any, key: str, base: Mapping) -> tuple[str, str]:
         node = node.get(p) if isinstance(node, Mapping) else None
         if node is not None and not isinstance(node, Mapping):
             raise ConfigError(f"{key}.{name}: {'.'.join(parts[: i + 1])} is not a mapping in the base configuration")
+    try:                                    # a key of the configuration schema (its values: checked per cell)
+        schema_for("denied_area").lookup(name)
+    except KeyError as err:
+        raise ConfigError(f"{key}.{err.args[0]}") from None
     return name, "any"
 
 
