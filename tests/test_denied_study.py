@@ -236,3 +236,16 @@ def test_problem_to_dict_is_the_problem_data(study, data):
     np.testing.assert_allclose(pd["Ad"], Ad, atol=1e-14)
     np.testing.assert_allclose(pd["Bd"], Bd, atol=1e-14)
     assert pd["W"]["box"] == {"lower": [-0.1] * 4, "upper": [0.1] * 4} and len(pd["W"]["vertices"]) == 16
+
+
+def test_plot_returns_the_figures(study, tmp_path):
+    from matplotlib.figure import Figure
+
+    figs = study.plot()
+    assert list(figs) == ["fig5_5_trial.png", "fig5_6_plans.png", "fig5_7_ns_cost.png", "fig5_8_all_trials.png",
+                          "fig5_1_nominal.png"]
+    assert all(isinstance(f, Figure) for f in figs.values())
+    written = study.save(tmp_path / "saved")
+    assert [p.name for p in written] == ["result.json", *figs]
+    saved = json.loads((tmp_path / "saved" / "result.json").read_text(encoding="utf-8"))
+    assert saved == study.to_dict()
