@@ -7,6 +7,7 @@ import scipy.linalg as sla
 
 from twostage import ConfigError
 from twostage.quadrotor import controllers as C
+from twostage.quadrotor import flight as FL
 from twostage.quadrotor import models as M
 from twostage.quadrotor import observer as O
 
@@ -26,13 +27,13 @@ def drone():
 @pytest.fixture(scope="module")
 def hover_log(bird):
     """Fig. 6.5 / 6.6 scenario: take-off from the origin to hover at (0.1, 0, -0.3) m, noise and loss."""
-    ref = C.hover_reference((0.1, 0.0, -0.3), 10.0)
-    return C.simulate_flight(bird, ref, M.hover_state((0, 0, 0)), packet_loss=LOSS, seed=0)
+    ref = FL.hover_reference((0.1, 0.0, -0.3), 10.0)
+    return FL.simulate_flight(bird, ref, M.hover_state((0, 0, 0)), packet_loss=LOSS, seed=0)
 
 
 def _circle(duration=12.0):
     om = 2 * np.pi / 4
-    return C.trajectory_reference(
+    return FL.trajectory_reference(
         lambda t: np.c_[0.3 * np.cos(om * t), 0.3 * np.sin(om * t), -0.3 + 0.1 * np.sin(om * t)], duration,
         velocity=lambda t: np.c_[-0.3 * om * np.sin(om * t), 0.3 * om * np.cos(om * t), 0.1 * om * np.cos(om * t)],
         acceleration=lambda t: -om ** 2 * np.c_[0.3 * np.cos(om * t), 0.3 * np.sin(om * t), 0.1 * np.sin(om * t)])
@@ -70,8 +71,8 @@ def test_attitude_gains_from_bandwidth():
 def test_attitude_step_roll_only_moves_roll(bird):
     """1 kHz attitude PD: a 0.1 rad roll command is reached (2 %) within 0.3 s; pitch and yaw stay put."""
     K = 30
-    ref = C.Reference(0.02, np.tile([0, 0, -1.0], (K, 1)), attitude=np.tile([0.0, 0.1], (K, 1)))
-    log = C.simulate_flight(bird, ref, M.hover_state((0, 0, -1)), noise=C.SensorNoise.none())
+    ref = FL.Reference(0.02, np.tile([0, 0, -1.0], (K, 1)), attitude=np.tile([0.0, 0.1], (K, 1)))
+    log = FL.simulate_flight(bird, ref, M.hover_state((0, 0, -1)), noise=FL.SensorNoise.none())
     roll, pitch = log.x_inner[:, 6], log.x_inner[:, 7]
     assert np.all(np.abs(roll[300:] - 0.1) < 0.002)
     assert np.max(np.abs(pitch)) < 1e-4 and np.max(np.abs(log.x_inner[:, 8])) < 1e-3
@@ -114,7 +115,7 @@ def test_ardrone_vertical_sign_is_fixed():
 
 # ---------------------------------------------------------------- Hummingbird hover (Fig. 6.5)
 def test_hover_error_within_5cm_with_noise_and_loss(hover_log):
-    err = C.tracking_errors(hover_log, t_from=3.0)
+    err = FL.tracking_errors(hover_log, t_from=3.0)
     assert np.all(err["max_abs"] < 0.05)             # the thesis's +-0.05 m
     assert np.all(err["max_abs"] < 0.01)             # and in fact ~1-3 mm here
     assert hover_log.lost["optitrack"].mean() == pytest.approx(0.1, abs=0.05)
@@ -131,36 +132,36 @@ def test_attitude_follows_commands_in_hover(hover_log):
 
 
 def test_figure_data_helpers(hover_log):
-    att = C.attitude_traces(hover_log)
+    att = FL.attitude_traces(hover_log)
     assert att["t"].shape == att["theta_des"].shape == (10000,)
-    loss = C.packet_loss_traces(hover_log)
+    loss = FL.packet_loss_traces(hover_log)
     held = loss["lost_telemetry"].astype(bool)
     assert loss["received"].shape == (500,) and held.any()
     k = np.flatnonzero(held[1:])[0] + 1
     assert loss["received"][k] == loss["received"][k - 1]        # Fig. 6.4 (A): value held
     assert np.all(np.abs(loss["received"][~held] - loss["true"][~held]) < 60)   # 10 rpm noise
-    vt = C.velocity_estimate_traces(hover_log)
+    vt = FL.velocity_estimate_traces(hover_log)
     assert set(vt) >= {"t", "true", "difference", "fir", "observer", "max_error_observer"}
 
 
 def test_disturbance_force_gives_pd_offset(bird):
     """Constant force F: steady offset F / (m k_p) with exact velocity; the observer (no disturbance
     model) adds a velocity bias and a larger offset."""
-    ref = C.hover_reference((0.1, 0.0, -0.3), 8.0)
+    ref = FL.hover_reference((0.1, 0.0, -0.3), 8.0)
     x0 = M.hover_state((0.1, 0.0, -0.3))
-    log = C.simulate_flight(bird, ref, x0, noise=C.SensorNoise.none(), disturbance=(0.05, 0, 0),
+    log = FL.simulate_flight(bird, ref, x0, noise=FL.SensorNoise.none(), disturbance=(0.05, 0, 0),
                             velocity_estimator="truth")
     assert -log.position_error[-1, 0] == pytest.approx(0.05 / (0.668 * 4.0), rel=1e-3)
-    log_obs = C.simulate_flight(bird, ref, x0, noise=C.SensorNoise.none(), disturbance=(0.05, 0, 0))
+    log_obs = FL.simulate_flight(bird, ref, x0, noise=FL.SensorNoise.none(), disturbance=(0.05, 0, 0))
     assert -log_obs.position_error[-1, 0] > 0.0187 * 1.1
     assert log_obs.velocity["observer"][-1, 0] < -1e-3
 
 
 def test_five_second_flight_well_under_a_second(bird):
-    ref = C.hover_reference((0.1, 0.0, -0.3), 5.0)
-    C.simulate_flight(bird, ref, seed=1)                                     # warm (Functions built)
+    ref = FL.hover_reference((0.1, 0.0, -0.3), 5.0)
+    FL.simulate_flight(bird, ref, seed=1)                                     # warm (Functions built)
     t0 = time.perf_counter()
-    log = C.simulate_flight(bird, ref, M.hover_state((0, 0, 0)), packet_loss=LOSS, seed=2)
+    log = FL.simulate_flight(bird, ref, M.hover_state((0, 0, 0)), packet_loss=LOSS, seed=2)
     elapsed = time.perf_counter() - t0
     assert log.x_inner.shape == (5001, 12) and log.x.shape == (251, 12)
     assert elapsed < 1.0, elapsed
@@ -206,16 +207,16 @@ def test_velocity_spikes_and_lag_fig_66(bird, hover_log):
     Hover flight (take-off transient included) and a moving flight (circle, 0.47 m/s); ratio
     max|v_fd - v| / max|v_obs - v| per axis, and cross-correlation lag of the observer <= 1 sample.
     """
-    tr = C.velocity_estimate_traces(hover_log)
+    tr = FL.velocity_estimate_traces(hover_log)
     ratio_hover = tr["max_error_difference"] / tr["max_error_observer"]
     assert np.all(ratio_hover > 3.0), ratio_hover
-    log = C.simulate_flight(bird, _circle(), M.hover_state((0.3, 0, -0.3)), packet_loss=LOSS, seed=0)
+    log = FL.simulate_flight(bird, _circle(), M.hover_state((0.3, 0, -0.3)), packet_loss=LOSS, seed=0)
     v, fd, ob = log.true_velocity, log.velocity["difference"], log.velocity["observer"]
     assert O.spike_ratio(v, fd, ob) > 10.0
     for i in range(3):
         assert abs(O.estimation_lag(v[100:, i], ob[100:, i])) <= 1
     # thesis-literal variant: held values fed to (6.25): still clearly better in x, y
-    log_h = C.simulate_flight(bird, _circle(), M.hover_state((0.3, 0, -0.3)), packet_loss=LOSS, seed=0,
+    log_h = FL.simulate_flight(bird, _circle(), M.hover_state((0.3, 0, -0.3)), packet_loss=LOSS, seed=0,
                               observer_on_loss="hold")
     e_fd = np.max(np.abs(log_h.velocity["difference"] - log_h.true_velocity), axis=0)
     e_ob = np.max(np.abs(log_h.velocity["observer"] - log_h.true_velocity), axis=0)
@@ -261,20 +262,20 @@ def test_estimation_lag_sign():
 
 # ---------------------------------------------------------------- Ar.Drone (6.27)-(6.28), Figs. 6.8-6.9
 def test_ardrone_hover_fig_68(drone):
-    ref = C.hover_reference((0.0, 0.0, -1.0), 12.0)
-    log = C.simulate_flight(drone, ref, M.hover_state((0.3, -0.2, -0.7), 0.2), packet_loss=LOSS, seed=0)
-    err = C.tracking_errors(log, t_from=6.0)
+    ref = FL.hover_reference((0.0, 0.0, -1.0), 12.0)
+    log = FL.simulate_flight(drone, ref, M.hover_state((0.3, -0.2, -0.7), 0.2), packet_loss=LOSS, seed=0)
+    err = FL.tracking_errors(log, t_from=6.0)
     assert np.all(err["max_abs"][:2] < 0.1)          # thesis: +-0.1 m in x, y
     assert err["max_abs"][2] < 0.01                  # +-0.01 m in z
     assert err["max_abs_yaw"] < np.radians(5)        # +-5 deg in yaw
 
 
 def test_ardrone_trajectory_fig_69(drone):
-    ref = C.ardrone_trajectory_reference(30.0)
+    ref = FL.ardrone_trajectory_reference(30.0)
     assert ref.position[0].tolist() == [0.5, 0.0, -1.375]
     np.testing.assert_allclose(ref.position[625], [-0.5, 0.0, -2.0], atol=1e-12)    # t = 12.5 s: z peak
-    log = C.simulate_flight(drone, ref, packet_loss=LOSS, seed=0)
-    err = C.tracking_errors(log, t_from=5.0)
+    log = FL.simulate_flight(drone, ref, packet_loss=LOSS, seed=0)
+    err = FL.tracking_errors(log, t_from=5.0)
     assert np.all(err["rms"] < 0.05), err["rms"]
     assert np.all(err["max_abs"] < 0.15), err["max_abs"]
     assert err["max_abs_yaw"] < np.radians(5)
@@ -286,9 +287,9 @@ def test_two_stage_flight_open_loop_inner_stage(drone):
     t = np.arange(Ns) * 0.02
     outer = np.c_[-3 + 0.9 * t, 0 * t, 0.9 + 0 * t, 0 * t]
     inner = np.tile([0.05, -0.02], (Ni, 1))                   # (phi_des, theta_des)
-    ref = C.two_stage_reference(outer, inner, -1.0, hold_steps=50)
+    ref = FL.two_stage_reference(outer, inner, -1.0, hold_steps=50)
     assert ref.open_loop.sum() == Ni and np.all(ref.open_loop[Ns:Ns + Ni])
-    log = C.simulate_flight(drone, ref, M.hover_state((-3, 0, -1)), seed=0, deny_horizontal_in_open_loop=True)
+    log = FL.simulate_flight(drone, ref, M.hover_state((-3, 0, -1)), seed=0, deny_horizontal_in_open_loop=True)
     np.testing.assert_allclose(log.tilt_commands[Ns:Ns + Ni], inner, atol=0)
     assert np.max(np.abs(log.x[:, 2] + 1.0)) < 0.03           # altitude held
     assert abs(log.x[Ns, 3] - 0.9) < 0.1                      # outer stage tracked the velocity
@@ -301,14 +302,14 @@ def test_two_stage_flight_open_loop_inner_stage(drone):
 
 
 def test_simulate_flight_input_errors(bird, drone):
-    ref = C.hover_reference((0, 0, -1), 1.0)
+    ref = FL.hover_reference((0, 0, -1), 1.0)
     with pytest.raises(ConfigError, match="velocity_estimator"):
-        C.simulate_flight(drone, ref, velocity_estimator="observer")
+        FL.simulate_flight(drone, ref, velocity_estimator="observer")
     with pytest.raises(ConfigError, match="Ts"):
-        C.simulate_flight(bird, C.hover_reference((0, 0, -1), 1.0, Ts=0.01))
+        FL.simulate_flight(bird, FL.hover_reference((0, 0, -1), 1.0, Ts=0.01))
     with pytest.raises(ConfigError, match="disturbance"):
-        C.simulate_flight(bird, ref, disturbance=np.ones((3, 3)))
+        FL.simulate_flight(bird, ref, disturbance=np.ones((3, 3)))
     with pytest.raises(ConfigError, match="packet_loss"):
-        C.simulate_flight(bird, ref, packet_loss={"radio": LOSS})
+        FL.simulate_flight(bird, ref, packet_loss={"radio": LOSS})
     with pytest.raises(ConfigError, match="attitude"):
-        C.Reference(0.02, np.zeros((3, 3)), attitude=np.array([[0.1, np.nan]] * 3))
+        FL.Reference(0.02, np.zeros((3, 3)), attitude=np.array([[0.1, np.nan]] * 3))

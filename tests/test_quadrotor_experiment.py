@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import copy
+import io
 import json
+import re
 import struct
 
 import numpy as np
@@ -11,9 +13,14 @@ import pytest
 from twostage import ConfigError
 from twostage import codegen
 from twostage.config.core import load_config
+from twostage.config.quadrotor import build_quadrotor_denied_area, override_quadrotor_denied_area
 from twostage.denied.core import DeniedAreaProblem
 from twostage.examples import example_description, example_path, list_examples
+from twostage.jsonio import dumps, strip_volatile
 from twostage.quadrotor import experiment as E
+from twostage.quadrotor import problem as QP
+from twostage.quadrotor.result import QuadrotorDeniedAreaResult
+from twostage.results import PartialResult, Result
 
 
 def example_cfg() -> dict:
@@ -22,7 +29,7 @@ def example_cfg() -> dict:
 
 @pytest.fixture(scope="module")
 def built():
-    return E.build_quadrotor_denied_area(example_cfg())
+    return build_quadrotor_denied_area(example_cfg())
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +66,7 @@ def test_delay_augmented_model_matches_delayed_inputs():
     rng = np.random.default_rng(1)
     Ad, Bd = rng.normal(size=(4, 4)) * 0.3, rng.normal(size=(4, 2))
     d = 3
-    Aa, Ba = E.delay_augmented(Ad, Bd, d)
+    Aa, Ba = QP.delay_augmented(Ad, Bd, d)
     U = rng.normal(size=(20, 2))
     s = rng.normal(size=4)
     hist = rng.normal(size=(d, 2))                        # u_{-1}, u_{-2}, u_{-3}
@@ -69,7 +76,7 @@ def test_delay_augmented_model_matches_delayed_inputs():
         s = Ad @ s + Bd @ past[k]                         # u_{k-d}
         z = Aa @ z + Ba @ U[k]
         np.testing.assert_allclose(z[:4], s, atol=1e-12)
-    A0, B0 = E.delay_augmented(Ad, Bd, 0)
+    A0, B0 = QP.delay_augmented(Ad, Bd, 0)
     np.testing.assert_array_equal(A0, Ad)
     np.testing.assert_array_equal(B0, Bd)
 
@@ -148,13 +155,78 @@ def test_p9_runs_compiled(run):
 
 
 def test_trials_do_not_depend_on_workers(built, run):
+    """The same flights (3 >= 2) in this process and in 2 worker processes: result.json byte-identical
+    once the volatile keys (times, worker counts) are removed."""
     problem, _ = built
-    result, _ = run
+    result, data = run
     two = E.solve_quadrotor_denied_area(problem, trials=3, seed=0, workers=2)
     for a, b in zip(result.records, two.records):
         assert a.index == b.index
         np.testing.assert_allclose(a.positions, b.positions, atol=1e-9)
         np.testing.assert_allclose(a.inner_commands, b.inner_commands, atol=1e-9)
+    assert two.workers == 2 and data["timing"]["workers"] == 1
+    assert dumps(strip_volatile(two.to_dict())) == dumps(strip_volatile(data))
+
+
+def test_two_flights_identical_for_any_worker_count(built):
+    problem, _ = built
+    one = E.solve_quadrotor_denied_area(problem, trials=2, seed=5, workers=1)
+    two = E.solve_quadrotor_denied_area(problem, trials=2, seed=5, workers=2)
+    assert [r.index for r in two.records] == [0, 1]
+    assert dumps(strip_volatile(one.to_dict())) == dumps(strip_volatile(two.to_dict()))
+
+
+class _StopAfter:
+    """A progress object that presses Ctrl-C after ``n`` finished flights (and records its calls)."""
+
+    def __init__(self, n: int):
+        self.n, self.calls = n, []
+
+    def start(self, label):
+        self.calls.append(("start", label))
+
+    def __call__(self, done, total, record):
+        self.calls.append(("done", done, total, record.index))
+        if done >= self.n:
+            raise KeyboardInterrupt
+
+    def finish(self):
+        self.calls.append(("finish",))
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_keeps_exactly_the_finished_flights(built, run, workers):
+    problem, _ = built
+    _, data = run
+    progress = _StopAfter(1)
+    with pytest.raises(PartialResult) as info:
+        E.solve_quadrotor_denied_area(problem, trials=3, seed=0, workers=workers, progress=progress)
+    partial = info.value.result
+    assert isinstance(partial, QuadrotorDeniedAreaResult) and partial.partial
+    assert info.value.what == "1 finished flight(s)"
+    assert len(partial.records) == 1
+    got = partial.to_dict()
+    assert got["partial"] is True and "partial" not in data
+    assert got["summary"]["trials"] == 1 and len(got["trials"]) == 1
+    # the finished flight is the one the complete run has at that index
+    index = got["trials"][0]["index"]
+    assert progress.calls[0] == ("start", E.PROGRESS_LABEL) and progress.calls[-1] == ("finish",)
+    assert progress.calls[1] == ("done", 1, 3, index)
+    assert strip_volatile(got["trials"][0]) == strip_volatile(data["trials"][index])
+    # its summary says what it is
+    assert "partial result: interrupted by the user after 1 finished flight(s)" in partial.summary()
+
+
+def test_result_face(run):
+    result, data = run
+    assert isinstance(result, Result) and result.kind == "quadrotor_denied_area"
+    assert result.to_dict() == data and "partial" not in data
+    text = repr(result)
+    assert len(text) < 200 and "\n" not in text and "flights=3" in text and "targets_reached=3" in text
+    assert result.statistics == data["summary"] and result.timing == data["timing"]
+    buf = io.StringIO()
+    E.summarize_quadrotor_denied_area(data, buf)
+    assert result.summary() == buf.getvalue()
 
 
 def test_summary_and_overrides(run):
@@ -166,7 +238,7 @@ def test_summary_and_overrides(run):
     text = buf.getvalue()
     assert "target reached" in text and "3/3" in text and "switched outside" in text
     assert "planner (EP5, Algorithm 1)" in text and "(P9)" in text
-    opts = E.override_quadrotor_denied_area({"trials": 50, "seed": 0, "workers": 1}, {"trials": 7, "workers": 2})
+    opts = override_quadrotor_denied_area({"trials": 50, "seed": 0, "workers": 1}, {"trials": 7, "workers": 2})
     assert opts == {"trials": 7, "seed": 0, "workers": 2}
 
 
@@ -237,7 +309,7 @@ def _drop(cfg: dict, path: str) -> dict:
 def test_bad_config_names_the_key(edit, key):
     cfg = edit(example_cfg())
     with pytest.raises(ConfigError) as info:
-        E.build_quadrotor_denied_area(cfg)
+        build_quadrotor_denied_area(cfg)
     assert str(info.value).startswith(key), str(info.value)
 
 
@@ -246,17 +318,37 @@ def test_psts_that_does_not_fit_is_a_config_error():
     cfg = _set(example_cfg(), "perturbation.set_horizon", 50)
     cfg["model"]["identification"]["duration"] = 20
     with pytest.raises(ConfigError, match=r"^perturbation.set_horizon: the propagated set"):
-        E.build_quadrotor_denied_area(cfg)
+        build_quadrotor_denied_area(cfg)
 
 
-def test_cli_solves_the_thesis_ch6_example(tmp_path):
-    """`twostage solve --example thesis-ch6` through the real CLI registry (2 flights)."""
-    import json
+_TIMING_LINE = re.compile(r"(ms|us| s\b|Wall time|Wrote |wall)")
 
+
+def _untimed(text: str) -> list[str]:
+    return [line for line in text.splitlines() if not _TIMING_LINE.search(line)]
+
+
+def test_cli_solves_the_thesis_ch6_example(tmp_path, capsys, built):
+    """`twostage solve --example thesis-ch6` through the real CLI registry (2 flights); the library's
+    result of the same flights has the same result.json (volatile keys aside) and prints the same
+    summary (timing lines aside)."""
     from twostage.cli.app import main
 
+    capsys.readouterr()
     assert main(["solve", "--example", "thesis-ch6", "--trials", "2", "--out", str(tmp_path), "--no-plots"]) == 0
+    printed = capsys.readouterr().out
     data = json.loads((tmp_path / "result.json").read_text())
+    problem, _ = built
+    result = E.solve_quadrotor_denied_area(problem, trials=2, seed=0)
+    summary = result.summary()
+    assert summary.startswith("Quadrotor denied-area experiment") and "target reached" in summary
+    body = printed[printed.index("Quadrotor denied-area experiment"):printed.index("\nWrote ")]
+    assert _untimed(body) == _untimed(summary)
+    assert len(_untimed(summary)) > 15
+    mine = strip_volatile(result.to_dict())
+    theirs = strip_volatile({k: v for k, v in data.items()
+                             if k not in ("warnings", "version", "config", "config_source")})
+    assert mine == theirs
     assert data["summary"]["trials"] == 2
     assert data["summary"]["target_rate"] == 1.0 and data["summary"]["switch_outside_rate"] == 1.0
     assert data["timing"]["p9_backend"] in ("compiled", "interpreted")

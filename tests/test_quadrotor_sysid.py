@@ -6,6 +6,7 @@ import scipy.linalg as sla
 from twostage import ConfigError
 from twostage.linear.lti import discretize_zoh, is_reachable
 from twostage.quadrotor import controllers as C
+from twostage.quadrotor import flight as FL
 from twostage.quadrotor import sysid as S
 from twostage.sets.core import Polytope, propagated_inner_set
 
@@ -97,7 +98,7 @@ def test_identification_on_nonlinear_truth(planner):
 
 
 def test_flight_data_from_log_shapes(planner):
-    log = C.simulate_flight(C.ardrone(), C.hover_reference((0, 0, -1), 1.0), seed=0)
+    log = FL.simulate_flight(C.ardrone(), FL.hover_reference((0, 0, -1), 1.0), seed=0)
     d = S.flight_data_from_log(log, velocity="truth", position="truth", t_from=0.2)
     assert d.states.shape == (40, 4) and d.inputs.shape == (39, 2)
     np.testing.assert_array_equal(d.inputs, log.tilt_commands[10:49])

@@ -34,7 +34,7 @@ samples ``s_k`` (K+1, 4), ``u_k`` (K, 2) with the exact zero-order-hold discreti
 
 :func:`identification_flight` produces such data from the nonlinear truth model (Ar.Drone with its
 onboard loop, hover plus random tilt-command steps), :func:`flight_data_from_log` turns any
-:class:`~twostage.quadrotor.controllers.FlightLog` into :class:`FlightData` (measured positions, FIR
+:class:`~twostage.quadrotor.flight.FlightLog` into :class:`FlightData` (measured positions, FIR
 velocities, applied tilt commands), and :func:`planner_model_from_truth` chains flight, identification
 and the perturbation set: it returns the model ``(A, B)`` (continuous time) and ``W`` the planner uses.
 
@@ -89,6 +89,8 @@ from twostage import _validate as v
 from twostage.errors import ConfigError
 from twostage.linear.lti import LTISystem, discretize_zoh
 from twostage.sets.core import Polytope, polygon_minkowski_sum, propagated_inner_set
+from twostage.quadrotor.controllers import ardrone
+from twostage.quadrotor.flight import Reference, hover_reference, simulate_flight
 from twostage.quadrotor.observer import THESIS_FIR_TAPS, fir_velocity          # (6.32), re-exported for 6.4.1
 
 __all__ = [
@@ -438,7 +440,7 @@ def synthetic_flight_data(model: HorizontalModel, n_steps: int, Ts: float = 0.02
 
 def flight_data_from_log(log, *, velocity: str = "fir", position: str = "measured",
                          t_from: float = 0.0) -> FlightData:
-    """:class:`FlightData` from a :class:`~twostage.quadrotor.controllers.FlightLog`.
+    """:class:`FlightData` from a :class:`~twostage.quadrotor.flight.FlightLog`.
 
     velocity : ``'fir'`` (6.32, default), ``'difference'``, ``'observer'`` or ``'truth'``;
     position : ``'measured'`` (as received, default) or ``'truth'``;  inputs: the applied tilt commands
@@ -465,7 +467,6 @@ def identification_reference(duration: float = 60.0, Ts: float = 0.02, *, seed: 
                              hold_range=(0.2, 1.0)):
     """Hover at ``position`` with random tilt-command steps (``|step| <= excitation`` rad, held
     ``hold_range`` seconds) added to both axes - the excitation of :func:`identification_flight`."""
-    from twostage.quadrotor.controllers import hover_reference, Reference
     ref = hover_reference(position, duration, Ts)
     rng = np.random.default_rng(seed)
     K = ref.n_steps
@@ -482,8 +483,7 @@ def identification_reference(duration: float = 60.0, Ts: float = 0.02, *, seed: 
 def identification_flight(vehicle=None, duration: float = 60.0, *, seed: int = 0, excitation: float = 0.05,
                           **simulate_kwargs):
     """Fly the nonlinear truth model (default: :func:`~twostage.quadrotor.controllers.ardrone`) in hover
-    with random tilt-command steps; returns the :class:`~twostage.quadrotor.controllers.FlightLog`."""
-    from twostage.quadrotor.controllers import ardrone, simulate_flight
+    with random tilt-command steps; returns the :class:`~twostage.quadrotor.flight.FlightLog`."""
     vehicle = ardrone() if vehicle is None else vehicle
     ref = identification_reference(duration, vehicle.Ts, seed=seed, excitation=excitation)
     return simulate_flight(vehicle, ref, seed=seed, **simulate_kwargs)
@@ -586,7 +586,7 @@ def planner_model_from_truth(vehicle=None, duration: float = 60.0, *, seed: int 
     loop makes the tilt commands act about ``delay_steps`` samples late; a planner that uses (6.31)
     as is should send its open-loop commands that many samples early, or ask for ``delay=0`` (the best
     delay-free fit; its residual set ``W`` then absorbs the lag).  ``flight_kwargs`` go to
-    :func:`~twostage.quadrotor.controllers.simulate_flight` (noise, packet loss, ...).
+    :func:`~twostage.quadrotor.flight.simulate_flight` (noise, packet loss, ...).
     """
     log = identification_flight(vehicle, duration, seed=seed, **flight_kwargs)
     data = flight_data_from_log(log, velocity=velocity, t_from=t_from)
