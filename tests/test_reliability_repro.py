@@ -73,8 +73,15 @@ def test_denied_area_identical_for_repeats_and_worker_counts(tmp_path):
 
 
 def test_volatile_keys_are_only_timings_and_worker_counts():
-    assert cli.VOLATILE_KEYS == {"timing", "wall_s", "total_wall_s", "step_ms", "step_ms_median", "step_ms_max",
-                                 "trial_s_median", "workers"}
+    from twostage.jsonio import VOLATILE_KEYS
+
+    assert cli.VOLATILE_KEYS is VOLATILE_KEYS
+    assert VOLATILE_KEYS == {
+        # denied_area result.json
+        "timing", "wall_s", "total_wall_s", "step_ms", "step_ms_median", "step_ms_max", "trial_s_median", "workers",
+        # quadrotor flights (per-flight times, the (P9) build) and campaign rows
+        "flight_s", "us", "ms", "seconds", "compile_s", "cached", "build_s",
+        "pid", "solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total"}
     rec = {"a": 1, "timing": {"x": 1}, "trials": [{"step_ms": [1.0], "cost": 2.0}], "simulation": {"workers": 2}}
     assert strip_volatile(rec) == {"a": 1, "trials": [{"cost": 2.0}], "simulation": {}}
 

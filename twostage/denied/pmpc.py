@@ -435,9 +435,31 @@ class PMPCSolver:
               witness_hint: FeasibilityResult | None = None) -> SubproblemResult:
         """(P-MPC(Ns)) with ``h = Ns - j`` from state ``x_j`` (``ball=False``: (P8)), confirmed.
 
-        ``start``: ``{"z": .., "lam_x": .., "lam_g": .., "kind": "warm-Ns" | "warm-shift"}`` (duals
-        optional) or None (heuristic cold start).  ``witness_hint``: a precomputed
-        :class:`FeasibilityResult` to use instead of running :func:`feasibility_oracle` on failure.
+        Parameters
+        ----------
+        h : int
+            The horizon ``Ns - j`` (one of ``problem.horizons``).
+        x_j : array_like
+            The current state.
+        start : dict, optional
+            ``{"z": .., "lam_x": .., "lam_g": .., "kind": "warm-Ns" | "warm-shift"}`` (duals optional)
+            or None (heuristic cold start).
+        ball : bool
+            Impose (5.44) (P-MPC) or not (P8).
+        Ns : int, optional
+            The switching time recorded in the result (default ``h``).
+        witness_hint : FeasibilityResult, optional
+            A precomputed oracle result to use instead of running :func:`feasibility_oracle` on failure.
+
+        Returns
+        -------
+        SubproblemResult
+            Feasible (confirmed by the own constraint check) with the solution, or confirmed infeasible.
+
+        Raises
+        ------
+        twostage.SolverError
+            The oracle finds the sub-problem feasible but no re-solve reaches a feasible point.
         """
         pr = self.pr
         x_j = np.asarray(x_j, float)
@@ -552,7 +574,22 @@ class PMPCSolver:
 
     def solve_multistart(self, h: int, x_j, *, ball: bool = True, n_starts: int = 6, Ns: int | None = None,
                          extra_starts: Sequence[np.ndarray] = ()) -> SubproblemResult:
-        """Best of several cold starts (boundary angles spread around ``x_j``) - for first solves."""
+        """Best of several cold starts (boundary angles spread around ``x_j``) - for first solves.
+
+        Parameters
+        ----------
+        h, x_j, ball, Ns
+            As for :meth:`solve`.
+        n_starts : int
+            Cold starts.
+        extra_starts : sequence of arrays
+            Further primal starts.
+
+        Returns
+        -------
+        SubproblemResult
+            The best feasible solve, or the first confirmed infeasible one.
+        """
         offsets = np.linspace(-np.pi, np.pi, n_starts, endpoint=False) if n_starts > 1 else [0.0]
         best = None
         for z0 in [self.heuristic_start(h, x_j, angle_offset=float(a)) for a in offsets] + list(extra_starts):

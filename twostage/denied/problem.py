@@ -576,7 +576,23 @@ class DeniedAreaProblem:
         return 0.5 * float(e @ self.Delta_inv @ e)
 
     def realized_cost(self, x: np.ndarray, u: np.ndarray, switch_step: int) -> float:
-        """``1/2 sum_{k<Ns} (|u_k|^2_{R^D} + |x_k|^2_{Q^D}) + 1/2 sum_{k>=Ns} |u_k|^2_{R^D}`` ((P5) cost)."""
+        """The (P5) cost of a realised trajectory.
+
+        ``1/2 sum_{k<Ns} (|u_k|^2_{R^D} + |x_k|^2_{Q^D}) + 1/2 sum_{k>=Ns} |u_k|^2_{R^D}``.
+
+        Parameters
+        ----------
+        x : (N+1, n) array
+            The states.
+        u : (N, m) array
+            The controls.
+        switch_step : int
+            ``Ns``.
+
+        Returns
+        -------
+        float
+        """
         s = int(switch_step)
         outer = sum(u[k] @ self.RD @ u[k] + x[k] @ self.QD @ x[k] for k in range(s))
         inner = sum(u[k] @ self.RD @ u[k] for k in range(s, len(u)))
@@ -599,7 +615,19 @@ class DeniedAreaProblem:
         return M, q, G1, G2
 
     def nominal_plan(self, Ns: int) -> NominalPlan:
-        """(EP5) by Algorithm 1 for switching time ``Ns`` (N = Ns + inner_steps) and the controls (5.5)."""
+        """The nominal plan: (EP5) by Algorithm 1 for switching time ``Ns`` and the controls (5.5).
+
+        Parameters
+        ----------
+        Ns : int
+            The switching time, ``c <= Ns <= Ns_max`` (``N = Ns + inner_steps``).
+
+        Returns
+        -------
+        NominalPlan
+            The switching and terminal states, the costs, the noiseless controls and states and the
+            (P4) certificate (cached per ``Ns``).
+        """
         Ns = _int(Ns, "Ns", self.c)
         if Ns > self.Ns_max:
             raise ConfigError(f"Ns: must be <= Ns_max = {self.Ns_max}, got {Ns}")
@@ -620,7 +648,12 @@ class DeniedAreaProblem:
         return plan
 
     def best_nominal_plan(self) -> NominalPlan:
-        """The (EP5) plan of the ``Ns in [c, Ns_max]`` with the smallest total cost."""
+        """The nominal plan of the ``Ns in [c, Ns_max]`` with the smallest total cost.
+
+        Returns
+        -------
+        NominalPlan
+        """
         plans = [self.nominal_plan(Ns) for Ns in range(self.c, self.Ns_max + 1)]
         return min(plans, key=lambda pl: pl.value)
 
@@ -644,7 +677,23 @@ class DeniedAreaProblem:
         return self._p7
 
     def solve_p7(self, x0i) -> P7Result:
-        """(P7) from the inner-stage initial state ``x0i`` (convex), controls (5.26)."""
+        """The inner-stage plan (P7) from the inner-stage initial state ``x0i`` (convex) and its controls (5.26).
+
+        Parameters
+        ----------
+        x0i : array_like
+            (n,) the state at the switch.
+
+        Returns
+        -------
+        P7Result
+            ``r_N``, the value, the controls (T, m) and planned states (T+1, n).
+
+        Raises
+        ------
+        twostage.SolverError
+            If IPOPT returns a point that violates (5.24) (never accepted).
+        """
         x0i = v.vector(x0i, "x0i", self.n)
         S, ng = self._p7_solver()
         a = self.A_inner @ x0i

@@ -254,8 +254,27 @@ class TrialRecord:
 
 
 def check_record(problem, record: TrialRecord, *, tol: float = 1e-9) -> float:
-    """Largest dynamics residual ``|x_{k+1} - A^D x_k - B^D u_k - w_k|_inf``; raises if some ``w_k`` is
-    not in ``W`` or the residual exceeds ``tol``."""
+    """Check a record against (5.6): ``x_{k+1} = A^D x_k + B^D u_k + w_k`` with every ``w_k`` in ``W``.
+
+    Parameters
+    ----------
+    problem : DeniedAreaProblem
+        Gives ``A^D``, ``B^D`` and ``W``.
+    record : TrialRecord
+        The trial.
+    tol : float
+        Largest accepted dynamics residual.
+
+    Returns
+    -------
+    float
+        The largest residual ``|x_{k+1} - A^D x_k - B^D u_k - w_k|_inf``.
+
+    Raises
+    ------
+    AssertionError
+        If some ``w_k`` is not in ``W`` or the residual exceeds ``tol``.
+    """
     X, U, Wk = record.states, record.controls, record.perturbations
     res = X[1:] - X[:-1] @ problem.Ad.T - U @ problem.Bd.T - Wk
     r = float(np.max(np.abs(res))) if res.size else 0.0
@@ -271,11 +290,38 @@ def check_record(problem, record: TrialRecord, *, tol: float = 1e-9) -> float:
 def simulate_trial(problem, controller_factory: Callable | None, sampler: Callable, rng: np.random.Generator, *,
                    controller=None, x0=None, switch_margin: float = SWITCH_MARGIN, index: int = 0,
                    max_steps: int | None = None, record_errors: bool = True) -> TrialRecord:
-    """Run one trial of (5.6) under ``controller_factory(problem)`` (or a given ``controller``, which is
-    reset).  ``sampler(rng, k)`` gives ``w_k``.  See the module docstring for the success criteria.
+    """Run one trial of (5.6); see the module docstring for the success criteria.
 
     A :class:`SolverError` during the trial (a sub-problem that cannot be solved, a non-finite control,
     no termination) ends it as a *failed* trial with ``error`` set (``record_errors=False``: raise it).
+
+    Parameters
+    ----------
+    problem : DeniedAreaProblem
+        The problem.
+    controller_factory : callable or None
+        ``controller_factory(problem) -> controller`` (None when ``controller`` is given).
+    sampler : callable
+        ``sampler(rng, k) -> w_k``.
+    rng : numpy.random.Generator
+        The trial's generator.
+    controller : Controller, optional
+        A controller to reuse (it is reset).
+    x0 : array_like, optional
+        Initial state (default: the problem's).
+    switch_margin : float
+        Proper switch: ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin``.
+    index : int
+        The trial's index (recorded).
+    max_steps : int, optional
+        Give up (a failed trial) after this many steps (default ``Ns_max + inner_steps + 2``).
+    record_errors : bool
+        Record a solver error as a failed trial (True) or raise it.
+
+    Returns
+    -------
+    TrialRecord
+        States, controls, perturbations, the flags and the controller's statistics.
     """
     if controller is None:
         if controller_factory is None:
@@ -344,7 +390,20 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
 
 # ============================================================================ Monte Carlo
 def trial_rngs(seed: int, n_trials: int) -> list[np.random.SeedSequence]:
-    """``SeedSequence(seed).spawn(n_trials)``: trial ``i`` uses ``default_rng(children[i])``."""
+    """The trials' seed sequences: trial ``i`` uses ``default_rng(children[i])``.
+
+    Parameters
+    ----------
+    seed : int
+        The root seed.
+    n_trials : int
+        Number of trials.
+
+    Returns
+    -------
+    list of numpy.random.SeedSequence
+        ``SeedSequence(seed).spawn(n_trials)`` (trial ``i``'s does not depend on ``n_trials``).
+    """
     return np.random.SeedSequence(int(seed)).spawn(int(n_trials))
 
 
@@ -467,9 +526,20 @@ def _stats(a) -> dict:
 def summarize(records: Sequence[TrialRecord]) -> dict:
     """Rates and statistics over trials.
 
-    ``step_ms_median``/``step_ms_max`` are over the outer-stage control calls (steps ``0..switch_step``,
-    the ones that solve something); ``iterations`` gives the first-call IPOPT iterations of the
-    sub-problems by kind of start.
+    Parameters
+    ----------
+    records : sequence of TrialRecord
+        The trials (at least one).
+
+    Returns
+    -------
+    dict
+        ``n_trials``; ``success_rate``, ``proper_switch_rate``, ``outside_rate``, ``target_rate``;
+        ``switch_step`` (histogram) and ``switch_step_stats``; ``switch_distance``, ``terminal_norm``,
+        ``cost`` (mean, std, min, median, max); ``step_ms_median``/``step_ms_max`` over the outer-stage
+        control calls (steps ``0..switch_step``, the ones that solve something); ``iterations`` (the
+        first-call IPOPT iterations of the sub-problems by kind of start); ``false_infeasible``;
+        ``solver_failures`` and the first ``solver_errors``; ``solve_outcomes``; ``switch_reasons``.
     """
     n = len(records)
     if n == 0:
