@@ -301,7 +301,9 @@ _DI = double_integrator(2)
     (dict(system=(_DI.A,)), r"^system: must be .* got a list$"),
     (dict(system=(_DI.A, _DI.B[:3])), r"^B: expected 4 rows to match A, got 3$"),
     (dict(system=(_DI.A[:, :3], _DI.B)), r"^A: must be square"),
-    (dict(system=(np.zeros((4, 4)), _DI.B)), r"^dynamics: \(A, B\) is not reachable"),
+    (dict(system=(np.zeros((4, 4)), _DI.B), position=[0, 1]), r"^dynamics: \(A, B\) is not reachable"),
+    (dict(system=(np.zeros((4, 4)), _DI.B)), r"^position: missing: the model \(n = 4 states\) is not in the "
+                                             r"kinematic form"),
 ])
 def test_bad_arguments_are_one_line_errors_naming_the_argument(over, message):
     with pytest.raises(ConfigError, match=message) as err:

@@ -1,6 +1,7 @@
 """Linear systems and fixed-endpoint linear-quadratic control (the mathematics of Chapters 4-5).
 
-* :mod:`~twostage.linear.lti` - :class:`LTISystem` ``x' = A x + B u`` (4.1), reachability, ZOH (5.2);
+* :mod:`~twostage.linear.lti` - :class:`LTISystem` ``x' = A x + B u`` (4.1), reachability, ZOH (5.2),
+  the position selector ``y = C x``;
 * :mod:`~twostage.linear.lq` - continuous-time closed forms: gramian of (EP1), outer-stage cost (4.31),
   gains (4.34), inner control (4.13);
 * :mod:`~twostage.linear.riccati` - the Riccati route (4.33)-(4.34) (CasADi integrator);
@@ -23,7 +24,15 @@ from twostage.linear.lq import (
     reachability_gramian,
     transition_matrix,
 )
-from twostage.linear.lti import LTISystem, controllability_matrix, discretize_zoh, double_integrator, is_reachable
+from twostage.linear.lti import (
+    LTISystem,
+    controllability_matrix,
+    discretize_zoh,
+    double_integrator,
+    is_reachable,
+    position_indices,
+    position_selector,
+)
 from twostage.linear.outer_cost import OuterCost
 from twostage.linear.riccati import (
     RiccatiSolution,
@@ -34,6 +43,7 @@ from twostage.linear.riccati import (
 
 __all__ = [
     "LTISystem", "double_integrator", "controllability_matrix", "is_reachable", "discretize_zoh",
+    "position_selector", "position_indices",
     "OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "hamiltonian_matrix",
     "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_grid", "outer_costate0",
     "outer_feedback_gains", "inner_cost", "inner_control",

@@ -1,7 +1,9 @@
-"""Linear time-invariant systems, zero-order-hold discretization (5.2), presets.
+"""Linear time-invariant systems, zero-order-hold discretization (5.2), presets, the position selector.
 
-State convention (Definition 4.1): ``x = [x_p; x_v]`` with the position block
-first, ``n = 2p`` where ``p`` is the position dimension (2 or 3).
+State convention of the thesis (Definition 4.1): ``x = [x_p; x_v]`` with the position block
+first, ``n = 2p`` where ``p`` is the position dimension (2 or 3).  Any other linear vehicle states which
+states are positions: :func:`position_selector` gives the ``(p, n)`` selector ``C`` with ``y = C x``, and
+infers it only for a model in that kinematic form exactly.
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import scipy.linalg as sla
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
+from twostage.values import as_list, kind_of, parse_int
 
 
 @dataclass(frozen=True)
@@ -129,3 +132,87 @@ def discretize_zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray,
     n, m = B.shape
     E = sla.expm(np.block([[A, B], [np.zeros((m, n)), np.zeros((m, m))]]) * Ts)
     return E[:n, :n], E[:n, n:]
+
+
+def _kinematic_form(A: np.ndarray, B: np.ndarray) -> bool:
+    """``n = 2p`` and ``x_p' = x_v`` exactly: ``A[:p, :p] = 0``, ``A[:p, p:] = I``, ``B[:p] = 0``."""
+    n = A.shape[0]
+    if n % 2 or n == 0:
+        return False
+    p = n // 2
+    return bool(np.all(A[:p, :p] == 0) and np.array_equal(A[:p, p:], np.eye(p)) and np.all(B[:p] == 0))
+
+
+def position_indices(A, B, position=None) -> tuple[int, ...]:
+    """The indices of the position coordinates in the state ``x`` (the rows of :func:`position_selector`).
+
+    Parameters
+    ----------
+    A : (n, n) array; B : (n, m) array.
+    position : sequence of distinct integers in ``[0, n)``, or None to infer ``(0, .., p - 1)`` for a model
+        in the thesis's kinematic form (Definition 4.1): ``n = 2p``, ``A[:p, :p] = 0``, ``A[:p, p:] = I``,
+        ``B[:p] = 0`` exactly.
+
+    Returns
+    -------
+    tuple of int
+
+    Raises
+    ------
+    ConfigError
+        One line starting with ``position``: not a list of integers, an index out of range or repeated, or
+        omitted for a model that is not in the kinematic form (then which states are positions is unknown).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[0]
+    if position is None:
+        if not _kinematic_form(A, B):
+            raise ConfigError(
+                f"position: missing: the model (n = {n} states) is not in the kinematic form x = [positions; "
+                "velocities] (n = 2p, A[:p, :p] = 0, A[:p, p:] = I, B[:p] = 0), so which states are positions "
+                "is unknown; give their indices in x, e.g. position: [0, 1]")
+        return tuple(range(n // 2))
+    value = as_list(position)
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"position: must be a list of state indices (e.g. [0, 1]), got {kind_of(value)}")
+    if len(value) == 0:
+        raise ConfigError("position: must not be empty (the indices of the position coordinates in x)")
+    idx = [parse_int(k, f"position[{i}]") for i, k in enumerate(value)]
+    for i, k in enumerate(idx):
+        if not 0 <= k < n:
+            raise ConfigError(f"position: index {k} (entry {i}) is out of range for n = {n} states "
+                              f"(indices 0..{n - 1})")
+    seen = set()
+    for k in idx:
+        if k in seen:
+            raise ConfigError(f"position: index {k} appears more than once; each position coordinate is a "
+                              "different state")
+        seen.add(k)
+    return tuple(idx)
+
+
+def position_selector(A, B, position=None) -> np.ndarray:
+    """The selector ``C`` (p, n) of the position coordinates ``y = C x`` (``C[i, position[i]] = 1``).
+
+    The thesis's ``D = blkdiag(D_p, 0)`` of (4.5) is ``C^T D_p C`` and ``x[:p]`` is ``C x``.
+
+    Parameters
+    ----------
+    A : (n, n) array; B : (n, m) array.
+    position : indices of the positions in ``x``, or None to infer them for a model in the kinematic form
+        only (:func:`position_indices`).
+
+    Returns
+    -------
+    (p, n) array of zeros and ones.
+
+    Raises
+    ------
+    ConfigError
+        One line starting with ``position`` (:func:`position_indices`).
+    """
+    idx = position_indices(A, B, position)
+    C = np.zeros((len(idx), np.asarray(A).shape[0]))
+    C[np.arange(len(idx)), idx] = 1.0
+    return C

@@ -12,11 +12,15 @@ The problem is (QP0)::
   function (:func:`dual_function`), so a certificate never rests on a solver's claimed value.
 * :func:`solve_p4` (:mod:`~twostage.qc2qp.p4`) - (P4) by a certified dual-Newton path or Algorithm 1,
   re-verified by :func:`verify_p4_certificate`.
+* :func:`solve_qc2qp_boundary` (:mod:`~twostage.qc2qp.boundary`) - (P4) with linear terms (ellipsoids with
+  their own centres and shapes): dual Newton, else the relaxation and the reversed problem by
+  :func:`solve_qc2qp`; re-verified by :func:`verify_boundary_certificate`.
 * Data, tolerances (:data:`DEFAULT_TOLERANCES`, :data:`P4_CHECK_TOLERANCES`) and the numerical
   conventions: :mod:`~twostage.qc2qp.problem`.
 
 No I/O, no plotting.
 """
+from twostage.qc2qp.boundary import solve_qc2qp_boundary, verify_boundary_certificate
 from twostage.qc2qp.p4 import P4_CHECK_TOLERANCES, P4Result, solve_p4, verify_p4_certificate
 from twostage.qc2qp.problem import DEFAULT_TOLERANCES, QC2QPData, dual_function, homogenize
 from twostage.qc2qp.rank_one import rank_one_decomposition, recover_rank_one
@@ -25,5 +29,5 @@ from twostage.qc2qp.relaxation import QC2QPResult, solve_qc2qp
 __all__ = [
     "solve_qc2qp", "QC2QPResult", "solve_p4", "P4Result", "verify_p4_certificate", "dual_function",
     "QC2QPData", "homogenize", "rank_one_decomposition", "recover_rank_one", "DEFAULT_TOLERANCES",
-    "P4_CHECK_TOLERANCES",
+    "P4_CHECK_TOLERANCES", "solve_qc2qp_boundary", "verify_boundary_certificate",
 ]

@@ -1,6 +1,7 @@
 """Polytopes, zonotopes and the propagated perturbation sets of Chapter 5 (Sections 5.3-5.4).
 
-Modules: :mod:`~twostage.sets.polytope`, :mod:`~twostage.sets.sums` (zonotopes and implicit Minkowski
+Modules: :mod:`~twostage.sets.ellipsoid` (:class:`Ellipsoid`, the areas and targets with an exact
+containment test), :mod:`~twostage.sets.polytope`, :mod:`~twostage.sets.sums` (zonotopes and implicit Minkowski
 sums), :mod:`~twostage.sets.propagation` (the sets of Chapter 5), :mod:`~twostage.sets.geometry`
 (2-D hulls, polygon sums, the distance LP).  No I/O, no plotting.
 
@@ -27,6 +28,7 @@ Propagated sets (Chapter 5): :class:`PropagatedSets` precomputes ``W^o`` (5.30) 
 every horizon, with the PSSS/PSTS constraint data (:class:`PSSSConstraints`, :class:`PSTSConstraints`);
 what the thesis says and what is implemented is explained in :mod:`twostage.sets.propagation`.
 """
+from twostage.sets.ellipsoid import Ellipsoid
 from twostage.sets.geometry import polygon_minkowski_sum
 from twostage.sets.polytope import Polytope
 from twostage.sets.propagation import (
@@ -45,6 +47,7 @@ from twostage.sets.propagation import (
 from twostage.sets.sums import LiftedMembership, MinkowskiSumOfMaps, Zonotope
 
 __all__ = [
+    "Ellipsoid",
     "Polytope",
     "Zonotope",
     "MinkowskiSumOfMaps",

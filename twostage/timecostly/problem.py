@@ -1,24 +1,29 @@
 """Problem (P) of Chapter 4: the data of the time-costly two-stage problem and its elapsed-time cost.
 
-Steer ``x' = A x + B u`` from ``x0`` to the boundary of the time-costly ellipsoid
-``|x_p|^2_{D_p} = d1^2`` at the fixed switching time ``t0`` and then into the target
-``|x_p|^2_{D_p} <= d2^2`` at a free terminal time ``tf in (t0, t0 + T]``, minimising
+Steer ``x' = A x + B u`` from ``x0`` to the boundary of the time-costly area at the fixed switching time
+``t0`` and then into the target at a free terminal time ``tf in (t0, t0 + T]``, minimising
 
     1/2 int_0^t0 |u|_R^2 + |x|_Q^2 dt + 1/2 int_t0^tf |u|_R^2 dt + phi(tf - t0).
 
+The area and the target are ellipsoids ``{y : (y - c)^T S (y - c) <= r^2}`` of the positions ``y = C x``
+(:class:`twostage.sets.Ellipsoid`, :func:`twostage.linear.position_selector`); the thesis's
+``|x_p|^2_{D_p} = d1^2``, ``|x_p|^2_{D_p} <= d2^2`` (4.4)-(4.7) is the concentric shorthand ``D_p, d1, d2``.
+
 The constructor accepts the values of the YAML keys (:mod:`twostage.values`): ``Q=1`` (``1 * I``), a flat
-list for a diagonal, ``time_cost=[0, 200]`` (polynomial coefficients) and ``system=(A, B)``.
+list for a diagonal, ``time_cost=[0, 200]`` (polynomial coefficients), ``system=(A, B)`` and the areas as
+mappings ``{shape, radius, center}``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
-from twostage.linear.lti import LTISystem, is_reachable
+from twostage.linear.lti import LTISystem, is_reachable, position_indices
+from twostage.sets.ellipsoid import Ellipsoid
 from twostage.values import kind_of, parse_matrix, parse_vector
 
 __all__ = ["TimeCost", "TimeCostlyProblem"]
@@ -130,79 +135,202 @@ def _time_cost_arg(value: Any) -> TimeCost:
 
 
 # ----------------------------------------------------------------------------- problem
-@dataclass(frozen=True)
-class TimeCostlyProblem:
-    """Problem (P) of Section 4.2 in general form (position dimension p = 2 or 3).
+def _area_arg(value: Any, name: str, p: int, explicit_position: bool) -> Ellipsoid:
+    """``area`` / ``target``: an :class:`Ellipsoid` or a mapping ``{shape, radius, center}`` of dimension p.
 
-    The attributes hold the checked values (arrays, an :class:`LTISystem`, a :class:`TimeCost`).
+    When ``position`` was given and the shape states another size, the error names ``position`` (the two
+    disagree on p); otherwise the shape is checked against p.
+    """
+    if explicit_position:
+        shape = value.shape if isinstance(value, Ellipsoid) else (value.get("shape") if isinstance(value, Mapping)
+                                                                  else None)
+        k = _stated_size(shape)
+        if k is not None and k != p:
+            raise ConfigError(f"position: has {p} indices but {name}.shape is {k}x{k}; give one index per "
+                              "position coordinate")
+    return Ellipsoid.from_value(value, name, p)
+
+
+def _stated_size(shape: Any) -> int | None:
+    """The size a shape value states by itself (rows or a flat diagonal), None for a number."""
+    if isinstance(shape, np.ndarray):
+        return int(shape.shape[0]) if shape.ndim >= 1 else None
+    if isinstance(shape, (list, tuple)):
+        return len(shape)
+    return None
+
+
+@dataclass(frozen=True, kw_only=True)
+class TimeCostlyProblem:
+    """Problem (P) of Section 4.2 for any linear vehicle, with elliptic areas of the positions ``y = C x``.
+
+    The attributes hold the checked values (arrays, an :class:`LTISystem`, a :class:`TimeCost`, two
+    :class:`~twostage.sets.Ellipsoid`).  Give the areas either as ``area`` and ``target`` (each with its own
+    shape, radius and centre) or as the thesis's concentric shorthand ``D_p, d1, d2`` (then
+    ``area = Ellipsoid(D_p, d1)``, ``target = Ellipsoid(D_p, d2)``, both centred at the origin).
+
+    The outer-stage cost ``|x|_Q^2`` is measured from the origin of the *state*, whatever the areas' centres:
+    put the origin where the outer stage should pull.
 
     Parameters
     ----------
-    system : LTISystem with ``n = 2p`` states (position block first) and ``m`` inputs, or a pair
-        ``(A, B)``; stored as an LTISystem.
+    system : LTISystem with ``n`` states and ``m`` inputs, or a pair ``(A, B)``; stored as an LTISystem.
     Q : (n, n) PSD state weight of the outer stage; a number ``s`` means ``s I``, a flat list a diagonal.
     R : (m, m) PD input weight (same shortcuts).
-    D_p : (p, p) PD shape of the areas (4.4)-(4.7) (same shortcuts).
-    d1, d2 : radii of the time-costly area and the target, ``d1 > d2 > 0``.
-    x0 : (n,) initial state, outside the time-costly area.
+    x0 : (n,) initial state, its position outside the time-costly area.
     t0 : switching time (fixed, > 0).
     T : maximal inner-stage duration; ``tf in (t0, t0 + T]``.
     time_cost : :class:`TimeCost`, or its polynomial coefficients (``[0, 200]`` is ``phi(t) = 200 t``).
+    position : indices of the ``p`` position coordinates in ``x`` (distinct, in ``[0, n)``); omitted, they are
+        inferred only for a model in the thesis's kinematic form (``n = 2p``, ``x_p' = x_v``: see
+        :func:`twostage.linear.position_indices`), otherwise a ConfigError asks for them.
+    area : :class:`~twostage.sets.Ellipsoid` or mapping ``{shape, radius, center}``: the time-costly area
+        ``{y : (y - c1)^T S1 (y - c1) <= r1^2}`` (4.4); the switching state lies on its boundary.
+    target : the same for the target (4.7), which must lie inside the area (checked exactly,
+        :meth:`~twostage.sets.Ellipsoid.containment_margin`).
+    D_p : (p, p) PD shape of the concentric shorthand (same shortcuts as ``Q``).
+    d1, d2 : radii of the shorthand's area and target, ``d1 > d2 > 0``.
+
+    Attributes
+    ----------
+    position : tuple of int, the position indices.
+    area, target : the two ellipsoids (also for the shorthand).
+    D_p, d1, d2 : the shorthand's values; when ``area`` and ``target`` are given they are filled only if the
+        two are concentric at the origin with one shape (else None).
 
     Raises
     ------
     ConfigError
-        One line starting with the argument name (``Q: must be positive semidefinite ...``).
+        One line starting with the argument name (``Q: must be positive semidefinite ...``,
+        ``target: must lie inside the area ...``).
     """
 
     system: LTISystem
     Q: np.ndarray
     R: np.ndarray
-    D_p: np.ndarray
-    d1: float
-    d2: float
+    D_p: np.ndarray | None = None
+    d1: float | None = None
+    d2: float | None = None
     x0: np.ndarray
     t0: float
     T: float
     time_cost: TimeCost
+    position: tuple[int, ...] | None = None
+    area: Ellipsoid | None = None
+    target: Ellipsoid | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731 (frozen dataclass)
         set_("system", _system_arg(self.system))
-        n, m, p = self.system.n, self.system.m, self.system.p
+        n, m = self.system.n, self.system.m
+        explicit = self.position is not None
+        set_("position", position_indices(self.system.A, self.system.B, self.position))
+        p = len(self.position)
         set_("Q", v.positive_semidefinite(_matrix_arg(self.Q, "Q", (n, n)), "Q"))
         set_("R", v.positive_definite(_matrix_arg(self.R, "R", (m, m)), "R"))
-        set_("D_p", v.positive_definite(_matrix_arg(self.D_p, "D_p", (p, p)), "D_p"))
-        set_("d1", v.positive_scalar(self.d1, "d1"))
-        set_("d2", v.positive_scalar(self.d2, "d2"))
-        if not self.d2 < self.d1:
-            raise ConfigError(f"d2: the target radius must be smaller than d1 = {self.d1}, got {self.d2}")
+        self._set_areas(p, explicit)
         set_("x0", v.vector(self.x0, "x0", n))
         set_("t0", v.positive_scalar(self.t0, "t0"))
         set_("T", v.positive_scalar(self.T, "T"))
         if not is_reachable(self.system.A, self.system.B):
             raise ConfigError("dynamics: (A, B) is not reachable (Assumption 4.1)")
-        if not np.isfinite(self.d1 * self.d1):
-            raise ConfigError(f"d1: too large (d1^2 overflows), got {self.d1:g}")
-        xp = self.x0[:p]
+        area = self.area
+        xp = self.x0[list(self.position)]
         with np.errstate(over="ignore", invalid="ignore"):
-            xDx = float(xp @ self.D_p @ xp)
+            xDx = area.value(xp)
         if not np.isfinite(xDx):
-            raise ConfigError("x0: too large (|x0_p|^2_D_p overflows)")
-        if xDx <= self.d1 * self.d1:
-            raise ConfigError(
-                f"x0: must start outside the time-costly area (|x0_p|_D_p = {np.sqrt(xp @ self.D_p @ xp):.4g} <= d1 = {self.d1})"
-            )
+            raise ConfigError("x0: too large (|x0_p|^2_D_p overflows)" if self.D_p is not None else
+                              "x0: too large (its area value (y - c)^T S (y - c) overflows)")
+        if xDx <= area.radius ** 2:
+            if self.D_p is not None and area.is_centered:
+                raise ConfigError(f"x0: must start outside the time-costly area (|x0_p|_D_p = {np.sqrt(xDx):.4g} "
+                                  f"<= d1 = {self.d1})")
+            raise ConfigError(f"x0: must start outside the time-costly area (its position {_fmt(xp)} has "
+                              f"|y - area.center|_S = {np.sqrt(xDx):.4g} <= area.radius = {area.radius:g})")
         set_("time_cost", _time_cost_arg(self.time_cost))
         self.time_cost.check_increasing(self.T)
 
+    def _set_areas(self, p: int, explicit_position: bool) -> None:
+        """``area``/``target`` from the ellipsoids or from the shorthand ``D_p, d1, d2`` (never both)."""
+        set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731
+        general = self.area is not None or self.target is not None
+        shorthand = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is not None]
+        if general:
+            if shorthand:
+                raise ConfigError(f"{shorthand[0]}: give either area and target or the shorthand D_p, d1, d2, "
+                                  "not both")
+            missing = [k for k in ("area", "target") if getattr(self, k) is None]
+            if missing:
+                raise ConfigError(f"{missing[0]}: missing (area and target go together; or use the shorthand "
+                                  "D_p, d1, d2)")
+            area = _area_arg(self.area, "area", p, explicit_position)
+            target = _area_arg(self.target, "target", p, explicit_position)
+            ratio, point = target.containment(area)
+            if not ratio < 1.0:
+                raise ConfigError(
+                    f"target: must lie inside the area, but it reaches |y - area.center|_S = {ratio:.6g} "
+                    f"area.radius at y = {_fmt(point)} ({100 * (ratio - 1):.3g} % of the area's radius beyond "
+                    f"its boundary; containment margin {1 - ratio:.3g})")
+            set_("area", area)
+            set_("target", target)
+            same = area.is_centered and target.is_centered and np.array_equal(area.shape, target.shape)
+            set_("D_p", np.array(area.shape) if same else None)
+            set_("d1", area.radius if same else None)
+            set_("d2", target.radius if same else None)
+            return
+        missing = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is None]
+        if missing:
+            raise ConfigError(f"{missing[0]}: missing (give D_p, d1, d2, or area and target)")
+        if explicit_position:
+            k = _stated_size(self.D_p)
+            if k is not None and k != p:
+                raise ConfigError(f"position: has {p} indices but D_p is {k}x{k}; give one index per position "
+                                  "coordinate")
+        set_("D_p", v.positive_definite(_matrix_arg(self.D_p, "D_p", (p, p)), "D_p"))
+        set_("d1", v.positive_scalar(self.d1, "d1"))
+        set_("d2", v.positive_scalar(self.d2, "d2"))
+        if not self.d2 < self.d1:
+            raise ConfigError(f"d2: the target radius must be smaller than d1 = {self.d1}, got {self.d2}")
+        if not np.isfinite(self.d1 * self.d1):
+            raise ConfigError(f"d1: too large (d1^2 overflows), got {self.d1:g}")
+        set_("area", Ellipsoid(self.D_p, self.d1, name="area"))
+        set_("target", Ellipsoid(self.D_p, self.d2, name="target"))
+
+    # -- derived data
+    @property
+    def p(self) -> int:
+        """The number of position coordinates."""
+        return len(self.position)
+
+    @property
+    def selector(self) -> np.ndarray:
+        """(p, n) ``C`` with ``y = C x`` (:func:`twostage.linear.position_selector`)."""
+        C = np.zeros((self.p, self.system.n))
+        C[np.arange(self.p), list(self.position)] = 1.0
+        return C
+
     @property
     def D(self) -> np.ndarray:
-        """(n, n) ``blkdiag(D_p, 0)`` of (4.5)."""
-        n, p = self.system.n, self.system.p
-        D = np.zeros((n, n))
-        D[:p, :p] = self.D_p
-        return D
+        """(n, n) ``C^T S1 C``, the area's shape in the state (``blkdiag(D_p, 0)`` of (4.5) for the thesis)."""
+        C = self.selector
+        return C.T @ self.area.shape @ C
+
+    @property
+    def D_target(self) -> np.ndarray:
+        """(n, n) ``C^T S2 C``, the target's shape in the state."""
+        C = self.selector
+        return C.T @ self.target.shape @ C
+
+    @property
+    def p4_structure(self) -> bool:
+        """Whether (EP2) has the (P4) form of Section 4.3.2: both ellipsoids centred at the origin (no linear
+        terms in the constraints; their shapes may differ)."""
+        return self.area.is_centered and self.target.is_centered
+
+    def positions(self, x: Any) -> np.ndarray:
+        """``C x`` for one state (n,) or for rows (k, n)."""
+        x = np.asarray(x, dtype=float)
+        return x[..., list(self.position)]
 
     def to_dict(self) -> dict:
         """The normalised problem data (``problem_data`` of ``result.json``).
@@ -210,8 +338,10 @@ class TimeCostlyProblem:
         Returns
         -------
         dict
-            ``A``, ``B``, ``Q``, ``R``, ``D_p`` (lists of rows), ``d1``, ``d2``, ``x0``, ``t0``, ``T`` and
-            ``time_cost`` (the polynomial coefficients, or None for a callable time cost).
+            ``A``, ``B``, ``Q``, ``R``, ``D_p`` (lists of rows), ``d1``, ``d2`` (None when the areas are not the
+            concentric shorthand), ``x0``, ``t0``, ``T``, ``time_cost`` (the polynomial coefficients, or None for
+            a callable time cost), ``position`` (the indices), ``area`` and ``target`` (``{shape, radius,
+            center}``).
         """
         sysm = self.system
         coeffs = self.time_cost.coefficients
@@ -220,11 +350,18 @@ class TimeCostlyProblem:
             "B": sysm.B.tolist(),
             "Q": np.asarray(self.Q).tolist(),
             "R": np.asarray(self.R).tolist(),
-            "D_p": np.asarray(self.D_p).tolist(),
-            "d1": float(self.d1),
-            "d2": float(self.d2),
+            "D_p": None if self.D_p is None else np.asarray(self.D_p).tolist(),
+            "d1": None if self.d1 is None else float(self.d1),
+            "d2": None if self.d2 is None else float(self.d2),
             "x0": np.asarray(self.x0).tolist(),
             "t0": float(self.t0),
             "T": float(self.T),
             "time_cost": list(coeffs) if coeffs is not None else None,
+            "position": list(self.position),
+            "area": self.area.to_dict(),
+            "target": self.target.to_dict(),
         }
+
+
+def _fmt(y: Any) -> str:
+    return "[" + ", ".join(f"{float(t):.4g}" for t in np.asarray(y).ravel()) + "]"

@@ -31,7 +31,10 @@ class EP2Solution:
     cost_outer, cost_inner, cost_time : the three terms of the objective of (P).
     dcost, dtime : ``dJ*/dtf`` (4.43) and ``dphi(tf - t0)``.
     lambda2 : the multiplier of the target constraint (4.44).
-    p4 : the :class:`~twostage.qc2qp.P4Result` of (P4) with its certificate.
+    p4 : the :class:`~twostage.qc2qp.P4Result` of (P4) (or of the general QC2QP) with its certificate.
+    path : which formulation answered: ``"p4"`` (:func:`~twostage.qc2qp.solve_p4`, areas centred at the
+        origin), ``"qc2qp"`` (the general QC2QP, :func:`~twostage.qc2qp.solve_qc2qp_boundary`) or
+        ``"fallback"`` (the general QC2QP answered by the IPOPT multi-start).
     """
 
     tf: float
@@ -44,6 +47,7 @@ class EP2Solution:
     dtime: float
     lambda2: float
     p4: P4Result
+    path: str = "p4"
 
     @property
     def cost(self) -> float:
@@ -109,6 +113,7 @@ class TimeCostlyResult(Result):
     candidates : every refined local minimum of the global scan.
     scan_tf, scan_cost, scan_derivative : the scan grid and ``J* + phi``, its derivative there.
     trajectory : the simulated optimal trajectory (:class:`Trajectory`).
+    tf_at_bound : (property) the optimum is at the search bound ``t0 + T``: ``T`` limits the answer.
     scan_certified : per scan point, whether (EP2) was certified.
     failed_scan_points : ``{"tf", "error"}`` of the scan points whose (EP2) solve failed.
     timing : seconds per phase and the number of (EP2) solves.
@@ -145,6 +150,15 @@ class TimeCostlyResult(Result):
         """Whether (EP2) at :attr:`tf` is certified globally optimal."""
         return bool(self.solution.p4.strong_duality)
 
+    #: Relative distance of ``tf`` to ``t0 + T`` (in units of ``T``) below which the optimum is at the bound.
+    BOUND_TOL = 1e-9
+
+    @property
+    def tf_at_bound(self) -> bool:
+        """Whether the reported ``tf`` is the search bound ``t0 + T`` (then ``T`` limits the answer)."""
+        pr = self.problem
+        return bool(abs(self.tf - (pr.t0 + pr.T)) <= self.BOUND_TOL * pr.T)
+
     @property
     def bisection_cost(self) -> float:
         """The objective at the bisection's answer."""
@@ -152,10 +166,10 @@ class TimeCostlyResult(Result):
 
     def certificate(self) -> dict:
         """The certificate of (EP2) at :attr:`tf`: ``method``, ``strong_duality``, ``gap``, ``branch``,
-        ``details`` (the :class:`~twostage.qc2qp.P4Result` as a dict)."""
+        ``path`` (:attr:`EP2Solution.path`), ``details`` (the :class:`~twostage.qc2qp.P4Result` as a dict)."""
         p4 = self.solution.p4
         return {"method": p4.method, "strong_duality": bool(p4.strong_duality), "gap": float(p4.gap),
-                "branch": p4.branch, "details": p4.to_dict()}
+                "branch": p4.branch, "path": self.solution.path, "details": p4.to_dict()}
 
     #: Tolerance of the simulation checks (switching/terminal state error, relative cost error).
     CHECK_TOL = 1e-5
@@ -179,6 +193,7 @@ class TimeCostlyResult(Result):
         return {
             "problem": "time_costly",
             "tf": s.tf,
+            "tf_at_bound": self.tf_at_bound,
             "t0": pr.t0,
             "switching_state": s.r0.tolist(),
             "terminal_state": s.rf.tolist(),
@@ -222,6 +237,10 @@ def _fmt_vec(values: Sequence[float], digits: int = 4) -> str:
     return "[" + ", ".join(f"{float(v):.{digits}f}" for v in values) + "]"
 
 
+def _fmt_rows(rows: Sequence[Sequence[float]]) -> str:
+    return "[" + ", ".join(_fmt_vec(r, 3) for r in rows) + "]"
+
+
 def _yes(flag: Any) -> str:
     return "yes" if flag else "NO"
 
@@ -240,9 +259,17 @@ def summarize_time_costly(data: Mapping, out: TextIO) -> None:
     T = pd.get("T")
     w = out.write
     w("Time-costly problem (thesis Chapter 4)\n")
+    pos = pd.get("position")
+    p = len(pos) if pos else n // 2
     if T is not None:
-        w(f"  n = {n} states, p = {n // 2} position coordinates, switching time t0 = {t0:g}, "
+        which = "" if not pos or list(pos) == list(range(n // 2)) and n == 2 * p else \
+            f" (states {', '.join(str(i) for i in pos)})"
+        w(f"  n = {n} states, p = {p} position coordinates{which}, switching time t0 = {t0:g}, "
           f"tf in ({t0:g}, {t0 + float(T):g}]\n")
+    if pd.get("D_p") is None and pd.get("area") and pd.get("target"):
+        for label, e in (("time-costly area", pd["area"]), ("target", pd["target"])):
+            w(f"  {label:17s} center {_fmt_vec(e['center'])}, radius {float(e['radius']):g}, "
+              f"shape {_fmt_rows(e['shape'])}\n")
     w("\nOptimum\n")
     w(f"  terminal time        tf = {tf:.6f} (absolute); inner-stage duration tf - t0 = {tf - t0:.6f}\n")
     w(f"  switching state      r*(t0) = {_fmt_vec(data['switching_state'])}\n")
@@ -257,6 +284,9 @@ def summarize_time_costly(data: Mapping, out: TextIO) -> None:
     w("\nCertificate of (EP2) at the reported tf\n")
     w(f"  branch {cert.get('branch')}, method {cert.get('method')}, strong duality: "
       f"{_yes(cert.get('strong_duality'))}, duality gap {float(cert.get('gap', math.nan)):.3g}\n")
+    if cert.get("path", "p4") != "p4":
+        w(f"  (EP2) posed as a general QC2QP (areas not centred at the origin): path {cert['path']}"
+          + (" (IPOPT multi-start)" if cert["path"] == "fallback" else "") + "\n")
     _summarize_search(data, w)
     _summarize_checks(data, w)
     tm = data.get("timing", {})
@@ -290,6 +320,11 @@ def _summarize_search(data: Mapping, w: Callable[[str], Any]) -> None:
         w(f"  FAILED (EP2) solves     {len(sc['failed'])} scan point(s) dropped from the search (first at "
           f"tf = {float(f0['tf']):.6g}: {_one_line(f0['error'])})\n")
     w(f"  reported                tf = {tf:.6f}, cost {cost:.6f}\n")
+    if data.get("tf_at_bound"):
+        T0 = data.get("problem_data", {}).get("T")
+        bound = f" = {float(data['t0']) + float(T0):g}" if T0 is not None else ""
+        w(f"  NOTE: the optimum is at the search bound t0 + T{bound}: T limits the answer (the objective still "
+          "decreases there; a larger T may give a lower cost)\n")
     dtf, dcost = float(bis["tf"]) - tf, float(bis["cost"]) - cost
     T = float(data.get("problem_data", {}).get("T", 1.0))
     if abs(dtf) > 1e-3 * T or dcost > 1e-6 * max(1.0, abs(cost)):

@@ -18,7 +18,7 @@ from twostage import _validate as v
 from twostage.defaults import TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError, SolverError
 from twostage.linear.lq import OuterCost, outer_cost_matrices, reachability_gramian, transition_matrix
-from twostage.qc2qp import solve_p4
+from twostage.qc2qp import solve_p4, solve_qc2qp_boundary
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
 from twostage.timecostly.simulation import simulate
@@ -30,12 +30,29 @@ __all__ = ["TimeCostlySolver", "bisection_search", "global_scan", "solve_time_co
 class TimeCostlySolver:
     """Evaluates (EP2) and its derivative for any terminal time of one :class:`TimeCostlyProblem`.
 
-    The outer-stage matrices ``Xi`` (4.31) depend only on ``t0`` and are computed once.
+    The outer-stage matrices ``Xi`` (4.31) depend only on ``t0`` and are computed once.  (EP2) is solved as
+    (P4) by :func:`~twostage.qc2qp.solve_p4` when the area and the target are centred at the origin of the
+    positions (:attr:`TimeCostlyProblem.p4_structure`), else posed as a general QC2QP and solved by
+    :func:`~twostage.qc2qp.solve_qc2qp_boundary` (dual Newton, else :func:`~twostage.qc2qp.solve_qc2qp` with
+    its Property I+ certificate and the IPOPT multi-start fallback).  Each :class:`EP2Solution` records the
+    ``path`` that answered: ``"p4"``, ``"qc2qp"`` or ``"fallback"`` (the general QC2QP answered by IPOPT).
+
+    Parameters
+    ----------
+    problem : TimeCostlyProblem
+    qc2qp_solver : ``"CLARABEL"`` or ``"SCS"``, the conic solver.
+    ep2_form : ``"auto"`` ((P4) when it holds) or ``"qc2qp"`` (always the general QC2QP: a cross-check).
+    fast : try the dual-Newton paths first (``False``: the conic route of Algorithm 1 only).
     """
 
-    def __init__(self, problem: TimeCostlyProblem, *, qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"]):
+    def __init__(self, problem: TimeCostlyProblem, *, qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"],
+                 ep2_form: str = "auto", fast: bool = True):
+        if ep2_form not in ("auto", "qc2qp"):
+            raise ConfigError(f"ep2_form: must be 'auto' or 'qc2qp', got {ep2_form!r}")
         self.problem = problem
         self.qc2qp_solver = qc2qp_solver
+        self.general = ep2_form == "qc2qp" or not problem.p4_structure
+        self.fast = bool(fast)
         sysm = problem.system
         try:
             self.outer: OuterCost = outer_cost_matrices(sysm.A, sysm.B, problem.Q, problem.R, problem.t0)
@@ -46,8 +63,10 @@ class TimeCostlySolver:
                               "finite (overflow: weights or t0 too large?)")
         n = sysm.n
         D = problem.D
+        self.D_target = problem.D_target
+        self.selector = problem.selector
         self.Gamma1 = np.block([[D, np.zeros((n, n))], [np.zeros((n, n)), np.zeros((n, n))]])
-        self.Gamma2 = np.block([[np.zeros((n, n)), np.zeros((n, n))], [np.zeros((n, n)), D]])
+        self.Gamma2 = np.block([[np.zeros((n, n)), np.zeros((n, n))], [np.zeros((n, n)), self.D_target]])
         self.G = sysm.B @ np.linalg.solve(problem.R, sysm.B.T)
         self._cache: dict[float, EP2Solution] = {}
         self._last_mu: tuple[float, float] | None = None
@@ -102,7 +121,33 @@ class TimeCostlySolver:
         Z = np.zeros((n, n))
         M = np.block([[self.outer.Xi3, Z], [Z, np.eye(n)]])
         q = np.concatenate([self.outer.Xi2.T @ pr.x0, np.zeros(n)])
-        return M, q, self.Gamma1, T.T @ self.problem.D @ T, T, C
+        return M, q, self.Gamma1, T.T @ self.D_target @ T, T, C
+
+    def ep2_data(self, tf: float):
+        """(EP2) as a general QC2QP in the variables ``y = (r0, e~)`` of :meth:`p4_data_deviation`.
+
+        ``q0(y) = y^T M' y + 2 q'^T y`` (the cost without the constant ``|x0|^2_Xi1``);
+        ``q1(y) = (C r0 - c1)^T S1 (C r0 - c1) - r1^2 = 0`` (the switching position on the area's boundary);
+        ``q2(y) = (C rf - c2)^T S2 (C rf - c2) - r2^2 <= 0`` with ``rf = T y`` (the terminal position in the
+        target).  For ellipsoids centred at the origin this is (P4) of :meth:`p4_data_deviation`.
+
+        Parameters
+        ----------
+        tf : float, the absolute terminal time.
+
+        Returns
+        -------
+        (data, T, chol) : ``data = (Q0, b0, Q1, b1, c1, Q2, b2, c2)`` for
+            :func:`~twostage.qc2qp.solve_qc2qp_boundary`, ``T`` (n, 2n) and the Cholesky factor of
+            ``Delta(tf)``.
+        """
+        pr = self.problem
+        n = pr.system.n
+        M, q, _, _, T, chol = self.p4_data_deviation(tf)
+        E1 = np.hstack([self.selector, np.zeros((pr.p, n))])
+        Q1, b1, c1 = pr.area.quadratic(E1)
+        Q2, b2, c2 = pr.target.quadratic(self.selector @ T)
+        return (M, q, Q1, b1, c1, Q2, b2, c2), T, chol
 
     def solve(self, tf: float) -> EP2Solution:
         """(EP2) at absolute terminal time ``tf in (t0, t0 + T]`` by Algorithm 1 (cached per ``tf``).
@@ -127,18 +172,27 @@ class TimeCostlySolver:
         if not pr.t0 < tf <= pr.t0 + pr.T * (1 + 1e-12):
             raise ValueError(f"tf: must lie in (t0, t0 + T] = ({pr.t0}, {pr.t0 + pr.T}], got {tf}")
         try:
-            M, q, G1, G2, T, C = self.p4_data_deviation(tf)
+            if self.general:
+                data, T, C = self.ep2_data(tf)
+            else:
+                M, q, G1, G2, T, C = self.p4_data_deviation(tf)
         except np.linalg.LinAlgError as exc:  # Delta(tf) not numerically positive definite, or not finite
             raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}): the reachability gramian "
                               f"Delta is not usable ({exc})") from None
         try:
-            res = solve_p4(M, q, G1, G2, pr.d1, pr.d2, solver=self.qc2qp_solver, warm_start=self._last_mu)
+            if self.general:
+                res = solve_qc2qp_boundary(*data, scales=(pr.area.radius ** 2, pr.target.radius ** 2),
+                                           solver=self.qc2qp_solver, fast=self.fast, warm_start=self._last_mu)
+            else:
+                res = solve_p4(M, q, G1, G2, pr.area.radius, pr.target.radius, solver=self.qc2qp_solver,
+                               warm_start=self._last_mu, fast=self.fast)
         except (SolverError, ConfigError) as exc:  # ConfigError here: the (P4) data overflowed (not finite)
             cond = float(np.linalg.cond(C @ C.T)) if np.all(np.isfinite(C)) else float("inf")
             raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}, cond Delta = {cond:.2g}): {exc}"
                               ) from None
         if res.method == "dual_newton":
             self._last_mu = res.dual_multipliers  # nearby terminal times have nearby multipliers
+        path = "p4" if not self.general else ("fallback" if res.method == "nlp_fallback" else "qc2qp")
         n = sysm.n
         r0, et = res.y[:n], res.y[n:]
         rf = T @ res.y
@@ -150,7 +204,10 @@ class TimeCostlySolver:
         # (4.43) in its general envelope form dV/dtau = nu^T A rf - 1/2 nu^T G nu, which equals
         # |rf|^2_Theta2 when nu = 2 lambda2 D rf and 0 when the target constraint is inactive.
         dcost = float(nu @ sysm.A @ rf - 0.5 * nu @ self.G @ nu)
-        Drf = pr.D @ rf
+        # nu = 2 lambda2 grad, grad = C^T S2 (C rf - c2) the half-gradient of the target constraint
+        Drf = self.D_target @ rf
+        if not pr.target.is_centered:
+            Drf = Drf - self.selector.T @ (pr.target.shape @ pr.target.center)
         lam2 = float(Drf @ nu / (2 * Drf @ Drf)) if Drf @ Drf > 0 else 0.0
         tau = tf - pr.t0
         sol = EP2Solution(
@@ -164,12 +221,14 @@ class TimeCostlySolver:
             dtime=pr.time_cost.dphi(tau),
             lambda2=lam2,
             p4=res,
+            path=path,
         )
         self._cache[key] = sol
         return sol
 
     def theta2(self, sol: EP2Solution) -> np.ndarray:
-        """``Theta2 = -2 lambda2^2 D B R^-1 B^T D + lambda2 (A^T D + D A)`` of (4.43).
+        """``Theta2 = -2 lambda2^2 D B R^-1 B^T D + lambda2 (A^T D + D A)`` of (4.43), ``D = C^T S2 C`` the
+        target's shape (``dJ*/dtf = |rf|^2_Theta2`` when the target is centred at the origin).
 
         Parameters
         ----------
@@ -179,7 +238,7 @@ class TimeCostlySolver:
         -------
         (n, n) array
         """
-        D, A, lam = self.problem.D, self.problem.system.A, sol.lambda2
+        D, A, lam = self.D_target, self.problem.system.A, sol.lambda2
         return -2 * lam**2 * D @ self.G @ D + lam * (A.T @ D + D @ A)
 
 
