@@ -12,9 +12,9 @@ import pytest
 
 from twostage import codegen
 from twostage.errors import ConfigError
-from twostage.linear.discrete import DiscreteLQ
+from twostage.linear import DiscreteLQ
 from twostage.quadrotor import p9 as P
-from twostage.sets.core import Polytope, propagated_inner_set
+from twostage.sets import Polytope, propagated_inner_set
 
 TOL = 1e-6
 REFERENCES = ("interpreted", "osqp", "clarabel", "cvxpy")

@@ -19,6 +19,7 @@ from twostage.examples import example_description, example_path, list_examples
 from twostage.jsonio import dumps, strip_volatile
 from twostage.quadrotor import experiment as E
 from twostage.quadrotor import problem as QP
+from twostage.quadrotor import result as QR
 from twostage.quadrotor.result import QuadrotorDeniedAreaResult
 from twostage.results import PartialResult, Result
 
@@ -225,7 +226,7 @@ def test_result_face(run):
     assert len(text) < 200 and "\n" not in text and "flights=3" in text and "targets_reached=3" in text
     assert result.statistics == data["summary"] and result.timing == data["timing"]
     buf = io.StringIO()
-    E.summarize_quadrotor_denied_area(data, buf)
+    QR.summarize_quadrotor_denied_area(data, buf)
     assert result.summary() == buf.getvalue()
 
 
@@ -234,7 +235,7 @@ def test_summary_and_overrides(run):
 
     _, data = run
     buf = io.StringIO()
-    E.summarize_quadrotor_denied_area(data, buf)
+    QR.summarize_quadrotor_denied_area(data, buf)
     text = buf.getvalue()
     assert "target reached" in text and "3/3" in text and "switched outside" in text
     assert "planner (EP5, Algorithm 1)" in text and "(P9)" in text
@@ -250,7 +251,7 @@ def _png_size(path) -> tuple[int, int]:
 
 def test_figures_written(run, tmp_path):
     _, data = run
-    paths = E.plot_quadrotor_denied_area(data, tmp_path)
+    paths = QR.plot_quadrotor_denied_area(data, tmp_path)
     names = sorted(p.name for p in paths)
     assert names == sorted(["fig6_11_trajectory.png", "fig6_11_all_trials.png", "fig6_11_terminal_errors.png",
                             "fig6_12_attitude.png"])

@@ -4,11 +4,11 @@ import pytest
 import scipy.linalg as sla
 
 from twostage import ConfigError
-from twostage.linear.lti import discretize_zoh, is_reachable
+from twostage.linear import discretize_zoh, is_reachable
 from twostage.quadrotor import controllers as C
 from twostage.quadrotor import flight as FL
 from twostage.quadrotor import sysid as S
-from twostage.sets.core import Polytope, propagated_inner_set
+from twostage.sets import Polytope, propagated_inner_set
 
 G = 9.81
 NOISE = dict(process_noise=(1e-5, 1e-5, 5e-4, 5e-4), excitation=0.1)

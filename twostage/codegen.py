@@ -129,7 +129,17 @@ def _warn_once(tag: str, message: str) -> None:
 
 # ============================================================================ locations
 def resolve_cache_dir(path: str | os.PathLike | None = None) -> Path:
-    """The cache directory (created): ``path``, else ``$TWOSTAGE_CACHE``, else ``~/.cache/twostage/codegen``."""
+    """The cache directory of the compiled libraries (created).
+
+    Parameters
+    ----------
+    path : path, optional
+        Default ``$TWOSTAGE_CACHE``, else ``~/.cache/twostage/codegen``.
+
+    Returns
+    -------
+    Path
+    """
     if path is None:
         env = os.environ.get(ENV_CACHE)
         path = Path(env) if env else Path.home() / ".cache" / "twostage" / "codegen"
@@ -176,7 +186,17 @@ def casadi_include_dir() -> Path:
 
 
 def link_arguments(libraries: Iterable[str]) -> list[str]:
-    """Linker arguments for libraries of the casadi wheel: static archive if shipped, else ``-l`` + rpath."""
+    """Linker arguments for libraries of the casadi wheel: the static archive if shipped, else ``-l`` + rpath.
+
+    Parameters
+    ----------
+    libraries : iterable of str
+        Library names (e.g. ``"daqp"``).
+
+    Returns
+    -------
+    list of str
+    """
     d = casadi_dir()
     args: list[str] = []
     shared: list[str] = []
@@ -202,7 +222,19 @@ def _file_fingerprint(arg: str) -> str:
 
 # ============================================================================ generation
 def generate_source(f, name: str | None = None) -> str:
-    """C source for CasADi Function ``f`` (and its dependencies), as one string."""
+    """C source of a CasADi Function and its dependencies.
+
+    Parameters
+    ----------
+    f : casadi.Function
+    name : str, optional
+        Name of the generated file's stem (default ``f.name()``).
+
+    Returns
+    -------
+    str
+        The source, as one string.
+    """
     import casadi
 
     cg = casadi.CodeGenerator(name or f.name(), {"with_header": False})
@@ -248,12 +280,35 @@ def build_shared_library(source: str, name: str, *, libraries: Sequence[str] = (
                          cache_dir: str | os.PathLike | None = None,
                          compiler: str | None = None,
                          warn: bool = True) -> BuildInfo | None:
-    """Compile ``source`` into ``<cache>/<name>-<key16>.so`` (or reuse it); ``None`` if impossible.
+    """Compile ``source`` into ``<cache>/<name>-<key16>.so``, or reuse it.
 
-    ``libraries`` are casadi-wheel library names (see :func:`link_arguments`); ``defines`` become
-    ``-DKEY=VALUE``; ``CASADI_MAX_NUM_THREADS`` is always defined (``max_threads``).  On failure
-    (no compiler, compiler error) a :class:`CodegenWarning` is issued once per process and per
+    On failure (no compiler, compiler error) a :class:`CodegenWarning` is issued once per process and per
     reason (``warn=False`` silences it) and ``None`` is returned.
+
+    Parameters
+    ----------
+    source : str
+        C source.
+    name : str
+        Stem of the library's file name.
+    libraries : sequence of str
+        casadi-wheel library names (see :func:`link_arguments`).
+    defines : mapping, optional
+        ``-DKEY=VALUE``; ``CASADI_MAX_NUM_THREADS`` is always defined (``max_threads``).
+    max_threads : int
+    flags : sequence of str
+        Compiler flags.
+    include_dirs : sequence of path, optional
+        Besides casadi's.
+    cache_dir : path, optional
+        See :func:`resolve_cache_dir`.
+    compiler : str, optional
+        Default :func:`find_compiler`.
+    warn : bool
+
+    Returns
+    -------
+    BuildInfo or None
     """
     import casadi
 
@@ -317,10 +372,19 @@ def build_shared_library(source: str, name: str, *, libraries: Sequence[str] = (
 def compile_function(f, *, libraries: Sequence[str] = (), max_threads: int = DEFAULT_MAX_THREADS,
                      flags: Sequence[str] = DEFAULT_FLAGS, cache_dir: str | os.PathLike | None = None,
                      compiler: str | None = None, warn: bool = True):
-    """Generate, compile (or take from the cache) and load CasADi Function ``f``.
+    """Generate, compile (or take from the cache) and load a CasADi Function.
 
-    Returns ``(external_function, BuildInfo)`` or ``(None, None)`` when compiled code is unavailable
-    (a :class:`CodegenWarning` was issued once).  The loaded function has the name of ``f``.
+    Parameters
+    ----------
+    f : casadi.Function
+    libraries, max_threads, flags, cache_dir, compiler, warn
+        As for :func:`build_shared_library`.
+
+    Returns
+    -------
+    (function, BuildInfo) or (None, None)
+        The loaded external function (with the name of ``f``), or ``(None, None)`` when compiled code is
+        unavailable (a :class:`CodegenWarning` was issued once).
     """
     import casadi
 

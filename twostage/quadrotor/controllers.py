@@ -90,16 +90,36 @@ _MIXERS = {
 
 # ============================================================================ mixer and gains
 def mixer_matrix(configuration: str) -> np.ndarray:
-    """(4, 4) map ``[dw_F, dw_theta, dw_phi, dw_psi] -> w - w_h`` ((6.11), roll/pitch columns fixed)."""
+    """(6.11) with its roll/pitch columns fixed (see the module docstring).
+
+    Parameters
+    ----------
+    configuration : {'+', 'x'}
+        The frame.
+
+    Returns
+    -------
+    ndarray
+        (4, 4) map ``[dw_F, dw_theta, dw_phi, dw_psi] -> w - w_h`` (rows: rotors 1..4).
+    """
     if configuration not in _MIXERS:
         raise ConfigError(f"configuration: must be '+' or 'x', got {configuration!r}")
     return _MIXERS[configuration].copy()
 
 
 def control_effectiveness(params: QuadrotorParams) -> np.ndarray:
-    """(4,) hover sensitivities ``(z'', theta'', phi'', psi'')`` per rpm of ``(dw_F, dw_theta, dw_phi, dw_psi)``.
+    """Hover sensitivities ``(z'', theta'', phi'', psi'')`` per rpm of ``(dw_F, dw_theta, dw_phi, dw_psi)``.
 
     ``z''`` entry: ``-8 k_F w_h / m`` (6.13c); the others from ``d(Gamma w^2)/dw = 2 Gamma diag(w_h)``.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+
+    Returns
+    -------
+    ndarray
+        (4,) the diagonal of the linearized input map at hover.
     """
     wh = hover_rotor_speed(params)
     E = 2.0 * wh * allocation_matrix(params) @ mixer_matrix(params.configuration)
@@ -201,7 +221,18 @@ def _roll_pitch(gains: AttitudeGains, xm, theta_des, phi_des):
 
 
 def attitude_controller(params: QuadrotorParams, gains: AttitudeGains) -> ca.Function:
-    """Attitude PD (6.11)-(6.12): ``(x_meas (12), c = [theta_des, phi_des, psi_des, dw_F]) -> w (4)``."""
+    """Hummingbird onboard attitude PD (6.11)-(6.12), saturated to the rotor limits.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+    gains : AttitudeGains
+
+    Returns
+    -------
+    casadi.Function
+        ``(x_meas (12), c = [theta_des, phi_des, psi_des, dw_F]) -> w (4)`` rotor speeds (rpm).
+    """
     xm = ca.SX.sym("x_meas", NX)
     c = ca.SX.sym("c", 4)
     d_roll, d_pitch = _roll_pitch(gains, xm, c[0], c[1])
@@ -211,11 +242,21 @@ def attitude_controller(params: QuadrotorParams, gains: AttitudeGains) -> ca.Fun
 
 
 def ardrone_onboard_controller(params: QuadrotorParams, gains: OnboardGains) -> ca.Function:
-    """Modelled Ar.Drone onboard loop: ``(x_meas, c = [theta_des, phi_des, -z'_des, psi'_des]) -> w``.
+    """Modelled Ar.Drone onboard loop (6.3.2).
 
     Attitude PD as (6.12) on the clipped angle commands; vertical speed
     ``z''_des = k_vz (z'_des - z')`` turned into ``dw_F`` by (6.14c); yaw rate
     ``dw_psi = (k_r / b_psi)(psi'_des - w_z)``.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+    gains : OnboardGains
+
+    Returns
+    -------
+    casadi.Function
+        ``(x_meas (12), c = [theta_des, phi_des, -z'_des, psi'_des]) -> w (4)`` rotor speeds (rpm).
     """
     xm = ca.SX.sym("x_meas", NX)
     c = ca.SX.sym("c", 4)
@@ -248,10 +289,19 @@ def _desired_tilt(params: QuadrotorParams, gains: PositionGains, r, vel, rT, vT,
 
 
 def position_controller(params: QuadrotorParams, gains: PositionGains) -> ca.Function:
-    """Hummingbird position PD (6.13)-(6.15) -> ``c = [theta_des, phi_des, psi_des, dw_F]``.
+    """Hummingbird position PD (6.13)-(6.15).
 
-    Inputs ``(r (3), v (3), psi, psi_dot, r_T (3), v_T (3), a_T (3), psi_T, psi_dot_T)``; ``psi`` and
-    ``psi_dot`` are unused (yaw is held by the onboard loop with ``psi_des = psi_T``).
+    Parameters
+    ----------
+    params : QuadrotorParams
+    gains : PositionGains
+
+    Returns
+    -------
+    casadi.Function
+        ``(r (3), v (3), psi, psi_dot, r_T (3), v_T (3), a_T (3), psi_T, psi_dot_T) -> c = [theta_des,
+        phi_des, psi_des, dw_F]``; ``psi`` and ``psi_dot`` are unused (yaw is held by the onboard loop with
+        ``psi_des = psi_T``).
     """
     syms, names = _position_symbols()
     r, vel, psi, psid, rT, vT, aT, psiT, psidT = syms
@@ -265,7 +315,15 @@ def position_controller(params: QuadrotorParams, gains: PositionGains) -> ca.Fun
 def ardrone_position_controller(params: QuadrotorParams, gains: PositionGains) -> ca.Function:
     """Ar.Drone position controller (6.14a-b), (6.15), (6.27) (sign fixed), (6.28).
 
-    Same inputs as :func:`position_controller`; output ``c = [theta_des, phi_des, -z'_des, psi'_des]``.
+    Parameters
+    ----------
+    params : QuadrotorParams
+    gains : PositionGains
+
+    Returns
+    -------
+    casadi.Function
+        The inputs of :func:`position_controller` -> ``c = [theta_des, phi_des, -z'_des, psi'_des]``.
     """
     syms, names = _position_symbols()
     r, vel, psi, psid, rT, vT, aT, psiT, psidT = syms
@@ -389,7 +447,24 @@ def check_velocity_estimator(name: str, vehicle: Vehicle) -> str:
 def hummingbird(params: QuadrotorParams | None = None, *, attitude_gains: AttitudeGains | None = None,
                 position_gains: PositionGains | None = None, Ts: float = 0.02, inner_dt: float = 1e-3,
                 velocity_estimator: str = "observer") -> Vehicle:
-    """AscTec Hummingbird with the gains of the module docstring (observer velocity by default)."""
+    """AscTec Hummingbird with the gains of the module docstring.
+
+    Parameters
+    ----------
+    params : QuadrotorParams, optional
+        Default :func:`~twostage.quadrotor.models.hummingbird_params`.
+    attitude_gains, position_gains : optional
+        Default: attitude poles at 25, 25, 8 rad/s (damping 0.9); position ``k_p = (4, 4, 9)``,
+        ``k_d = (3.6, 3.6, 5.4)``.
+    Ts, inner_dt : float
+        Outer sample time and inner step (s).
+    velocity_estimator : str
+        Default estimator of the flights (``'observer'``).
+
+    Returns
+    -------
+    Vehicle
+    """
     params = hummingbird_params() if params is None else params
     att = AttitudeGains.from_bandwidth(params) if attitude_gains is None else attitude_gains
     pos = PositionGains(kp=(4.0, 4.0, 9.0), kd=(3.6, 3.6, 5.4)) if position_gains is None else position_gains
@@ -400,7 +475,24 @@ def hummingbird(params: QuadrotorParams | None = None, *, attitude_gains: Attitu
 def ardrone(params: QuadrotorParams | None = None, *, onboard_gains: OnboardGains | None = None,
             position_gains: PositionGains | None = None, Ts: float = 0.02, inner_dt: float = 1e-3,
             velocity_estimator: str = "fir") -> Vehicle:
-    """Parrot Ar.Drone with the modelled onboard loop and (6.27)-(6.28) (FIR (6.32) velocity by default)."""
+    """Parrot Ar.Drone with the modelled onboard loop and (6.27)-(6.28).
+
+    Parameters
+    ----------
+    params : QuadrotorParams, optional
+        Default :func:`~twostage.quadrotor.models.ardrone_params`.
+    onboard_gains, position_gains : optional
+        Default: onboard attitude poles at 20 rad/s (damping 0.9); position ``k_p = (4, 4, 2)``,
+        ``k_d = (3.2, 3.2, 0.2)``.
+    Ts, inner_dt : float
+        Outer sample time and inner step (s).
+    velocity_estimator : str
+        Default estimator of the flights (``'fir'``, (6.32)).
+
+    Returns
+    -------
+    Vehicle
+    """
     params = ardrone_params() if params is None else params
     onb = OnboardGains(AttitudeGains.from_bandwidth(params, wn=(20.0, 20.0, 8.0))) if onboard_gains is None \
         else onboard_gains

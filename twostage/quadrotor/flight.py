@@ -168,7 +168,21 @@ class Reference:
 
 
 def hover_reference(position, duration: float, Ts: float = 0.02, yaw: float = 0.0) -> Reference:
-    """Constant set-point ``position`` (3,) for ``duration`` seconds (``round(duration/Ts)`` samples)."""
+    """A constant set-point.
+
+    Parameters
+    ----------
+    position : array_like
+        (3,) set-point ``r_T`` (m; z down).
+    duration, Ts : float
+        Length and sample time (s): ``round(duration / Ts)`` samples (at least one).
+    yaw : float
+        Held yaw (rad).
+
+    Returns
+    -------
+    Reference
+    """
     K = int(round(v.positive_scalar(duration, "duration") / v.positive_scalar(Ts, "Ts")))
     p = v.vector(position, "position", 3)
     return Reference(Ts, np.tile(p, (max(K, 1), 1)), yaw=np.full(max(K, 1), float(yaw)))
@@ -177,7 +191,23 @@ def hover_reference(position, duration: float, Ts: float = 0.02, yaw: float = 0.
 def trajectory_reference(position: Callable, duration: float, Ts: float = 0.02, *,
                          velocity: Callable | None = None, acceleration: Callable | None = None,
                          yaw: Callable | float = 0.0) -> Reference:
-    """Reference from functions of time ``t`` (K,) -> (K, 3); missing derivatives by ``np.gradient``."""
+    """A reference from functions of time.
+
+    Parameters
+    ----------
+    position : callable
+        ``t (K,) -> (K, 3)``.
+    duration, Ts : float
+        Length and sample time (s).
+    velocity, acceleration : callable, optional
+        ``t -> (K, 3)``; missing derivatives by ``np.gradient``.
+    yaw : callable or float
+        ``t -> (K,)`` or a constant.
+
+    Returns
+    -------
+    Reference
+    """
     K = int(round(v.positive_scalar(duration, "duration") / v.positive_scalar(Ts, "Ts")))
     t = np.arange(K) * Ts
     P = np.asarray(position(t), dtype=float)
@@ -193,6 +223,15 @@ def ardrone_trajectory_reference(duration: float = 50.0, Ts: float = 0.02) -> Re
 
     The thesis gives no phase for ``z``; here ``z(0) = -1.375`` and the drone first climbs (z to -2.0 at
     12.5 s, -0.75 at 37.5 s), ``|z'| = 0.05 m/s``.
+
+    Parameters
+    ----------
+    duration, Ts : float
+        Length and sample time (s).
+
+    Returns
+    -------
+    Reference
     """
     om = 2.0 * np.pi / 5.0
 
@@ -500,8 +539,18 @@ def simulate_flight(vehicle: Vehicle, reference: Reference, x0=None, *, noise: S
 
 # ============================================================================ figure data
 def velocity_estimate_traces(log: FlightLog) -> dict:
-    """Data of Fig. 6.6: ``t`` (K,), ``true``, ``difference``, ``fir``, ``observer`` (if logged) (K, 3),
-    the Optitrack loss flags (K,) and the max-abs error of each estimate per axis (3,)."""
+    """Data of Fig. 6.6.
+
+    Parameters
+    ----------
+    log : FlightLog
+
+    Returns
+    -------
+    dict
+        ``t`` (K,), ``true``, ``difference``, ``fir``, ``observer`` (if logged) (K, 3), ``lost`` the
+        Optitrack loss flags (K,), and ``max_error_<estimate>`` the max-abs error per axis (3,).
+    """
     out = {"t": log.t[:-1], "true": log.true_velocity, "lost": log.lost["optitrack"]}
     for key in ("difference", "fir", "observer"):
         if key in log.velocity:
@@ -511,8 +560,18 @@ def velocity_estimate_traces(log: FlightLog) -> dict:
 
 
 def attitude_traces(log: FlightLog) -> dict:
-    """Data of Fig. 6.5 (B)(C) at the inner rate: ``t`` (K n,), ``theta``, ``theta_des``, ``phi``,
-    ``phi_des`` (K n,) - measured (true) angles at the end of each inner step and the commands in force."""
+    """Data of Fig. 6.5 (B)(C) at the inner rate.
+
+    Parameters
+    ----------
+    log : FlightLog
+
+    Returns
+    -------
+    dict
+        ``t`` (K n,), ``theta``, ``phi`` (true angles at the end of each inner step), ``theta_des``,
+        ``phi_des`` (the commands in force), each (K n,).
+    """
     n = log.rotor.shape[0] // log.applied_commands.shape[0]
     return {"t": log.t_inner[1:], "theta": log.x_inner[1:, 6], "phi": log.x_inner[1:, 7],
             "theta_des": np.repeat(log.applied_commands[:, 0], n),
@@ -520,16 +579,39 @@ def attitude_traces(log: FlightLog) -> dict:
 
 
 def packet_loss_traces(log: FlightLog, rotor: int = 0) -> dict:
-    """Data of Fig. 6.4: ``t`` (K,), the received (held) speed of rotor ``rotor`` (rpm), the true one at
-    ``t_k`` and the loss flags of every link (1 = lost)."""
+    """Data of Fig. 6.4.
+
+    Parameters
+    ----------
+    log : FlightLog
+    rotor : int
+        Rotor index (0..3).
+
+    Returns
+    -------
+    dict
+        ``t`` (K,), ``received`` the received (held) rotor speed (rpm), ``true`` the true one at ``t_k``,
+        and ``lost_<link>`` the loss flags of every link (1 = lost).
+    """
     n = log.rotor.shape[0] // log.applied_commands.shape[0]
     return {"t": log.t[:-1], "received": log.received_rotor[:, rotor], "true": log.rotor[::n, rotor],
             **{f"lost_{c}": f.astype(int) for c, f in log.lost.items()}}
 
 
 def tracking_errors(log: FlightLog, t_from: float = 0.0) -> dict:
-    """Position errors ``r_T - r`` from ``t_from`` on: ``max_abs`` (3,), ``rms`` (3,), ``error`` (K', 3),
-    and yaw error ``max_abs_yaw`` (rad)."""
+    """Position and yaw tracking errors.
+
+    Parameters
+    ----------
+    log : FlightLog
+    t_from : float
+        Errors from this time on (s).
+
+    Returns
+    -------
+    dict
+        ``error`` (K', 3) ``r_T - r``, its ``max_abs`` (3,) and ``rms`` (3,), and ``max_abs_yaw`` (rad).
+    """
     sel = log.t[:-1] >= t_from - 1e-12
     E = log.position_error[sel]
     yaw_err = np.arctan2(np.sin(log.reference.yaw[sel] - log.x[:-1, 8][sel]),

@@ -24,9 +24,19 @@ def _sym_like(f: ca.Function, i: int) -> ca.MX:
 
 
 def rk4_step(f: ca.Function, name: str = "rk4") -> ca.Function:
-    """Classical 4th-order Runge-Kutta step of ``x' = f(x, u)``: CasADi ``(x, u, h) -> x_next``.
+    """Classical 4th-order Runge-Kutta step of ``x' = f(x, u)``.
 
-    ``f`` must have two inputs ``(x, u)`` and one output of the size of ``x``.
+    Parameters
+    ----------
+    f : casadi.Function
+        Two inputs ``(x, u)``, one output of the size of ``x``.
+    name : str
+        Name of the returned Function.
+
+    Returns
+    -------
+    casadi.Function
+        ``(x, u, h) -> x_next``.
     """
     if f.n_in() != 2 or f.n_out() != 1:
         raise ConfigError("f: expected a CasADi Function f(x, u) -> xdot")
@@ -40,7 +50,20 @@ def rk4_step(f: ca.Function, name: str = "rk4") -> ca.Function:
 
 
 def rk4_substeps(f: ca.Function, n: int, name: str = "rk4n") -> ca.Function:
-    """``(x, u, T) -> x(T)``: ``n`` RK4 steps of size ``T/n`` with ``u`` held (for step-halving studies)."""
+    """``n`` RK4 steps of size ``T/n`` with ``u`` held (for step-halving studies).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        ``(x, u) -> x'``.
+    n : int
+    name : str
+
+    Returns
+    -------
+    casadi.Function
+        ``(x, u, T) -> x(T)``.
+    """
     if int(n) < 1:
         raise ConfigError(f"n: must be a positive integer, got {n!r}")
     step = rk4_step(f)
@@ -51,9 +74,23 @@ def rk4_substeps(f: ca.Function, n: int, name: str = "rk4n") -> ca.Function:
 
 
 def simulate(f: ca.Function, x0, U, h: float) -> np.ndarray:
-    """Integrate ``x' = f(x, u)`` with RK4, step ``h``, inputs ``U`` (N, nu) held per step.
+    """Integrate ``x' = f(x, u)`` with RK4 (one ``mapaccum`` Function call for the whole sequence).
 
-    One ``mapaccum`` Function call for the whole sequence.  Returns ``X`` (N + 1, nx) with ``X[0] = x0``.
+    Parameters
+    ----------
+    f : casadi.Function
+        ``(x, u) -> x'``.
+    x0 : array_like
+        (nx,) initial state.
+    U : array_like
+        (N, nu) inputs, each held for one step.
+    h : float
+        Step (s).
+
+    Returns
+    -------
+    ndarray
+        ``X`` (N + 1, nx) with ``X[0] = x0``.
     """
     step = rk4_step(f)
     nx, nu = f.size1_in(0), f.size1_in(1)

@@ -183,16 +183,35 @@ def ardrone_params() -> QuadrotorParams:
 
 # ---------------------------------------------------------------------------- geometry
 def rotor_arms(configuration: str) -> np.ndarray:
-    """(4, 2) unit arm directions ``e_i`` (rows) in the ``x_B``-``y_B`` plane for ``'+'`` or ``'x'``."""
+    """Unit arm directions ``e_i`` in the ``x_B``-``y_B`` plane.
+
+    Parameters
+    ----------
+    configuration : {'+', 'x'}
+
+    Returns
+    -------
+    ndarray
+        (4, 2), one row per rotor.
+    """
     if configuration not in _ARMS:
         raise ConfigError(f"configuration: must be '+' or 'x', got {configuration!r}")
     return _ARMS[configuration].copy()
 
 
 def allocation_matrix(params: QuadrotorParams) -> np.ndarray:
-    """(4, 4) ``Gamma`` with ``[sum F_i, M_x, M_y, M_z] = Gamma u``, ``u = w**2`` ((6.4)-(6.5)).
+    """``Gamma`` with ``[sum F_i, M_x, M_y, M_z] = Gamma u``, ``u = w**2`` ((6.4)-(6.5)).
 
     For ``'+'``: rows ``k_F [1 1 1 1]``, ``l k_F [0 0 1 -1]``, ``l k_F [1 -1 0 0]``, ``k_M [-1 -1 1 1]``.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+
+    Returns
+    -------
+    ndarray
+        (4, 4).
     """
     E = rotor_arms(params.configuration)
     l, kF = params.arm_length, params.k_F
@@ -200,7 +219,18 @@ def allocation_matrix(params: QuadrotorParams) -> np.ndarray:
 
 
 def rotation_matrix(eta):
-    """``W R_B = R_z(psi) R_y(phi) R_x(theta)`` (6.2) for ``eta = (theta, phi, psi)`` (CasADi or numpy)."""
+    """``W R_B = R_z(psi) R_y(phi) R_x(theta)`` (6.2).
+
+    Parameters
+    ----------
+    eta : array_like or casadi.SX/MX
+        ``(theta, phi, psi)`` (roll, pitch, yaw).
+
+    Returns
+    -------
+    ndarray or casadi expression
+        (3, 3), of the type of ``eta``.
+    """
     th, ph, ps = eta[0], eta[1], eta[2]
     ct, st, cp, sp, cs, ss = ca.cos(th), ca.sin(th), ca.cos(ph), ca.sin(ph), ca.cos(ps), ca.sin(ps)
     R = ca.vertcat(
@@ -212,7 +242,18 @@ def rotation_matrix(eta):
 
 
 def euler_rate_matrix(eta):
-    """``W(eta)`` of (6.6): ``(theta', phi', psi') = W(eta) omega`` (singular at ``phi = +-pi/2``)."""
+    """``W(eta)`` of (6.6): ``(theta', phi', psi') = W(eta) omega`` (singular at ``phi = +-pi/2``).
+
+    Parameters
+    ----------
+    eta : array_like or casadi.SX/MX
+        ``(theta, phi, psi)``.
+
+    Returns
+    -------
+    ndarray or casadi expression
+        (3, 3), of the type of ``eta``.
+    """
     th, ph = eta[0], eta[1]
     ct, st, cp, tp = ca.cos(th), ca.sin(th), ca.cos(ph), ca.tan(ph)
     Wm = ca.vertcat(
@@ -244,9 +285,19 @@ def _rhs(params: QuadrotorParams, x, u_sq, d):
 
 
 def dynamics(params: QuadrotorParams, *, disturbance: bool = False) -> ca.Function:
-    """CasADi ``f(x, w) -> x'`` of (6.7): state (12,), rotor speeds ``w`` (4,) in rpm.
+    """The rigid-body dynamics (6.7).
 
-    With ``disturbance=True`` the input is ``[w (4), d (3)]`` (7,), ``d`` a world-frame force in N.
+    Parameters
+    ----------
+    params : QuadrotorParams
+    disturbance : bool
+        Add a world-frame force input ``d`` (3,) in N.
+
+    Returns
+    -------
+    casadi.Function
+        ``f(x (12,), w) -> x'`` with rotor speeds ``w`` (4,) in rpm, or ``[w (4), d (3)]`` (7,) with
+        ``disturbance=True``.
     """
     x = ca.SX.sym("x", NX)
     nu = 7 if disturbance else 4
@@ -257,7 +308,17 @@ def dynamics(params: QuadrotorParams, *, disturbance: bool = False) -> ca.Functi
 
 
 def dynamics_squared(params: QuadrotorParams) -> ca.Function:
-    """CasADi ``f(x, u) -> x'`` with ``u = w**2`` (4,) in rpm^2 (the input of (6.18))."""
+    """The dynamics (6.7) with the squared rotor speeds as input (the input of (6.18)).
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+
+    Returns
+    -------
+    casadi.Function
+        ``f(x (12,), u (4,)) -> x'``, ``u = w**2`` in rpm^2.
+    """
     x = ca.SX.sym("x", NX)
     u = ca.SX.sym("u", 4)
     return ca.Function("quad_ode_sq", [x, u], [_rhs(params, x, u, None)], ["x", "u"], ["xdot"])
@@ -265,12 +326,35 @@ def dynamics_squared(params: QuadrotorParams) -> ca.Function:
 
 # ---------------------------------------------------------------------------- hover
 def hover_rotor_speed(params: QuadrotorParams) -> float:
-    """``w_h = sqrt(m g / (4 k_F))`` (6.9), from the hover thrust ``F_h = m g / 4`` (6.8); rpm."""
+    """``w_h = sqrt(m g / (4 k_F))`` (6.9), from the hover thrust ``F_h = m g / 4`` (6.8).
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+
+    Returns
+    -------
+    float
+        rpm.
+    """
     return float(np.sqrt(params.mass * params.gravity / (4.0 * params.k_F)))
 
 
 def hover_state(position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
-    """(12,) hover state at ``position`` with yaw ``yaw`` (zero velocity, level, no rotation)."""
+    """Hover state: zero velocity, level, no rotation.
+
+    Parameters
+    ----------
+    position : sequence of float
+        (3,) position (m; z down).
+    yaw : float
+        (rad).
+
+    Returns
+    -------
+    ndarray
+        (12,).
+    """
     x = np.zeros(NX)
     x[POS] = v.vector(position, "position", 3)
     x[8] = float(yaw)
@@ -285,7 +369,16 @@ def hover_linearization(params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray
     ``phi'' = M_y/J_y``, ``psi'' = M_z/J_z`` with ``M = Gamma u``.  Differences with the printed (6.19):
     the ``-g``/``g`` entries sit in the columns of ``phi``/``theta`` (printed one column to the right)
     and the yaw row has the sign of (6.16f).  Rotor drag, if any, adds ``-c`` on the horizontal
-    velocity diagonal.  Shapes (12, 12), (12, 4), (12,).
+    velocity diagonal.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+
+    Returns
+    -------
+    (A, B, gbar) : tuple of ndarray
+        (12, 12), (12, 4), (12,).
     """
     g, m = params.gravity, params.mass
     A = np.zeros((NX, NX))

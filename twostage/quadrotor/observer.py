@@ -51,7 +51,7 @@ from scipy.signal import place_poles
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
-from twostage.linear.lti import discretize_zoh
+from twostage.linear import discretize_zoh
 from twostage.quadrotor.models import NX, QuadrotorParams, hover_linearization
 
 __all__ = [
@@ -202,9 +202,19 @@ class PacketLoss:
 
 
 def hold_last(values: np.ndarray, lost: np.ndarray) -> np.ndarray:
-    """Replace lost samples (``lost[k]``) by the last received one (Simulink's hold, Fig. 6.4(A)).
+    """Replace lost samples by the last received one (Simulink's hold, Fig. 6.4(A)).
 
-    ``values`` (K, ...) ; the first sample is always taken as received.
+    Parameters
+    ----------
+    values : ndarray
+        (K, ...) samples; the first one is always taken as received.
+    lost : ndarray
+        (K,) bool, True where the packet was lost.
+
+    Returns
+    -------
+    ndarray
+        (K, ...) the held values.
     """
     values = np.asarray(values, dtype=float)
     lost = np.asarray(lost, dtype=bool).copy()
@@ -218,7 +228,20 @@ def hold_last(values: np.ndarray, lost: np.ndarray) -> np.ndarray:
 
 
 def finite_difference_velocity(P: np.ndarray, Ts: float) -> np.ndarray:
-    """``v_k = (p_k - p_{k-1}) / Ts`` for positions ``P`` (K, d); ``v_0 = 0``.  Returns (K, d)."""
+    """Backward differences ``v_k = (p_k - p_{k-1}) / Ts``, ``v_0 = 0``.
+
+    Parameters
+    ----------
+    P : ndarray
+        (K, d) positions.
+    Ts : float
+        Sample time (s).
+
+    Returns
+    -------
+    ndarray
+        (K, d) velocities.
+    """
     P = v.finite_array(P, "P")
     Ts = v.positive_scalar(Ts, "Ts")
     V = np.zeros_like(P)
@@ -227,9 +250,23 @@ def finite_difference_velocity(P: np.ndarray, Ts: float) -> np.ndarray:
 
 
 def fir_velocity(P: np.ndarray, Ts: float, taps=THESIS_FIR_TAPS) -> np.ndarray:
-    """FIR-filtered differences (6.32): ``v_k = sum_j taps_j (p_{k-j} - p_{k-j-1}) / Ts``; (K, d).
+    """FIR-filtered differences (6.32): ``v_k = sum_j taps_j (p_{k-j} - p_{k-j-1}) / Ts``.
 
     Differences before the first sample are taken as zero.
+
+    Parameters
+    ----------
+    P : ndarray
+        (K, d) positions.
+    Ts : float
+        Sample time (s).
+    taps : array_like
+        Filter taps, newest difference first (default the thesis's).
+
+    Returns
+    -------
+    ndarray
+        (K, d) velocities.
     """
     D = finite_difference_velocity(P, Ts)
     taps = v.vector(taps, "taps")
@@ -240,17 +277,39 @@ def fir_velocity(P: np.ndarray, Ts: float, taps=THESIS_FIR_TAPS) -> np.ndarray:
 
 
 def spike_ratio(v_true: np.ndarray, v_a: np.ndarray, v_b: np.ndarray) -> float:
-    """``max |v_a - v_true| / max |v_b - v_true|`` over all samples and axes (Fig. 6.6 spike size)."""
+    """Size of the spikes of one estimate relative to another (Fig. 6.6).
+
+    Parameters
+    ----------
+    v_true, v_a, v_b : ndarray
+        True velocity and two estimates, same shape.
+
+    Returns
+    -------
+    float
+        ``max |v_a - v_true| / max |v_b - v_true|`` over all samples and axes.
+    """
     ea = np.max(np.abs(np.asarray(v_a) - np.asarray(v_true)))
     eb = np.max(np.abs(np.asarray(v_b) - np.asarray(v_true)))
     return float(ea / eb) if eb > 0 else np.inf
 
 
 def estimation_lag(reference: np.ndarray, estimate: np.ndarray, max_lag: int = 20) -> int:
-    """Lag (samples) maximising the cross-correlation of ``estimate`` against ``reference`` (1-D).
+    """Lag (samples) maximising the cross-correlation of ``estimate`` against ``reference``.
 
-    Positive: the estimate is delayed.  For each lag in ``[-max_lag, max_lag]`` the Pearson correlation
-    of the overlapping parts is used (so the varying overlap length does not bias the peak).
+    For each lag in ``[-max_lag, max_lag]`` the Pearson correlation of the overlapping parts is used (so
+    the varying overlap length does not bias the peak).
+
+    Parameters
+    ----------
+    reference, estimate : ndarray
+        1-D signals of the same length.
+    max_lag : int
+
+    Returns
+    -------
+    int
+        The lag; positive: the estimate is delayed.
     """
     r = np.asarray(reference, dtype=float).ravel()
     e = np.asarray(estimate, dtype=float).ravel()

@@ -75,8 +75,8 @@ by the interpreted twin to read DAQP's exit flag (this only happens on the failu
 failures raise :class:`twostage.errors.SolverError`.
 
 Typing the propagated set: (m, 2) position vertices, (m, n) state-space vertices (positions used),
-an object with ``.support(directions)`` (a 2-D or n-D :class:`twostage.sets.core.Polytope` /
-:class:`twostage.sets.core.MinkowskiSumOfMaps`; n-D directions are padded with zero velocity), or a
+an object with ``.support(directions)`` (a 2-D or n-D :class:`twostage.sets.Polytope` /
+:class:`twostage.sets.MinkowskiSumOfMaps`; n-D directions are padded with zero velocity), or a
 callable ``h(D) -> (k,)`` for directions ``D`` (k, 2).  The exact position polygon ``C W^i_N`` of
 (5.15) is ``sets.propagated_inner_set(Ad, W, h).polygon_vertices()``; the thesis's cheaper outer
 approximation (6.35) can be passed the same way.  (In (6.35) the ``B^D u_k`` terms cannot belong to a
@@ -101,6 +101,8 @@ from scipy.optimize import linprog
 from twostage import _validate as v
 from twostage import codegen
 from twostage.errors import ConfigError, SolverError
+from twostage.linear import discretize_zoh
+from twostage.sets import Polytope, propagated_inner_set
 
 __all__ = [
     "BACKENDS",
@@ -147,6 +149,21 @@ def inscribed_polygon(Dp, d2: float, n_facets: int, center=None) -> TargetPolygo
     ``M = U diag(lam^-1/2)``); the polygon is ``c + d2 M P`` with ``P`` the regular polygon inscribed in
     ``B`` with vertices at angles ``2 pi j / n_f``.  Facet ``j`` of ``P`` is ``n_j^T u <= cos(pi / n_f)``,
     ``n_j`` at angle ``(2 j + 1) pi / n_f``; mapped: ``n_j^T M^-1 (r - c) <= d2 cos(pi / n_f)``.
+
+    Parameters
+    ----------
+    Dp : array_like
+        (2, 2) symmetric positive definite shape of the target ellipse.
+    d2 : float
+        Its radius.
+    n_facets : int
+        Facets of the polygon (``>= 3``).
+    center : array_like, optional
+        (2,) centre ``c`` (default the origin).
+
+    Returns
+    -------
+    TargetPolygon
     """
     Dp = v.positive_definite(v.matrix(Dp, "Dp", (2, 2)), "Dp")
     d2 = v.positive_scalar(d2, "d2")
@@ -204,7 +221,22 @@ def _as_support(propagated, n: int) -> tuple[Callable[[np.ndarray], np.ndarray],
 
 
 def support_values(propagated, directions, n: int = 4) -> np.ndarray:
-    """``h_{pW}(d_i)`` for the rows ``d_i`` of ``directions`` (k, 2); see :func:`_as_support` for types."""
+    """Support function ``h_{pW}(d_i)`` of the propagated set for the rows ``d_i`` of ``directions``.
+
+    Parameters
+    ----------
+    propagated : Polytope, MinkowskiSumOfMaps or array_like
+        The set (see the module docstring for the accepted types).
+    directions : array_like
+        (k, 2) directions in the position plane.
+    n : int
+        State dimension of an n-D set (the directions are padded with zero velocity).
+
+    Returns
+    -------
+    ndarray
+        (k,) support values.
+    """
     h, _ = _as_support(propagated, n)
     D = v.finite_array(directions, "directions", ndim=2)
     out = h(D)
@@ -214,7 +246,22 @@ def support_values(propagated, directions, n: int = 4) -> np.ndarray:
 
 
 def collapse_constraints(G, g, propagated, n: int = 4) -> np.ndarray:
-    """Right-hand side ``b = g - h_{pW}(G)`` of the per-facet rows ``G p <= b`` (one per facet)."""
+    """The per-facet rows ``G p <= b`` of (P9)'s target constraint with the set folded in.
+
+    Parameters
+    ----------
+    G, g : array_like
+        Target polygon ``G p <= g`` ((k, 2), (k,)).
+    propagated : Polytope, MinkowskiSumOfMaps or array_like
+        The propagated set ``pW`` (see :func:`support_values`).
+    n : int
+        State dimension of an n-D set.
+
+    Returns
+    -------
+    ndarray
+        (k,) right-hand side ``b = g - h_{pW}(G)``.
+    """
     G = v.matrix(G, "G")
     if G.shape[1] != 2:
         raise ConfigError(f"G: expected 2 columns, got {G.shape[1]}")
@@ -653,15 +700,30 @@ def time_solves(p9: P9Problem, n: int = 2000, *, backends=None, states=None, see
                 n_slow: int = 100) -> dict[str, dict]:
     """Per-solve wall time in microseconds (``time.perf_counter_ns``) for each backend.
 
-    Keys: ``"compiled"`` (the generated C through ``Function.buffer()``: QP + (6.38) controls, input
-    copied in before the clock starts), ``"compiled_ctypes"`` (same library through ctypes),
-    ``"compiled_solve"`` (:meth:`P9Problem.solve`, Python wrapper included), ``"interpreted_buffer"``
-    (CasADi VM through ``Function.buffer()``), ``"interpreted"`` (normal CasADi call, via
-    :meth:`P9Problem.solve`), ``"osqp"``, ``"clarabel"`` (native solve after ``update(q)``, plus the
-    controls) and ``"cvxpy"``.  Each value: ``median_us, min_us, max_us, mean_us, p99_us, n``.
-    ``states`` (k, n) are cycled; default: random switching states.  The slow backends
-    (interpreted, cvxpy, osqp, clarabel) use ``min(n, n_slow)`` solves.  Timings are not asserted
-    anywhere; they depend on the machine.
+    Timings are not asserted anywhere; they depend on the machine.
+
+    Parameters
+    ----------
+    p9 : P9Problem
+    n : int
+        Solves per fast backend.
+    backends : iterable of str, optional
+        A subset of the keys below (default: all available).
+    states : array_like, optional
+        (k, n) initial states, cycled (default: random switching states drawn with ``seed``).
+    seed : int
+    n_slow : int
+        The slow backends (interpreted, cvxpy, osqp, clarabel) use ``min(n, n_slow)`` solves.
+
+    Returns
+    -------
+    dict
+        backend -> ``{median_us, min_us, max_us, mean_us, p99_us, n}``.  Keys: ``"compiled"`` (the
+        generated C through ``Function.buffer()``: QP + (6.38) controls, input copied in before the clock
+        starts), ``"compiled_ctypes"`` (same library through ctypes), ``"compiled_solve"``
+        (:meth:`P9Problem.solve`, Python wrapper included), ``"interpreted_buffer"`` (CasADi VM through
+        ``Function.buffer()``), ``"interpreted"`` (normal CasADi call, via :meth:`P9Problem.solve`),
+        ``"osqp"``, ``"clarabel"`` (native solve after ``update(q)``, plus the controls) and ``"cvxpy"``.
     """
     if states is None:
         rng = np.random.default_rng(seed)
@@ -726,9 +788,20 @@ def time_solves(p9: P9Problem, n: int = 2000, *, backends=None, states=None, see
 # ============================================================================ thesis example
 def quadrotor_model(ax: float = -0.35, ay: float = -0.34, bx: float = -4.87, by: float = 5.01,
                     Ts: float = 0.02) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, A^D, B^D)`` of (6.31) with (6.39)-(6.42): state (6.29), input ``[phi_des, theta_des]``."""
-    from twostage.linear.lti import discretize_zoh
+    """The planner model (6.31) with the coefficients (6.39)-(6.42).
 
+    Parameters
+    ----------
+    ax, ay, bx, by : float
+        Drag and input coefficients (default: the thesis's (6.42)).
+    Ts : float
+        Sample time of the ZOH discretization (s).
+
+    Returns
+    -------
+    (A, B, Ad, Bd) : tuple of ndarray
+        Continuous and discrete matrices; state (6.29) ``(x, y, x', y')``, input ``[phi_des, theta_des]``.
+    """
     A = np.zeros((4, 4))
     A[0, 2] = A[1, 3] = 1.0
     A[2, 2], A[3, 3] = ax, ay
@@ -746,10 +819,25 @@ def thesis_example(n_facets: int = 16, *, n_steps: int = 50, set_horizon: int = 
 
     The experimental perturbation set ``W`` (6.34) is not tabulated in the thesis; a box with
     half-widths ``w_half_widths`` stands in, and ``pW_25`` is the exact position polygon of
-    ``W^i`` (5.15) with 25 terms (:func:`twostage.sets.core.propagated_inner_set`).
-    """
-    from twostage.sets.core import Polytope, propagated_inner_set
+    ``W^i`` (5.15) with 25 terms (:func:`twostage.sets.propagated_inner_set`).
 
+    Parameters
+    ----------
+    n_facets : int
+        Facets of the target polygon.
+    n_steps, set_horizon : int
+        Inner steps ``N - Ns`` and the horizon of the propagated set.
+    w_half_widths : sequence of float
+        Half-widths of the stand-in ``W`` (m, m, m/s, m/s).
+    radius, Ts : float
+        Target radius (m) and sample time (s).
+    **kwargs
+        Passed to :class:`P9Problem` (``backend``, ``plugin``, ...).
+
+    Returns
+    -------
+    P9Problem
+    """
     _, _, Ad, Bd = quadrotor_model(Ts=Ts)
     W = Polytope.box(list(w_half_widths))
     V = propagated_inner_set(Ad, W, set_horizon).polygon_vertices((0, 1))

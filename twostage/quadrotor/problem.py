@@ -8,7 +8,7 @@ inner steps); denied circle of radius ``1.5 m`` and target circle of radius ``0.
 
 1. **Planner (6.4.2).**  The measured state at ``t = 0`` (hover at rest at the start position) goes into
    (EP5), cast into (P4) exactly as :meth:`twostage.denied.core.DeniedAreaProblem.ep5_data` does and solved
-   by Algorithm 1 (:func:`twostage.qc2qp.solver.solve_p4` with ``fast=False``: the convex relaxation (P4-1)
+   by Algorithm 1 (:func:`twostage.qc2qp.solve_p4` with ``fast=False``: the convex relaxation (P4-1)
    / the rank-one QC2QP path, with a strong-duality certificate).  Only ``r_Ns`` is kept: (5.5a)
    applied to the planner model gives the desired states ``s_bar_0..s_bar_{Ns-1}`` (positions,
    velocities and - as feed-forward - the plan's mean accelerations), tracked by the Ar.Drone's
@@ -105,7 +105,7 @@ Numbers (``twostage solve --example thesis-ch6``: 50 flights, seed 0, 1 worker; 
   ``-3.9 +- 2.9 cm`` and 2.1 cm with the augmented model (kept: the smaller spread and the exact
   state).  ``switch_margin: 0``: 50/50 outside, but the closest switch is 16 mm outside the boundary.
   ``drag_feedforward: 0``: 50/50 (the drone lags more; closest switch 1.652 m).
-* Implementation note: :class:`twostage.sets.core.Polytope` built from ~14 000 raw residuals takes about
+* Implementation note: :class:`twostage.sets.Polytope` built from ~14 000 raw residuals takes about
   30 s (a full SVD with an ``(Nc, Nc)`` factor), so ``W`` is built from the Qhull vertices of the
   residuals (the same hull).
 
@@ -127,15 +127,15 @@ from scipy.spatial import ConvexHull
 
 from twostage.errors import ConfigError, SolverError
 from twostage.jsonio import to_jsonable
-from twostage.linear.discrete import DiscreteLQ
-from twostage.qc2qp.solver import solve_p4
+from twostage.linear import DiscreteLQ
+from twostage.qc2qp import solve_p4
 from twostage.quadrotor import sysid
 from twostage.quadrotor.controllers import PositionGains, Vehicle, ardrone
 from twostage.quadrotor.flight import FlightLog, simulate_flight, two_stage_reference
 from twostage.quadrotor.models import hover_state
 from twostage.quadrotor.p9 import P9Problem
 from twostage.quadrotor.settings import ExperimentSettings
-from twostage.sets.core import propagated_inner_set
+from twostage.sets import propagated_inner_set
 
 __all__ = ["Plan", "TrialRecord", "QuadrotorDeniedAreaProblem", "delay_augmented"]
 
@@ -206,7 +206,7 @@ class Plan:
     ``outer_states`` (Ns+1, 4) with ``outer_states[Ns] = r_Ns``; ``outer_accelerations`` (Ns, 2) the mean
     acceleration of each sample (feed-forward); ``inner_controls`` (N-Ns, 2) and ``inner_states``
     (N-Ns+1, 4) of (5.5b) (ending at ``r_N``; not flown - the inner stage uses (P9)); ``p4`` the
-    :class:`~twostage.qc2qp.solver.P4Result` (certificate); ``seconds`` the solve_p4 time.
+    :class:`~twostage.qc2qp.P4Result` (certificate); ``seconds`` the solve_p4 time.
     """
 
     s0: np.ndarray

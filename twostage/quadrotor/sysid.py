@@ -41,7 +41,7 @@ and the perturbation set: it returns the model ``(A, B)`` (continuous time) and 
 Perturbation sets (6.33)-(6.37), Fig. 6.10
 ------------------------------------------
 * :func:`one_step_residuals` - (6.33).
-* :func:`perturbation_set` - ``W = convh{w_1, ..., w_Nc}`` (6.34), a 4-D :class:`~twostage.sets.core.Polytope`.
+* :func:`perturbation_set` - ``W = convh{w_1, ..., w_Nc}`` (6.34), a 4-D :class:`~twostage.sets.Polytope`.
   Chapter 5 assumes ``0 in W`` (after (5.7)).  The hull of least-squares residuals almost always
   contains the origin; ``origin="include"`` (default) takes ``convh{0, w_1, ..., w_Nc}`` (identical when
   0 is already inside, the smallest convex superset otherwise), ``"require"`` raises
@@ -59,7 +59,7 @@ Perturbation sets (6.33)-(6.37), Fig. 6.10
   ``B^D u_k`` is read as the per-step perturbation.  The thesis's ``pW_bar_N`` with ``Ns = 0``
   (Fig. 6.10, 6.4.7) corresponds to ``horizon = N`` here.
 * :func:`propagated_position_sets` - the data of Fig. 6.10: approximate and exact (by
-  :func:`twostage.sets.core.propagated_inner_set`) position sets and their areas for several horizons.
+  :func:`twostage.sets.propagated_inner_set`) position sets and their areas for several horizons.
 
 For the denied-area planner
 ---------------------------
@@ -87,8 +87,8 @@ from scipy.optimize import least_squares
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
-from twostage.linear.lti import LTISystem, discretize_zoh
-from twostage.sets.core import Polytope, polygon_minkowski_sum, propagated_inner_set
+from twostage.linear import LTISystem, discretize_zoh
+from twostage.sets import Polytope, polygon_minkowski_sum, propagated_inner_set
 from twostage.quadrotor.controllers import ardrone
 from twostage.quadrotor.flight import Reference, hover_reference, simulate_flight
 from twostage.quadrotor.observer import THESIS_FIR_TAPS, fir_velocity          # (6.32), re-exported for 6.4.1
@@ -257,9 +257,20 @@ class PlannerModel:
 
 # ============================================================================ discretization / residuals
 def axis_discretization(a: float, b: float, Ts: float) -> tuple[float, float, float, float]:
-    """Exact ZOH of ``p' = v``, ``v' = a v + b u``: ``p+ = p + c1 v + c2 u``, ``v+ = alpha v + beta u``.
+    """Exact ZOH of one axis ``p' = v``, ``v' = a v + b u``: ``p+ = p + c1 v + c2 u``, ``v+ = alpha v + beta u``.
 
-    Returns ``(alpha, beta, c1, c2)``; series expansions are used for ``|a Ts| < 1e-6``.
+    Series expansions are used for ``|a Ts| < 1e-6``.
+
+    Parameters
+    ----------
+    a, b : float
+        Drag (1/s) and input gain of the axis.
+    Ts : float
+        Sample time (s).
+
+    Returns
+    -------
+    (alpha, beta, c1, c2) : tuple of float
     """
     x = a * Ts
     if abs(x) < 1e-6:
@@ -279,9 +290,19 @@ def _aligned(S: np.ndarray, U: np.ndarray, d: int, d_max: int) -> tuple[np.ndarr
 
 
 def one_step_residuals(model: HorizontalModel, data: FlightData) -> np.ndarray:
-    """``w_k = s_{k+1} - (A^D s_k + B^D u_{k-d})`` (6.33) for ``k = d..K-1``; (K - d, 4).
+    """The residuals (6.33) ``w_k = s_{k+1} - (A^D s_k + B^D u_{k-d})`` for ``k = d..K-1``.
 
     ``d = model.delay_steps`` (0 for the thesis's structure, then exactly (6.33) for ``k = 0..K-1``).
+
+    Parameters
+    ----------
+    model : HorizontalModel
+    data : FlightData
+
+    Returns
+    -------
+    ndarray
+        (K - d, 4).
     """
     Ad, Bd = model.discretize(data.Ts)
     d = model.delay_steps
@@ -366,14 +387,27 @@ def identify_horizontal_model(data: FlightData, method: str = "output_error", *,
                               delay: int | str = 0, max_delay: int = 10) -> Identification:
     """Least-squares identification of ``(a_x, b_x, a_y, b_y)`` (6.39)-(6.41) from ``data``.
 
-    ``method``: ``"one_step"`` or ``"output_error"`` (default; ``horizon`` steps per segment), see the
-    module docstring.  Both start from the linear fit of the velocity recursion.
+    Both methods start from the linear fit of the velocity recursion (see the module docstring).  A
+    closed attitude loop acts like a dead time of ``2 zeta / w_n`` (about 0.09 s for the modelled
+    Ar.Drone loop); without the delay the first-order structure compensates with a too small, even
+    positive, ``a``.
 
-    ``delay``: input delay in samples (``u_{k-d}`` drives ``s_{k+1}``; not part of (6.40)), an integer
-    (default 0, the thesis's structure) or ``"auto"``: the ``d`` in ``0..max_delay`` with the least
-    cost (all candidates fitted on the same samples).  A closed attitude loop acts like a dead time of
-    ``2 zeta / w_n`` (about 0.09 s for the modelled Ar.Drone loop); without the delay the first-order
-    structure compensates with a too small, even positive, ``a``.
+    Parameters
+    ----------
+    data : FlightData
+    method : {'output_error', 'one_step'}
+        Output error over segments of ``horizon`` steps (default), or one-step prediction error.
+    horizon : int
+        Steps per output-error segment.
+    delay : int or 'auto'
+        Input delay in samples (``u_{k-d}`` drives ``s_{k+1}``; not part of (6.40)): an integer (default
+        0, the thesis's structure) or ``"auto"``: the ``d`` in ``0..max_delay`` with the least cost (all
+        candidates fitted on the same samples).
+    max_delay : int
+
+    Returns
+    -------
+    Identification
     """
     if not isinstance(data, FlightData):
         raise ConfigError("data: must be a FlightData")
@@ -412,10 +446,26 @@ def synthetic_flight_data(model: HorizontalModel, n_steps: int, Ts: float = 0.02
     """Data from the *known* discrete model (5.6) ``s+ = A^D s + B^D u + w``, for identification tests
     (with ``u_{k-d}`` in place of ``u_k`` if ``model.delay_steps = d > 0``).
 
-    ``u`` = stabilising PD feedback ``-(k_p x + k_d x')/b`` scaled by ``feedback`` (so the vehicle stays
-    near the origin, like the closed-loop flights) plus random steps of size ``excitation`` (rad) held
-    for ``hold`` samples; ``w`` Gaussian with standard deviations ``process_noise`` (4,); optional white
-    ``measurement_noise`` (m, m/s) on the logged states.
+    Parameters
+    ----------
+    model : HorizontalModel
+    n_steps : int
+    Ts : float
+    seed : int
+    process_noise : sequence of float
+        Standard deviations of the Gaussian ``w`` (4,).
+    measurement_noise : float
+        White noise on the logged states (m, m/s).
+    excitation : float
+        Random input steps (rad), held for ``hold`` samples ...
+    hold : int
+    feedback : sequence of float
+        ... added to the stabilising PD feedback ``-(k_p x + k_d x')/b`` scaled by ``feedback`` (so the
+        vehicle stays near the origin, like the closed-loop flights).
+
+    Returns
+    -------
+    FlightData
     """
     n_steps = int(n_steps)
     if n_steps < 4:
@@ -440,11 +490,22 @@ def synthetic_flight_data(model: HorizontalModel, n_steps: int, Ts: float = 0.02
 
 def flight_data_from_log(log, *, velocity: str = "fir", position: str = "measured",
                          t_from: float = 0.0) -> FlightData:
-    """:class:`FlightData` from a :class:`~twostage.quadrotor.flight.FlightLog`.
+    """:class:`FlightData` from a :class:`~twostage.quadrotor.flight.FlightLog`; the inputs are the applied
+    tilt commands ``(phi_des, theta_des)``.
 
-    velocity : ``'fir'`` (6.32, default), ``'difference'``, ``'observer'`` or ``'truth'``;
-    position : ``'measured'`` (as received, default) or ``'truth'``;  inputs: the applied tilt commands
-    ``(phi_des, theta_des)``.  Samples before ``t_from`` are dropped.
+    Parameters
+    ----------
+    log : FlightLog
+    velocity : {'fir', 'difference', 'observer', 'truth'}
+        The velocity of the states (default FIR (6.32)).
+    position : {'measured', 'truth'}
+        Positions as received (default) or true.
+    t_from : float
+        Samples before this time (s) are dropped.
+
+    Returns
+    -------
+    FlightData
     """
     if position not in ("measured", "truth"):
         raise ConfigError(f"position: must be 'measured' or 'truth', got {position!r}")
@@ -465,8 +526,23 @@ def flight_data_from_log(log, *, velocity: str = "fir", position: str = "measure
 def identification_reference(duration: float = 60.0, Ts: float = 0.02, *, seed: int = 0,
                              position=(0.0, 0.0, -1.0), excitation: float = 0.05,
                              hold_range=(0.2, 1.0)):
-    """Hover at ``position`` with random tilt-command steps (``|step| <= excitation`` rad, held
-    ``hold_range`` seconds) added to both axes - the excitation of :func:`identification_flight`."""
+    """Hover with random tilt-command steps added to both axes: the excitation of :func:`identification_flight`.
+
+    Parameters
+    ----------
+    duration, Ts : float
+    seed : int
+    position : sequence of float
+        (3,) hover set-point.
+    excitation : float
+        ``|step| <= excitation`` (rad).
+    hold_range : (float, float)
+        Each step is held a uniform time in this range (s).
+
+    Returns
+    -------
+    Reference
+    """
     ref = hover_reference(position, duration, Ts)
     rng = np.random.default_rng(seed)
     K = ref.n_steps
@@ -482,8 +558,24 @@ def identification_reference(duration: float = 60.0, Ts: float = 0.02, *, seed: 
 
 def identification_flight(vehicle=None, duration: float = 60.0, *, seed: int = 0, excitation: float = 0.05,
                           **simulate_kwargs):
-    """Fly the nonlinear truth model (default: :func:`~twostage.quadrotor.controllers.ardrone`) in hover
-    with random tilt-command steps; returns the :class:`~twostage.quadrotor.flight.FlightLog`."""
+    """Fly the nonlinear truth model in hover with random tilt-command steps.
+
+    Parameters
+    ----------
+    vehicle : Vehicle, optional
+        Default :func:`~twostage.quadrotor.controllers.ardrone`.
+    duration : float
+    seed : int
+        Seed of the excitation and of the flight.
+    excitation : float
+        Tilt steps (rad), see :func:`identification_reference`.
+    **simulate_kwargs
+        Passed to :func:`~twostage.quadrotor.flight.simulate_flight` (noise, packet loss, disturbance).
+
+    Returns
+    -------
+    FlightLog
+    """
     vehicle = ardrone() if vehicle is None else vehicle
     ref = identification_reference(duration, vehicle.Ts, seed=seed, excitation=excitation)
     return simulate_flight(vehicle, ref, seed=seed, **simulate_kwargs)
@@ -491,7 +583,19 @@ def identification_flight(vehicle=None, duration: float = 60.0, *, seed: int = 0
 
 # ============================================================================ perturbation sets
 def perturbation_set(residuals, origin: str = "include") -> PerturbationSet:
-    """``W = convh{w_k}`` (6.34) from residuals (Nc, 4) (see the module docstring for ``origin``)."""
+    """``W = convh{w_k}`` (6.34) from the residuals.
+
+    Parameters
+    ----------
+    residuals : array_like
+        (Nc, 4).
+    origin : str
+        How the origin is treated (see the module docstring; ``"include"`` adds it to the hull).
+
+    Returns
+    -------
+    PerturbationSet
+    """
     Wr = v.finite_array(residuals, "residuals", ndim=2)
     if Wr.shape[0] < 1:
         raise ConfigError("residuals: need at least one residual")
@@ -508,7 +612,18 @@ def perturbation_set(residuals, origin: str = "include") -> PerturbationSet:
 
 
 def perturbation_box(residuals) -> Polytope:
-    """Axis-aligned bounding box of the residuals and the origin (a superset of :func:`perturbation_set`)."""
+    """Axis-aligned bounding box of the residuals and the origin (a superset of :func:`perturbation_set`).
+
+    Parameters
+    ----------
+    residuals : array_like
+        (Nc, 4).
+
+    Returns
+    -------
+    Polytope
+        A 4-D box (16 vertices).
+    """
     Wr = v.finite_array(residuals, "residuals", ndim=2)
     lo = np.minimum(Wr.min(axis=0), 0.0)
     hi = np.maximum(Wr.max(axis=0), 0.0)
@@ -530,11 +645,22 @@ def _map_polygon(P: np.ndarray, M: np.ndarray) -> np.ndarray:
 
 
 def approximate_position_set(Ad, W, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """(6.35) (as corrected in the module docstring): vertices of ``P_H`` and ``V_H`` (each (m, 2)).
+    """(6.35) (as corrected in the module docstring): ``P_H`` contains the position projection of ``W^i``
+    (5.15) with ``H`` terms.
 
-    ``Ad`` (4, 4) with the position block first, ``W`` a 4-D :class:`Polytope` (or a
-    :class:`PerturbationSet`), ``horizon = H >= 1`` the number of perturbation steps ``N - Ns``.
-    ``P_H`` contains the position projection of ``W^i`` (5.15) with ``H`` terms.
+    Parameters
+    ----------
+    Ad : array_like
+        (4, 4) discrete model, position block first.
+    W : Polytope or PerturbationSet
+        The 4-D perturbation set.
+    horizon : int
+        ``H >= 1`` perturbation steps (``N - Ns``).
+
+    Returns
+    -------
+    (P, V) : tuple of ndarray
+        Vertices (m, 2) of ``P_H`` (positions) and ``V_H`` (velocities).
     """
     Ad = v.matrix(Ad, "Ad", (4, 4))
     W = W.W if isinstance(W, PerturbationSet) else W
@@ -560,9 +686,21 @@ def _area(P: np.ndarray) -> float:
 
 
 def propagated_position_sets(Ad, W, horizons) -> list[dict]:
-    """Data of Fig. 6.10: for each horizon ``H`` a dict with ``horizon``, ``approximate`` (m, 2) vertices
-    of (6.35), ``exact`` (m', 2) vertices of the position projection of ``W^i`` (5.15), and both
-    ``approximate_area``, ``exact_area`` (m^2) and the half-widths ``approximate_halfwidth`` (2,)."""
+    """Data of Fig. 6.10: the approximate (6.35) and exact (5.15) position sets for several horizons.
+
+    Parameters
+    ----------
+    Ad : array_like
+        (4, 4) discrete model, position block first.
+    W : Polytope or PerturbationSet
+    horizons : iterable of int
+
+    Returns
+    -------
+    list of dict
+        Per horizon: ``horizon``, ``approximate`` (m, 2) and ``exact`` (m', 2) vertices,
+        ``approximate_area``, ``exact_area`` (m^2) and ``approximate_halfwidth`` (2,).
+    """
     W = W.W if isinstance(W, PerturbationSet) else W
     Ad = v.matrix(Ad, "Ad", (4, 4))
     out = []
@@ -581,12 +719,34 @@ def planner_model_from_truth(vehicle=None, duration: float = 60.0, *, seed: int 
                              t_from: float = 2.0, origin: str = "include", **flight_kwargs) -> PlannerModel:
     """Identification flight on the nonlinear truth -> (6.39)-(6.41) -> residuals (6.33) -> ``W`` (6.34).
 
-    Returns a :class:`PlannerModel`; ``model.A``, ``model.B`` are the continuous-time (6.31) matrices and
-    ``model.delay_steps`` the identified input delay (``delay="auto"``, default): the onboard attitude
-    loop makes the tilt commands act about ``delay_steps`` samples late; a planner that uses (6.31)
-    as is should send its open-loop commands that many samples early, or ask for ``delay=0`` (the best
-    delay-free fit; its residual set ``W`` then absorbs the lag).  ``flight_kwargs`` go to
-    :func:`~twostage.quadrotor.flight.simulate_flight` (noise, packet loss, ...).
+    With ``delay="auto"`` (default) ``model.delay_steps`` is the identified input delay: the onboard
+    attitude loop makes the tilt commands act about ``delay_steps`` samples late; a planner that uses
+    (6.31) as is should send its open-loop commands that many samples early, or ask for ``delay=0``
+    (the best delay-free fit; its residual set ``W`` then absorbs the lag).
+
+    Parameters
+    ----------
+    vehicle : Vehicle, optional
+        Default :func:`~twostage.quadrotor.controllers.ardrone`.
+    duration : float
+        Length of the identification flight (s).
+    seed : int
+    method, delay : str, int or 'auto'
+        As for :func:`identify_horizontal_model`.
+    velocity : str
+        Velocity of the data (see :func:`flight_data_from_log`).
+    t_from : float
+        Settling time dropped from the data (s).
+    origin : str
+        As for :func:`perturbation_set`.
+    **flight_kwargs
+        Passed to :func:`~twostage.quadrotor.flight.simulate_flight` (noise, packet loss, ...).
+
+    Returns
+    -------
+    PlannerModel
+        ``model`` (``model.A``, ``model.B``: the continuous-time (6.31) matrices), ``Ad``, ``Bd``, ``Ts``,
+        ``W``, ``data``.
     """
     log = identification_flight(vehicle, duration, seed=seed, **flight_kwargs)
     data = flight_data_from_log(log, velocity=velocity, t_from=t_from)
