@@ -200,7 +200,9 @@ def _del(path):
 
 
 def _unreachable(cfg):
-    cfg["dynamics"] = {"A": 0, "B": [[0, 0], [0, 0], [1, 0], [0, 0]]}
+    # the kinematic double integrator (positions inferred) with the second input missing
+    cfg["dynamics"] = {"A": [[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]],
+                       "B": [[0, 0], [0, 0], [1, 0], [0, 0]]}
 
 
 BAD_CONFIGS = [

@@ -27,7 +27,7 @@ from hypothesis import strategies as st
 
 import reliability_cases as rc
 from twostage import ConfigError, SolverError
-from twostage.campaign.core import load_campaign
+from twostage.campaign.spec import load_campaign
 
 
 @pytest.fixture(scope="module", autouse=True)
