@@ -1,7 +1,7 @@
 """Reproducibility and interruption (issue "Reliability", part 4).
 
 * The same configuration and seed give a byte-identical result.json once the machine-dependent fields
-  (``twostage.cli.app.VOLATILE_KEYS``: wall/step times and worker counts) are removed, on repeated runs and
+  (``twostage.jsonio.VOLATILE_KEYS``: wall/step times and worker counts) are removed, on repeated runs and
   for ``--workers 1`` and ``--workers 2``.
 * Ctrl-C during a Monte Carlo leaves the finished trials in a valid result.json with ``"partial": true``
   (exit 130, one line on stderr): simulated by a progress callback raising KeyboardInterrupt after k
@@ -21,7 +21,7 @@ import pytest
 
 import reliability_cases as rc
 from twostage.cli import app as cli
-from twostage.cli.app import _dumps, strip_volatile
+from twostage.jsonio import VOLATILE_KEYS, dumps as _dumps, strip_volatile
 
 
 def strict_json(path):
@@ -73,9 +73,6 @@ def test_denied_area_identical_for_repeats_and_worker_counts(tmp_path):
 
 
 def test_volatile_keys_are_only_timings_and_worker_counts():
-    from twostage.jsonio import VOLATILE_KEYS
-
-    assert cli.VOLATILE_KEYS is VOLATILE_KEYS
     assert VOLATILE_KEYS == {
         # denied_area result.json
         "timing", "wall_s", "total_wall_s", "step_ms", "step_ms_median", "step_ms_max", "trial_s_median", "workers",
@@ -133,7 +130,7 @@ def test_real_sigint_with_two_workers(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     # a runner started in the background (``cmd &``) ignores SIGINT, and Python then keeps it ignored in
     # the child: restore the default disposition so that the child installs its KeyboardInterrupt handler
-    proc = subprocess.Popen([sys.executable, "-m", "twostage.cli.app", "solve", str(path), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "twostage", "solve", str(path), "--out", str(out),
                              "--no-plots", "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     first = proc.stdout.readline()             # printed (and flushed) once the run has started
