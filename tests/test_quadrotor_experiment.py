@@ -228,6 +228,12 @@ def test_result_face(run):
     buf = io.StringIO()
     QR.summarize_quadrotor_denied_area(data, buf)
     assert result.summary() == buf.getvalue()
+    from matplotlib.figure import Figure
+
+    figs = result.plot()
+    assert sorted(figs) == sorted(["fig6_11_trajectory.png", "fig6_11_all_trials.png",
+                                   "fig6_11_terminal_errors.png", "fig6_12_attitude.png"])
+    assert all(isinstance(f, Figure) for f in figs.values())
 
 
 def test_summary_and_overrides(run):
