@@ -20,14 +20,11 @@ from twostage.errors import ConfigError
 from twostage.parallel import Interrupted, Setup, run_tasks
 from twostage.quadrotor.p9 import time_solves
 from twostage.quadrotor.problem import QuadrotorDeniedAreaProblem, TrialRecord
-from twostage.quadrotor.result import (QuadrotorDeniedAreaResult, plot_quadrotor_denied_area,
-                                       summarize_quadrotor_denied_area)
+from twostage.quadrotor.result import QuadrotorDeniedAreaResult
 from twostage.quadrotor.settings import SIMULATION
 from twostage.results import PartialResult
 
-__all__ = ["solve_quadrotor_denied_area",
-           # the result's summary text and figures, for the command line's problem table
-           "summarize_quadrotor_denied_area", "plot_quadrotor_denied_area"]
+__all__ = ["solve_quadrotor_denied_area"]
 
 #: Label given to ``progress.start``.
 PROGRESS_LABEL = "quadrotor flights"
