@@ -20,7 +20,8 @@ import yaml
 from twostage import ConfigError, SolverError, __version__
 from twostage.cli import app as cli
 from twostage.cli.app import main
-from twostage.config.core import BUILDERS, load_config
+from twostage.config import registry
+from twostage.config.loader import load_config
 
 
 def run(argv) -> tuple[int, str, str]:
@@ -97,16 +98,16 @@ def test_out_is_a_file(tmp_path):
     assert one_error_line(err) == f"twostage: error: --out: {blocker} exists and is not a directory"
 
 
-def test_registry_covers_config_builders():
-    assert set(cli.PROBLEM_KINDS) == set(BUILDERS)
+def test_cli_dispatches_through_the_one_registry():
+    assert not hasattr(cli, "PROBLEM_KINDS") and cli.registry is registry
 
 
 # ----------------------------------------------------------------------------- failure exit codes
 def _patch_solve(monkeypatch, exc):
     def boom(problem, **options):
         raise exc
-    kind = dataclasses.replace(cli.PROBLEM_KINDS["time_costly"], solve=boom)
-    monkeypatch.setitem(cli.PROBLEM_KINDS, "time_costly", kind)
+    kind = dataclasses.replace(registry.PROBLEMS["time_costly"], solve=boom)
+    monkeypatch.setitem(registry.PROBLEMS, "time_costly", kind)
 
 
 @pytest.mark.parametrize(

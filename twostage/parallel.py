@@ -1,6 +1,6 @@
 """Executors: run independent tasks in-process, in a local process pool, or on a Dask cluster.
 
-One interface (:class:`Executor`) for the Monte Carlo campaigns of :mod:`twostage.campaign.core`:
+One interface (:class:`Executor`) for every parallel run (denied-area Monte Carlo, quadrotor flights, campaigns):
 
 * :class:`InProcessExecutor` - the calling process, one task after the other;
 * :class:`PoolExecutor` - a local ``concurrent.futures.ProcessPoolExecutor`` (``spawn`` start method,
@@ -20,7 +20,7 @@ to yield instead; without ``on_error`` the exception propagates.  A dead process
 Executors are context managers; :meth:`Executor.close` shuts the pool / client / cluster down and
 is idempotent.  Per-process state (e.g. solvers built once per worker) is the task function's
 business: a module-level cache in the task's module lives as long as the worker process does
-(:mod:`twostage.campaign.core` does that).
+(:mod:`twostage.campaign.run` does that).
 
 :func:`make_executor` picks one from command-line style settings (``--workers N``,
 ``--scheduler local|ADDRESS``).
@@ -252,7 +252,7 @@ class DaskExecutor(Executor):
     then be None: the cluster's workers are used), or an existing ``distributed.Client`` (not closed
     by :meth:`close`).  ``workers`` reports the total worker threads.  Each worker thread should be a
     process of its own (``--nthreads 1`` for ``dask worker``): CasADi calls hold the GIL, and
-    :mod:`twostage.campaign.core` keeps one solver cache per thread.
+    :mod:`twostage.campaign.run` keeps one solver cache per thread.
     """
 
     kind = "dask"
