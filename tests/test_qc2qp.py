@@ -593,3 +593,107 @@ def test_perturbed_solver_output_is_rejected(monkeypatch):
     assert res.dual_value > good.value + 1e-3  # an impossible "lower bound" claimed by the solver
     assert res.value == pytest.approx(good.value, rel=1e-9, abs=1e-9)
     assert res.gap >= -1e-9 and res.gap <= 1e-6
+
+
+# --------------------------------------------------------------------------- (P4) with linear terms
+
+
+def _ellipse_constraint(S, c, r, idx, N):
+    """q(y) = (y[idx] - c)^T S (y[idx] - c) - r^2 as (Q, b, const) of y in R^N."""
+    E = np.zeros((len(idx), N))
+    E[np.arange(len(idx)), idx] = 1.0
+    return E.T @ S @ E, -E.T @ S @ c, float(c @ S @ c - r * r)
+
+
+def brute_boundary(M, q, S1, c1, r1, S2, c2, r2, n_theta=360):
+    """min y^T M y + 2 q^T y, (y[0:2] - c1)_S1 = r1, (y[4:6] - c2)_S2 <= r2 (y in R^8): an angle scan of
+    y[0:2] on its ellipse, the rest a convex problem with one constraint solved through its multiplier."""
+    L = np.linalg.inv(np.linalg.cholesky(S1)).T
+    Q2, b2, k2 = _ellipse_constraint(S2, c2, r2, [4, 5], 8)
+    fixed, free = np.array([0, 1]), np.arange(2, 8)
+
+    def val(th):
+        a = c1 + r1 * L @ [np.cos(th), np.sin(th)]
+        Mz, cz = M[np.ix_(free, free)], M[np.ix_(free, fixed)] @ a + q[free]
+        const = a @ M[np.ix_(fixed, fixed)] @ a + 2 * q[fixed] @ a
+        Gz, gz = Q2[np.ix_(free, free)], b2[free]
+        z_of = lambda mu: -np.linalg.solve(Mz + mu * Gz, cz + mu * gz)  # noqa: E731
+        g = lambda mu: (lambda z: z @ Gz @ z + 2 * gz @ z + k2)(z_of(mu))  # noqa: E731
+        mu = 0.0
+        if g(0.0) > 0:
+            mu = brentq(g, 0.0, 1e8, xtol=1e-15)
+        z = z_of(mu)
+        return float(z @ Mz @ z + 2 * cz @ z + const)
+
+    ths = np.linspace(0, 2 * np.pi, n_theta, endpoint=False)
+    f = np.array([val(t) for t in ths])
+    h = ths[1] - ths[0]
+    best = f.min()
+    for i in np.argsort(f)[:4]:
+        r = minimize_scalar(val, bounds=(ths[i] - h, ths[i] + h), method="bounded", options={"xatol": 1e-12})
+        best = min(best, r.fun)
+    return best
+
+
+def test_boundary_qc2qp_without_linear_terms_is_p4():
+    """Centred ellipsoids: solve_qc2qp_boundary on the (P4) data gives solve_p4's answer (both routes)."""
+    from twostage.qc2qp import solve_qc2qp_boundary
+
+    G1, G2 = p4_matrices(2)
+    z = np.zeros(8)
+    for seed, qscale, d1, d2 in [(10, 4.0, 1.0, 1.5), (11, 0.3, 1.0, 1.5), (12, 0.5, 1.5, 0.8), (13, 2.0, 1.3, 0.6)]:
+        M, q = random_p4(2, seed, qscale)
+        ref = solve_p4(M, q, G1, G2, d1, d2, fast=False)
+        for fast in (True, False):
+            res = solve_qc2qp_boundary(M, q, G1, z, -d1 * d1, G2, z, -d2 * d2, scales=(d1 * d1, d2 * d2), fast=fast)
+            assert res.strong_duality == ref.strong_duality or res.method == "dual_newton"
+            assert res.value == pytest.approx(ref.value, rel=1e-8, abs=1e-9)
+            if res.strong_duality:
+                assert res.verification["certified"] and res.branch == ref.branch
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_boundary_qc2qp_with_linear_terms_against_brute_force(seed):
+    from twostage.qc2qp import solve_qc2qp_boundary
+
+    rng = np.random.default_rng(100 + seed)
+    M, q = random_p4(2, 200 + seed, 1.0 + seed)
+    S1 = np.array([[1.0, 0.2], [0.2, 0.8]]) + 0.1 * seed * np.eye(2)
+    S2 = np.array([[2.0, 0.3], [0.3, 1.0]])
+    c1, c2 = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+    r1, r2 = 1.5, 0.7
+    Q1, b1, k1 = _ellipse_constraint(S1, c1, r1, [0, 1], 8)
+    Q2, b2, k2 = _ellipse_constraint(S2, c2, r2, [4, 5], 8)
+    best = brute_boundary(M, q, S1, c1, r1, S2, c2, r2)
+    scale = max(1.0, abs(best))
+    for fast in (True, False):
+        res = solve_qc2qp_boundary(M, q, Q1, b1, k1, Q2, b2, k2, scales=(r1 * r1, r2 * r2), fast=fast)
+        y = res.y
+        assert abs((y[:2] - c1) @ S1 @ (y[:2] - c1) - r1 * r1) <= 1e-7 * r1 * r1 and res.on_sphere
+        assert (y[4:6] - c2) @ S2 @ (y[4:6] - c2) <= r2 * r2 * (1 + 1e-7)
+        assert res.value >= best - 1e-7 * scale
+        if res.strong_duality:
+            assert res.value == pytest.approx(best, rel=REL, abs=REL)
+            assert res.gap <= 1e-6 * scale
+        else:  # a positive duality gap (Property I+): the IPOPT multi-start answers, reported as not certified
+            assert res.method == "nlp_fallback" and res.qc2qp.property_i_plus
+            assert res.value == pytest.approx(best, rel=REL, abs=REL)
+        json.dumps(res.to_dict())
+
+
+def test_boundary_certificate_rejects_a_wrong_point_or_multiplier():
+    from twostage.qc2qp import solve_qc2qp_boundary, verify_boundary_certificate
+
+    M, q = random_p4(2, 300, 2.0)
+    S1, c1 = np.eye(2), np.array([0.3, -0.2])
+    Q1, b1, k1 = _ellipse_constraint(S1, c1, 1.2, [0, 1], 8)
+    Q2, b2, k2 = _ellipse_constraint(2 * np.eye(2), np.array([0.1, 0.1]), 0.5, [4, 5], 8)
+    data = (M, q, Q1, b1, k1, Q2, b2, k2)
+    res = solve_qc2qp_boundary(*data, scales=(1.44, 0.25))
+    assert res.strong_duality
+    mu = res.dual_multipliers
+    assert verify_boundary_certificate(*data, res.y, [mu], scales=(1.44, 0.25))["certified"]
+    off = verify_boundary_certificate(*data, res.y * (1 + 1e-3), [mu], scales=(1.44, 0.25))
+    assert not off["certified"] and not off["primal_feasible"]
+    loose = verify_boundary_certificate(*data, res.y, [(0.5 * mu[0], 2 * mu[1] + 1)], scales=(1.44, 0.25))
+    assert not loose["certified"] and loose["gap"] > 1e-6
