@@ -68,8 +68,12 @@ _EXPORTS = {
     "simulate_trial": "twostage.denied:simulate_trial",
     "run_monte_carlo": "twostage.denied:run_monte_carlo",
     "run_denied_area_study": "twostage.denied.study:run_study",
-    "DeniedAreaResult": "twostage.denied.study:DeniedAreaResult",
+    "DeniedAreaResult": "twostage.denied.result:DeniedAreaResult",
+    "make_controller_factory": "twostage.denied.study:make_controller_factory",
+    "make_sampler": "twostage.denied.study:make_sampler",
+    "thesis_example": "twostage.denied.examples:thesis_example",
     # Chapter 6: quadrotor
+    "ExperimentSettings": "twostage.quadrotor:ExperimentSettings",
     "QuadrotorDeniedAreaProblem": "twostage.quadrotor:QuadrotorDeniedAreaProblem",
     "QuadrotorDeniedAreaResult": "twostage.quadrotor:QuadrotorDeniedAreaResult",
     "solve_quadrotor_denied_area": "twostage.quadrotor:solve_quadrotor_denied_area",
