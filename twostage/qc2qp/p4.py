@@ -486,7 +486,7 @@ def _solve_p4_scaled(
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # "solution may be inaccurate": judged by the dual gap below
-                prob.solve(solver=solver, **_P41_OPTIONS[solver])
+                prob.solve(solver=solver, warm_start=False, **_P41_OPTIONS[solver])  # no state across calls
         except cp.error.SolverError as exc:  # pragma: no cover
             raise SolverError(f"(P4-1): {solver} failed: {str(exc).splitlines()[0]}") from None
         if prob.status not in ("optimal", "optimal_inaccurate") or yv.value is None:

@@ -121,7 +121,7 @@ def _solve_sp(M0n: np.ndarray, M1n: np.ndarray, M2n: np.ndarray, solver: str):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # inaccurate solutions are judged by the verification below
-                prob.solve(solver=solver, **_SOLVER_OPTIONS[solver])
+                prob.solve(solver=solver, warm_start=False, **_SOLVER_OPTIONS[solver])  # no state across calls
         except cp.error.SolverError as exc:  # pragma: no cover - solver crash
             raise SolverError(f"SDP relaxation (SP): {solver} failed: {str(exc).splitlines()[0]}") from None
         status = prob.status
