@@ -276,3 +276,16 @@ def test_console_script_entry_point(tmp_path):
     assert proc.stderr.strip() == f"twostage: error: {bad}: the top level must be a mapping of keys, got a list"
     proc = subprocess.run(_console_command() + ["examples"], capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0 and "thesis-ch4" in proc.stdout
+
+
+def test_ctrl_c_inside_a_c_extension_is_an_interrupt(monkeypatch, tmp_path):
+    """Ctrl-C while CasADi runs can surface as a SystemError chained to the KeyboardInterrupt."""
+    def boom(problem, **options):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise SystemError("DM.__array__ returned a result with an exception set")
+    monkeypatch.setitem(registry.PROBLEMS, "time_costly", dataclasses.replace(registry.PROBLEMS["time_costly"],
+                                                                              solve=boom))
+    code, _, err = run(["solve", "--example", "thesis-ch4", "--out", str(tmp_path)])
+    assert code == 130 and one_error_line(err) == "twostage: interrupted: stopped by the user"

@@ -233,6 +233,17 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+def _caused_by_interrupt(err: BaseException) -> bool:
+    """A ``SystemError`` whose cause or context chain holds a ``KeyboardInterrupt``."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
+
+
 def _fail(kind: str, message: str, code: int) -> int:
     if os.environ.get("TWOSTAGE_DEBUG") == "1":
         traceback.print_exc()
@@ -263,6 +274,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - avoid a second error at interpreter exit
         return EXIT_OK
     except Exception as err:  # noqa: BLE001 - the CLI never shows a traceback unless debugging
+        if _caused_by_interrupt(err):   # Ctrl-C inside a C extension (e.g. CasADi) surfaces as SystemError
+            return _fail("interrupted", "stopped by the user", EXIT_INTERRUPTED)
         hint = "" if os.environ.get("TWOSTAGE_DEBUG") == "1" else " (set TWOSTAGE_DEBUG=1 for a traceback)"
         return _fail("internal error", f"{type(err).__name__}: {err}{hint}", EXIT_INTERNAL)
 
