@@ -6,7 +6,7 @@ two-stage machinery and labelled synthetic (``synthetic: true`` in ``trials.yaml
 comment header in every CSV, ids starting with ``syn-``):
 
 1. release at a random point of the room (2-2.8 m from the mealworm, sideways velocity);
-2. outer stage: the Chapter 4 optimum (:func:`twostage.timecostly.core.solve_time_costly`,
+2. outer stage: the Chapter 4 optimum (:func:`twostage.timecostly.solve_time_costly`,
    3-D double integrator, ``d1`` = denied radius, ``d2`` = 0.1 m, linear time cost) to the
    denied sphere - outside the denied area the "bat" locates the target;
 3. inner stage flown open loop (no information inside the denied area): the minimum-effort
@@ -36,7 +36,7 @@ from twostage.bat.analysis import TARGET_RADIUS, analyze_trajectory
 from twostage.bat.dataset import TrialSpec
 from twostage.linear.lq import inner_control
 from twostage.linear.lti import discretize_zoh, double_integrator
-from twostage.timecostly.core import TimeCost, TimeCostlyProblem, solve_time_costly
+from twostage.timecostly import TimeCost, TimeCostlyProblem, solve_time_costly
 
 SEED = 20180501
 RATE = 200.0  # Vicon frames per second

@@ -20,7 +20,7 @@ from typing import Any, Mapping
 
 from twostage import __version__
 from twostage.config import registry
-from twostage.config.core import load_config as _load_config
+from twostage.config.loader import load_config as _load_config
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
 from twostage.examples import example_description, example_path
