@@ -56,6 +56,16 @@ def example(name: str) -> dict:
 def load_config(source: str | os.PathLike | Mapping) -> dict:
     """Read a configuration: a YAML file path or a mapping (copied).
 
+    Parameters
+    ----------
+    source : str, path or mapping
+        The YAML file, or a mapping (checked for nesting depth and copied).
+
+    Returns
+    -------
+    dict
+        The configuration, not yet validated against its problem type's schema.
+
     Raises
     ------
     ConfigError

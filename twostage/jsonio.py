@@ -59,7 +59,19 @@ VOLATILE_KEYS = frozenset({"timing", "wall_s", "total_wall_s", "step_ms", "step_
 
 
 def strip_volatile(record: Any) -> Any:
-    """``record`` (a parsed ``result.json``) without the :data:`VOLATILE_KEYS`, recursively."""
+    """``record`` without the :data:`VOLATILE_KEYS`, recursively.
+
+    Parameters
+    ----------
+    record : object
+        A parsed ``result.json`` (or any JSON-like value).
+
+    Returns
+    -------
+    object
+        The same structure without the machine-dependent keys: byte-identical for the same
+        configuration and seed, whatever the machine or the worker count.
+    """
     if isinstance(record, Mapping):
         return {k: strip_volatile(v) for k, v in record.items() if k not in VOLATILE_KEYS}
     if isinstance(record, list):

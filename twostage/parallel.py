@@ -372,11 +372,22 @@ def make_executor(kind: str | None = None, workers: int | None = None, scheduler
                   setup: "Setup | None" = None) -> Executor:
     """An executor from command-line style settings.
 
-    ``kind``: ``"inprocess"``, ``"pool"``, ``"dask"`` or None (automatic: a ``scheduler`` -> Dask;
-    ``workers == 1`` -> in-process; otherwise a process pool of ``workers`` processes, default
-    ``os.cpu_count()``).  ``scheduler`` (Dask): ``"local"`` (default for ``kind="dask"``), an address
-    or a ``distributed.Client``.  ``workers``: processes of the pool / the LocalCluster.  ``setup``: a
-    :class:`Setup` a process pool builds once in every worker when it starts (:func:`run_tasks`).
+    Parameters
+    ----------
+    kind : {"inprocess", "pool", "dask"}, optional
+        None: automatic (a ``scheduler`` -> Dask; ``workers == 1`` -> in-process; otherwise a process
+        pool).
+    workers : int, optional
+        Processes of the pool / the LocalCluster (default ``os.cpu_count()``).
+    scheduler : str or distributed.Client, optional
+        Dask: ``"local"`` (default for ``kind="dask"``), an address ``tcp://HOST:PORT`` or a client.
+    setup : Setup, optional
+        State a process pool builds once in every worker when it starts (:func:`run_tasks`).
+
+    Returns
+    -------
+    Executor
+        A context manager; ``map_unordered(fn, items)`` yields results as they arrive.
     """
     if workers is not None:
         if isinstance(workers, bool) or int(workers) != workers:

@@ -23,9 +23,14 @@ __all__ = ["Result", "PartialResult", "save_figures"]
 class PartialResult(KeyboardInterrupt):
     """Ctrl-C during a solve that has something worth saving.
 
-    ``result`` is a :class:`Result` over what finished (its ``to_dict()`` has ``"partial": true``);
-    ``what`` says what it holds (e.g. ``"3 finished trial(s)"``) for the one-line message. The command
-    line writes ``result.json`` from it and exits with status 130.
+    The command line writes ``result.json`` from it and exits with status 130.
+
+    Parameters
+    ----------
+    result : Result
+        The result over what finished (its ``to_dict()`` has ``"partial": true``).
+    what : str
+        What it holds (e.g. ``"3 finished trial(s)"``), for the one-line message.
     """
 
     def __init__(self, result: "Result", what: str):

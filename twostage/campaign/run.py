@@ -261,14 +261,34 @@ def run_campaign(campaign: Campaign, directory: str | os.PathLike, executor=None
     """Run the unfinished trials of ``campaign`` on ``executor``, appending rows to
     ``directory/trials.jsonl`` as they finish.
 
-    ``executor``: an :class:`~twostage.parallel.Executor` (left open), a zero-argument factory of one
-    (called only when there is something to run, after every check; closed afterwards) or None
-    (in-process).  ``resume``: continue the campaign already in ``directory`` (else it must not hold
-    one).  ``max_trials``: run at most this many now.  ``retry_errors``: also rerun trials whose stored
-    row has an error (the new row supersedes it).  ``on_start(info)`` once the plan is known (``planned``,
-    ``finished_before``, ``to_run``, ``dropped_partial``, ``executor``); ``progress(done, to_run, row)``
-    after every row.  A ``KeyboardInterrupt`` stops the run cleanly (rows written so far are kept;
-    ``interrupted`` is set).
+    Parameters
+    ----------
+    campaign : Campaign
+        The expanded campaign (:func:`load_campaign`).
+    directory : path
+        The campaign directory (rows file and manifest).
+    executor : Executor, callable or None
+        An :class:`~twostage.parallel.Executor` (left open), a zero-argument factory of one (called only
+        when there is something to run, after every check; closed afterwards) or None (in-process).
+    resume : bool
+        Continue the campaign already in ``directory`` (else it must not hold one).
+    max_trials : int, optional
+        Run at most this many now.
+    retry_errors : bool
+        Also rerun trials whose stored row has an error (the new row supersedes it).
+    progress : callable, optional
+        ``progress(done, to_run, row)`` after every row.
+    on_start : callable, optional
+        ``on_start(info)`` once the plan is known (``planned``, ``finished_before``, ``to_run``,
+        ``dropped_partial``, ``executor``).
+    keep_rows : bool
+        Keep the new rows in the returned run.
+
+    Returns
+    -------
+    CampaignRun
+        What ran; a ``KeyboardInterrupt`` stops the run cleanly (rows written so far are kept and
+        ``interrupted`` is set).
     """
     from twostage import __version__  # the package's __init__ (which imports this package lazily)
 
