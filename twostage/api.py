@@ -33,7 +33,13 @@ __all__ = ["example", "list_examples", "load_config", "prepare", "Prepared", "so
 
 
 def list_examples() -> dict[str, str]:
-    """The embedded examples: ``{name: one-line description}``."""
+    """The embedded examples.
+
+    Returns
+    -------
+    dict
+        ``{name: one-line description}``; :func:`example` gives a configuration, :func:`solve` solves one.
+    """
     return {name: example_description(name) for name in _names()}
 
 
