@@ -22,8 +22,15 @@ class Polytope:
     Build it with ``Polytope(vertices)`` (any finite point set; the convex hull is taken),
     :meth:`from_halfspaces` (``G x <= g``, must be bounded and non-empty) or :meth:`box`.
 
-    Attributes / shapes
-    -------------------
+    Parameters
+    ----------
+    vertices : array_like, shape (n, d)
+        Any finite point set; the polytope is its convex hull.
+    rtol : float
+        Relative tolerance of the affine-hull detection (SVD) and of the hull.
+
+    Attributes
+    ----------
     vertices : (nv, d) irredundant vertices.  For a 2-D polygon (full-dimensional in ``R^2``) they are
         in counter-clockwise order.  Vertices are rows of the input (no rounding) when built from
         points.

@@ -29,6 +29,13 @@ class Zonotope:
     sums are exact (generators mapped / concatenated).  :meth:`polygon` gives the exact 2-D projection
     in ``O(k log k)`` (generators sorted by angle; no hull of the ``2^k`` sign combinations).
     Membership uses an LP (HiGHS).
+
+    Parameters
+    ----------
+    center : array_like, shape (d,)
+        The centre ``c``.
+    generators : array_like, shape (d, k)
+        The generators ``g_i`` as columns (``k = 0`` is the point ``{c}``).
     """
 
     __slots__ = ("_c", "_Gen")
