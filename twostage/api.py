@@ -243,8 +243,6 @@ def sweep(config: Any, out_dir: str | os.PathLike, *, workers: int | None = None
     """
     from twostage.campaign import run_sweep
 
-    if isinstance(config, str) and not os.path.exists(config) and config in _names():
-        config = example_path(config)
     return run_sweep(config, out_dir, workers=workers, scheduler=scheduler, resume=resume, max_trials=max_trials,
                      retry_errors=retry_errors, progress=progress)
 
