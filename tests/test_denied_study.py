@@ -241,9 +241,14 @@ def test_problem_to_dict_is_the_problem_data(study, data):
 def test_plot_returns_the_figures(study, tmp_path):
     from matplotlib.figure import Figure
 
+    from twostage.plotting.denied import figures_denied_area
+
     figs = study.plot()
-    assert list(figs) == ["fig5_5_trial.png", "fig5_6_plans.png", "fig5_7_ns_cost.png", "fig5_8_all_trials.png",
-                          "fig5_1_nominal.png"]
+    assert list(figs) == list(figures_denied_area(study.to_dict()))        # the plotting module's figures
+    for name in ("fig5_5_trial.png", "fig5_6_plans.png", "fig5_7_ns_cost.png", "fig5_8_all_trials.png",
+                 "fig5_1_nominal.png"):                                       # what this study supports
+        assert name in figs
+    assert "fig5_9_rule_comparison.png" not in figs                           # no compare_rules here
     assert all(isinstance(f, Figure) for f in figs.values())
     written = study.save(tmp_path / "saved")
     assert [p.name for p in written] == ["result.json", *figs]
