@@ -178,6 +178,94 @@ def test_preset_3d_and_lowercase_solver():
     assert options == {"qc2qp_solver": "SCS"}
 
 
+# ----------------------------------------------------------------------------- position and ellipsoids (issue 12)
+#: a double integrator with first-order actuator lag: x = [px, py, vx, vy, ax, ay], a' = (u - a) / 0.5
+LAG = {"A": [[0, 0, 1, 0, 0, 0], [0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1],
+             [0, 0, 0, 0, -2, 0], [0, 0, 0, 0, 0, -2]],
+       "B": [[0, 0], [0, 0], [0, 0], [0, 0], [2, 0], [0, 2]]}
+#: the double integrator with the velocity first: x = [vx, vy, px, py]
+VELOCITY_FIRST = {"A": [[0, 0, 0, 0], [0, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0, 0]],
+                  "B": [[1, 0], [0, 1], [0, 0], [0, 0]]}
+AREA = {"shape": [[1, 0.2], [0.2, 0.8]], "radius": 4, "center": [0.5, 0.2]}
+TARGET = {"shape": [[2, 0.3], [0.3, 1]], "radius": 1, "center": [0.9, -0.4]}
+
+
+def _same_problem(got, want):
+    """Two TimeCostlyProblems pose the same problem: every exported field, the ellipsoids, the selector."""
+    assert got.to_dict() == want.to_dict()
+    assert got.position == want.position and got.area == want.area and got.target == want.target
+    np.testing.assert_array_equal(got.selector, want.selector)
+    np.testing.assert_array_equal(got.D, want.D)
+    np.testing.assert_array_equal(got.D_target, want.D_target)
+
+
+def test_yaml_ellipsoids_and_position_build_the_api_problem(tmp_path):
+    from twostage.linear.lti import double_integrator
+    from twostage.sets import Ellipsoid
+    from twostage.timecostly import TimeCostlyProblem
+
+    cfg = thesis_cfg()
+    cfg["position"] = [0, 1]
+    cfg["areas"] = {"area": AREA, "target": TARGET}
+    got, options = build_time_costly(write_yaml(tmp_path, cfg))
+    want = TimeCostlyProblem(system=double_integrator(2), Q=np.eye(4), R=np.eye(2), position=[0, 1],
+                             area=Ellipsoid(np.array(AREA["shape"]), 4.0, np.array(AREA["center"])),
+                             target=dict(TARGET), x0=np.array([8.0, -3, 0, 2]), t0=3.0, T=2.0, time_cost=[0, 200])
+    _same_problem(got, want)
+    assert got.position == (0, 1) and got.D_p is None and got.d1 is None and not got.p4_structure
+    assert got.area == Ellipsoid(AREA["shape"], 4, AREA["center"])
+    assert options == {"tolerance": 1e-4, "scan_points": 200, "qc2qp_solver": "CLARABEL"}
+    # shape and center omitted: the identity and the origin
+    cfg["areas"] = {"area": {"radius": 4}, "target": {"radius": 1, "center": [0.5, 0]}}
+    del cfg["position"]
+    got, _ = build_time_costly(cfg)
+    _same_problem(got, TimeCostlyProblem(system=double_integrator(2), Q=1, R=1, x0=[8, -3, 0, 2], t0=3, T=2,
+                                         time_cost=[0, 200], area=Ellipsoid(np.eye(2), 4),
+                                         target=Ellipsoid(np.eye(2), 1, [0.5, 0])))
+    assert got.area.is_centered and not got.target.is_centered and got.position == (0, 1)
+
+
+@pytest.mark.parametrize("dynamics, position, x0", [
+    (LAG, [0, 1], [8, -3, 0, 2, 0, 0]),
+    (VELOCITY_FIRST, [2, 3], [0, 2, 8, -3]),
+])
+def test_yaml_position_of_any_linear_vehicle_builds_the_api_problem(dynamics, position, x0):
+    from twostage.timecostly import TimeCostlyProblem
+
+    n = len(x0)
+    cfg = thesis_cfg()
+    cfg.update(dynamics=dynamics, position=position, x0=x0, weights={"Q": [1] * n, "R": [[1, 0], [0, 1]]})
+    got, _ = build_time_costly(cfg)
+    want = TimeCostlyProblem(system=(np.array(dynamics["A"], float), np.array(dynamics["B"], float)),
+                             Q=np.eye(n), R=np.eye(2), D_p=np.eye(2), d1=4.0, d2=1.0, x0=np.array(x0, float),
+                             t0=3.0, T=2.0, time_cost=[0, 200], position=tuple(position))
+    _same_problem(got, want)
+    C = np.zeros((2, n))
+    C[[0, 1], position] = 1
+    np.testing.assert_array_equal(got.selector, C)
+    np.testing.assert_array_equal(got.D, C.T @ C)          # D = C^T D_p C (blkdiag(D_p, 0) for the thesis)
+    # without position the model is not in the kinematic form: one line asking for it
+    del cfg["position"]
+    with pytest.raises(ConfigError, match=r"^position: missing: the model \(n = \d states\) is not in the kinematic "
+                                          r"form .*give their indices in x, e.g. position: \[0, 1\]$"):
+        build_time_costly(cfg)
+
+
+def test_position_of_the_thesis_model_is_inferred_and_may_be_given():
+    inferred, _ = build_time_costly(thesis_cfg())
+    cfg = thesis_cfg()
+    cfg["position"] = [0, 1]
+    given, _ = build_time_costly(cfg)
+    _same_problem(given, inferred)
+    assert inferred.position == (0, 1) and inferred.to_dict()["position"] == [0, 1]
+    # position [1, 0] reads y = (x[1], x[0]): with x0's two positions swapped, the same y0
+    cfg["position"], cfg["x0"] = [1, 0], [-3, 8, 0, 2]
+    swapped, _ = build_time_costly(cfg)
+    assert swapped.position == (1, 0)
+    np.testing.assert_array_equal(swapped.positions(swapped.x0), inferred.positions(inferred.x0))
+    np.testing.assert_array_equal(swapped.selector, [[0, 1, 0, 0], [1, 0, 0, 0]])
+
+
 # ----------------------------------------------------------------------------- bad inputs (CLI + API)
 def _set(path, value):
     def mutate(cfg):
@@ -260,6 +348,56 @@ BAD_CONFIGS = [
     ("scan-points-small", _set("solver.scan_points", 1), "solver.scan_points: must be at least 2"),
     ("scan-points-float", _set("solver.scan_points", 20.5), "solver.scan_points: must be an integer"),
     ("tolerance-negative", _set("solver.tolerance", -1e-4), "solver.tolerance: must be positive"),
+    # position (issue 12): duplicates, out of range, wrong length for a shape, wrong type, needed but missing
+    ("position-duplicate", _set("position", [0, 0]), "position: index 0 appears more than once"),
+    ("position-out-of-range", _set("position", [0, 4]), "position: index 4 (entry 1) is out of range for n = 4"),
+    ("position-negative", _set("position", [-1, 0]), "position: index -1 (entry 0) is out of range for n = 4"),
+    ("position-float", _set("position", [0, 1.5]), "position[1]: must be an integer, got 1.5"),
+    ("position-string", _set("position", "xy"), "position: must be a list of state indices (e.g. [0, 1]), got a "
+                                                "string ('xy')"),
+    ("position-null", _set("position", None), "position: must be a list of state indices (e.g. [0, 1]), got nothing"),
+    ("position-empty", _set("position", []), "position: must not be empty"),
+    ("position-vs-D_p", lambda c: c.update(position=[0, 1], areas={"D_p": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "d1": 4,
+                                                                    "d2": 1}),
+     "position: has 2 indices but areas.D_p is 3x3; give one index per position coordinate"),
+    ("position-vs-D_p-diagonal", lambda c: c.update(position=[0], areas={"D_p": [1, 2], "d1": 4, "d2": 1}),
+     "position: has 1 index but areas.D_p is 2x2"),
+    ("position-vs-shape", lambda c: c.update(position=[0, 1], areas={"area": {"shape": [1, 1, 1], "radius": 4},
+                                                                      "target": dict(TARGET)}),
+     "position: has 2 indices but areas.area.shape is 3x3"),
+    ("position-vs-target-shape", lambda c: c.update(position=[0, 1, 2], areas={"area": {"radius": 4},
+                                                                                "target": dict(TARGET)}),
+     "position: has 3 indices but areas.target.shape is 2x2"),
+    ("position-missing-lag", lambda c: c.update(dynamics=LAG, x0=[8, -3, 0, 2, 0, 0]),
+     "position: missing: the model (n = 6 states) is not in the kinematic form"),
+    # areas as ellipsoids (issue 12)
+    ("areas-mixed", _set("areas", {"D_p": 1, "d1": 4, "d2": 1, "area": AREA}),
+     "areas: give either D_p, d1, d2 (the concentric shorthand) or area and target, not both (got D_p, d1, d2, area)"),
+    ("areas-empty", _set("areas", {}), "areas: give D_p, d1, d2 (the concentric shorthand) or area and target"),
+    ("areas-target-missing", _set("areas", {"area": AREA}), "areas.target: missing required key"),
+    ("area-radius-missing", _set("areas", {"area": {"shape": 1}, "target": TARGET}),
+     "areas.area.radius: missing required key"),
+    ("area-unknown-key", _set("areas", {"area": {"radius": 4, "centre": [0, 0]}, "target": TARGET}),
+     "areas.area.centre: unknown key (allowed: radius, shape, center); did you mean 'center'?"),
+    ("area-not-mapping", _set("areas", {"area": 4, "target": TARGET}), "areas.area: must be a mapping of keys"),
+    ("area-radius-negative", _set("areas", {"area": {"radius": -4}, "target": TARGET}),
+     "areas.area.radius: must be positive, got -4"),
+    ("area-radius-overflow", _set("areas", {"area": {"radius": 1e200}, "target": TARGET}),
+     "areas.area.radius: too large (radius^2 overflows)"),
+    ("area-shape-not-PD", _set("areas", {"area": {"radius": 4, "shape": [[1, 2], [2, 1]]}, "target": TARGET}),
+     "areas.area.shape: must be positive definite"),
+    ("area-shape-not-symmetric", _set("areas", {"area": {"radius": 4, "shape": [[1, 0.5], [0, 1]]}, "target": TARGET}),
+     "areas.area.shape: must be symmetric"),
+    ("target-center-length", _set("areas", {"area": AREA, "target": {"radius": 1, "center": [0, 0, 0]}}),
+     "areas.target.center: expected 2 entries (one per position coordinate, p = 2), got 3"),
+    ("target-center-nan", _set("areas", {"area": AREA, "target": {"radius": 1, "center": [0, float("nan")]}}),
+     "areas.target.center[1]: must be finite, got nan"),
+    ("target-outside-area", _set("areas", {"area": {"radius": 4}, "target": {"radius": 1, "center": [3.5, 0]}}),
+     "areas.target: must lie inside the area, but it reaches |y - area.center|_S = 1.125 area.radius at y = [4.5, 0] "
+     "(12.5 % of the area's radius beyond its boundary"),
+    ("x0-inside-ellipsoid", lambda c: c.update(x0=[0.5, 0.2, 0, 0], areas={"area": AREA, "target": TARGET}),
+     "x0: must start outside the time-costly area (its position [0.5, 0.2] has |y - area.center|_S = 0 <= "
+     "area.radius = 4)"),
 ]
 
 

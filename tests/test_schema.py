@@ -285,6 +285,62 @@ def test_json_schema_accepts_the_shortcuts():
     assert not list(validator("time_costly").iter_errors(tc))
 
 
+# ----------------------------------------------------------------------------- issue 12: position, ellipsoids
+ELLIPSOIDS = {"area": {"shape": [[1, 0.2], [0.2, 0.8]], "radius": 4, "center": [0.5, 0.2]},
+              "target": {"shape": [[2, 0.3], [0.3, 1]], "radius": 1, "center": [0.9, -0.4]}}
+
+
+def test_new_keys_are_in_the_schema_the_reference_and_the_json_schema():
+    tc = registry.schema_for("time_costly")
+    pos = tc.lookup("position")
+    assert not pos.required and pos.default is MISSING and pos.default_text() == "inferred"
+    assert pos.type_text() == "list of distinct state indices in [0, n)" and "kinematic form" in pos.doc
+    assert pos.validate([2, 3], "sweep.grid.position") == (2, 3)          # no model known: the generic checks
+    with pytest.raises(ConfigError, match=r"^sweep.grid.position: index 1 appears more than once$"):
+        pos.validate([1, 1], "sweep.grid.position")
+    for e in ("area", "target"):
+        assert tc.lookup(f"areas.{e}").required
+        assert tc.lookup(f"areas.{e}.radius").required and tc.lookup(f"areas.{e}.radius").gt == 0
+        assert tc.lookup(f"areas.{e}.shape").default_text() == "identity"
+        assert tc.lookup(f"areas.{e}.center").default_text() == "origin"
+    lines = {ln.split()[0]: ln.split() for ln in _cli(["schema", "time_costly"]).splitlines()[3:]}
+    assert lines["position"][1:10] == ["list", "of", "distinct", "state", "indices", "in", "[0,", "n)", "inferred"]
+    assert lines["areas"][1:4] == ["section:", "shorthand", "|"] and "ellipsoids" in lines["areas"]
+    assert "identity" in lines["areas.area.shape"] and "origin" in lines["areas.target.center"]
+    assert "[ellipsoids]" in lines["areas.area"] and "[shorthand]" in lines["areas.D_p"]
+    js = json.loads(_cli(["schema", "--json", "time_costly"]))
+    assert js["properties"]["position"] == {
+        "type": "array", "items": {"type": "integer", "minimum": 0}, "minItems": 1, "uniqueItems": True,
+        "description": pos.doc}
+    forms = {f["title"]: f for f in js["properties"]["areas"]["oneOf"]}
+    assert set(forms) == {"shorthand", "ellipsoids"}
+    assert forms["ellipsoids"]["required"] == ["area", "target"]
+    assert forms["ellipsoids"]["properties"]["area"]["required"] == ["radius"]
+    assert "default" not in forms["ellipsoids"]["properties"]["area"]["properties"]["shape"]
+
+
+def test_json_schema_accepts_and_rejects_the_new_keys():
+    v = validator("time_costly")
+    cfg = example("thesis-ch4")
+    cfg["position"] = [0, 1]
+    assert not list(v.iter_errors(cfg))
+    cfg["areas"] = copy.deepcopy(ELLIPSOIDS)
+    assert not list(v.iter_errors(cfg))
+    registry.build(cfg)                                        # and the builder accepts it too
+    cfg["areas"] = {"area": {"radius": 4}, "target": {"radius": 1, "shape": 2}}
+    assert not list(v.iter_errors(cfg))
+    bad = [("position", [0, 0]), ("position", [-1, 1]), ("position", []), ("position", [0.5, 1]),
+           ("position", "xy"), ("areas", dict(ELLIPSOIDS, D_p=1)), ("areas", {"area": {"radius": 4}}),
+           ("areas", {"area": {"radius": 4, "centre": [0, 0]}, "target": {"radius": 1}}),
+           ("areas", {"area": {"shape": 1}, "target": {"radius": 1}}),
+           ("areas", {"area": {"radius": -4}, "target": {"radius": 1}})]
+    for key, value in bad:
+        broken = dict(cfg, **{key: value})
+        assert list(v.iter_errors(broken)), (key, value)
+        with pytest.raises(ConfigError, match=rf"^{key}"):
+            registry.build(broken)
+
+
 def test_problem_type_is_a_frozen_dataclass():
     kind = registry.PROBLEMS["time_costly"]
     assert dataclasses.replace(kind, solve=print).solve is print

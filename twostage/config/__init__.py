@@ -3,7 +3,8 @@
 * :mod:`~twostage.config.loader` - :func:`load_config` (files over ``CONFIG_MAX_BYTES`` refused before
   reading, nesting beyond ``CONFIG_MAX_DEPTH`` and alias bombs refused, duplicate keys rejected);
 * :mod:`~twostage.config.schema` - the declarative schema (keys, types, bounds, defaults, one-line docs)
-  and its walker, the JSON Schema export and the key reference;
+  and its walker, the JSON Schema export and the key reference (the leaf specs in
+  :mod:`~twostage.config.specs`);
 * :mod:`~twostage.config.time_costly`, :mod:`~twostage.config.denied_area`,
   :mod:`~twostage.config.quadrotor` - one schema and one builder per problem type;
 * :mod:`~twostage.config.registry` - :data:`~twostage.config.registry.PROBLEMS`, the one registry of

@@ -1,19 +1,28 @@
-"""Schema parts shared by ``time_costly`` and ``denied_area``: ``dynamics``, ``weights``, ``areas``, ``x0``.
+"""Schema parts shared by ``time_costly`` and ``denied_area``: ``dynamics``, ``position``, ``weights``,
+``areas``, ``x0``.
 
 The ``dynamics`` section is built into a :class:`~twostage.linear.lti.LTISystem` during the walk and
-records ``n``, ``m``, ``p`` (states, inputs, position coordinates) in the walk's context: the shapes
-of ``weights.Q`` (``n x n``), ``weights.R`` (``m x m``), ``areas.D_p`` (``p x p``) and ``x0`` (``n``)
-refer to them.
+records ``n``, ``m``, ``p`` (states, inputs, position coordinates) in the walk's context; ``position``
+(given, or inferred for the thesis's kinematic form by :func:`twostage.linear.position_indices`) records
+``p`` again as its number of indices. The shapes of ``weights.Q`` (``n x n``), ``weights.R``
+(``m x m``), ``areas.D_p``, ``areas.area.shape``, ``areas.target.shape`` (``p x p``), the centres
+(``p``) and ``x0`` (``n``) refer to them. A matrix of the areas whose own size disagrees with the
+indices given in ``position`` is an error naming ``position``.
 """
 from __future__ import annotations
 
 from typing import Any
 
-from twostage.config.schema import Forms, Integer, Matrix, Number, Section, Choice, Vector, reprefix
-from twostage.errors import ConfigError
-from twostage.linear.lti import LTISystem, double_integrator
+import numpy as np
 
-__all__ = ["PRESETS", "API_PATHS", "dynamics_spec", "weights_spec", "areas_spec", "x0_spec"]
+from twostage.config.schema import MISSING, Choice, Forms, Indices, Integer, Matrix, Number, Section, Vector, reprefix
+from twostage.errors import ConfigError
+from twostage.linear import position_indices
+from twostage.linear.lti import LTISystem, double_integrator
+from twostage.sets import Ellipsoid
+from twostage.values import as_list, is_number, kind_of
+
+__all__ = ["PRESETS", "API_PATHS", "dynamics_spec", "position_spec", "weights_spec", "areas_spec", "x0_spec"]
 
 #: ``dynamics.preset`` names.
 PRESETS = ("double_integrator",)
@@ -31,6 +40,8 @@ API_PATHS = {
     "D_p": "areas.D_p",
     "d1": "areas.d1",
     "d2": "areas.d2",
+    "position": "position",
+    **{f"{e}{part}": f"areas.{e}{part}" for e in ("area", "target") for part in ("", ".shape", ".radius", ".center")},
     "x0": "x0",
     "t0": "t0",
     "T": "T",
@@ -101,9 +112,9 @@ def dynamics_spec(*, sampled: bool) -> Forms:
                            messages={"ge": _DIM, "le": _DIM}),
         }, build=_build_preset)
     matrices = Section(
-        "x' = A x + B u (4.1), position block first", {
+        "x' = A x + B u (4.1)", {
             **common,
-            "A": Matrix("state matrix (n x n), n = 2p, position block first", shape=(_b_rows, _b_rows),
+            "A": Matrix("state matrix (n x n); the positions: see position", shape=(_b_rows, _b_rows),
                         what=" (dynamics.B has {rows} rows)", required=True),
             "B": Matrix("input matrix (n x m), a list of rows", rows_only=True, required=True,
                         rows_message="must be a list of rows (n x m), e.g. [[0], [1]] for one input"),
@@ -117,25 +128,134 @@ def dynamics_spec(*, sampled: bool) -> Forms:
                  required=True)
 
 
+# ----------------------------------------------------------------------------- position
+def _record_position(idx: tuple, ctx: dict, explicit: bool) -> None:
+    ctx.update(p=len(idx), position=idx, explicit_position=explicit)
+
+
+def _rekey(err: ConfigError, key: str) -> ConfigError:
+    """``position...: x`` (the API's wording) as ``<key>...: x``."""
+    msg = str(err)
+    return ConfigError(key + msg[len("position"):]) if msg.startswith("position") and key != "position" else err
+
+
+def _parse_position(value: Any, key: str, ctx: dict) -> tuple | None:
+    system = ctx.get("system")
+    if system is None:          # checked on its own (a sweep value): the generic checks
+        return None
+    raw = as_list(value)
+    if not isinstance(raw, (list, tuple)):
+        raise ConfigError(f"{key}: must be a list of state indices (e.g. [0, 1]), got {kind_of(value)}")
+    try:
+        idx = position_indices(system.A, system.B, raw)
+    except ConfigError as err:
+        raise _rekey(err, key) from None
+    _record_position(idx, ctx, explicit=True)
+    return idx
+
+
+def _infer_position(key: str, ctx: dict) -> Any:
+    system = ctx["system"]
+    try:
+        idx = position_indices(system.A, system.B, None)
+    except ConfigError as err:
+        raise _rekey(err, key) from None
+    _record_position(idx, ctx, explicit=False)
+    return MISSING                   # the problem infers the same indices
+
+
+def position_spec() -> Indices:
+    """Top-level ``position``: the state indices of the position coordinates ``y = C x``.
+
+    Omitted, the indices are inferred only for a model in the thesis's kinematic form (``n = 2p``,
+    ``x_p' = x_v``); otherwise the walk stops with ``position: missing: ...`` (asking for them).
+    """
+    return Indices("indices in x of the position coordinates y = C x (the areas are sets of y); omitted: inferred "
+                   "only for the kinematic form x = [x_p; x_v] (n = 2p, x_p' = x_v), else required",
+                   bound="n", what="state indices", parser=_parse_position, absent=_infer_position, shown="inferred")
+
+
+def _stated_size(value: Any) -> int | None:
+    """``k`` when the raw matrix value is clearly ``k x k`` (a flat list, or ``k`` rows of ``k``), else None."""
+    value = as_list(value)
+    if not isinstance(value, (list, tuple)) or not value:
+        return None
+    if all(is_number(x) for x in value):
+        return len(value)
+    rows = [as_list(r) for r in value]
+    if all(isinstance(r, (list, tuple)) and len(r) == len(value) for r in rows):
+        return len(value)
+    return None
+
+
+def _same_size_as_position(value: Any, key: str, ctx: dict) -> None:
+    """A ``p x p`` matrix of the areas against the indices given in ``position`` (the error names ``position``)."""
+    if not ctx.get("explicit_position"):
+        return
+    k, p = _stated_size(value), ctx["p"]
+    if k is not None and k != p:
+        raise ConfigError(f"position: has {p} {'index' if p == 1 else 'indices'} but {key} is {k}x{k}; give one index "
+                          f"per position coordinate (or a {p}x{p} {key})")
+
+
+# ----------------------------------------------------------------------------- weights, areas, x0
 def weights_spec(*, sampled: bool) -> Section:
     """``weights: {Q, R}`` (their definiteness is checked by the problem)."""
     scale = " (Q^D = Ts Q)" if sampled else ""
     return Section("cost weights (4.10)-(4.11)" + (", discretised Q^D = Ts Q, R^D = Ts R" if sampled else ""), {
-        "Q": Matrix("state weight, symmetric positive semidefinite" + scale, shape=("n", "n"),
+        "Q": Matrix("state weight, symmetric positive semidefinite" + scale + "; x^T Q x is measured from the "
+                    "origin of the state, wherever the areas are", shape=("n", "n"),
                     what=" (n = {n} states)", required=True),
         "R": Matrix("input weight, symmetric positive definite", shape=("m", "m"), what=" (m = {m} inputs)",
                     required=True),
     }, required=True)
 
 
-def areas_spec(*, area: str) -> Section:
-    """``areas: {D_p, d1, d2}``: the area ``|x_p|_D_p <= d1`` and the target ``|x_p|_D_p <= d2``."""
-    return Section(f"the {area} |x_p|_D_p <= d1 and the target |x_p|_D_p <= d2 (4.4)-(4.7)", {
+def _build_ellipsoid(values: dict, key: str, ctx: dict) -> Ellipsoid:
+    shape = values.get("shape", np.eye(ctx["p"]))
+    try:
+        return Ellipsoid(shape, values["radius"], values.get("center"), dim=ctx["p"], name=key)
+    except ConfigError as err:
+        raise reprefix(err, API_PATHS) from None
+
+
+def _ellipsoid_spec(doc: str, name: str) -> Section:
+    return Section(doc, {
+        "shape": Matrix("S of (y - c)^T S (y - c) <= r^2, symmetric positive definite (p x p)",
+                        shape=("p", "p"), what=" (p = {p} position coordinates)", precheck=_same_size_as_position,
+                        shown="identity"),
+        "radius": Number(f"r, the radius of the {name}", gt=0, required=True),
+        "center": Vector(f"c, the centre of the {name} (p numbers)", size="p",
+                         what=" (one per position coordinate, p = {p})", shown="origin"),
+    }, build=_build_ellipsoid, required=True)
+
+
+def areas_spec(*, area: str, ellipsoids: bool = True) -> Forms | Section:
+    """``areas``: the concentric shorthand ``{D_p, d1, d2}`` (the area ``|y|_D_p <= d1``, the target
+    ``|y|_D_p <= d2``) or two ellipsoids ``{area: {shape, radius, center}, target: {...}}``.
+
+    The walked value of the ellipsoid form is ``{"area": Ellipsoid, "target": Ellipsoid}`` (the target
+    inside the area is checked by the problem); of the shorthand, ``{"D_p", "d1", "d2"}``. With
+    ``ellipsoids=False`` only the shorthand (a section).
+    """
+    shorthand = Section(f"the {area} |y|_D_p <= d1 and the target |y|_D_p <= d2 (4.4)-(4.7), y = C x", {
         "D_p": Matrix("shape of both areas, symmetric positive definite (p x p)", shape=("p", "p"),
-                      what=" (p = {p} position coordinates)", required=True),
+                      what=" (p = {p} position coordinates)", precheck=_same_size_as_position, required=True),
         "d1": Number(f"radius of the {area}", gt=0, enforce=False, required=True),
         "d2": Number("radius of the target, d2 < d1", gt=0, enforce=False, required=True),
     }, required=True)
+    if not ellipsoids:
+        return shorthand
+    ellipsoids = Section(f"the {area} and the target as ellipsoids {{y : (y - c)^T S (y - c) <= r^2}}, y = C x", {
+        "area": _ellipsoid_spec(f"the {area} (the switching state lies on its boundary)", area),
+        "target": _ellipsoid_spec("the target, inside the area", "target"),
+    })
+    return Forms(f"the {area} and the target: the concentric shorthand D_p, d1, d2 or two ellipsoids area, target",
+                 forms={"shorthand": shorthand, "ellipsoids": ellipsoids},
+                 select=lambda keys: "ellipsoids" if keys & {"area", "target"} else "shorthand",
+                 empty="give D_p, d1, d2 (the concentric shorthand) or area and target (ellipsoids)",
+                 mixed="give either D_p, d1, d2 (the concentric shorthand) or area and target, not both (got {got})",
+                 required=True)
 
 
 def x0_spec(*, area: str) -> Vector:

@@ -112,7 +112,7 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
         "problem": Const(NAME, "the problem type", required=True),
         "dynamics": _dynamics,
         "weights": weights_spec(sampled=True),
-        "areas": areas_spec(area=_AREA),
+        "areas": areas_spec(area=_AREA, ellipsoids=False),
         "x0": x0_spec(area=_AREA),
         "perturbation": Section("the polytope W of (5.7) that every w_k lies in; exactly one form", {
             "box": Either("W = [-h, h]^n: one half-width h for every state, or n of them",

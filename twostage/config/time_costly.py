@@ -4,8 +4,10 @@
 
     problem: time_costly
     dynamics: {A: matrix, B: list of rows}   # or {preset: double_integrator, dim: 2 | 3}
+    position: [i, j]             # indices in x of the positions y = C x (inferred for x = [x_p; x_v] only)
     weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD)}
-    areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # d1 > d2 > 0
+    areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # d1 > d2 > 0, both centred at the origin
+    # or areas: {area: {shape, radius, center}, target: {shape, radius, center}}   # (y - c)^T S (y - c) <= r^2
     x0: [n numbers]              # outside the time-costly area
     t0: number                   # switching time
     T: number                    # maximal inner-stage duration, tf in (t0, t0 + T]
@@ -15,7 +17,10 @@
       scan_points: 200           # global scan of (t0, t0 + T]
       qc2qp: CLARABEL            # or SCS
 
-Matrices may be written as a list of rows, a number ``s`` (``s I``) or a flat list (a diagonal).
+Matrices may be written as a list of rows, a number ``s`` (``s I``) or a flat list (a diagonal). An
+ellipsoid's ``shape`` defaults to the identity and its ``center`` to the origin; the target must lie
+inside the area. The outer-stage cost ``x^T Q x`` is measured from the origin of the state, wherever
+the areas are: put the origin where the outer stage should pull.
 ``twostage schema time_costly`` prints every key with its type, default and meaning.
 """
 from __future__ import annotations
@@ -23,7 +28,7 @@ from __future__ import annotations
 import os
 from typing import Mapping
 
-from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, weights_spec, x0_spec
+from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, position_spec, weights_spec, x0_spec
 from twostage.config.loader import load_config
 from twostage.config.schema import Choice, Const, Integer, Number, Schema, Section, Vector, check_problem, reprefix
 from twostage.defaults import LIMITS, TIME_COSTLY_SOLVER
@@ -42,6 +47,7 @@ SCHEMA = Schema(NAME, "thesis Chapter 4: reach a target inside a time-costly are
     "a time_costly configuration", {
         "problem": Const(NAME, "the problem type", required=True),
         "dynamics": dynamics_spec(sampled=False),
+        "position": position_spec(),
         "weights": weights_spec(sampled=False),
         "areas": areas_spec(area=_AREA),
         "x0": x0_spec(area=_AREA),
@@ -88,11 +94,11 @@ def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[TimeCostlyProbl
     solver = v.get("solver", {})
     fields = SCHEMA.root.keys["solver"].keys
     options = {fields[k].field or k: val for k, val in solver.items()}
+    extra = {"position": v["position"]} if "position" in v else {}
     try:
         time_cost = TimeCost.polynomial(v["time_cost"], "time_cost")
-        problem = TimeCostlyProblem(system=dyn["system"], Q=weights["Q"], R=weights["R"], D_p=areas["D_p"],
-                                    d1=areas["d1"], d2=areas["d2"], x0=v["x0"], t0=v["t0"], T=v["T"],
-                                    time_cost=time_cost)
+        problem = TimeCostlyProblem(system=dyn["system"], Q=weights["Q"], R=weights["R"], **areas, x0=v["x0"],
+                                    t0=v["t0"], T=v["T"], time_cost=time_cost, **extra)
     except ConfigError as err:
         raise reprefix(err, API_PATHS) from None
     return problem, options
