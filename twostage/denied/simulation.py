@@ -78,10 +78,20 @@ def _polytope(W) -> Polytope:
 
 
 class UniformSampler:
-    """Uniform distribution on the polytope ``W``.
+    """Uniform distribution on the polytope ``W``: ``sampler(rng, k) -> w_k``.
 
-    ``method``: ``"auto"`` (box -> ``"box"``; else ``"rejection"`` if its acceptance rate is at least
-    ``min_acceptance``, otherwise ``"hit-and-run"``), or one of those names.
+    Parameters
+    ----------
+    W : Polytope
+        The perturbation polytope.
+    method : {"auto", "box", "rejection", "hit-and-run"}
+        ``"auto"``: a box -> ``"box"`` (exact); else ``"rejection"`` from the bounding box (exact) if its
+        acceptance rate is at least ``min_acceptance``, otherwise ``"hit-and-run"`` (approximately
+        uniform).
+    min_acceptance : float
+        Smallest acceptance rate of the rejection method under ``"auto"``.
+    burn_in : int
+        Hit-and-run steps per draw (from the Chebyshev centre).
     """
 
     name = "uniform"
@@ -145,7 +155,13 @@ class UniformSampler:
 
 
 class VertexSampler:
-    """Uniform over the vertices of ``W`` (the extreme perturbations)."""
+    """Uniform over the vertices of ``W`` (the extreme perturbations): ``sampler(rng, k) -> w_k``.
+
+    Parameters
+    ----------
+    W : Polytope
+        The perturbation polytope.
+    """
 
     name = "vertex"
 
@@ -161,7 +177,17 @@ class VertexSampler:
 
 
 class SequenceSampler:
-    """A given sequence ``w_0, w_1, ..`` (K, n); every entry must lie in ``W`` (if given)."""
+    """A given sequence ``w_0, w_1, ..``: ``sampler(rng, k) -> w_k`` (the generator is not used).
+
+    Parameters
+    ----------
+    sequence : (K, n) array_like
+        The perturbations.
+    W : Polytope, optional
+        If given, every entry must lie in it.
+    tol : float
+        Tolerance of that check.
+    """
 
     name = "sequence"
 
