@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import copy
 import json
+import re
 import struct
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from twostage import ConfigError
@@ -28,8 +30,10 @@ from twostage.bench import Record
 from twostage.plotting import bat as pbat
 from twostage.plotting import denied as pden
 from twostage.plotting import quadrotor as pquad
+from twostage.plotting import series as pser
 from twostage.plotting import timecostly as ptc
 from twostage.plotting.bench import figure_suite
+from twostage.plotting._common import PSSS
 from twostage.plotting.campaign import figure_heatmap
 
 EXAMPLES = Path(__file__).parent / "data" / "examples"
@@ -99,7 +103,7 @@ SKEWED = [[1.5, 0.4], [0.4, 0.7]]
 # ----------------------------------------------------------------------------- Chapter 4
 def test_time_costly_figures(ch4):
     figs = ptc.figures_time_costly(ch4)
-    assert list(figs) == ["fig4_5_trajectory.png", "fig4_4_objective.png", "fig4_3_bisection.png"]
+    assert list(figs) == ["fig4_5_trajectory.png", "fig4_4_objective.png", "fig4_3_bisection.png", "time_series.png"]
     assert all(isinstance(f, Figure) for f in figs.values())
     # Fig. 4.5: the two arcs are the trajectory's positions, split at t0 (both hold the switching point)
     ax, = figs["fig4_5_trajectory.png"].axes
@@ -153,7 +157,7 @@ def test_time_costly_3d_shadow_and_axes(ch4):
     data["problem_data"]["D_p"] = D.tolist()
     figs = ptc.figures_time_costly(data)
     assert list(figs) == ["fig4_5_trajectory.png", "fig4_5_trajectory_3d.png", "fig4_4_objective.png",
-                          "fig4_3_bisection.png"]
+                          "fig4_3_bisection.png", "time_series.png"]
     ax, = figs["fig4_5_trajectory.png"].axes
     pts = xy(line(ax, "target area boundary (x-y projection)"))
     # support of the shadow in direction e_1: max x over {z' D z <= d^2} = d sqrt((D^-1)_11)
@@ -182,7 +186,7 @@ def test_plot_time_costly_writes_the_figures(ch4, tmp_path):
 
 # ----------------------------------------------------------------------------- Chapter 5
 CH5_NAMES = ["fig5_5_trial.png", "fig5_6_plans.png", "fig5_7_ns_cost.png", "fig5_8_all_trials.png",
-             "fig5_1_nominal.png", "fig5_9_rule_comparison.png"]
+             "fig5_1_nominal.png", "fig5_9_rule_comparison.png", "time_series.png"]
 
 
 def test_denied_area_figures(ch5):
@@ -195,8 +199,8 @@ def test_denied_area_figures(ch5):
     pd = ch5["problem_data"]
     # Fig. 5.5: the featured trial's stages, split at its switching step; the areas
     ax, = figs["fig5_5_trial.png"].axes
-    assert np.array_equal(xy(line(ax, "outer stage (5.59)")), X[:s + 1])
-    assert np.array_equal(xy(line(ax, "inner stage (open loop)")), X[s:])
+    assert np.array_equal(xy(line(ax, pden.OUTER_MPC)), X[:s + 1])
+    assert np.array_equal(xy(line(ax, pden.INNER_OPEN)), X[s:])
     assert np.array_equal(xy(line(ax, f"switching position (step {s})")), X[s:s + 1])
     assert on_ellipse(xy(line(ax, "target area")), np.asarray(pd["D_p"]), pd["d2"])
     assert on_ellipse(xy(line(ax, "denied area")), np.asarray(pd["D_p"]), pd["d1"])
@@ -236,7 +240,7 @@ def test_denied_area_figures_that_apply(ch5):
     data["runs"] = [r for r in data["runs"] if r["controller"].get("switch_rule") == "planned"]
     data["featured_trial"] = None
     data["rule_comparison"] = None
-    assert list(pden.figures_denied_area(data)) == ["fig5_8_all_trials.png"]
+    assert list(pden.figures_denied_area(data)) == ["fig5_8_all_trials.png", "time_series.png"]
     with pytest.raises(ValueError, match="nominal"):
         pden.figure_nominal(data)
     with pytest.raises(ValueError, match="both switching rules"):
@@ -250,7 +254,7 @@ def test_plot_denied_area_writes_the_figures(ch5, tmp_path):
 
 # ----------------------------------------------------------------------------- Chapter 6
 CH6_NAMES = ["fig6_11_trajectory.png", "fig6_11_all_trials.png", "fig6_11_terminal_errors.png",
-             "fig6_12_attitude.png"]
+             "fig6_12_attitude.png", "time_series.png"]
 
 
 def test_quadrotor_figures(ch6):
@@ -269,7 +273,8 @@ def test_quadrotor_figures(ch6):
     assert np.array_equal(xy(line(ax, "outer stage (flown)")), P[:Ns + 1])
     assert np.array_equal(xy(line(ax, "inner stage (open loop)")), P[Ns:N + 1])
     assert np.array_equal(xy(line(ax, "planned trajectory (EP5)")), tr["planner"]["planned_positions"])
-    assert np.array_equal(xy(line(ax, "(P9) model prediction")), tr["predicted_inner_positions"])
+    assert np.array_equal(xy(line(ax, "(P9) model prediction: inner stage of the planner model")),
+                          tr["predicted_inner_positions"])
     assert np.allclose(np.linalg.norm(xy(line(ax, "target area")), axis=1), pd["d2"], rtol=1e-12)
     assert np.allclose(np.linalg.norm(xy(line(ax, "denied area")), axis=1), pd["d1"], rtol=1e-12)
     # the predicted set of terminal states: the PSTS polygon moved to s_N
@@ -451,14 +456,343 @@ def test_bench_suite_figure():
         for ln, r in zip(ax.get_lines(), recs):
             assert np.allclose(xy(ln), np.column_stack([np.arange(3), 1e3 * np.asarray(r.per_instance_median_s)]))
         assert [t.get_text() for t in ax.get_xticklabels()] == ["a", "b", "c"]
-    ax, = figure_suite("s", recs).axes
+        assert ax.get_xlabel() == "benchmark instance"
+        # the legend is the figure's, below the axes: it covers no data
+        assert ax.get_legend() is None and len(fig.legends) == 1
+        assert [t.get_text() for t in fig.legends[0].get_texts()] == ["reference", "fast (DISAGREES)"]
+        renderer = FigureCanvasAgg(fig).get_renderer()
+        fig.draw(renderer)
+        leg, box = fig.legends[0].get_window_extent(renderer), ax.get_window_extent(renderer)
+        assert leg.y1 <= box.y0
+    ax, = figure_suite("s", recs, instance_name="initial state of the instance").axes
     assert [t.get_text() for t in ax.get_xticklabels()] == ["0", "1", "2"]
+    assert ax.get_xlabel() == "initial state of the instance"
+
+
+# ----------------------------------------------------------------------------- issue 12: areas with a centre
+OFF_AREA = {"shape": [[1.0, 0.2], [0.2, 0.8]], "radius": 4.0, "center": [0.5, 0.2]}
+OFF_TARGET = {"shape": [[2.0, 0.3], [0.3, 1.0]], "radius": 1.0, "center": [0.9, -0.4]}
+
+
+def on_level(points: np.ndarray, spec: dict) -> bool:
+    """Every point satisfies ``(y - c)^T S (y - c) = r^2``."""
+    S, c, r = np.asarray(spec["shape"]), np.asarray(spec["center"]), spec["radius"]
+    z = np.asarray(points, dtype=float) - c
+    return np.allclose(np.einsum("ij,jk,ik->i", z, S, z), r**2, rtol=1e-9)
+
+
+def off_centre(data: dict, area: dict = OFF_AREA, target: dict = OFF_TARGET) -> dict:
+    """``data`` with ``problem_data.area``/``target`` off the origin and no concentric shorthand."""
+    data = copy.deepcopy(data)
+    data["problem_data"].update(area=copy.deepcopy(area), target=copy.deepcopy(target), D_p=None, d1=None, d2=None)
+    return data
+
+
+def velocity_first(data: dict) -> dict:
+    """A 4-state result with its states reordered to [v1, v2, p1, p2] and ``position: [2, 3]``."""
+    data = copy.deepcopy(data)
+    order = [2, 3, 0, 1]
+    data["trajectory"]["x"] = np.asarray(data["trajectory"]["x"])[:, order].tolist()
+    for key in ("switching_state", "terminal_state"):
+        data[key] = np.asarray(data[key])[order].tolist()
+    data["problem_data"]["position"] = [2, 3]
+    return data
+
+
+def test_time_costly_off_centre_areas(ch4):
+    """Each ellipse is drawn at its own centre with its own shape: (y - c)' S (y - c) = r^2."""
+    data = off_centre(ch4)
+    ax, = ptc.figure_trajectory(data).axes
+    assert on_level(xy(line(ax, "time-costly area boundary")), OFF_AREA)
+    assert on_level(xy(line(ax, "target area boundary")), OFF_TARGET)
+    pts = xy(line(ax, "target area boundary"))
+    assert np.allclose(pts.mean(axis=0), OFF_TARGET["center"], atol=1e-2)       # centred there, not at the origin
+    assert np.array_equal(xy(line(ax, "centre of the target area")), [OFF_TARGET["center"]])
+    # the shorthand (no area/target keys) is the concentric one at the origin, as before
+    ax, = ptc.figure_trajectory(ch4).axes
+    assert on_level(xy(line(ax, "target area boundary")),
+                    {"shape": ch4["problem_data"]["D_p"], "radius": ch4["problem_data"]["d2"], "center": [0, 0]})
+    assert not [ln for ln in ax.get_lines() if ln.get_label().startswith("centre")]
+
+
+def test_time_costly_positions_are_x_position(ch4):
+    """``position: [2, 3]``: the arcs and markers are x[:, [2, 3]], the axes say x_3 and x_4."""
+    data = velocity_first(ch4)
+    ax, = ptc.figure_trajectory(data).axes
+    x = np.asarray(data["trajectory"]["x"])[:, [2, 3]]
+    outer, inner = xy(line(ax, "outer stage")), xy(line(ax, "inner stage"))
+    assert np.array_equal(np.vstack([outer, inner[1:]]), x)
+    assert np.array_equal(xy(line(ax, "switching position (t0 = 3)")), [np.asarray(data["switching_state"])[[2, 3]]])
+    assert ax.get_xlabel() == "$x_{3}$ (position)" and ax.get_ylabel() == "$x_{4}$ (position)"
+    # the same drawing as the thesis ordering
+    ax0, = ptc.figure_trajectory(ch4).axes
+    assert np.array_equal(xy(line(ax0, "outer stage")), outer)
+
+
+def test_time_costly_3d_off_centre(ch4):
+    """p = 3 with off-centre ellipsoids: the surfaces lie on (y - c)' S (y - c) = r^2; the shadow is centred at c."""
+    data = copy.deepcopy(ch4)
+    x = np.asarray(data["trajectory"]["x"])
+    x3 = np.hstack([x[:, :2], np.linspace(1.0, 0.0, len(x))[:, None], x[:, 2:], np.zeros((len(x), 1))])
+    data["trajectory"]["x"] = x3.tolist()
+    data["switching_state"], data["terminal_state"] = x3[200].tolist(), x3[-1].tolist()
+    area = {"shape": [[1.0, 0.2, 0.0], [0.2, 2.0, 0.0], [0.0, 0.0, 0.5]], "radius": 4.0, "center": [0.5, 0.2, -0.3]}
+    target = {"shape": (1.5 * np.eye(3)).tolist(), "radius": 1.0, "center": [0.8, -0.3, 0.2]}
+    data = off_centre(data, area, target)
+    figs = ptc.figures_time_costly(data)
+    assert "fig4_5_trajectory_3d.png" in figs
+    ax3, = figs["fig4_5_trajectory_3d.png"].axes
+    for gid, spec in (("time-costly area boundary", area), ("target area boundary", target)):
+        wire = [ln for ln in ax3.get_lines() if ln.get_gid() == gid]
+        assert len(wire) > 5 and wire[0].get_label() == gid
+        for ln in wire:
+            assert on_level(np.column_stack(ln.get_data_3d()), spec)
+    ax, = figs["fig4_5_trajectory.png"].axes
+    pts = xy(line(ax, "target area boundary (x-y projection)"))
+    assert pts[:, 0].max() == pytest.approx(0.8 + np.sqrt(1 / 1.5), rel=1e-4)
+    assert pts[:, 1].min() == pytest.approx(-0.3 - np.sqrt(1 / 1.5), rel=1e-4)
+
+
+def test_denied_area_off_centre(ch5):
+    data = off_centre(ch5)
+    ax, = pden.figure_trial(data).axes
+    assert on_level(xy(line(ax, "denied area")), OFF_AREA)
+    assert on_level(xy(line(ax, "target area")), OFF_TARGET)
+    axes = pden.figure_nominal(data).axes
+    assert "radius 4" in axes[1].get_title() and "radius 1" in axes[2].get_title()
+
+
+# ----------------------------------------------------------------------------- p = 3 denied area in 3-D
+def _lift_state(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(k, 4) states [p1, p2, v1, v2] -> (k, 6) [p1, p2, z, v1, v2, 0]."""
+    x = np.atleast_2d(x)
+    return np.column_stack([x[:, :2], z, x[:, 2:], np.zeros(len(x))])
+
+
+def lift_3d(data: dict) -> dict:
+    """A p = 3 denied-area result built from a 2-D one: a third position coordinate, prisms for the sets."""
+    out = copy.deepcopy(data)
+
+    def walk(node):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k in ("states", "x_outer", "x_inner") and v is not None:
+                    X = np.asarray(v, dtype=float)
+                    node[k] = _lift_state(X, 0.3 * np.sin(np.arange(len(X)) / 4.0)).tolist()
+                elif k in ("x", "switching_state", "terminal_state", "inner_initial_state") and v is not None \
+                        and np.ndim(v) == 1 and len(v) == 4:
+                    node[k] = _lift_state(np.asarray(v, dtype=float), np.zeros(1))[0].tolist()
+                elif k in ("psss", "psts") and v is not None:
+                    V = np.asarray(v, dtype=float)
+                    node[k] = np.vstack([np.column_stack([V, np.full(len(V), h)]) for h in (-0.05, 0.05)]).tolist()
+                elif k == "controls" and v:
+                    U = np.asarray(v, dtype=float)
+                    node[k] = np.column_stack([U, np.zeros(len(U))]).tolist()
+                else:
+                    walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(out["runs"])
+    walk(out["featured_trial"])
+    walk(out["rule_comparison"])
+    pd = out["problem_data"]
+    pd.update(p=3, n=6, m=3, D_p=np.diag([1.0, 1.0, 1.5]).tolist(),
+              x0=_lift_state(np.asarray(pd["x0"]), np.zeros(1))[0].tolist())
+    return out
+
+
+@pytest.fixture(scope="module")
+def ch5_3d(ch5):
+    return lift_3d(ch5)
+
+
+def test_denied_area_3d(ch5_3d):
+    """p = 3: every position figure is 3-D; its lines are the 3-D positions; the areas are the ellipsoids."""
+    figs = pden.figures_denied_area(ch5_3d)
+    assert list(figs) == CH5_NAMES
+    ft = ch5_3d["featured_trial"]
+    tr = ch5_3d["runs"][ft["run"]]["trials"][ft["index"]]
+    X, s = np.asarray(tr["states"])[:, :3], tr["switch_step"]
+    ax, = figs["fig5_5_trial.png"].axes
+    assert ax.name == "3d"
+    assert np.array_equal(np.column_stack(line(ax, pden.OUTER_MPC).get_data_3d()), X[:s + 1])
+    assert np.array_equal(np.column_stack(line(ax, pden.INNER_OPEN).get_data_3d()), X[s:])
+    D = np.diag([1.0, 1.0, 1.5])
+    for gid, r in (("denied area", 4.0), ("target area", 2.0)):
+        wire = [ln for ln in ax.get_lines() if ln.get_gid() == gid]
+        assert len(wire) > 5
+        for ln in wire:
+            assert on_level(np.column_stack(ln.get_data_3d()), {"shape": D, "radius": r, "center": np.zeros(3)})
+    for name in ("fig5_6_plans.png", "fig5_8_all_trials.png", "fig5_1_nominal.png", "fig5_9_rule_comparison.png"):
+        assert all(a.name == "3d" for a in figs[name].axes), name
+    assert figs["fig5_7_ns_cost.png"].axes[0].name != "3d"
+    # the PSSS / PSTS are polytopes whose faces hold the hull's vertices (the prisms: 6 faces each)
+    ax1 = figs["fig5_6_plans.png"].axes[0]
+    psss = [c for c in ax1.collections if c.get_label().startswith(PSSS)]
+    assert len(psss) == 1
+    plan = next(pl for pl in ft["plans"] if pl["Ns_star"] is not None)
+    faces = pden.polytope_faces(plan["psss"])
+    assert len(faces) == 6 and all(len(f) == 4 for f in faces)
+    V = np.asarray(plan["psss"])
+    assert {tuple(np.round(p, 12)) for f in faces for p in f} == {tuple(np.round(p, 12)) for p in V}
+
+
+def label_inside_canvas(fig: Figure, labels) -> None:
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)
+    W, H = fig.bbox.width, fig.bbox.height
+    for lab in labels:
+        box = lab.get_window_extent(renderer)
+        assert lab.get_text() and 0 <= box.x0 and box.x1 <= W and 0 <= box.y0 and box.y1 <= H, (lab.get_text(), box)
+
+
+def test_3d_axis_labels_inside_the_canvas(ch4, ch5_3d):
+    data = copy.deepcopy(ch4)
+    x = np.asarray(data["trajectory"]["x"])
+    x3 = np.hstack([x[:, :2], np.linspace(1.0, 0.0, len(x))[:, None], x[:, 2:], np.zeros((len(x), 1))])
+    data["trajectory"]["x"] = x3.tolist()
+    data["switching_state"], data["terminal_state"] = x3[200].tolist(), x3[-1].tolist()
+    data["problem_data"]["D_p"] = np.eye(3).tolist()
+    fig = ptc.figure_trajectory_3d(data)
+    ax, = fig.axes
+    label_inside_canvas(fig, [ax.xaxis.label, ax.yaxis.label, ax.zaxis.label])
+    fig = pden.figure_trial(ch5_3d)
+    ax, = fig.axes
+    label_inside_canvas(fig, [ax.xaxis.label, ax.yaxis.label, ax.zaxis.label])
+
+
+# ----------------------------------------------------------------------------- x(t), u(t)
+def test_time_costly_time_series(ch4):
+    fig = ptc.figures_time_costly(ch4)["time_series.png"]
+    t = np.asarray(ch4["trajectory"]["t"])
+    x, u = np.asarray(ch4["trajectory"]["x"]), np.asarray(ch4["trajectory"]["u"])
+    ax_p, ax_v, ax_u = fig.axes
+    for i in range(4):
+        ax = ax_p if i < 2 else ax_v
+        name = f"$x_{{{i + 1}}}$" + (" (position)" if i < 2 else "")
+        assert np.array_equal(xy(line(ax, name)), np.column_stack([t, x[:, i]]))
+    for j in range(2):
+        assert np.array_equal(xy(line(ax_u, f"$u_{{{j + 1}}}$")), np.column_stack([t, u[:, j]]))
+    # the switch at t0
+    assert line(ax_p, "switch between the stages").get_xdata()[0] == ch4["t0"]
+    # position [2, 3]: the position panel holds x_3, x_4
+    ax_p = pser.figure_time_costly_series(velocity_first(ch4)).axes[0]
+    xv = np.asarray(velocity_first(ch4)["trajectory"]["x"])
+    assert np.array_equal(line(ax_p, "$x_{3}$ (position)").get_ydata(), xv[:, 2])
+
+
+def test_denied_area_time_series(ch5):
+    fig = pden.figures_denied_area(ch5)["time_series.png"]
+    ft = ch5["featured_trial"]
+    run = ch5["runs"][ft["run"]]
+    tr = run["trials"][ft["index"]]
+    X, U, s = np.asarray(tr["states"]), np.asarray(tr["controls"]), tr["switch_step"]
+    Ts = ch5["problem_data"]["Ts"]
+    left, right = fig.subfigs
+    assert len(left.axes) == X.shape[1] and len(right.axes) == U.shape[1]
+    tag = f"trial {tr['index']}"
+    for i, ax in enumerate(left.axes):
+        outer, inner = [ln for ln in ax.get_lines() if ln.get_color() in (pden.OUTER_COLOR, pden.INNER_COLOR)]
+        assert np.array_equal(np.r_[outer.get_ydata(), inner.get_ydata()[1:]], X[:, i])
+        assert np.allclose(outer.get_xdata(), Ts * np.arange(s + 1))
+        others = [ln for ln in ax.get_lines() if ln.get_color() == pser.OTHER_COLOR]
+        rest = [t for t in run["trials"] if t is not tr]
+        assert len(others) == len(rest)
+        for ln, t in zip(others, rest):
+            assert np.array_equal(ln.get_ydata(), np.asarray(t["states"])[:, i])
+    assert line(left.axes[0], f"{tag}: outer stage") and left.axes[0].get_ylabel() == "$x_{1}$ (position)"
+    for j, ax in enumerate(right.axes):
+        outer, inner = [ln for ln in ax.get_lines() if ln.get_color() in (pden.OUTER_COLOR, pden.INNER_COLOR)]
+        assert outer.get_drawstyle() == "steps-post"
+        # a step line: the controls, then the last one repeated
+        assert np.array_equal(outer.get_ydata()[:-1], U[:s, j]) and np.array_equal(inner.get_ydata()[:-1], U[s:, j])
+        assert np.allclose(inner.get_xdata(), Ts * np.arange(s, len(U) + 1))
+
+
+def test_quadrotor_time_series(ch6):
+    fig = pquad.figures_quadrotor_denied_area(ch6)["time_series.png"]
+    pd = ch6["problem_data"]
+    Ns, N = pd["Ns"], pd["N"]
+    i = pquad.featured_flight(ch6)
+    tr = ch6["trials"][i]
+    t, P = np.asarray(tr["t"]), np.asarray(tr["positions"])
+    ax_x, ax_pitch, ax_y, ax_roll = fig.axes
+    assert np.array_equal(xy(line(ax_x, "outer stage: following the plan")), np.column_stack([t, P[:, 0]])[:Ns + 1])
+    assert np.array_equal(xy(line(ax_x, "inner stage: open loop, no position feedback")),
+                          np.column_stack([t, P[:, 0]])[Ns:N + 1])
+    assert np.array_equal(line(ax_x, "planned outer trajectory (EP5)").get_ydata(),
+                          np.asarray(tr["planner"]["planned_positions"])[:, 0])
+    assert np.array_equal(line(ax_pitch, "$\\phi$ of the vehicle").get_ydata(),
+                          np.degrees(np.asarray(tr["attitude"]))[:, 0])
+    steps = [ln for ln in ax_roll.get_lines() if ln.get_drawstyle() == "steps-post"]
+    applied, inner = steps
+    assert np.array_equal(applied.get_ydata()[:-1], np.degrees(np.asarray(tr["attitude_commands"]))[:, 1])
+    assert np.array_equal(inner.get_ydata()[:-1], np.degrees(np.asarray(tr["inner_commands"]))[:, 1])
+    assert np.allclose(inner.get_xdata()[0], Ns * pd["Ts"])
+
+
+# ----------------------------------------------------------------------------- titles and legends
+def _titles(fig: Figure) -> list[str]:
+    out = [fig._suptitle.get_text()] if fig._suptitle is not None else []
+    for f in [fig, *fig.subfigs]:
+        out += [a.get_title() for a in f.axes if a.get_title()]
+    return out
+
+
+def _legend_texts(fig: Figure) -> list[str]:
+    texts = []
+    for f in [fig, *fig.subfigs]:
+        for a in f.axes:
+            leg = a.get_legend()
+            if leg is not None:
+                texts += [t.get_text() for t in leg.get_texts()]
+    return texts
+
+
+@pytest.mark.parametrize("name, chapter", [("thesis-ch4", 4), ("thesis-ch5", 5), ("thesis-ch6", 6)])
+def test_titles_name_the_problem(name, chapter):
+    """Thesis figure numbers only on the thesis examples; a user's file is named in every figure."""
+    data = example_result(name)
+    make = {4: ptc.figures_time_costly, 5: pden.figures_denied_area, 6: pquad.figures_quadrotor_denied_area}[chapter]
+    assert data["config_source"] == f"example:{name}"
+    thesis = make(data)
+    assert any(f"cf. thesis Fig. {chapter}." in t for fig in thesis.values() for t in _titles(fig))
+    for source in ("/home/me/my problem.yaml", "mapping"):
+        figs = make({**data, "config_source": source})
+        assert list(figs) == list(thesis)
+        for fname, fig in figs.items():
+            titles = _titles(fig)
+            assert titles and not [t for t in titles if "thesis" in t], (fname, titles)
+            if source != "mapping":
+                assert any(t.startswith("my problem.yaml: ") for t in titles), (fname, titles)
+    no_source = {k: v for k, v in data.items() if k != "config_source"}
+    assert not [t for fig in make(no_source).values() for t in _titles(fig) if "thesis" in t]
+
+
+def test_legends_spell_out_the_glossary(ch5, ch6):
+    texts = [t for fig in pden.figures_denied_area(ch5).values() for t in _legend_texts(fig)]
+    texts += [t for fig in pquad.figures_quadrotor_denied_area(ch6).values() for t in _legend_texts(fig)]
+    psss = [t for t in texts if "PSSS" in t]
+    psts = [t for t in texts if "PSTS" in t and "inside the PSTS" not in t and "outside the PSTS" not in t]
+    assert psss and all(t.startswith("predicted set of switching states (PSSS)") for t in psss)
+    assert psts and all("predicted set of terminal states (PSTS)" in t for t in psts)
+    # an equation number never stands alone: the label says what the equation is
+    ref = r"\((?:[0-9]\.[0-9]+[ab]?|EP5|P9|P-MPC)\)"
+    cited = [t for t in texts if re.search(ref, t)]
+    assert len(cited) >= 8
+    for t in cited:
+        words = re.sub(ref + r"|\$[^$]*\$", "", t)
+        assert len(re.findall(r"[A-Za-z]{3,}", words)) >= 2, t
+    assert "outer stage: robust MPC, first control of each plan (5.59)" in texts
+    assert "inner stage: open-loop control (5.26)" in texts
 
 
 # ----------------------------------------------------------------------------- layering
 def test_plotting_imports_no_chapter_config_cli_or_pyplot():
     code = ("import sys; import twostage.plotting.timecostly, twostage.plotting.denied, twostage.plotting.quadrotor, "
-            "twostage.plotting.bat, twostage.plotting.campaign, twostage.plotting.bench; "
+            "twostage.plotting.bat, twostage.plotting.campaign, twostage.plotting.bench, twostage.plotting.series; "
             "print(' '.join(sorted(m for m in sys.modules if m.startswith(('twostage', 'matplotlib.pyplot')))))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     forbidden = ("twostage.timecostly", "twostage.denied", "twostage.quadrotor", "twostage.bat", "twostage.config",

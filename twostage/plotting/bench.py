@@ -21,7 +21,7 @@ def _field(record: Any, name: str) -> Any:
 
 
 def figure_suite(suite_name: str, records: Sequence[Any], *, description: str = "",
-                 instance_labels: Sequence[str] | None = None) -> Figure:
+                 instance_labels: Sequence[str] | None = None, instance_name: str = "benchmark instance") -> Figure:
     """Median time per call of each contender over the instances of one suite (log scale).
 
     Parameters
@@ -35,19 +35,23 @@ def figure_suite(suite_name: str, records: Sequence[Any], *, description: str = 
     description : str
         The suite's description (second part of the title).
     instance_labels : sequence of str, optional
-        The x tick labels; default ``0, 1, ...`` (as many as the first record has instances).
+        The x tick labels (the suite's instance labels); default ``0, 1, ...`` (as many as the first record
+        has instances).
+    instance_name : str
+        The x axis label: what the instances are (e.g. ``"initial state of the (P9) instance"``).
 
     Returns
     -------
     matplotlib.figure.Figure
-        One axes: a line per record (milliseconds per call, log scale) over the instances.
+        One axes: a line per record (milliseconds per call, log scale) over the instances; the legend
+        below the axes (outside the data).
     """
     if instance_labels:
         labels = list(instance_labels)
     else:
         n = len(_field(records[0], "per_instance_median_s")) if records else 0
         labels = [str(i) for i in range(n)]
-    fig = Figure(figsize=(8, 4.5))
+    fig = Figure(figsize=(8, 5.0), layout="constrained")
     ax = fig.add_subplot()
     x = np.arange(len(labels))
     for r in records:
@@ -55,9 +59,9 @@ def figure_suite(suite_name: str, records: Sequence[Any], *, description: str = 
         ax.plot(x, y * 1e3, marker="o", label=_field(r, "contender") + ("" if _field(r, "agrees") else " (DISAGREES)"))
     ax.set_yscale("log")
     ax.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
+    ax.set_xlabel(instance_name)
     ax.set_ylabel("median time per call [ms]")
     ax.set_title(f"{suite_name}: {description}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     return fig

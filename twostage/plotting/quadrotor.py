@@ -14,10 +14,12 @@ Every function takes the ``result.json`` dict of a ``quadrotor_denied_area`` run
   (does the propagated set cover the realised open-loop errors?);
 * :func:`figure_attitude` - Fig. 6.12: the open-loop attitude commands ``(phi_des, theta_des)`` and the
   vehicle's attitude in the inner stage;
+* :func:`twostage.plotting.series.figure_quadrotor_series` - positions and attitude over a whole flight;
 * :func:`figures_quadrotor_denied_area` - all of them, keyed by their PNG file name (:data:`FIGURES`);
 * :func:`plot_quadrotor_denied_area` - writes them into a directory.
 
-The flight drawn in Figs. 6.11/6.12 is :func:`featured_flight` unless an index is given.
+The flight drawn in Figs. 6.11/6.12 is :func:`featured_flight` unless an index is given.  Titles cite
+the thesis's figure numbers only for the shipped example ``thesis-ch6``.
 """
 from __future__ import annotations
 
@@ -29,7 +31,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from twostage.plotting._common import DPI, INNER_COLOR, OUTER_COLOR, result_dict, write_figures
+from twostage.plotting._common import DPI, INNER_COLOR, OUTER_COLOR, PSTS, figure_title, result_dict, write_figures
+from twostage.plotting._geometry import areas_of
+from twostage.plotting.series import FILE, featured_flight, figure_quadrotor_series
 
 __all__ = ["FIGURES", "featured_flight", "figure_all_trials", "figure_attitude", "figure_terminal_errors",
            "figure_trajectory", "figures_quadrotor_denied_area", "plot_quadrotor_denied_area"]
@@ -40,6 +44,7 @@ FIGURES = {
     "all_trials": "fig6_11_all_trials.png",
     "errors": "fig6_11_terminal_errors.png",
     "attitude": "fig6_12_attitude.png",
+    "time_series": FILE,
 }
 OK_COLOR, FAIL_COLOR = "tab:green", "black"
 
@@ -49,34 +54,15 @@ def _circle(r: float, num: int = 400) -> np.ndarray:
     return r * np.column_stack([np.cos(th), np.sin(th)])
 
 
-def featured_flight(data: Mapping) -> int:
-    """The flight drawn in Figs. 6.11/6.12.
-
-    Parameters
-    ----------
-    data : mapping
-        The ``result.json`` dict of a ``quadrotor_denied_area`` run.
-
-    Returns
-    -------
-    int
-        Index into ``trials`` of the first flight that switched outside and reached the target, else 0.
-    """
-    trials = data["trials"]
-    for i, tr in enumerate(trials):
-        if tr["success"] and tr["switch_outside"]:
-            return i
-    return 0
-
-
 def _draw_areas(ax, pd: Mapping, *, labels: bool = True) -> None:
-    e1, e2 = _circle(pd["d1"]), _circle(pd["d2"])
+    area, target = areas_of(pd, p=2)
+    e1, e2 = area.boundary(), target.boundary()
     ax.plot(e1[:, 0], e1[:, 1], "-", color=OUTER_COLOR, lw=1.4, label="denied area" if labels else None)
     ax.plot(e2[:, 0], e2[:, 1], "-", color=INNER_COLOR, lw=1.4, label="target area" if labels else None)
-    if pd.get("d1_plan") and pd["d1_plan"] > pd["d1"]:
-        e3 = _circle(pd["d1_plan"])
+    if pd.get("d1_plan") and pd["d1_plan"] > area.radius:
+        e3 = _circle(pd["d1_plan"]) + area.center[:2]
         ax.plot(e3[:, 0], e3[:, 1], ":", color=OUTER_COLOR, lw=0.8,
-                label="planned switching radius" if labels else None)
+                label="planned switching radius (denied radius + margin)" if labels else None)
 
 
 def _stages(tr: Mapping, pd: Mapping) -> tuple[np.ndarray, int, int]:
@@ -117,12 +103,13 @@ def figure_trajectory(data: Mapping, index: int | None = None) -> Figure:
     if P.shape[0] > N + 1:
         ax.plot(P[N:, 0], P[N:, 1], "-", color="0.5", lw=1.0, label="hold (position controller)")
     pred = np.asarray(tr["predicted_inner_positions"], dtype=float)
-    ax.plot(pred[:, 0], pred[:, 1], ":", color=INNER_COLOR, lw=1.2, label="(P9) model prediction")
+    ax.plot(pred[:, 0], pred[:, 1], ":", color=INNER_COLOR, lw=1.2,
+            label="(P9) model prediction: inner stage of the planner model")
     sN = tr["p9"]["s_N"]
     if sN is not None:
         V = np.asarray(pd["psts_vertices"], dtype=float) + np.asarray(sN[:2], dtype=float)
         ax.add_patch(Polygon(V, closed=True, fc=INNER_COLOR, ec=INNER_COLOR, alpha=0.15, lw=1.0,
-                             label=f"predicted set of terminal states (pW_{pd['psts_horizon']})"))
+                             label=f"{PSTS} about the (P9) nominal $s_N$: pW_{pd['psts_horizon']}"))
     ax.plot(*P[0], "p", color=OUTER_COLOR, ms=11, label="start")
     ax.plot(*np.asarray(pl["r_Ns"])[:2], "o", mfc="none", mec=OUTER_COLOR, mew=2, ms=10,
             label="optimal switching position")
@@ -132,9 +119,9 @@ def figure_trajectory(data: Mapping, index: int | None = None) -> Figure:
     ax.plot(*np.asarray(tr["terminal_position"]), "*", color=INNER_COLOR, ms=14,
             label=f"position at t = {pd['terminal_time']:g} s")
     ok = tr["success"] and tr["switch_outside"]
-    ax.set_title(f"Trial {tr['index']}: {'target reached' if ok else 'FAILED'} "
-                 f"(terminal |p| = {tr['terminal_distance']:.3f} m, switch |p| = {tr['switch_radius']:.3f} m)",
-                 fontsize=10)
+    ax.set_title(figure_title(data, f"Flight {tr['index']}: {'target reached' if ok else 'FAILED'}", 6, "6.11")
+                 + f"\nterminal distance to the centre {tr['terminal_distance']:.3f} m, switching radius "
+                 f"{tr['switch_radius']:.3f} m", fontsize=10)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -178,8 +165,8 @@ def figure_all_trials(data: Mapping) -> Figure:
             a.plot(*P[N], "*", color=OK_COLOR if ok else FAIL_COLOR, ms=7,
                    label=f"position at t = {pd['terminal_time']:g} s" if lab and a is ax else None)
     ax.plot([], [], "*", color=FAIL_COLOR, label="failed (target missed / switched inside)")
-    ax.set_title(f"{s['trials']} flights: target reached {s['targets_reached']}/{s['trials']}, "
-                 f"switched outside {s['switched_outside']}/{s['trials']}", fontsize=10)
+    ax.set_title(figure_title(data, f"{s['trials']} flights: target reached {s['targets_reached']}/{s['trials']}, "
+                                    f"switched outside {s['switched_outside']}/{s['trials']}", 6), fontsize=10)
     lim = 1.15 * float(pd["d1_plan"])
     az.set_xlim(-lim, lim)
     az.set_ylim(-lim, lim)
@@ -216,10 +203,11 @@ def figure_terminal_errors(data: Mapping) -> Figure:
     fig = Figure(figsize=(6.5, 6.0))
     ax = fig.add_subplot(1, 1, 1)
     ax.add_patch(Polygon(V, closed=True, fc=INNER_COLOR, ec=INNER_COLOR, alpha=0.15, lw=1.0,
-                         label=f"pW_{pd['psts_horizon']} ({pd['psts_set']})"))
+                         label=f"{PSTS} pW_{pd['psts_horizon']} ({pd['psts_set']})"))
     if E.size:
         ax.plot(E[inside, 0], E[inside, 1], ".", color=OK_COLOR, ms=6, label="inside the PSTS")
         ax.plot(E[~inside, 0], E[~inside, 1], "x", color=FAIL_COLOR, ms=6, label="outside the PSTS")
+        ax.plot([], [], " ", label="(flight's terminal position minus the (P9) nominal $s_N$)")
     ax.plot(0, 0, "+", color="k", ms=10)
     pts = np.vstack([V, E]) if E.size else V
     pad = 0.1 * float(np.ptp(pts, axis=0).max())
@@ -228,8 +216,8 @@ def figure_terminal_errors(data: Mapping) -> Figure:
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x error (m)")
     ax.set_ylabel("y error (m)")
-    ax.set_title(f"Terminal position minus (P9) nominal s_N: {_pct(s['inside_psts_rate'])} inside the set",
-                 fontsize=10)
+    ax.set_title(figure_title(data, f"Terminal position minus the (P9) nominal $s_N$: "
+                                    f"{_pct(s['inside_psts_rate'])} inside the PSTS", 6), fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
@@ -283,15 +271,15 @@ def figure_attitude(data: Mapping, index: int | None = None) -> Figure:
                 ax.step(tc[np.r_[k, k[-1] + 1]], np.r_[C[k, j], C[k[-1], j]], where="post", color="0.45",
                         lw=1.2, ls="--", label=lab)
         ax.step(tu, np.r_[U[:, j], U[-1, j]], where="post", color=INNER_COLOR, lw=1.6,
-                label=f"{sym}_des (6.38), open loop")
+                label=f"{sym}_des, open-loop commands (6.38) from (P9)")
         ax.plot(t[sel], att[sel, j], "-", color=OUTER_COLOR, lw=1.2, label=f"{sym} (vehicle)")
         ax.set_ylabel(f"{name} {sym} (deg)")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8)
         if j == 1:
             ax.set_xlabel("t (s)")
-    fig.suptitle(f"Trial {tr['index']}: attitude commands and attitude in the inner stage "
-                 f"({Ns * Ts:g} s to {N * Ts:g} s)", fontsize=10)
+    fig.suptitle(figure_title(data, f"Flight {tr['index']}: attitude commands and attitude in the inner stage "
+                                    f"({Ns * Ts:g} s to {N * Ts:g} s)", 6, "6.12"), fontsize=10)
     fig.tight_layout()
     return fig
 
@@ -308,7 +296,7 @@ def figures_quadrotor_denied_area(data: Mapping) -> dict[str, Figure]:
     -------
     dict of str to matplotlib.figure.Figure
         ``fig6_11_trajectory.png``, ``fig6_11_all_trials.png``, ``fig6_11_terminal_errors.png``,
-        ``fig6_12_attitude.png``; empty when there is no flight.
+        ``fig6_12_attitude.png``, ``time_series.png``; empty when there is no flight.
     """
     data = result_dict(data)
     if not data.get("trials"):
@@ -316,7 +304,8 @@ def figures_quadrotor_denied_area(data: Mapping) -> dict[str, Figure]:
     return {FIGURES["trajectory"]: figure_trajectory(data),
             FIGURES["all_trials"]: figure_all_trials(data),
             FIGURES["errors"]: figure_terminal_errors(data),
-            FIGURES["attitude"]: figure_attitude(data)}
+            FIGURES["attitude"]: figure_attitude(data),
+            FIGURES["time_series"]: figure_quadrotor_series(data)}
 
 
 def plot_quadrotor_denied_area(data: Mapping, out_dir: str | os.PathLike) -> list[Path]:

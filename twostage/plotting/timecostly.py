@@ -8,6 +8,7 @@ configuration (which carries the problem data under ``problem_data``), or a resu
 * :func:`figure_trajectory_3d` - the same in 3-D axes (position dimension p = 3);
 * :func:`figure_objective` - Fig. 4.4, ``J*(tf) + phi(tf - t0)`` over the scan;
 * :func:`figure_bisection` - Fig. 4.3, cost and terminal time per bisection iteration;
+* :func:`twostage.plotting.series.figure_time_costly_series` - ``x(t)`` and ``u(t)``;
 * :func:`figures_time_costly` - all that apply, keyed by their PNG file name (:data:`FIGURES`);
 * :func:`plot_time_costly` - writes them into a directory.
 """
@@ -20,7 +21,10 @@ from typing import Any, Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from twostage.plotting._common import DPI, INNER_COLOR, OUTER_COLOR, result_dict, write_figures
+from twostage.plotting._common import DPI, INNER_COLOR, OUTER_COLOR, figure_title, result_dict, write_figures
+from twostage.plotting._geometry import (Area, areas_of, draw_ellipsoid, ellipse_points, equal_box_aspect,
+                                         position_label, position_of, projected_shape)
+from twostage.plotting.series import FILE, figure_time_costly_series
 
 __all__ = ["FIGURES", "ellipse_points", "figure_bisection", "figure_objective", "figure_trajectory",
            "figure_trajectory_3d", "figures_time_costly", "plot_time_costly", "projected_shape"]
@@ -31,24 +35,30 @@ FIGURES = {
     "trajectory_3d": "fig4_5_trajectory_3d.png",
     "objective": "fig4_4_objective.png",
     "bisection": "fig4_3_bisection.png",
+    "time_series": FILE,
 }
 
 
 # ----------------------------------------------------------------------------- data access
-def _areas(data: Mapping) -> tuple[np.ndarray, float, float]:
+def _areas(data: Mapping) -> tuple[Area, Area]:
+    """The time-costly area and the target (``problem_data.area``/``target``, else ``D_p, d1, d2``)."""
     pd = data.get("problem_data")
-    if not isinstance(pd, Mapping) or not {"D_p", "d1", "d2"} <= set(pd):
-        raise ValueError("result has no problem_data (D_p, d1, d2): pass the result.json written by "
-                         "'twostage solve' (or the result of twostage.solve)")
-    return np.asarray(pd["D_p"], dtype=float), float(pd["d1"]), float(pd["d2"])
+    if not isinstance(pd, Mapping):
+        raise ValueError("result has no problem_data (area and target, or D_p, d1, d2): pass the result.json "
+                         "written by 'twostage solve' (or the result of twostage.solve)")
+    return areas_of(pd)
 
 
-def _trajectory(data: Mapping) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """``t``, positions ``(k, p)``, ``t0`` and ``p`` from the trajectory of a result dict."""
+def _trajectory(data: Mapping) -> tuple[np.ndarray, np.ndarray, float, list[int]]:
+    """``t``, positions ``(k, p)`` (``x[:, position]``), ``t0`` and the position indices of a result dict."""
     t = np.asarray(data["trajectory"]["t"], dtype=float)
     x = np.asarray(data["trajectory"]["x"], dtype=float)
-    p = x.shape[1] // 2
-    return t, x[:, :p], float(data["t0"]), p
+    pos = _position(data, x.shape[1])
+    return t, x[:, pos], float(data["t0"]), pos
+
+
+def _position(data: Mapping, n: int) -> list[int]:
+    return position_of(data.get("problem_data") or {}, n)
 
 
 def _split(t: np.ndarray, t0: float) -> tuple[np.ndarray, np.ndarray]:
@@ -57,70 +67,30 @@ def _split(t: np.ndarray, t0: float) -> tuple[np.ndarray, np.ndarray]:
     return t <= t0 + eps, t >= t0 - eps
 
 
-def ellipse_points(D: np.ndarray, d: float, num: int = 400) -> np.ndarray:
-    """Points of the ellipse ``{z : z^T D z = d^2}``.
-
-    Parameters
-    ----------
-    D : (2, 2) array
-        Symmetric positive definite shape matrix.
-    d : float
-        Level (the ellipse's "radius" in the ``D``-norm).
-    num : int
-        Number of points (the first and last coincide).
-
-    Returns
-    -------
-    (num, 2) array
-        The points, counter-clockwise.
-    """
-    w, V = np.linalg.eigh(0.5 * (D + D.T))
-    theta = np.linspace(0.0, 2 * np.pi, num)
-    circle = np.vstack([np.cos(theta), np.sin(theta)])
-    return (d * V @ (circle / np.sqrt(w)[:, None])).T
-
-
-def projected_shape(D_p: np.ndarray) -> np.ndarray:
-    """Shape matrix of the x-y projection (shadow) of ``{z : z^T D_p z <= d^2}``.
-
-    The ellipsoid is ``{z : z^T E^-1 z <= d^2}`` with ``E = D_p^-1``; its projection onto
-    the first two coordinates is the ellipse with shape ``(E[:2, :2])^-1``.
-
-    Parameters
-    ----------
-    D_p : (2, 2) or (3, 3) array
-        Symmetric positive definite shape matrix of the area.
-
-    Returns
-    -------
-    (2, 2) array
-        ``D_p`` itself for p = 2, the shadow's shape for p = 3.
-    """
-    if D_p.shape == (2, 2):
-        return D_p
-    return np.linalg.inv(np.linalg.inv(D_p)[:2, :2])
-
-
 # ----------------------------------------------------------------------------- Fig. 4.5
 def _draw_plane(ax, data: Mapping) -> None:
-    D_p, d1, d2 = _areas(data)
-    t, xp, t0, p = _trajectory(data)
-    shape = projected_shape(D_p)
+    area, target = _areas(data)
+    t, xp, t0, pos = _trajectory(data)
+    p = len(pos)
     outer, inner = _split(t, t0)
-    e1, e2 = ellipse_points(shape, d1), ellipse_points(shape, d2)
+    e1, e2 = area.boundary(), target.boundary()
     suffix = " (x-y projection)" if p == 3 else ""
     ax.plot(e1[:, 0], e1[:, 1], "--", color=OUTER_COLOR, lw=1.2, label=f"time-costly area boundary{suffix}")
     ax.plot(e2[:, 0], e2[:, 1], ":", color=INNER_COLOR, lw=1.6, label=f"target area boundary{suffix}")
     ax.plot(xp[outer, 0], xp[outer, 1], "-", color=OUTER_COLOR, lw=2, label="outer stage")
     ax.plot(xp[inner, 0], xp[inner, 1], "-", color=INNER_COLOR, lw=2, label="inner stage")
-    sw = np.asarray(data["switching_state"], dtype=float)[:2]
-    tf_state = np.asarray(data["terminal_state"], dtype=float)[:2]
+    sw = np.asarray(data["switching_state"], dtype=float)[pos[:2]]
+    tf_state = np.asarray(data["terminal_state"], dtype=float)[pos[:2]]
     ax.plot(*xp[0, :2], "o", color=OUTER_COLOR, ms=8, label="initial position")
     ax.plot(*sw, "s", color=OUTER_COLOR, ms=8, label=f"switching position (t0 = {t0:g})")
     ax.plot(*tf_state, "^", color=INNER_COLOR, ms=9, label=f"terminal position (tf = {data['tf']:.4g})")
+    for k, (a, name) in enumerate(((area, "area"), (target, "target"))):
+        if np.any(a.center[:2] != 0):
+            ax.plot(*a.center[:2], "+", color=(OUTER_COLOR, INNER_COLOR)[k], ms=9, mew=1.5,
+                    label=f"centre of the {('time-costly area', 'target area')[k]}")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("$x_1$ (position)")
-    ax.set_ylabel("$x_2$ (position)")
+    ax.set_xlabel(position_label(pos, 0))
+    ax.set_ylabel(position_label(pos, 1))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8, framealpha=0.9)
 
@@ -128,10 +98,11 @@ def _draw_plane(ax, data: Mapping) -> None:
 def figure_trajectory(result: Any) -> Figure:
     """Fig. 4.5: optimal trajectory in the position plane with the two area boundaries.
 
-    Outer arc blue, inner arc red; time-costly boundary dashed, target boundary dotted
-    (ellipses from ``D_p``, ``d1``, ``d2``); initial position a circle, switching
-    position a square, terminal position a triangle. For p = 3 the x-y projection is
-    drawn (the boundaries are the shadows of the ellipsoids).
+    Outer arc blue, inner arc red; time-costly boundary dashed, target boundary dotted (each ellipse
+    with its own shape, radius and centre: ``problem_data.area``/``target``, else ``D_p``, ``d1``, ``d2``
+    at the origin); initial position a circle, switching position a square, terminal position a
+    triangle, the centre of an off-centre area a plus. Positions are ``x[position]`` (default the first
+    p states). For p = 3 the x-y projection is drawn (the boundaries are the shadows of the ellipsoids).
 
     Parameters
     ----------
@@ -142,33 +113,18 @@ def figure_trajectory(result: Any) -> Figure:
     -------
     matplotlib.figure.Figure
         One axes; its lines, in order: the two boundaries, the outer and inner arcs, then the
-        initial, switching and terminal markers.
+        initial, switching and terminal markers (and the centres of off-centre areas).
     """
     data = result_dict(result)
     fig = Figure(figsize=(7, 6.5), layout="constrained")
     ax = fig.add_subplot()
     _draw_plane(ax, data)
-    ax.set_title("Optimal two-stage trajectory (cf. thesis Fig. 4.5)")
+    ax.set_title(figure_title(data, "Optimal two-stage trajectory", 4, "4.5"))
     return fig
 
 
-def _ellipsoid_mesh(D_p: np.ndarray, d: float, nu: int = 40, nv: int = 20) -> tuple[np.ndarray, ...]:
-    """``X, Y, Z`` mesh of the ellipsoid ``{z : z^T D_p z = d^2}`` (3x3 PD ``D_p``)."""
-    w, V = np.linalg.eigh(0.5 * (D_p + D_p.T))
-    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, nu), np.linspace(0, np.pi, nv))
-    sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])  # (3, nv, nu)
-    xyz = d * np.einsum("ij,jkl->ikl", V / np.sqrt(w)[None, :], sphere)
-    return xyz[0], xyz[1], xyz[2]
-
-
-def _draw_ellipsoid(ax, D_p: np.ndarray, d: float, color: str, style: str, alpha: float) -> None:
-    X, Y, Z = _ellipsoid_mesh(D_p, d)
-    ax.plot_surface(X, Y, Z, color=color, alpha=alpha, linewidth=0, shade=False)
-    ax.plot_wireframe(X, Y, Z, color=color, rcount=7, ccount=12, linewidth=0.5, linestyle=style, alpha=0.45)
-
-
 def figure_trajectory_3d(result: Any) -> Figure:
-    """Fig. 4.5 in 3-D axes (p = 3): trajectory and the two ellipsoids, equal axis scales.
+    """Fig. 4.5 in 3-D axes (p = 3): trajectory and the two ellipsoids (at their centres), equal axis scales.
 
     Parameters
     ----------
@@ -178,43 +134,43 @@ def figure_trajectory_3d(result: Any) -> Figure:
     Returns
     -------
     matplotlib.figure.Figure
-        One 3-D axes: the two ellipsoids (surface and wireframe), the outer and inner arcs, the markers.
+        One 3-D axes: the two ellipsoids (surface and a wire of curves on the boundary, labelled and with the
+        ``gid`` ``time-costly area boundary`` / ``target area boundary``), the outer and inner arcs, the markers.
     """
     data = result_dict(result)
-    D_p, d1, d2 = _areas(data)
-    t, xp, t0, p = _trajectory(data)
-    if p != 3:
-        raise ValueError(f"figure_trajectory_3d needs a 3-D position (p = 3), got p = {p}")
+    area, target = _areas(data)
+    t, xp, t0, pos = _trajectory(data)
+    if len(pos) != 3:
+        raise ValueError(f"figure_trajectory_3d needs a 3-D position (p = 3), got p = {len(pos)}")
     outer, inner = _split(t, t0)
-    fig = Figure(figsize=(8, 7), layout="constrained")
+    fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
-    _draw_ellipsoid(ax, D_p, d1, OUTER_COLOR, "--", 0.06)
-    _draw_ellipsoid(ax, D_p, d2, INNER_COLOR, ":", 0.25)
+    draw_ellipsoid(ax, area, OUTER_COLOR, "--", 0.06, "time-costly area boundary")
+    draw_ellipsoid(ax, target, INNER_COLOR, ":", 0.25, "target area boundary")
     ax.plot(*xp[outer].T, "-", color=OUTER_COLOR, lw=2.2, label="outer stage")
     ax.plot(*xp[inner].T, "-", color=INNER_COLOR, lw=2.2, label="inner stage")
-    sw = np.asarray(data["switching_state"], dtype=float)[:3]
-    tf_state = np.asarray(data["terminal_state"], dtype=float)[:3]
+    sw = np.asarray(data["switching_state"], dtype=float)[pos]
+    tf_state = np.asarray(data["terminal_state"], dtype=float)[pos]
     ax.scatter(*xp[0], marker="o", color=OUTER_COLOR, s=50, label="initial position", depthshade=False)
     ax.scatter(*sw, marker="s", color=OUTER_COLOR, s=50, label=f"switching position (t0 = {t0:g})",
                depthshade=False)
     ax.scatter(*tf_state, marker="^", color=INNER_COLOR, s=60, label=f"terminal position (tf = {data['tf']:.4g})",
                depthshade=False)
-    ax.plot([], [], "--", color=OUTER_COLOR, lw=0.8, label="time-costly area boundary")
-    ax.plot([], [], ":", color=INNER_COLOR, lw=1.2, label="target area boundary")
     # equal scales: axis ranges cover the trajectory and the time-costly ellipsoid's bounding box
-    half = d1 * np.sqrt(np.diag(np.linalg.inv(D_p)))
-    lo, hi = np.minimum(xp.min(axis=0), -half), np.maximum(xp.max(axis=0), half)
+    half = area.half_extent()
+    lo = np.minimum(xp.min(axis=0), area.center - half)
+    hi = np.maximum(xp.max(axis=0), area.center + half)
     pad = 0.05 * (hi - lo)
     lo, hi = lo - pad, hi + pad
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(hi - lo))
-    ax.set_xlabel("$x_1$")
-    ax.set_ylabel("$x_2$")
-    ax.set_zlabel("$x_3$")
-    ax.set_title("Optimal two-stage trajectory in 3-D (cf. thesis Fig. 4.5)")
-    ax.legend(loc="upper left", fontsize=8)
+    equal_box_aspect(ax, list(zip(lo, hi)), zoom=0.88)
+    ax.set_xlabel(position_label(pos, 0))
+    ax.set_ylabel(position_label(pos, 1))
+    ax.set_zlabel(position_label(pos, 2))
+    ax.set_title(figure_title(data, "Optimal two-stage trajectory in 3-D", 4, "4.5"))
+    ax.legend(loc="upper left", bbox_to_anchor=(0.0, 1.0), fontsize=8, framealpha=0.9)
+    # constrained layout ignores the 3-D axis labels (the x3 label was cut): fixed margins instead, and a
+    # box zoomed to leave room for the labels inside the canvas
+    fig.subplots_adjust(left=0.0, right=0.94, bottom=0.03, top=0.94)
     return fig
 
 
@@ -249,7 +205,8 @@ def figure_objective(result: Any) -> Figure:
     bis = data["bisection_result"]
     fig = Figure(figsize=(7, 4.5), layout="constrained")
     ax = fig.add_subplot()
-    ax.plot(tf, cost, "-", color="k", lw=1.5, label=r"$J^*(t_f) + \phi(t_f - t_0)$ (scan)")
+    ax.plot(tf, cost, "-", color="k", lw=1.5, label=r"$J^*(t_f) + \phi(t_f - t_0)$ over the scan of $t_f$" "\n"
+            r"($J^*$: optimal control cost, $\phi$: time cost)")
     ax.plot(bis["tf"], bis["cost"], "o", color=OUTER_COLOR, ms=9, mfc="none", mew=2,
             label=f"bisection: $t_f$ = {bis['tf']:.4f}, cost {bis['cost']:.3f}")
     ax.plot(data["tf"], data["cost_total"], "x", color=INNER_COLOR, ms=10, mew=2,
@@ -257,8 +214,8 @@ def figure_objective(result: Any) -> Figure:
     ax.set_ylim(*_objective_ylim(cost, [float(bis["cost"]), float(data["cost_total"])]))
     ax.set_xlim(float(data["t0"]), float(tf[-1]))
     ax.set_xlabel("terminal time $t_f$")
-    ax.set_ylabel("optimal value of (P3)")
-    ax.set_title("Cost versus terminal time (cf. thesis Fig. 4.4)")
+    ax.set_ylabel("total cost: optimal value of (P3)")
+    ax.set_title(figure_title(data, "Cost versus terminal time", 4, "4.4"))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=9)
     return fig
@@ -290,7 +247,7 @@ def figure_bisection(result: Any) -> Figure:
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     ax1.plot(k, cost, "o-", color=OUTER_COLOR)
     ax1.set_ylabel(r"$J^*(t_f^{(k)}) + \phi(t_f^{(k)} - t_0)$")
-    ax1.set_title(f"Bisection iterations (cf. thesis Fig. 4.3): {len(steps)} iterations")
+    ax1.set_title(figure_title(data, f"Bisection iterations: {len(steps)} iterations", 4, "4.3"))
     ax1.grid(True, alpha=0.3)
     ax2.errorbar(k, tf, yerr=[tf - lo, hi - tf], fmt="o-", color=INNER_COLOR, ecolor="0.4", elinewidth=1.2,
                  capsize=4, label="$t_f^{(k)}$ and bisection interval")
@@ -315,14 +272,16 @@ def figures_time_costly(result: Any) -> dict[str, Figure]:
     -------
     dict of str to matplotlib.figure.Figure
         ``fig4_5_trajectory.png``, ``fig4_5_trajectory_3d.png`` (only for p = 3),
-        ``fig4_4_objective.png``, ``fig4_3_bisection.png``, in that order.
+        ``fig4_4_objective.png``, ``fig4_3_bisection.png``, ``time_series.png``
+        (:func:`twostage.plotting.series.figure_time_costly_series`), in that order.
     """
     data = result_dict(result)
     figs = {FIGURES["trajectory"]: figure_trajectory(data)}
-    if len(data["switching_state"]) // 2 == 3:
+    if len(_position(data, len(data["switching_state"]))) == 3:
         figs[FIGURES["trajectory_3d"]] = figure_trajectory_3d(data)
     figs[FIGURES["objective"]] = figure_objective(data)
     figs[FIGURES["bisection"]] = figure_bisection(data)
+    figs[FIGURES["time_series"]] = figure_time_costly_series(data)
     return figs
 
 
