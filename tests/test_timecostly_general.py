@@ -404,3 +404,16 @@ def test_problem_data_has_position_and_areas():
     same = off_centre_problem(area={"shape": [1, 2], "radius": 4}, target={"shape": [1, 2], "radius": 1})
     short = off_centre_problem(area=None, target=None, D_p=[1, 2], d1=4, d2=1)
     assert same.to_dict() == short.to_dict() and same.p4_structure
+
+
+def test_centred_areas_of_different_shapes_use_p4_and_agree_with_the_general_route():
+    """(P4) needs no common shape, only centres at the origin (no linear terms): both routes agree."""
+    pr = off_centre_problem(area={"shape": AREA["shape"], "radius": 4}, target={"shape": TARGET["shape"], "radius": 1})
+    assert pr.p4_structure and pr.D_p is None
+    p4, gen = TimeCostlySolver(pr), TimeCostlySolver(pr, ep2_form="qc2qp")
+    for tf in (3.1, 3.45, 4.6):
+        a, b = p4.solve(tf), gen.solve(tf)
+        assert a.path == "p4" and b.path == "qc2qp" and a.p4.strong_duality and b.p4.strong_duality
+        assert b.objective == pytest.approx(a.objective, rel=1e-9)
+        assert b.dcost == pytest.approx(a.dcost, rel=1e-6) and b.lambda2 == pytest.approx(a.lambda2, rel=1e-6)
+        assert a.p4.value == pytest.approx(reference_ep2(pr, tf), rel=1e-8)

@@ -13,6 +13,14 @@
 ...                             x0=[8.0, -3.0, 0.0, 2.0], t0=3.0, T=2.0, time_cost=[0, 200])
 >>> result = solve_time_costly(problem)          # doctest: +SKIP
 >>> print(result.summary())                      # doctest: +SKIP
+
+Any linear vehicle: name the position states and give the areas their own shapes and centres (the
+target must lie inside the area; the outer-stage cost |x|_Q^2 still pulls toward the state's origin):
+
+>>> problem = TimeCostlyProblem(system=(A, B), position=[0, 1], Q=1, R=1,                # doctest: +SKIP
+...                             area={"shape": [[1, 0.2], [0.2, 0.8]], "radius": 4, "center": [0.5, 0.2]},
+...                             target={"shape": [[2, 0.3], [0.3, 1]], "radius": 1, "center": [0.9, -0.4]},
+...                             x0=[8, -3, 0, 2, 0, 0], t0=3.0, T=2.0, time_cost=[0, 200])
 """
 from twostage.timecostly.problem import TimeCost, TimeCostlyProblem
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult, Trajectory, summarize_time_costly
