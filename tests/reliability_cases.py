@@ -132,6 +132,12 @@ TC_BASE: dict = {
 }
 TC_TOP = set(TC_BASE)
 
+#: time_costly with the issue-12 keys: position and two ellipsoids (every key of the new forms given)
+TC_ELLIPSOIDS: dict = dict(TC_BASE, position=[0, 1], areas={
+    "area": {"shape": [[1, 0.2], [0.2, 0.8]], "radius": 4, "center": [0.5, 0.2]},
+    "target": {"shape": [[2, 0.3], [0.3, 1]], "radius": 1, "center": [0.9, -0.4]}})
+TC_ELLIPSOIDS_TOP = set(TC_ELLIPSOIDS)
+
 DA_BASE: dict = {
     "problem": "denied_area",
     "dynamics": {"A": [[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], "B": [[0, 0], [0, 0], [1, 0], [0, 1]],
@@ -283,18 +289,49 @@ def _pos(lo: float, hi: float) -> st.SearchStrategy:
     return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
 
 
+def _quad(S: list, y: list) -> float:
+    return sum(y[i] * S[i][j] * y[j] for i in range(len(y)) for j in range(len(y)))
+
+
+@st.composite
+def _ellipsoids(draw, dim: int, r1: float, r2: float) -> tuple[dict, dict]:
+    """An area {shape S1 (SPD), radius r1, center c1} and a target inside it: shape S1 + E (E a PSD
+    diagonal), radius r2 < r1, centre c1 + u with |u|_S1 <= 0.9 (r1 - r2)."""
+    L = [[draw(_pos(0.5, 1.5)) if i == j else (draw(_pos(-0.3, 0.3)) if j < i else 0.0) for j in range(dim)]
+         for i in range(dim)]
+    S1 = [[sum(L[i][k] * L[j][k] for k in range(dim)) for j in range(dim)] for i in range(dim)]
+    c1 = draw(st.lists(_pos(-1, 1), min_size=dim, max_size=dim))
+    u = draw(st.lists(_pos(-1, 1), min_size=dim, max_size=dim).filter(lambda v: sum(x * x for x in v) > 0.01))
+    scale = 0.9 * (r1 - r2) * draw(_pos(0, 1)) / math.sqrt(_quad(S1, u))
+    c2 = [c + scale * x for c, x in zip(c1, u)]
+    E = draw(st.lists(_pos(0, 1), min_size=dim, max_size=dim))
+    S2 = [[S1[i][j] + (E[i] if i == j else 0.0) for j in range(dim)] for i in range(dim)]
+    return {"shape": S1, "radius": r1, "center": c1}, {"shape": S2, "radius": r2, "center": c2}
+
+
+#: time_costly models besides the thesis's preset: the area given as ellipsoids (with or without position), or
+#: the double integrator with the velocity first (x = [x_v; x_p], position: [p, .., 2p - 1])
+TC_VARIANTS = ("thesis", "thesis", "ellipsoids", "velocity_first")
+
+
 @st.composite
 def tc_valid(draw) -> dict:
     """A valid time_costly configuration (2-D or 3-D double integrator, random weights/areas/x0/times),
-    cheap to solve (6 scan points)."""
+    cheap to solve (6 scan points); one in four with off-centre ellipsoids, one in four velocity-first."""
+    variant = draw(st.sampled_from(TC_VARIANTS))
     dim = draw(st.sampled_from([2, 2, 3]))
     n = 2 * dim
     d1 = draw(_pos(1.0, 5.0))
     d2 = d1 * draw(_pos(0.1, 0.95))
     direction = draw(st.lists(_pos(-1, 1), min_size=dim, max_size=dim).filter(lambda v: sum(x * x for x in v) > 0.1))
-    norm = math.sqrt(sum(x * x for x in direction))
     radius = d1 * draw(_pos(1.1, 4.0))
-    pos = [radius * x / norm for x in direction]
+    areas: dict = {"D_p": 1, "d1": d1, "d2": d2}
+    S, center = [[float(i == j) for j in range(dim)] for i in range(dim)], [0.0] * dim
+    if variant == "ellipsoids":
+        area, target = draw(_ellipsoids(dim, d1, d2))
+        areas, S, center = {"area": area, "target": target}, area["shape"], area["center"]
+    norm = math.sqrt(_quad(S, direction))
+    pos = [c + radius * x / norm for c, x in zip(center, direction)]
     vel = draw(st.lists(_pos(-3, 3), min_size=dim, max_size=dim))
     Q = draw(st.one_of(_pos(0, 10), st.lists(_pos(0, 10), min_size=n, max_size=n), st.sampled_from([1e-3, 1e3])))
     R = draw(st.one_of(_pos(0.05, 10), st.lists(_pos(0.05, 10), min_size=dim, max_size=dim)))
@@ -302,14 +339,41 @@ def tc_valid(draw) -> dict:
         "problem": "time_costly",
         "dynamics": {"preset": "double_integrator", "dim": dim},
         "weights": {"Q": Q, "R": R},
-        "areas": {"D_p": 1, "d1": d1, "d2": d2},
+        "areas": areas,
         "x0": pos + vel,
         "t0": draw(_pos(0.5, 6.0)),
         "T": draw(_pos(0.3, 4.0)),
         "time_cost": [draw(_pos(0, 10)), draw(_pos(0.5, 300))] + draw(st.lists(_pos(0, 5), max_size=1)),
         "solver": {"tolerance": 1e-3, "scan_points": 6},
     }
+    if variant == "ellipsoids" and draw(st.booleans()):
+        cfg["position"] = list(range(dim))            # given, as it would be inferred
+    if variant == "velocity_first":                   # x = [x_v; x_p]: x_p' = x_v, x_v' = u
+        Z, I = [[0.0] * dim for _ in range(dim)], [[float(i == j) for j in range(dim)] for i in range(dim)]
+        cfg["dynamics"] = {"A": [z + z for z in Z] + [i + z for i, z in zip(I, Z)], "B": I + Z}
+        cfg["position"] = list(range(dim, n))
+        cfg["x0"] = vel + pos
     return cfg
+
+
+#: Position values for ``position`` against a 2 x 2 area shape (n = 4): valid ones and every way to be wrong
+#: (duplicates, out of range, negative, another length than the shape, not integers, not a list).
+POSITION_VALUES = st.one_of(
+    st.lists(st.integers(-3, 7), min_size=0, max_size=5),
+    st.sampled_from([[0, 0], [1, 1, 0], [0, 4], [4, 5], [-1, 0], [0], [0, 1, 2], [0, 1, 2, 3], [0, 1.5], [0.0, 1.0],
+                     [0, "1"], [[0], [1]], [None, 1], [True, 0], 0, 1.0, "0, 1", {"x": 0}, None, [HUGE_INT, 0]]))
+
+
+def position_is_valid(value: Any, n: int = 4, p: int = 2) -> bool:
+    """Distinct integers (integral floats allowed) in [0, n), exactly ``p`` of them."""
+    if not isinstance(value, list) or len(value) != p:
+        return False
+    if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+        return False
+    if any(isinstance(v, float) and not v.is_integer() for v in value):
+        return False
+    idx = [int(v) for v in value]
+    return len(set(idx)) == p and all(0 <= k < n for k in idx)
 
 
 @st.composite

@@ -18,7 +18,8 @@ import yaml
 
 from twostage import ConfigError
 from twostage.cli.app import _Progress, main
-from twostage.config.core import build, load_config
+from twostage.config.loader import load_config
+from twostage.config.registry import build
 from twostage.examples import example_path
 
 PNG = b"\x89PNG\r\n\x1a\n"

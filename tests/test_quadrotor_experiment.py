@@ -12,7 +12,7 @@ import pytest
 
 from twostage import ConfigError
 from twostage import codegen
-from twostage.config.core import load_config
+from twostage.config.loader import load_config
 from twostage.config.quadrotor import build_quadrotor_denied_area, override_quadrotor_denied_area
 from twostage.denied.core import DeniedAreaProblem
 from twostage.examples import example_description, example_path, list_examples

@@ -75,6 +75,41 @@ def test_time_costly_malformed_configs(work, mut):
     assert _malformed("time_costly malformed", rc.TC_BASE, rc.TC_TOP, work, mut) in ("valid", "rejected")
 
 
+@rc.fuzz_settings(400)
+@given(rc.mutations(rc.TC_ELLIPSOIDS))
+def test_time_costly_malformed_ellipsoids_and_position(work, mut):
+    """The issue-12 keys (position, areas.area/target with shape, radius, center) mutated like the others."""
+    assert _malformed("time_costly malformed (ellipsoids)", rc.TC_ELLIPSOIDS, rc.TC_ELLIPSOIDS_TOP, work, mut) in (
+        "valid", "rejected")
+
+
+@rc.fuzz_settings(300)
+@given(rc.POSITION_VALUES, st.sampled_from(["ellipsoids", "shorthand"]))
+def test_bad_position_is_one_line_naming_position(position, areas):
+    """Duplicates, out of range, another length than the areas' shape, not integers: ``position: ...``; a valid
+    position builds (or fails on another key: x0 inside the area when the 'positions' are velocities)."""
+    from twostage.config.registry import build
+
+    cfg = copy.deepcopy(rc.TC_ELLIPSOIDS)
+    if areas == "shorthand":
+        cfg["areas"] = {"D_p": [[1, 0.2], [0.2, 2]], "d1": 4, "d2": 1}
+    cfg["position"] = position
+    try:
+        build(cfg)
+    except ConfigError as exc:
+        msg = str(exc)
+        assert "\n" not in msg
+        if rc.position_is_valid(position):
+            assert not msg.startswith("position"), (position, msg)
+            rc.record("position", "valid, another key rejected")
+        else:
+            assert msg.startswith("position"), (position, msg)
+            rc.record("position", "ConfigError naming position")
+        return
+    assert rc.position_is_valid(position), (position, "accepted")
+    rc.record("position", "valid, built")
+
+
 @rc.fuzz_settings(600)
 @given(rc.mutations(rc.DA_BASE))
 def test_denied_area_malformed_configs(work, mut):
@@ -105,6 +140,8 @@ def test_time_costly_valid_configs(work, cfg):
     got = _solve_valid("time_costly valid", cfg, work)
     if got is None:
         return
+    rc.record("time_costly valid models", "ellipsoids" if "area" in cfg["areas"] else
+              "velocity first" if "A" in cfg["dynamics"] else "thesis")
     res, summary = got["result"], got["summary"]
     cert = res["certificate"]
     ver = cert["details"]["verification"]
@@ -118,6 +155,19 @@ def test_time_costly_valid_configs(work, cfg):
         assert "WARNING: strong duality was not certified" in summary
     t0, T = cfg["t0"], cfg["T"]
     assert t0 < res["tf"] <= t0 + T * (1 + 1e-12)
+    # the switching state on the area's boundary, the terminal state in the target, from result.json alone
+    pd = res["problem_data"]
+    idx = pd["position"]
+    assert idx == cfg.get("position", list(range(len(cfg["x0"]) // 2)))
+
+    def level(x, e):
+        y = np.array(x)[idx] - np.array(e["center"])
+        return float(np.sqrt(y @ np.array(e["shape"]) @ y)) / e["radius"]
+    assert level(res["switching_state"], pd["area"]) == pytest.approx(1.0, abs=1e-6)
+    assert level(res["terminal_state"], pd["target"]) <= 1 + 1e-6
+    if "area" in cfg["areas"]:
+        assert pd["area"]["center"] == pytest.approx(cfg["areas"]["area"]["center"], abs=0)
+        assert res["certificate"]["path"] in ("p4", "qc2qp", "fallback")
     if not res["checks"]["ok"]:
         assert "WARNING: simulation disagrees" in summary
 
@@ -249,6 +299,37 @@ def test_api_time_costly_problem(kw):
     from twostage.timecostly.core import TimeCostlyProblem
 
     out = _api("API TimeCostlyProblem", lambda: TimeCostlyProblem(**kw))
+    assert out is None or isinstance(out, TimeCostlyProblem)
+
+
+def _tc_ellipsoids_good():
+    from twostage.sets import Ellipsoid
+
+    kw = _tc_good()
+    del kw["D_p"], kw["d1"], kw["d2"]
+    return dict(kw, position=(0, 1), area=Ellipsoid(np.array([[1, 0.2], [0.2, 0.8]]), 4.0, np.array([0.5, 0.2])),
+                target={"shape": np.array([[2, 0.3], [0.3, 1]]), "radius": 1.0, "center": np.array([0.9, -0.4])})
+
+
+@rc.fuzz_settings(300)
+@given(st.fixed_dictionaries({k: rc.api_values(v, {"position": (2,)}.get(k)) for k, v in
+                              _tc_ellipsoids_good().items() if k in ("position", "area", "target", "x0")}),
+       st.sampled_from(["position", "area", "target", "x0"]), rc.POSITION_VALUES, st.data())
+def test_api_time_costly_ellipsoids(kw, which, position, data):
+    """TimeCostlyProblem(position=, area=, target=) with bad values (and area/target mappings with a bad
+    shape, radius or centre): a one-line ConfigError, never another exception."""
+    from twostage.timecostly import TimeCostlyProblem
+
+    args = dict(_tc_ellipsoids_good(), **kw)
+    if which == "position":
+        args["position"] = position
+    elif which in ("area", "target"):
+        part = data.draw(st.sampled_from(["shape", "radius", "center"]))
+        good = {"shape": np.eye(2), "radius": 1.0, "center": np.zeros(2)}[part]
+        base = _tc_ellipsoids_good()[which]
+        base = base.to_dict() if hasattr(base, "to_dict") else dict(base)
+        args[which] = dict(base, **{part: data.draw(rc.api_values(good, np.shape(good) or None))})
+    out = _api("API TimeCostlyProblem (ellipsoids)", lambda: TimeCostlyProblem(**args))
     assert out is None or isinstance(out, TimeCostlyProblem)
 
 
