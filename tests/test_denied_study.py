@@ -108,12 +108,15 @@ def test_recorded_trials_satisfy_the_dynamics_and_flags(data):
             proper, target = 0 <= dist <= margin, term <= d2
             assert tr["proper_switch"] == proper and tr["target_reached"] == target
             assert tr["switched_outside"] == (dist >= 0)
-            assert tr["success"] == (proper and target)
+            assert tr["success"] == (dist >= 0 and target)              # outside + target
+            assert tr["near_boundary"] == (proper and target)           # the thesis's criterion
             cost = 0.5 * Ts * (sum(U[k] @ U[k] + X[k] @ X[k] for k in range(s)) + sum(U[k] @ U[k] for k in range(s, N)))
             assert tr["cost"] == pytest.approx(cost, rel=1e-12)
             seen[tr["success"]] += 1
         rate = sum(t["success"] for t in run["trials"]) / TRIALS
         assert run["summary"]["success_rate"] == pytest.approx(rate) and run["summary"]["trials"] == TRIALS
+        near = sum(t["near_boundary"] for t in run["trials"]) / TRIALS
+        assert run["summary"]["near_boundary_rate"] == pytest.approx(near)
     assert seen[True] > 0 and seen[False] > 0                 # both outcomes are exercised
     assert data["recheck"]["trials_checked"] == 2 * TRIALS and data["recheck"]["dynamics_ok"]
     assert data["trials"] == data["runs"][0]["trials"] and data["partial"] is False

@@ -91,7 +91,9 @@ def test_trial_record_satisfies_the_dynamics(pr):
     assert check_record(pr, rec) <= 1e-9
     assert rec.cost == pytest.approx(pr.realized_cost(rec.states, rec.controls, rec.switch_step))
     assert rec.switch_distance == pytest.approx(np.linalg.norm(rec.states[rec.switch_step, :2]) - 4.0)
-    assert rec.success == (rec.proper_switch and rec.target_reached)
+    assert rec.success == (rec.switched_outside and rec.target_reached)
+    assert rec.near_boundary == (rec.proper_switch and rec.target_reached)
+    assert rec.proper_switch == (0 <= rec.switch_distance <= 1.5)   # no margin given: 0.375 d1 = 1.5
     # a tampered record is caught
     bad = simulate_trial(pr, None, UniformSampler(pr.W), np.random.default_rng(3), controller=ctrl)
     bad.perturbations[2, 0] = 0.5

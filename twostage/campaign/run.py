@@ -26,7 +26,6 @@ import numpy as np
 from twostage.campaign.spec import Campaign, Cell, Trial, canonical, one_line
 from twostage.campaign.store import ROWS_FILE, TrialStore, check_resume, latest_rows
 from twostage.config.denied_area import build_denied_area
-from twostage.defaults import SWITCH_MARGIN
 from twostage.denied import make_controller_factory, make_sampler, simulate_trial
 from twostage.errors import ConfigError
 from twostage.jsonio import to_jsonable
@@ -40,12 +39,14 @@ __all__ = ["TIMING_FIELDS", "ROW_FIELDS", "CACHE_SIZE", "clear_cache", "trial_ta
 TIMING_FIELDS = ("solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total", "build_s", "built",
                  "wall_s", "pid", "host", "executor")
 #: Fields of a row, in order.
-ROW_FIELDS = ("cell", "replicate", "seed", "params", "success", "proper_switch", "target_reached",
-              "switched_outside", "switch_step", "N", "switch_reason", "switch_distance", "terminal_norm", "cost",
-              "false_infeasible", "subproblems", "iterations", "solve_outcomes", *TIMING_FIELDS, "error")
-_OUTCOME_FIELDS = ("proper_switch", "target_reached", "switched_outside", "switch_step", "N", "switch_reason",
-                   "switch_distance", "terminal_norm", "cost", "false_infeasible", "subproblems", "iterations",
-                   "solve_outcomes", "solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total")
+ROW_FIELDS = ("cell", "replicate", "seed", "params", "success", "near_boundary", "proper_switch",
+              "target_reached", "switched_outside", "switch_step", "N", "switch_reason", "switch_distance",
+              "terminal_norm", "cost", "false_infeasible", "subproblems", "iterations", "solve_outcomes",
+              *TIMING_FIELDS, "error")
+_OUTCOME_FIELDS = ("near_boundary", "proper_switch", "target_reached", "switched_outside", "switch_step", "N",
+                   "switch_reason", "switch_distance", "terminal_norm", "cost", "false_infeasible", "subproblems",
+                   "iterations", "solve_outcomes", "solve_ms_median", "solve_ms_mean", "solve_ms_max",
+                   "solve_ms_total")
 
 #: Problems/controllers kept per worker process (thread); least recently used ones are dropped.
 CACHE_SIZE = 4
@@ -154,12 +155,13 @@ def run_trial(task: Mapping) -> dict:
             x0 = _check_x0(pr, x0)
         sim = cfg.get("simulation") or {}
         sampler = setup.sampler(sim.get("sampler", "uniform"))
-        margin = float(sim.get("switch_margin", SWITCH_MARGIN))
+        margin = sim.get("switch_margin")   # None: 0.375 x the area radius (simulate_trial)
         rec = simulate_trial(pr, None, sampler, np.random.default_rng(int(task["seed"])), controller=setup.controller,
                              x0=x0, switch_margin=margin, index=int(task["replicate"]), record_errors=False)
         outer = [1000.0 * t for t in rec.step_times[: rec.switch_step + 1]]
         row.update(
-            success=rec.success, proper_switch=rec.proper_switch, target_reached=rec.target_reached,
+            success=rec.success, near_boundary=rec.near_boundary, proper_switch=rec.proper_switch,
+            target_reached=rec.target_reached,
             switched_outside=rec.switched_outside, switch_step=rec.switch_step, N=rec.N,
             switch_reason=rec.switch_reason, switch_distance=rec.switch_distance, terminal_norm=rec.terminal_norm,
             cost=rec.cost, false_infeasible=rec.false_infeasible, subproblems=len(rec.solve_kinds),

@@ -49,7 +49,7 @@ from scipy.optimize import minimize
 from twostage import _validate as v
 from twostage.defaults import DENIED_CONTROLLER, LIMITS
 from twostage.errors import ConfigError, SolverError
-from twostage.linear import DiscreteLQ, is_reachable
+from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable
 from twostage.qc2qp import P4Result, solve_p4
 from twostage.sets import (Polytope, PropagatedSets, closed_loop_steps_to_go, inner_transition_maps,
                            outer_transition_maps)
@@ -336,12 +336,14 @@ class DeniedAreaProblem:
 
     Parameters
     ----------
-    A, B : array_like
-        Continuous ``(n, n)``, ``(n, m)`` with ``n = 2p``, ``p in {2, 3}`` (position block first).
+    A, B : array_like or None
+        Continuous ``(n, n)``, ``(n, m)`` with ``n = 2p``, ``p in {2, 3}`` (position block first),
+        discretised by the zero-order hold (5.2); None (both) when the discrete ``Ad, Bd`` are given.
     Ts : float
-        Sampling time of the zero-order hold (5.2).
-    Q, R : matrix
-        ``Q`` (n, n) PSD, ``R`` (m, m) PD: ``Q^D = Ts Q``, ``R^D = Ts R``.
+        Sampling time (of the zero-order hold, or of the given discrete model).
+    Q, R : matrix or None
+        ``Q`` (n, n) PSD, ``R`` (m, m) PD: ``Q^D = Ts Q``, ``R^D = Ts R``; None (both) when ``Qd, Rd``
+        are given.
     D_p : matrix
         (p, p) PD shape of the areas; ``D = blkdiag(D_p, 0)``.
     d1, d2 : float
@@ -360,6 +362,12 @@ class DeniedAreaProblem:
         ``N - Ns``, the open-loop inner-stage steps; default ``DENIED_CONTROLLER["inner_steps"]``.
     feas_tol : float
         Absolute tolerance (position units) of the own constraint checks.
+    Ad, Bd : array_like, optional
+        A discrete model ``x_{k+1} = Ad x_k + Bd u_k + w_k`` used as given (no zero-order hold),
+        instead of ``A, B`` (which are then None).
+    Qd, Rd : matrix, optional
+        The discrete weights ``Q^D`` (n, n) PSD and ``R^D`` (m, m) PD used as given, instead of ``Q, R``
+        (which are then None).
 
     Notes
     -----
@@ -384,22 +392,40 @@ class DeniedAreaProblem:
     Ns_max: int = DENIED_CONTROLLER["Ns_max"]
     inner_steps: int = DENIED_CONTROLLER["inner_steps"]
     feas_tol: float = 1e-6
+    Ad: Any = None
+    Bd: Any = None
+    Qd: Any = None
+    Rd: Any = None
 
     def __post_init__(self) -> None:
-        A = v.matrix(self.A, "A")
+        discrete = self.Ad is not None or self.Bd is not None
+        a, b = ("Ad", "Bd") if discrete else ("A", "B")
+        if discrete and (self.A is not None or self.B is not None):
+            raise ConfigError("Ad: give either the continuous A, B or the discrete Ad, Bd, not both")
+        if discrete and (self.Ad is None or self.Bd is None):
+            raise ConfigError(f"{'Bd' if self.Bd is None else 'Ad'}: the discrete model needs both Ad and Bd")
+        A = v.matrix(self.Ad if discrete else self.A, a)
         if A.shape[0] != A.shape[1]:
-            raise ConfigError(f"A: must be square, got shape {A.shape}")
+            raise ConfigError(f"{a}: must be square, got shape {A.shape}")
         n = A.shape[0]
         if n not in (4, 6):
-            raise ConfigError(f"A: state dimension must be 2p with p = 2 or 3, got {n}")
+            raise ConfigError(f"{a}: state dimension must be 2p with p = 2 or 3, got {n}")
         p = n // 2
-        B = v.matrix(self.B, "B")
+        B = v.matrix(self.Bd if discrete else self.B, b)
         if B.shape[0] != n:
-            raise ConfigError(f"B: expected {n} rows to match A, got {B.shape[0]}")
+            raise ConfigError(f"{b}: expected {n} rows to match {a}, got {B.shape[0]}")
         m = B.shape[1]
         Ts = _positive(self.Ts, "Ts")
-        Q = v.positive_semidefinite(parse_matrix(self.Q, "Q", (n, n), what=f" (n = {n} states)"), "Q")
-        R = v.positive_definite(parse_matrix(self.R, "R", (m, m), what=f" (m = {m} inputs)"), "R")
+        weights_d = self.Qd is not None or self.Rd is not None
+        q, r = ("Qd", "Rd") if weights_d else ("Q", "R")
+        if weights_d and (self.Q is not None or self.R is not None):
+            raise ConfigError("Qd: give either the weights Q, R or the discrete Qd, Rd, not both")
+        if weights_d and (self.Qd is None or self.Rd is None):
+            raise ConfigError(f"{'Rd' if self.Rd is None else 'Qd'}: the discrete weights need both Qd and Rd")
+        Q = v.positive_semidefinite(parse_matrix(self.Qd if weights_d else self.Q, q, (n, n),
+                                                 what=f" (n = {n} states)"), q)
+        R = v.positive_definite(parse_matrix(self.Rd if weights_d else self.R, r, (m, m),
+                                             what=f" (m = {m} inputs)"), r)
         D_p = v.positive_definite(parse_matrix(self.D_p, "D_p", (p, p), what=f" (p = {p} position coordinates)"),
                                   "D_p")
         d1 = _positive(self.d1, "d1")
@@ -413,21 +439,32 @@ class DeniedAreaProblem:
         inner_steps = _int(self.inner_steps, "inner_steps", 1)
         self.feas_tol = _positive(self.feas_tol, "feas_tol")
         if not is_reachable(A, B):
-            raise ConfigError("A, B: the pair must be reachable (Assumption 4.1)")
+            raise ConfigError(f"{a}, {b}: the pair must be reachable (Assumption 4.1)")
         W = _as_polytope(self.W, n)
-        self.A, self.B, self.Ts, self.Q, self.R, self.D_p = A, B, Ts, Q, R, D_p
+        self.discrete_model, self.discrete_weights = discrete, weights_d
+        self.A, self.B = (None, None) if discrete else (A, B)
+        self.Q, self.R = (None, None) if weights_d else (Q, R)
+        self.Ts, self.D_p = Ts, D_p
         self.d1, self.d2, self.x0, self.W = d1, d2, x0, W
         self.Ns_max, self.inner_steps = Ns_max, inner_steps
         self.n, self.m, self.p = n, m, p
 
         try:
             with np.errstate(over="ignore", invalid="ignore"):
-                self.lq = DiscreteLQ.from_continuous(A, B, Q, R, Ts, Ns_max)
+                Ad, Bd = (A, B) if discrete else discretize_zoh(A, B, Ts)
+                QD, RD = (Q, R) if weights_d else (Ts * Q, Ts * R)
+                self.lq = DiscreteLQ(Ad, Bd, QD, RD, Ns_max)
+                self.lq.Ts = Ts
         except (SolverError, np.linalg.LinAlgError, ConfigError, ValueError) as exc:  # e.g. huge unstable A
-            radius = float(np.max(np.abs(np.linalg.eigvals(A)))) * Ts if np.all(np.isfinite(A)) else math.inf
-            raise ConfigError(f"A, B: the discrete LQ recursions (5.4) fail numerically over Ns_max = {Ns_max} "
-                              f"steps ({' '.join(str(exc).split())}); max |eig(A)| Ts = {radius:.3g}: the model "
-                              "is too fast or unstable for this sampling time and horizon") from None
+            if discrete:
+                radius = float(np.max(np.abs(np.linalg.eigvals(A)))) if np.all(np.isfinite(A)) else math.inf
+                size = f"max |eig(Ad)| = {radius:.3g}: the model is too unstable for this horizon"
+            else:
+                radius = float(np.max(np.abs(np.linalg.eigvals(A)))) * Ts if np.all(np.isfinite(A)) else math.inf
+                size = (f"max |eig(A)| Ts = {radius:.3g}: the model is too fast or unstable for this sampling "
+                        "time and horizon")
+            raise ConfigError(f"{a}, {b}: the discrete LQ recursions (5.4) fail numerically over Ns_max = {Ns_max} "
+                              f"steps ({' '.join(str(exc).split())}); {size}") from None
         self.Ad, self.Bd, self.QD, self.RD = self.lq.Ad, self.lq.Bd, self.lq.QD, self.lq.RD
         c = self.lq.min_horizon
         if c is None or Ns_max < c:
@@ -478,7 +515,9 @@ class DeniedAreaProblem:
         Returns
         -------
         dict
-            ``A, B, Ts, Ad, Bd`` (the discretised model (5.2)), ``Q, R, D_p, d1, d2, x0``, ``W`` (``G``,
+            ``A, B`` (None for a discrete model), ``Ts``, ``Ad, Bd`` (the discrete model: the ZOH (5.2)
+            of ``A, B``, or as given), ``Q, R`` (None when ``Qd, Rd`` were given: then ``Qd, Rd``),
+            ``D_p, d1, d2, x0``, ``W`` (``G``,
             ``g``, ``vertices`` and ``box`` = ``{lower, upper}`` or None), ``Ns_max``, ``inner_steps``,
             ``controllability_index``, ``horizons`` (candidate horizons), ``n, m, p`` and
             ``psts_vertices`` (position vertices of ``W^i``).
@@ -487,14 +526,14 @@ class DeniedAreaProblem:
         box = self.W.box_bounds
         W = {"G": np.asarray(G).tolist(), "g": np.asarray(g).tolist(), "vertices": np.asarray(self.W.vertices).tolist(),
              "box": None if box is None else {"lower": box[0].tolist(), "upper": box[1].tolist()}}
-        return {
-            "A": self.A.tolist(),
-            "B": self.B.tolist(),
+        d = {
+            "A": None if self.A is None else self.A.tolist(),
+            "B": None if self.B is None else self.B.tolist(),
             "Ts": float(self.Ts),
             "Ad": self.Ad.tolist(),
             "Bd": self.Bd.tolist(),
-            "Q": np.asarray(self.Q).tolist(),
-            "R": np.asarray(self.R).tolist(),
+            "Q": None if self.Q is None else np.asarray(self.Q).tolist(),
+            "R": None if self.R is None else np.asarray(self.R).tolist(),
             "D_p": np.asarray(self.D_p).tolist(),
             "d1": float(self.d1),
             "d2": float(self.d2),
@@ -509,6 +548,9 @@ class DeniedAreaProblem:
             "p": int(self.p),
             "psts_vertices": np.asarray(self.inner_vertices).tolist(),
         }
+        if self.discrete_weights:                 # the weights as given (Q, R are None)
+            d["Qd"], d["Rd"] = self.QD.tolist(), self.RD.tolist()
+        return d
 
     # ------------------------------------------------------------------ small helpers
     def _min_enclosing_radius(self, V: np.ndarray) -> float:

@@ -55,7 +55,7 @@ class DeniedRun:
 
     @property
     def success_rate(self) -> float | None:
-        """Fraction of successful trials (None before any trial)."""
+        """Fraction of successful trials: switched outside and reached the target (None before any trial)."""
         return None if self.mc.summary is None else float(self.mc.summary["success_rate"])
 
 
@@ -208,7 +208,8 @@ def _reason_group(reason: str) -> str:
 
 def _trial_dict(rec: TrialRecord) -> dict:
     return {
-        "index": int(rec.index), "success": bool(rec.success), "proper_switch": bool(rec.proper_switch),
+        "index": int(rec.index), "success": bool(rec.success), "near_boundary": bool(rec.near_boundary),
+        "proper_switch": bool(rec.proper_switch),
         "target_reached": bool(rec.target_reached), "switched_outside": bool(rec.switched_outside),
         "switch_step": int(rec.switch_step), "switch_reason": rec.switch_reason,
         "switch_distance": float(rec.switch_distance), "terminal_norm": float(rec.terminal_norm), "N": int(rec.N),
@@ -271,12 +272,14 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
       f"Ns_max = {pd['Ns_max']}, inner_steps = {pd['inner_steps']}, x0 = {_fmt_vec(pd['x0'], 3)}\n")
     w(f"  W: {wdesc}, {len(W['vertices'])} vertices\n")
     w(f"  Monte Carlo: {sim['trials']} trials per run, seed {sim['seed']}, {sim['workers']} worker(s), "
-      f"proper switch: d1 <= |x_s,p| <= d1 + {sim['switch_margin']:g}\n")
+      f"near boundary: d1 <= |x_s,p| <= d1 + {sim['switch_margin']:g}\n")
     for run in data["runs"]:
         s, tm = run["summary"], run["timing"]
         w(f"\n{run['controller']['label']} / {run['sampler_detail']}: {s['trials']} trials, {tm['wall_s']:.1f} s\n")
-        w(f"  success {_pct(s['success_rate'])}   proper switch {_pct(s['proper_switch_rate'])} "
-          f"(outside {_pct(s['outside_rate'])})   target {_pct(s['target_rate'])}\n")
+        w(f"  success (outside + target) {_pct(s['success_rate'])}   near boundary + target "
+          f"{_pct(s['near_boundary_rate'])}\n")
+        w(f"  switched outside {_pct(s['outside_rate'])}   near boundary {_pct(s['proper_switch_rate'])}   "
+          f"target {_pct(s['target_rate'])}\n")
         hist = ", ".join(f"{k}: {v}" for k, v in s["switch_step"].items())
         w(f"  switching step    {hist}\n")
         sd, tn, c = s["switch_distance"], s["terminal_norm"], s["cost"]
@@ -301,12 +304,12 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
               f"r_N = {_fmt_vec(pl['terminal_state'], 3)}, cost {pl['cost']:.3f}, strong duality: "
               f"{_yes(cert.get('strong_duality'))}\n")
     w("\nOverview\n")
-    w(f"  {'controller':<30} {'sampler':<8} {'success':>8} {'proper':>8} {'target':>8} {'cost med':>9} "
+    w(f"  {'controller':<30} {'sampler':<8} {'success':>8} {'near+tgt':>8} {'target':>8} {'cost med':>9} "
       f"{'ms med':>7} {'ms max':>7}\n")
     for run in data["runs"]:
         s, tm = run["summary"], run["timing"]
         w(f"  {run['controller']['label']:<30} {run['sampler']:<8} {_pct(s['success_rate']):>8} "
-          f"{_pct(s['proper_switch_rate']):>8} {_pct(s['target_rate']):>8} {_num(s['cost']['median'], '.1f'):>9} "
+          f"{_pct(s['near_boundary_rate']):>8} {_pct(s['target_rate']):>8} {_num(s['cost']['median'], '.1f'):>9} "
           f"{_num(tm['step_ms_median'], '.1f'):>7} {_num(tm['step_ms_max'], '.1f'):>7}\n")
     rc = data["recheck"]
     w(f"\nRecheck of the recorded data ({rc['trials_checked']} trials): max |x_k+1 - A^D x_k - B^D u_k - w_k| = "

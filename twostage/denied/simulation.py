@@ -22,12 +22,16 @@ on the worker count.  :func:`summarize` gives the rates and statistics.
 
 Success criteria (per trial):
 
-* proper switch: the switching position (the state at ``switch_step``, where the inner stage starts)
-  is outside the denied area and within ``switch_margin`` of it:
-  ``d1 <= |x_p|_{D_p} <= d1 + switch_margin`` (default :data:`twostage.defaults.SWITCH_MARGIN`);
-  ``switched_outside`` is the first inequality alone;
-* target reached: ``|x_N,p|_{D_p} <= d2``;
-* success: both.
+* ``switched_outside``: the switching position (the state at ``switch_step``, where the inner stage
+  starts) is outside the denied area, ``|x_s,p|_{D_p} >= d1``;
+* ``target_reached``: ``|x_N,p|_{D_p} <= d2``;
+* ``success``: both (switched outside the denied area and reached the target);
+* ``proper_switch``: outside and within ``switch_margin`` of the boundary,
+  ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin`` - the thesis's "sufficiently close to the boundary";
+  the margin is absolute when given, otherwise :func:`default_switch_margin` (``0.375 d1``, = 1.5 for
+  the thesis's ``d1 = 4``);
+* ``near_boundary``: ``proper_switch`` and ``target_reached`` (the thesis's success criterion; its
+  rate is ``near_boundary_rate``).
 """
 from __future__ import annotations
 
@@ -48,6 +52,8 @@ from twostage.values import parse_int
 
 __all__ = [
     "DEFAULT_SWITCH_MARGIN",
+    "RELATIVE_SWITCH_MARGIN",
+    "default_switch_margin",
     "UniformSampler",
     "VertexSampler",
     "SequenceSampler",
@@ -68,6 +74,36 @@ __all__ = [
 #: (Fig. 5.9).  The summary reports the switching-distance distribution and the plain "outside" rate
 #: as well.  (Kept under its old name until the configuration and campaign modules use the defaults.)
 DEFAULT_SWITCH_MARGIN = SWITCH_MARGIN
+
+#: The near-boundary margin relative to the denied area's radius when no ``switch_margin`` is given
+#: (0.375 x 4 = 1.5 = :data:`DEFAULT_SWITCH_MARGIN` for the thesis's ``d1 = 4``).
+RELATIVE_SWITCH_MARGIN = 0.375
+
+
+def default_switch_margin(problem) -> float:
+    """The near-boundary margin when none is given: ``RELATIVE_SWITCH_MARGIN`` x the area radius.
+
+    Parameters
+    ----------
+    problem : DeniedAreaProblem
+        The problem (its denied-area radius ``d1``).
+
+    Returns
+    -------
+    float
+        ``0.375 * problem.d1``.
+    """
+    return RELATIVE_SWITCH_MARGIN * float(problem.d1)
+
+
+def _margin(problem, switch_margin) -> float:
+    """The absolute near-boundary margin: the given one (checked positive) or the relative default."""
+    if switch_margin is None:
+        return default_switch_margin(problem)
+    switch_margin = float(switch_margin)
+    if not switch_margin > 0:
+        raise ConfigError(f"switch_margin: must be positive, got {switch_margin}")
+    return switch_margin
 
 
 # ============================================================================ samplers
@@ -223,7 +259,9 @@ class TrialRecord:
     ``Ns_star``/``plan_costs`` per outer step; ``solve_kinds``/``solve_iterations`` the kind of start
     (``cold``/``warm-Ns``/``warm-shift``) and IPOPT iterations of the first call of every sub-problem;
     ``solve_outcomes`` counts the sub-problem outcomes (``ipopt``, ``warm-retry``, ``corrected``,
-    ``infeasible``, see :class:`twostage.denied.pmpc.SubproblemResult`).  ``error``: empty, or the one-line
+    ``infeasible``, see :class:`twostage.denied.pmpc.SubproblemResult`).  ``success``: switched outside
+    the denied area and reached the target; ``proper_switch``: switched within the margin of the boundary;
+    ``near_boundary``: ``proper_switch`` and target (the thesis's criterion).  ``error``: empty, or the one-line
     :class:`twostage.SolverError` that stopped the trial (then it is a failure: ``success``,
     ``proper_switch`` and ``target_reached`` are False, ``states`` end where it stopped and
     ``switch_step = N`` = the last step reached).
@@ -255,6 +293,7 @@ class TrialRecord:
     solve_outcomes: dict = field(default_factory=dict)
     wall_time: float = 0.0
     error: str = ""
+    near_boundary: bool = False
 
     def comparable(self) -> dict:
         """Everything except the timings (for reproducibility checks)."""
@@ -314,7 +353,7 @@ def check_record(problem, record: TrialRecord, *, tol: float = 1e-9) -> float:
 
 # ============================================================================ one trial
 def simulate_trial(problem, controller_factory: Callable | None, sampler: Callable, rng: np.random.Generator, *,
-                   controller=None, x0=None, switch_margin: float = SWITCH_MARGIN, index: int = 0,
+                   controller=None, x0=None, switch_margin: float | None = None, index: int = 0,
                    max_steps: int | None = None, record_errors: bool = True) -> TrialRecord:
     """Run one trial of (5.6); see the module docstring for the success criteria.
 
@@ -335,8 +374,9 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
         A controller to reuse (it is reset).
     x0 : array_like, optional
         Initial state (default: the problem's).
-    switch_margin : float
-        Proper switch: ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin``.
+    switch_margin : float, optional
+        Proper (near-boundary) switch: ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin``; None:
+        :func:`default_switch_margin` (``0.375 d1``).
     index : int
         The trial's index (recorded).
     max_steps : int, optional
@@ -353,9 +393,7 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
         if controller_factory is None:
             raise ConfigError("controller_factory: give a factory or a controller")
         controller = controller_factory(problem)
-    switch_margin = float(switch_margin)
-    if not switch_margin > 0:
-        raise ConfigError(f"switch_margin: must be positive, got {switch_margin}")
+    switch_margin = _margin(problem, switch_margin)
     x0 = problem.x0 if x0 is None else v.vector(x0, "x0", problem.n)
     limit = max_steps or (problem.Ns_max + problem.inner_steps + 2)
     t_start = time.perf_counter()
@@ -391,6 +429,7 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
     term = problem.d_norm(X[-1])
     proper = bool(0.0 <= dist <= switch_margin) and not error
     target = bool(term <= problem.d2) and not error
+    outside = bool(dist >= 0)
     solves = getattr(controller, "solves", None) or []
     kinds = [e["first_kind"] for step in solves for e in step]
     iters = [e["first_iterations"] for step in solves for e in step]
@@ -401,7 +440,8 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
     return TrialRecord(
         index=int(index), controller=getattr(controller, "name", type(controller).__name__),
         sampler=sampler.describe() if hasattr(sampler, "describe") else type(sampler).__name__,
-        success=proper and target, proper_switch=proper, target_reached=target, switched_outside=bool(dist >= 0),
+        success=outside and target, proper_switch=proper, target_reached=target, switched_outside=outside,
+        near_boundary=proper and target,
         switch_step=s,
         switch_reason=f"solver failure: {error}" if error else str(controller.switch_reason),
         switch_distance=float(dist), terminal_norm=float(term),
@@ -482,7 +522,7 @@ class MonteCarloInterrupted(KeyboardInterrupt):
 
 
 def run_monte_carlo(problem, controller_factory: Callable, sampler: Callable, n_trials: int, *, seed: int = 0,
-                    workers: int = 1, progress: Callable | None = None, switch_margin: float = SWITCH_MARGIN,
+                    workers: int = 1, progress: Callable | None = None, switch_margin: float | None = None,
                     x0=None, executor: "parallel.Executor | None" = None, scheduler: Any = None) -> MonteCarloResult:
     """``n_trials`` trials of (5.6); trial ``i`` uses ``default_rng(SeedSequence(seed).spawn(n_trials)[i])``.
 
@@ -505,8 +545,9 @@ def run_monte_carlo(problem, controller_factory: Callable, sampler: Callable, n_
         Worker processes (1: this process).
     progress : callable, optional
         ``progress(done, total, record)`` after every trial (in completion order).
-    switch_margin : float
-        Proper switch: ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin``.
+    switch_margin : float, optional
+        Proper (near-boundary) switch: ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin``; None:
+        :func:`default_switch_margin` (``0.375 d1``).
     x0 : array_like, optional
         Initial state (default: the problem's).
     executor, scheduler : optional
@@ -560,7 +601,8 @@ def summarize(records: Sequence[TrialRecord]) -> dict:
     Returns
     -------
     dict
-        ``n_trials``; ``success_rate``, ``proper_switch_rate``, ``outside_rate``, ``target_rate``;
+        ``n_trials``; ``success_rate`` (outside and target), ``near_boundary_rate`` (near the boundary and
+        target: the thesis's success), ``proper_switch_rate``, ``outside_rate``, ``target_rate``;
         ``switch_step`` (histogram) and ``switch_step_stats``; ``switch_distance``, ``terminal_norm``,
         ``cost`` (mean, std, min, median, max); ``step_ms_median``/``step_ms_max`` over the outer-stage
         control calls (steps ``0..switch_step``, the ones that solve something); ``iterations`` (the
@@ -586,6 +628,7 @@ def summarize(records: Sequence[TrialRecord]) -> dict:
     return dict(
         n_trials=n,
         success_rate=sum(r.success for r in records) / n,
+        near_boundary_rate=sum(r.near_boundary for r in records) / n,
         proper_switch_rate=sum(r.proper_switch for r in records) / n,
         outside_rate=sum(r.switched_outside for r in records) / n,
         target_rate=sum(r.target_reached for r in records) / n,

@@ -102,13 +102,16 @@ def _controller_spec(controller: Mapping, problem: DeniedAreaProblem) -> dict:
     return spec
 
 
-def _simulation_settings(simulation: Mapping) -> dict:
-    """The simulation settings with the defaults filled in (given keys keep their order)."""
+def _simulation_settings(simulation: Mapping, problem: DeniedAreaProblem) -> dict:
+    """The simulation settings with the defaults filled in (given keys keep their order); a missing or
+    None ``switch_margin`` becomes the relative default (0.375 x the area radius)."""
     if not isinstance(simulation, Mapping):
         raise ConfigError(f"simulation: must be a mapping, got {type(simulation).__name__}")
     sim = dict(simulation)
     for key, value in DENIED_SIMULATION.items():
         sim.setdefault(key, value)
+    if simulation.get("switch_margin") is None:   # (the key keeps its place)
+        sim["switch_margin"] = _simulation.default_switch_margin(problem)
     choice(sim["sampler"], "simulation.sampler", SAMPLERS + ("both",))
     return sim
 
@@ -127,7 +130,8 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
     simulation : mapping
         ``{trials, seed, sampler ("uniform", "vertex" or "both"), switch_margin, workers,
         compare_nominal, [nominal_Ns], compare_rules}``; missing keys take the
-        :data:`twostage.defaults.DENIED_SIMULATION` defaults.
+        :data:`twostage.defaults.DENIED_SIMULATION` defaults, except ``switch_margin`` (absolute when
+        given, else 0.375 x the area radius: :func:`twostage.denied.simulation.default_switch_margin`).
     progress : object, optional
         An object with ``start(label)``, ``__call__(done, total, record)`` and ``finish()`` (the
         command line's progress line), told about every run and trial.
@@ -144,7 +148,7 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
         On Ctrl-C: its ``result`` holds exactly the trials finished so far (``partial=True``).
     """
     t_all = time.perf_counter()
-    spec0, sim = _controller_spec(controller, problem), _simulation_settings(simulation)
+    spec0, sim = _controller_spec(controller, problem), _simulation_settings(simulation, problem)
     settings = {"controller": dict(spec0), "simulation": dict(sim)}
     samplers = list(SAMPLERS) if sim["sampler"] == "both" else [sim["sampler"]]
     if sim.get("compare_rules") and spec0["type"] != "robust_mpc":
@@ -189,9 +193,11 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
                 progress.finish()
             runs.append(DeniedRun(dict(spec), name, sampler.describe(), mc, plan))
     notes: list[str] = []
-    # the featured trial (Figs. 5.5-5.7): the first successful trial of the primary run
+    # the featured trial (Figs. 5.5-5.7): the first trial of the primary run that meets the thesis's
+    # criterion (near the boundary and target), else the first successful one
     main = runs[0]
-    idx = next((r.index for r in main.mc.records if r.success), 0)
+    idx = next((r.index for r in main.mc.records if r.near_boundary),
+               next((r.index for r in main.mc.records if r.success), 0))
     rec, plans, same = _resimulate(problem, main, idx, sim)
     if not same:
         notes.append(f"trial {idx} re-simulated for its plans differs from the Monte Carlo record")
@@ -206,7 +212,7 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
             i_def, i_pl = by_rule.get(("definition-5.2", name)), by_rule.get(("planned", name))
             if i_def is None or i_pl is None:
                 continue
-            failed = [r.index for r in runs[i_def].mc.records if not r.success]
+            failed = [r.index for r in runs[i_def].mc.records if not r.near_boundary]
             if not failed:
                 continue
             k = failed[0]
