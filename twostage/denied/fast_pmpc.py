@@ -1,0 +1,529 @@
+"""A fast solver of the robust MPC sub-problem (P-MPC(Ns)): every candidate horizon of a step in one
+batched interior-point run, with :class:`~twostage.denied.pmpc.PMPCSolver`'s checks and fallback.
+
+:class:`FastPMPCSolver` has the interface of :class:`~twostage.denied.pmpc.PMPCSolver` (``solve``,
+``solve_multistart``, ``convert_start``, ``violation``, the counters and ``log``; results are
+:class:`~twostage.denied.pmpc.SubproblemResult`) and can replace it in
+:class:`~twostage.denied.controllers.RobustMPCController` (``ctrl.solver = FastPMPCSolver(problem)``).
+
+The sub-problem
+---------------
+The one of :mod:`twostage.denied.pmpc` (same constraints, same back-off
+:data:`~twostage.denied.problem.BACKOFF`, same padded vertex lists), written in fewer variables:
+
+* ``r_0^i = r + sum_m M_m w_m`` is substituted, and the blocks ``w_m`` whose map ``M_m`` vanishes
+  (entries below :data:`DROP_TOL` of the largest block: the dead-beat blocks ``m >= c`` of the thesis's
+  controller, round-off of exact zeros) are dropped, i.e. fixed at ``w_m = 0 in W``; every other block
+  is kept, so controllers whose sets grow with the horizon keep the general form;
+* the short-horizon reachability equalities ``N^T (r - V^T x_j) = 0`` are eliminated by
+  ``r = V^T x_j + Y u`` (``Y`` a basis of the reachable directions,
+  :class:`~twostage.denied.problem.OuterTerms`);
+* the boundary point is ``r_s = d1 L^-T v / |v|`` (``D_p = L L^T``), so (5.42) holds by construction
+  and (5.41) reads ``(r_Ns,p + v_k)^T L v / |v| >= d1 (1 + BACKOFF)``; ``v`` is normalised after every step.
+
+With ``z = [u, v, w_kept, r_N]`` the cost is a convex quadratic, (5.44) and (5.24) are convex and the
+``W`` rows linear: the only nonconvexity is the direction ``v`` (for a fixed ``r_s`` the sub-problem is
+convex).  Horizons with fewer variables are padded (inert variables) so that all candidate horizons of
+a step form one batch.
+
+The method
+----------
+A primal-dual interior-point method (:mod:`twostage.denied.fast_ipm`: Mehrotra predictor-corrector
+on the condensed Newton system, backtracking on an exact-penalty barrier merit; a compiled C kernel,
+or numpy's batched linear algebra without a C compiler) solves the batch, warm-started from the
+previous step's solution for the same switching time (primal, slacks and multipliers, pushed off the
+boundary).  The first step is not solved here: its multistart depends only on ``x_0``, so it is
+computed once per initial state by :class:`PMPCSolver` itself (the same multistart and warm-``Ns``
+chain as the IPOPT path) and reused by every run from that state (:meth:`FastPMPCSolver.prepare`).
+
+Checks and fallback
+-------------------
+Every returned point goes through the own constraint check :meth:`PMPCSolver.violation` on the full
+lifted form (every ``w`` block, the dropped ones at zero) and its value is :meth:`PMPCSolver.objective`.
+A horizon whose run does not converge or whose point fails the check is handed to
+:meth:`PMPCSolver.solve` (IPOPT, with the confirmation of every claimed infeasibility through the exact
+oracle), lazily, when the controller asks for it: this solver never reports an infeasibility itself.
+The robust plan (P8) (``ball=False``) is delegated to :class:`PMPCSolver`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from twostage.denied import fast_ipm
+from twostage.denied.oracle import FeasibilityResult, feasibility_oracle
+from twostage.denied.pmpc import PMPCSolver, SubproblemResult
+from twostage.denied.problem import BACKOFF, DeniedAreaProblem
+from twostage.errors import ConfigError
+
+__all__ = ["FastPMPCSolver", "DROP_TOL"]
+
+#: Blocks ``M_m`` of the lifted map whose entries are below this fraction of the largest block's are
+#: dropped (``w_m = 0``).
+DROP_TOL = 1e-12
+
+
+# ============================================================================ static data per horizon
+@dataclass
+class _Horizon:
+    """The data of (P-MPC(Ns)) for one horizon ``h`` that do not depend on ``x_j`` (padded layout)."""
+
+    h: int
+    nu: int                  # true dimension of u (r = Ax x + Y u); u is padded to n
+    blocks: list             # kept w blocks (padded to the solver's q blocks)
+    Y: np.ndarray            # (n, n) padded basis
+    Ax: np.ndarray           # (n, n): a = Ax x (zero for h >= c)
+    CY: np.ndarray           # (p, n)
+    Mq: np.ndarray           # (n, q n) kept lifted columns, padded with zeros
+    Vo: np.ndarray           # (mo, p) padded outer vertices (as in the IPOPT problem)
+    Hf: np.ndarray           # (nz, nz) Hessian of the cost (identity on padding)
+    Gx: np.ndarray           # (nz, n): gradient of the cost at z = 0 is Gx @ x
+    F0: np.ndarray           # (n, n): cost at z = 0 is x^T F0 x
+    X1: np.ndarray           # the outer cost terms (OuterTerms.Xi1..3), for the value
+    X2: np.ndarray
+    X3: np.ndarray
+    Vex: np.ndarray          # (mex, p) exact outer vertices (padded with a repeated vertex), for the check
+    N: np.ndarray | None     # reachability rows N (h < c), for the check
+
+
+# ============================================================================ the solver
+class FastPMPCSolver(PMPCSolver):
+    """(P-MPC(Ns)) for every candidate horizon of a step at once, checked like :class:`PMPCSolver`.
+
+    Parameters
+    ----------
+    problem : DeniedAreaProblem
+        The problem.
+    ipm_options : dict, optional
+        Overrides of :data:`twostage.denied.fast_ipm.IPM_DEFAULTS`.
+    backend : {"auto", "c", "numpy"}
+        The interior-point backend (:func:`twostage.denied.fast_ipm.solve_batch`).
+    **kwargs
+        Keywords of :class:`PMPCSolver` (the first step and the fallback).
+
+    Attributes
+    ----------
+    n_fast, n_fallback : int
+        Sub-problems answered by the interior-point batch / handed to :meth:`PMPCSolver.solve` (since
+        the last :meth:`reset_counters`).
+    batch_times, batch_iterations : list
+        Seconds and interior-point iterations of every batch (one per step after the first).
+    prepare_time : float
+        Seconds spent computing first steps (:meth:`prepare`).
+    """
+
+    def __init__(self, problem: DeniedAreaProblem, *, ipm_options: dict | None = None, backend: str = "auto",
+                 **kwargs):
+        super().__init__(problem, **kwargs)
+        self.ipm = fast_ipm.options(ipm_options)
+        if backend not in ("auto", "c", "numpy"):
+            raise ConfigError(f"backend: must be 'auto', 'c' or 'numpy', got {backend!r}")
+        self.backend = backend
+        pr = problem
+        n, p = pr.n, pr.p
+        self.L = np.linalg.cholesky(pr.D_p)
+        self.LT = np.ascontiguousarray(self.L.T)
+        self.LinvT = np.linalg.inv(self.L).T
+        self.Vi = np.asarray(pr.inner_vertices, float)
+        Gw, gw = pr.W.H
+        self.Gw, self.gw = np.asarray(Gw, float), np.asarray(gw, float)
+        self._blocks = {h: self._kept_blocks(h) for h in pr.horizons}
+        self.q = max(len(b) for b in self._blocks.values())
+        self.nz = n + p + self.q * n + n
+        self.iu, self.iv = slice(0, n), slice(n, n + p)
+        self.iw = slice(n + p, n + p + self.q * n)
+        self.ir = slice(n + p + self.q * n, self.nz)
+        self.mo, self.mi, self.mw = pr.sets.m_outer, len(self.Vi), len(self.gw)
+        self.m = 2 * self.mo + self.mi + self.q * self.mw
+        self._consts = (pr.d1 * (1 + BACKOFF), BACKOFF * pr.d1 ** 2, pr.d2 ** 2 * (1 - BACKOFF))
+        self._h: dict[int, _Horizon] = {}
+        self._step: tuple | None = None           # (x bytes, j) of the cached step
+        self._cache: dict[int, tuple] = {}        # h -> (result or None, state, kind)
+        self._memory: dict[int, tuple] = {}       # Ns -> (h, z, lam, t) of the last step
+        self._step0: dict[bytes, dict] = {}       # x0 bytes -> first step (kept across runs)
+        self.n_fast = self.n_fallback = 0
+        self.batch_times: list[float] = []
+        self.batch_iterations: list[int] = []
+        self.prepare_time = 0.0
+        self._delegate = False
+
+    # ------------------------------------------------------------------ bookkeeping
+    def reset_counters(self) -> None:
+        """Reset the counters and the per-run warm-start memory (the first steps are kept)."""
+        super().reset_counters()
+        self._step = None
+        self._cache = {}
+        self._memory = {}
+        self.n_fast = self.n_fallback = 0
+        self.batch_times = []
+        self.batch_iterations = []
+
+    def build_all(self, ball: bool = True) -> None:
+        """Precompute the horizon data and (for (P-MPC)) the first step from the problem's ``x0``."""
+        for h in self.pr.horizons:
+            self._horizon(h)
+        if ball:
+            self.prepare(self.pr.x0)
+
+    def prepare(self, x0, *, n_starts: int = 6) -> None:
+        """Compute the first step from ``x0`` now; every run from ``x0`` reuses it.
+
+        The first step is the one of :class:`PMPCSolver` in :class:`RobustMPCController`: a multistart
+        for the smallest candidate horizon, then each next horizon warm-started from the previous
+        one, up to the first confirmed infeasible horizon.
+
+        Parameters
+        ----------
+        x0 : array_like
+            The initial state.
+        n_starts : int
+            Cold starts of the multistart.
+        """
+        self._first_step(np.asarray(x0, float), n_starts)
+
+    def _kept_blocks(self, h: int) -> list[int]:
+        n = self.pr.n
+        M = self.pr.sets.lifted(h)
+        norms = [float(np.max(np.abs(M[:, b * n:(b + 1) * n]))) for b in range(h)]
+        top = max(norms)
+        return [b for b in range(h) if norms[b] > DROP_TOL * top]
+
+    def _horizon(self, h: int) -> _Horizon:
+        if h in self._h:
+            return self._h[h]
+        pr = self.pr
+        n, p, q = pr.n, pr.p, self.q
+        t = pr.outer_terms(h)
+        Yt = t.Y if t.N.size else np.eye(n)
+        nu = Yt.shape[1]
+        Y = np.zeros((n, n))
+        Y[:, :nu] = Yt
+        Ax = t.Vt if t.N.size else np.zeros((n, n))
+        blocks = self._blocks[h]
+        M = pr.sets.lifted(h)
+        Mq = np.zeros((n, q * n))
+        for i, b in enumerate(blocks):
+            Mq[:, i * n:(i + 1) * n] = M[:, b * n:(b + 1) * n]
+        nz = self.nz
+        A, Dinv = pr.A_inner, pr.Delta_inv
+        # e = A (r + Mq w) - rN = A a + E z,  E = [A Y, 0, A Mq, -I]
+        E = np.zeros((n, nz))
+        E[:, self.iu] = A @ Y
+        E[:, self.iw] = A @ Mq
+        E[:, self.ir] = -np.eye(n)
+        Hf = E.T @ Dinv @ E
+        Hf[self.iu, self.iu] += 2 * Y.T @ t.Xi3 @ Y
+        pad = np.r_[np.arange(nu, n), [n + p + i for i in range(len(blocks) * n, q * n)]].astype(int)
+        Hf[pad, pad] += 1.0                                   # inert padding
+        # gradient at z = 0: [2 Y^T (Xi2^T x + Xi3 a)]_u + E^T Dinv A a,  a = Ax x
+        Gx = E.T @ Dinv @ A @ Ax
+        Gx[self.iu] += 2 * Y.T @ (t.Xi2.T + t.Xi3 @ Ax)
+        F0 = t.Xi1 + 2 * t.Xi2 @ Ax + Ax.T @ t.Xi3 @ Ax + 0.5 * Ax.T @ A.T @ Dinv @ A @ Ax
+        Vex = np.asarray(pr.outer_vertices(h), float)
+        mex = max(len(pr.outer_vertices(k)) for k in pr.horizons)
+        Vex = np.vstack([Vex, np.repeat(Vex[:1], mex - len(Vex), axis=0)])
+        H = _Horizon(h, nu, blocks, Y, Ax, pr.C @ Y, Mq, pr.sets.padded_outer(h), 0.5 * (Hf + Hf.T), Gx,
+                     0.5 * (F0 + F0.T), t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None)
+        self._h[h] = H
+        return H
+
+    # ------------------------------------------------------------------ layouts
+    def _reduce(self, H: _Horizon, x, z_full) -> np.ndarray:
+        """The reduced point ``[u, v, w_kept, r_N]`` of a full-layout point ``[r, s, r0, rN, w]``."""
+        n, p = self.pr.n, self.pr.p
+        zf = np.asarray(z_full, float)
+        r, s = zf[:n], zf[n:n + p]
+        rN = zf[n + p + n:n + p + 2 * n]
+        w = zf[n + p + 2 * n:].reshape(-1, n)
+        u = H.Y.T @ (r - H.Ax @ x)
+        v = self.LT @ s
+        if not np.all(np.isfinite(v)) or np.linalg.norm(v) < 1e-12:
+            v = self.LT @ np.asarray(x, float)[:p]
+        wq = np.zeros(self.q * n)
+        for i, b in enumerate(H.blocks):
+            if b < len(w):
+                wq[i * n:(i + 1) * n] = w[b]
+        return np.concatenate([u, v / np.linalg.norm(v), wq, rN])
+
+    def _expand(self, H: _Horizon, x, z) -> dict[str, np.ndarray]:
+        """The solution (as :meth:`PMPCSolver.unpack`) of a reduced point."""
+        n = self.pr.n
+        r = H.Ax @ x + H.Y @ z[self.iu]
+        v = z[self.iv]
+        s = self.pr.d1 * self.LinvT @ (v / np.linalg.norm(v))
+        wq = z[self.iw]
+        w = np.zeros((H.h, n))
+        for i, b in enumerate(H.blocks):
+            w[b] = wq[i * n:(i + 1) * n]
+        return dict(r=r, s=s, r0=r + H.Mq @ wq, rN=z[self.ir].copy(), w=w)
+
+    def convert_start(self, res: SubproblemResult, h_new: int, *, ball: bool = True, kind: str) -> dict:
+        """Seed horizon ``h_new`` from ``res``: the primal point resized as :meth:`PMPCSolver.convert_start`
+        does (the duals only when ``res`` came from IPOPT; the batch keeps its own).
+
+        Returns
+        -------
+        dict
+            ``{"z": .., "kind": kind}`` (and ``lam_x``, ``lam_g`` for an IPOPT result).
+        """
+        if res.lam_x is not None and res.lam_g is not None:
+            return super().convert_start(res, h_new, ball=ball, kind=kind)
+        n = self.pr.n
+        head = len(res.z) - res.h * n
+        z = np.zeros(head + h_new * n)
+        nb = head + n * min(res.h, h_new)
+        z[:nb] = res.z[:nb]
+        return {"z": z, "kind": kind}
+
+    # ------------------------------------------------------------------ steps
+    def _first_step(self, x: np.ndarray, n_starts: int) -> dict:
+        """The first step as :class:`RobustMPCController` runs it with :class:`PMPCSolver` (cached per x)."""
+        key = x.tobytes()
+        if key in self._step0:
+            return self._step0[key]
+        t0 = time.perf_counter()
+        pr = self.pr
+        counters = (self.n_false_infeasible, self.n_confirmed_infeasible, self.n_warm_retries, len(self.log))
+        results: dict[int, SubproblemResult] = {}
+        prev = None
+        self._delegate = True             # PMPCSolver.solve_multistart calls self.solve
+        try:
+            for h in pr.horizons:
+                if prev is None:
+                    r = PMPCSolver.solve_multistart(self, h, x, n_starts=n_starts, Ns=h)
+                else:
+                    r = PMPCSolver.solve(self, h, x, start=PMPCSolver.convert_start(self, prev, h, kind="warm-Ns"),
+                                         Ns=h)
+                results[h] = r
+                prev = r
+                if not r.feasible:
+                    break
+        finally:
+            self._delegate = False
+        entry = {"results": results,
+                 "counters": (self.n_false_infeasible - counters[0], self.n_confirmed_infeasible - counters[1],
+                              self.n_warm_retries - counters[2]),
+                 "log": self.log[counters[3]:]}
+        self.n_false_infeasible, self.n_confirmed_infeasible, self.n_warm_retries = counters[:3]
+        del self.log[counters[3]:]
+        self._step0[key] = entry
+        self.prepare_time += time.perf_counter() - t0
+        return entry
+
+    def _solve_step(self, x: np.ndarray, j: int) -> None:
+        """Solve every candidate horizon of step ``j >= 1`` from ``x``, warm from the previous step."""
+        pr = self.pr
+        hs = [self._horizon(h) for h in pr.horizons if j + h <= pr.Ns_max]
+        B = len(hs)
+        z0 = np.empty((B, self.nz))
+        lam0 = np.full((B, self.m), np.nan)
+        t0 = np.full((B, self.m), np.nan)
+        kinds = []
+        mem = self._memory
+        for i, H in enumerate(hs):
+            Ns = j + H.h
+            src, kind = mem.get(Ns), "warm-shift"
+            if src is None and mem:
+                src, kind = mem[min(mem, key=lambda q: abs(q - Ns))], "warm-Ns"
+            if src is None or not self.warm_start:
+                z0[i] = self._reduce(H, x, self.heuristic_start(H.h, x))
+                kinds.append("cold")
+                continue
+            h_old, z_old, lam_old, t_old = src
+            Ho = self._horizon(h_old)
+            z0[i] = self._shift(Ho, H, z_old, x)
+            if lam_old is not None:                    # the constraint layout is the same for every horizon
+                lam0[i], t0[i] = lam_old, t_old
+                nb = len(H.blocks)
+                if nb < len(Ho.blocks):                # rows of blocks that became padding: not active
+                    lam0[i, 2 * self.mo + self.mi + nb * self.mw:] = 0.0
+            kinds.append(kind)
+        tic = time.perf_counter()
+        out = fast_ipm.solve_batch(self._batch(hs, x), z0, lam0, t0, self.ipm, backend=self.backend)
+        z, lam, t, conv, iters, err = out.z, out.lam, out.t, out.converged, out.iterations, out.error
+        dt = time.perf_counter() - tic
+        self.batch_times.append(dt)
+        self.batch_iterations.append(int(iters.max(initial=0)))
+        sols, viol, values = self._check(hs, x, z)
+        self._cache = {}
+        for i, H in enumerate(hs):
+            res = None
+            if conv[i] and viol[i] <= pr.feas_tol:
+                r, s, r0, rN = sols["r"][i], sols["s"][i], sols["r0"][i], sols["rN"][i]
+                w = np.zeros((H.h, pr.n))
+                for k, b in enumerate(H.blocks):
+                    w[b] = sols["wq"][i, k * pr.n:(k + 1) * pr.n]
+                res = SubproblemResult(
+                    H.h, j + H.h, True, float(values[i]), r, s, rN, w, r0, float(viol[i]), "fast", kinds[i],
+                    "converged" if err[i] <= 1.0 else "acceptable", int(iters[i]), int(iters[i]), 1, dt / B, None,
+                    "batched interior point", np.concatenate([r, s, r0, rN, w.ravel()]), None, None)
+            self._cache[H.h] = (res, (z[i], lam[i], t[i]), kinds[i])
+
+    def _check(self, hs: list[_Horizon], x: np.ndarray, z: np.ndarray):
+        """The solutions of the reduced points ``z`` (B, nz), their own check and their values, batched.
+
+        The check is :meth:`PMPCSolver.violation` evaluated on every row at once (the same residuals
+        over the exact vertex lists, the full lifted membership with the dropped blocks at zero, the
+        reachability rows and ``W``); the value is :meth:`PMPCSolver.objective`.
+        """
+        pr = self.pr
+        n, p = pr.n, pr.p
+        Y = np.stack([H.Y for H in hs])
+        a = np.stack([H.Ax @ x for H in hs])
+        Mq = np.stack([H.Mq for H in hs])
+        u, v, wq, rN = z[:, self.iu], z[:, self.iv], z[:, self.iw], z[:, self.ir].copy()
+        r = a + (Y @ u[:, :, None])[:, :, 0]
+        us = v / np.sqrt((v * v).sum(axis=1))[:, None]
+        s = pr.d1 * (us @ self.LinvT.T)
+        r0 = r + (Mq @ wq[:, :, None])[:, :, 0]
+        X1 = np.stack([H.X1 for H in hs])
+        X2 = np.stack([H.X2 for H in hs])
+        X3 = np.stack([H.X3 for H in hs])
+        outer = (x @ X1 @ x) + 2 * ((x @ X2) * r).sum(axis=1) + (r * (X3 @ r[:, :, None])[:, :, 0]).sum(axis=1)
+        e = r0 @ pr.A_inner.T - rN
+        values = outer + 0.5 * (e * (e @ pr.Delta_inv.T)).sum(axis=1)
+        # the own check (PMPCSolver.violation, row by row)
+        c = r[:, :p]
+        V = np.stack([H.Vex for H in hs])
+        nvec = s @ pr.D_p.T
+        nn = np.maximum(np.sqrt((nvec * nvec).sum(axis=1)), 1e-300)
+        sep = ((c[:, None, :] + V - s[:, None, :]) * nvec[:, None, :]).sum(axis=2) / nn[:, None]
+        sphere = np.abs(np.sqrt(np.maximum((s * nvec).sum(axis=1), 0.0)) - pr.d1)
+        rho = float(np.linalg.norm(x[:p]))
+        ball = rho - np.sqrt(((c[:, None, :] + V) ** 2).sum(axis=2))
+        Q = (rN[:, None, :p] + self.Vi) @ self.L
+        psts = pr.d2 - np.sqrt((Q * Q).sum(axis=2))
+        memb = np.abs(r0 - r - (Mq @ wq[:, :, None])[:, :, 0]).max(axis=1)
+        B = z.shape[0]
+        wb = wq.reshape(B, self.q, n)
+        kept = np.array([[k < len(H.blocks) for k in range(self.q)] for H in hs])
+        wrow = np.where(kept[:, :, None], wb @ self.Gw.T - self.gw, -np.inf).reshape(B, -1).max(axis=1)
+        viol = np.maximum.reduce([np.maximum(0.0, -sep.min(axis=1)), sphere, np.maximum(0.0, -ball.min(axis=1)),
+                                  np.maximum(0.0, -psts.min(axis=1)), memb, np.maximum(0.0, wrow)])
+        for i, H in enumerate(hs):
+            if H.N is not None:
+                viol[i] = max(viol[i], float(np.max(np.abs(H.N.T @ (r[i] - H.Ax @ x)))))
+        finite = np.all(np.isfinite(z), axis=1)
+        viol = np.where(finite, viol, np.inf)
+        return dict(r=r, s=s, r0=r0, rN=rN, wq=wq), viol, values
+
+    def _batch(self, hs: list[_Horizon], x: np.ndarray) -> fast_ipm.IPMBatch:
+        """The interior-point data of the horizons ``hs`` at the state ``x``."""
+        pr = self.pr
+        c1, c2, c3 = self._consts
+        return fast_ipm.IPMBatch(
+            pr.n, pr.p, self.q, self.L, pr.D_p, self.Vi, self.Gw, self.gw, pr.d2, float(np.linalg.norm(x[:pr.p])),
+            c1, c2, c3, np.stack([H.Hf for H in hs]), np.stack([H.Gx @ x for H in hs]),
+            np.array([x @ H.F0 @ x for H in hs]), np.stack([H.CY for H in hs]),
+            np.stack([pr.C @ (H.Ax @ x) for H in hs]), np.stack([H.Vo for H in hs]))
+
+    def _shift(self, Ho: _Horizon, Hn: _Horizon, z: np.ndarray, x) -> np.ndarray:
+        """A reduced point of ``Ho`` (previous step) as a start for ``Hn`` at ``x``."""
+        out = z.copy()
+        if Ho is not Hn and (Ho.nu != Hn.nu or Ho.blocks != Hn.blocks):
+            n = self.pr.n
+            r = Ho.Y @ z[self.iu]                 # the reachable-set offset changes with x anyway
+            out[self.iu] = Hn.Y.T @ r
+            wo = {b: z[self.iw][i * n:(i + 1) * n] for i, b in enumerate(Ho.blocks)}
+            wq = np.zeros(self.q * n)
+            for i, b in enumerate(Hn.blocks):
+                if b in wo:
+                    wq[i * n:(i + 1) * n] = wo[b]
+            out[self.iw] = wq
+        return out
+
+    # ------------------------------------------------------------------ the public interface
+    def solve(self, h: int, x_j, *, start: dict | None = None, ball: bool = True, Ns: int | None = None,
+              witness_hint: FeasibilityResult | None = None) -> SubproblemResult:
+        """(P-MPC(Ns)) with ``h = Ns - j`` from ``x_j``, as :meth:`PMPCSolver.solve`.
+
+        The first call at a new step ``j = Ns - h`` solves every candidate horizon of that step in one
+        batch (``j = 0``: the cached first step, see :meth:`prepare`); the step's other calls return
+        the batch's results.  A horizon whose batch point is not accepted by the own check goes to
+        :meth:`PMPCSolver.solve` with ``start``.
+
+        Parameters
+        ----------
+        h, x_j, start, ball, Ns, witness_hint
+            As for :meth:`PMPCSolver.solve` (``start`` and ``witness_hint`` are used by the fallback).
+
+        Returns
+        -------
+        SubproblemResult
+            ``outcome`` ``"fast"`` for a batch answer (``first_iterations`` = interior-point iterations,
+            ``time`` = the batch time divided by its size), else the fallback's result.
+        """
+        x = np.asarray(x_j, float)
+        h = int(h)
+        if not ball or h not in self.pr.horizons or self._delegate:
+            return super().solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
+        Ns = h if Ns is None else int(Ns)
+        j = Ns - h
+        key = (x.tobytes(), j)
+        if self._step != key:
+            if j == 0:
+                self._use_first_step(x)
+            else:
+                self._solve_step(x, j)
+            self._memory = {}
+            self._step = key
+        res, state, kind = self._cache.get(h, (None, None, "cold"))
+        if res is not None:
+            if res.Ns != Ns:
+                res = SubproblemResult(**{**res.__dict__, "Ns": Ns})
+            if res.outcome == "fast":
+                self.n_fast += 1
+            self.log.append(res.summary())
+            self._memory[Ns] = (h,) + (state if state is not None else (self._reduce(self._horizon(h), x, res.z),
+                                                                         None, None))
+            return res
+        self.n_fallback += 1
+        if witness_hint is None and self.pr.p == 2 and state is not None:
+            # the exact 2-D oracle first: a confirmed infeasibility needs no IPOPT run, a feasible verdict
+            # is handed to IPOPT with its witness
+            tic = time.perf_counter()
+            cert = feasibility_oracle(self.pr.outer_vertices(h), float(np.linalg.norm(x[:self.pr.p])),
+                                      self.pr.D_p, self.pr.d1)
+            if not cert.feasible:
+                self.n_confirmed_infeasible += 1
+                res = SubproblemResult(h, Ns, False, math.inf, None, None, None, None, None, math.inf, "infeasible",
+                                       kind, "not converged", 0, 0, 0, time.perf_counter() - tic, cert.margin,
+                                       f"interior point not converged; {cert.method} margin {cert.margin:.3g}")
+                self.log.append(res.summary())
+                return res
+            witness_hint = cert
+        res = super().solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
+        if res.feasible and res.z is not None:
+            self._memory[Ns] = (h, self._reduce(self._horizon(h), x, res.z), None, None)
+        return res
+
+    def _use_first_step(self, x: np.ndarray) -> None:
+        entry = self._first_step(x, 6)
+        dfi, dci, dwr = entry["counters"]
+        self.n_false_infeasible += dfi
+        self.n_confirmed_infeasible += dci
+        self.n_warm_retries += dwr
+        self._cache = {h: (r, None, r.first_kind) for h, r in entry["results"].items()}
+
+    def solve_multistart(self, h: int, x_j, *, ball: bool = True, n_starts: int = 6, Ns: int | None = None,
+                         extra_starts: Sequence[np.ndarray] = ()) -> SubproblemResult:
+        """Best of several cold starts, as :meth:`PMPCSolver.solve_multistart`.
+
+        At a first step (``Ns = h``) of (P-MPC) this is the cached first step (:meth:`prepare`, computed
+        now if needed); ``extra_starts``, (P8) and other steps go to :meth:`PMPCSolver.solve_multistart`.
+
+        Returns
+        -------
+        SubproblemResult
+        """
+        x = np.asarray(x_j, float)
+        Ns = h if Ns is None else int(Ns)
+        if not ball or len(extra_starts) or Ns != h or h not in self.pr.horizons:
+            return super().solve_multistart(h, x, ball=ball, n_starts=n_starts, Ns=Ns, extra_starts=extra_starts)
+        self._first_step(x, n_starts)
+        self._step = None
+        return self.solve(h, x, Ns=Ns)
