@@ -118,8 +118,9 @@ def _draw_areas(ax, v: _View, *, labels: bool = True) -> None:
 
 
 def _finish(ax, v: _View, title: str | None = None, *, legend: bool = True, loc: str = "best") -> None:
-    ax.set_xlabel(v.label(0))
-    ax.set_ylabel(v.label(1))
+    pad = {"labelpad": 10} if ax.name == "3d" else {}      # 3-D tick labels are slanted towards the label
+    ax.set_xlabel(v.label(0), **pad)
+    ax.set_ylabel(v.label(1), **pad)
     if ax.name == "3d":
         ax.set_zlabel(v.label(2))
         equal_box_aspect(ax, [ax.get_xlim3d(), ax.get_ylim3d(), ax.get_zlim3d()], zoom=0.85)
