@@ -370,6 +370,7 @@ typedef struct {
   double d2, rho, c1, c2, c3;
   const double *Hf, *gf, *CY, *Ca, *Vo;   /* this problem's */
   double f0;
+  int *lo, *hi;                           /* the nonzero columns of row j of J: [lo[j], hi[j]) */
 } prob_t;
 
 typedef struct {
@@ -502,11 +503,11 @@ static double kkt_error(const prob_t *P, const opts_t *o, const double *z, const
     for (j = 0; j < nz; ++j) s += P->Hf[i * nz + j] * z[j];
     grad[i] = s;
   }
+  for (i = 0; i < nz; ++i) rd[i] = grad[i];
+  for (j = 0; j < m; ++j)
+    for (i = P->lo[j]; i < P->hi[j]; ++i) rd[i] -= J[j * nz + i] * lam[j];
   for (i = 0; i < nz; ++i) {
-    double s = grad[i];
-    for (j = 0; j < m; ++j) s -= J[j * nz + i] * lam[j];
-    rd[i] = s;
-    if (fabs(s) > ed) ed = fabs(s);
+    if (fabs(rd[i]) > ed) ed = fabs(rd[i]);
     if (fabs(grad[i]) > eg) eg = fabs(grad[i]);
   }
   for (j = 0; j < m; ++j) {
@@ -591,15 +592,15 @@ static void direction(const prob_t *P, const double *J, const double *K, const d
                       const double *t, const double *Sig, const double *rp, const double *rc,
                       double *rhs, double *y, double *dz, double *dt, double *dl) {
   int nz = P->nz, m = P->m, i, j;
-  for (i = 0; i < nz; ++i) {
-    double s = base[i];
-    for (j = 0; j < m; ++j) s -= J[j * nz + i] * (rc[j] / t[j]);
-    rhs[i] = s;
+  for (i = 0; i < nz; ++i) rhs[i] = base[i];
+  for (j = 0; j < m; ++j) {
+    double a = rc[j] / t[j];
+    for (i = P->lo[j]; i < P->hi[j]; ++i) rhs[i] -= J[j * nz + i] * a;
   }
   chol_solve(K, d, nz, rhs, dz, y);
   for (j = 0; j < m; ++j) {
     double s = rp[j];
-    for (i = 0; i < nz; ++i) s += J[j * nz + i] * dz[i];
+    for (i = P->lo[j]; i < P->hi[j]; ++i) s += J[j * nz + i] * dz[i];
     dt[j] = s;
     dl[j] = -rc[j] / t[j] - Sig[j] * s;
   }
@@ -615,7 +616,7 @@ static int solve_one(const prob_t *P, const opts_t *o, double *z, double *lam, d
   double *grad = cn + p, *rd = grad + nz, *rp = rd + nz, *K = rp + m, *Ks = K + zz, *d = Ks + zz;
   double *base = d + nz, *rhs = base + nz, *dz = rhs + nz, *dt = dz + nz, *dl = dt + m, *y = dl + m;
   double *zn = y + nz, *tn = zn + nz, *ln = tn + m, *gradn = ln + m, *rdn = gradn + nz, *Sig = rdn + nz;
-  double *rc = Sig + m, *JS = rc + m;
+  double *rc = Sig + m;
   double nv, nvn, err = INFINITY;
   int i, j, k, it, iters = 0, cold = !(finite_all(lam, m) && finite_all(t, m));
   normalise_v(z, n, p);
@@ -633,14 +634,15 @@ static int solve_one(const prob_t *P, const opts_t *o, double *z, double *lam, d
     mu /= m;
     /* condensed matrix, Jacobi scaling, Cholesky (shifted on failure) */
     hessian(P, lam, Y1, us, nv, o->v_prox, K);
-    for (j = 0; j < m; ++j)
-      for (i = 0; i < nz; ++i) JS[j * nz + i] = J[j * nz + i] * Sig[j];
-    for (i = 0; i < nz; ++i)
-      for (k = 0; k < nz; ++k) {
-        double s = 0.0;
-        for (j = 0; j < m; ++j) s += JS[j * nz + i] * J[j * nz + k];
-        K[i * nz + k] += s;
+    for (j = 0; j < m; ++j) {
+      const double *Jj = J + (size_t)j * nz;
+      int a0 = P->lo[j], a1 = P->hi[j];
+      for (i = a0; i < a1; ++i) {
+        double a = Sig[j] * Jj[i];
+        if (a == 0.0) continue;
+        for (k = a0; k < a1; ++k) K[i * nz + k] += a * Jj[k];
       }
+    }
     for (i = 0; i < nz; ++i) { double a = fabs(K[i * nz + i]); d[i] = 1.0 / sqrt(a > 1e-300 ? a : 1e-300); }
     for (i = 0; i < nz; ++i)
       for (k = 0; k < nz; ++k) K[i * nz + k] *= d[i] * d[k];
@@ -653,10 +655,10 @@ static int solve_one(const prob_t *P, const opts_t *o, double *z, double *lam, d
         shift = shift == 0.0 ? 1e-10 : 10.0 * shift;
       }
     }
-    for (i = 0; i < nz; ++i) {
-      double s = -rd[i];
-      for (j = 0; j < m; ++j) s -= J[j * nz + i] * Sig[j] * rp[j];
-      base[i] = s;
+    for (i = 0; i < nz; ++i) base[i] = -rd[i];
+    for (j = 0; j < m; ++j) {
+      double a = Sig[j] * rp[j];
+      for (i = P->lo[j]; i < P->hi[j]; ++i) base[i] -= J[j * nz + i] * a;
     }
     /* predictor */
     for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j];
@@ -734,7 +736,21 @@ int fpm_solve(const int *dims, const double *opt, const double *glob, const doub
   o.primal_push = opt[5]; o.primal_lam = opt[6]; o.backtracks = (int)opt[7]; o.v_prox = opt[8];
   o.max_iter = (int)opt[9];
   double *wk = (double *)malloc(sizeof(double) * work_size(P.nz, P.m, P.mo, P.p));
-  if (!wk) return -1;
+  int *ranges = (int *)malloc(sizeof(int) * 2 * (size_t)P.m);
+  if (!wk || !ranges) { free(wk); free(ranges); return -1; }
+  P.lo = ranges;
+  P.hi = ranges + P.m;
+  {
+    int j, r0 = P.n + P.p + P.q * P.n;
+    for (j = 0; j < P.mo; ++j) { P.lo[j] = 0; P.hi[j] = P.n + P.p; }                 /* (5.41): u, v */
+    for (j = P.mo; j < 2 * P.mo; ++j) { P.lo[j] = 0; P.hi[j] = P.n; }                /* (5.44): u */
+    for (j = 2 * P.mo; j < 2 * P.mo + P.mi; ++j) { P.lo[j] = r0; P.hi[j] = r0 + P.p; } /* (5.24): r_N,p */
+    for (j = 0; j < P.q * P.mw; ++j) {                                                 /* W: its block */
+      int b = j / P.mw;
+      P.lo[2 * P.mo + P.mi + j] = P.n + P.p + b * P.n;
+      P.hi[2 * P.mo + P.mi + j] = P.n + P.p + (b + 1) * P.n;
+    }
+  }
   for (b = 0; b < B; ++b) {
     P.Hf = Hf + (size_t)b * P.nz * P.nz;
     P.gf = gf + (size_t)b * P.nz;
@@ -746,6 +762,7 @@ int fpm_solve(const int *dims, const double *opt, const double *glob, const doub
                          err + b, wk);
   }
   free(wk);
+  free(ranges);
   return 0;
 }
 """

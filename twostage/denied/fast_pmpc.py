@@ -163,9 +163,12 @@ class FastPMPCSolver(PMPCSolver):
         self.batch_iterations = []
 
     def build_all(self, ball: bool = True) -> None:
-        """Precompute the horizon data and (for (P-MPC)) the first step from the problem's ``x0``."""
+        """Precompute the horizon data, build the C kernel (once per machine, cached) and, for (P-MPC),
+        the first step from the problem's ``x0``."""
         for h in self.pr.horizons:
             self._horizon(h)
+        if self.backend != "numpy":
+            fast_ipm.compiled_available()
         if ball:
             self.prepare(self.pr.x0)
 
@@ -411,6 +414,36 @@ class FastPMPCSolver(PMPCSolver):
         viol = np.where(finite, viol, np.inf)
         return dict(r=r, s=s, r0=r0, rN=rN, wq=wq), viol, values
 
+    def _state_of(self, h: int, x: np.ndarray, res: SubproblemResult) -> tuple:
+        """``(z, lam, t)`` of an IPOPT result in the batch's layout: the reduced point and, when IPOPT's
+        multipliers are there, the multipliers of the same constraints rescaled to the batch's rows
+        (``t`` is recomputed from the point; ``lam = None`` without multipliers)."""
+        H = self._horizon(h)
+        z = self._reduce(H, x, res.z)
+        if res.lam_g is None or res.lam_x is None:
+            return z, None, None
+        pr = self.pr
+        n, p, mo, mi, mw = pr.n, pr.p, self.mo, self.mi, self.mw
+        lg, lx = -np.asarray(res.lam_g, float), np.asarray(res.lam_x, float)
+        rho = float(np.linalg.norm(np.asarray(x, float)[:p]))
+        lam = np.zeros(self.m)
+        lam[:mo] = pr.d1 * lg[:mo]                                   # (5.41): g = d1 G1
+        lam[mo:2 * mo] = 2 * rho * lg[mo + 1:2 * mo + 1]             # (5.44): g = 2 rho G2
+        lam[2 * mo:2 * mo + mi] = 2 * pr.d2 * lg[2 * mo + 1:2 * mo + 1 + mi]   # (5.24): g = 2 d2 G3
+        box = pr.W.box_bounds
+        nf = 2 * mo + 1 + mi + n
+        w0 = len(res.z) - res.h * n
+        for k, b in enumerate(H.blocks):
+            rows = slice(2 * mo + mi + k * mw, 2 * mo + mi + (k + 1) * mw)
+            if box is not None:                                      # W rows are +-e_i: the bound multipliers
+                lxb = lx[w0 + b * n:w0 + (b + 1) * n]
+                i = np.argmax(np.abs(self.Gw), axis=1)
+                sign = np.sign(self.Gw[np.arange(mw), i])
+                lam[rows] = np.maximum(sign * lxb[i], 0.0)
+            else:
+                lam[rows] = np.maximum(-lg[nf + b * mw:nf + (b + 1) * mw], 0.0)
+        return z, np.maximum(lam, 0.0), np.zeros(self.m)
+
     def _batch(self, hs: list[_Horizon], x: np.ndarray) -> fast_ipm.IPMBatch:
         """The interior-point data of the horizons ``hs`` at the state ``x``."""
         pr = self.pr
@@ -478,8 +511,7 @@ class FastPMPCSolver(PMPCSolver):
             if res.outcome == "fast":
                 self.n_fast += 1
             self.log.append(res.summary())
-            self._memory[Ns] = (h,) + (state if state is not None else (self._reduce(self._horizon(h), x, res.z),
-                                                                         None, None))
+            self._memory[Ns] = (h,) + (state if state is not None else self._state_of(h, x, res))
             return res
         self.n_fallback += 1
         if witness_hint is None and self.pr.p == 2 and state is not None:
@@ -498,7 +530,7 @@ class FastPMPCSolver(PMPCSolver):
             witness_hint = cert
         res = super().solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
         if res.feasible and res.z is not None:
-            self._memory[Ns] = (h, self._reduce(self._horizon(h), x, res.z), None, None)
+            self._memory[Ns] = (h,) + self._state_of(h, x, res)
         return res
 
     def _use_first_step(self, x: np.ndarray) -> None:
