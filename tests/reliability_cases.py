@@ -151,6 +151,21 @@ DA_BASE: dict = {
 }
 DA_TOP = set(DA_BASE)
 
+
+def zoh_double_integrator(Ts: float, dim: int = 2) -> tuple[list, list]:
+    """The exact ZOH (5.2) of the double integrator: Ad = [[I, Ts I], [0, I]], Bd = [[Ts^2/2 I], [Ts I]]."""
+    eye = [[float(i == j) for j in range(dim)] for i in range(dim)]
+    zero = [[0.0] * dim for _ in range(dim)]
+    Ad = [r + [Ts * x for x in r] for r in eye] + [z + r for z, r in zip(zero, eye)]
+    Bd = [[0.5 * Ts * Ts * x for x in r] for r in eye] + [[Ts * x for x in r] for r in eye]
+    return Ad, Bd
+
+
+#: denied_area with the issue-12 keys: a discrete model {Ad, Bd, Ts} and the discrete weights {Qd, Rd}
+DA_DISCRETE: dict = dict(DA_BASE, dynamics=dict(zip(("Ad", "Bd"), zoh_double_integrator(0.1)), Ts=0.1),
+                         weights={"Qd": 0.1, "Rd": 0.1})
+DA_DISCRETE_TOP = set(DA_DISCRETE)
+
 #: Keys whose values are names (strings are legal there).
 STRING_KEYS = {"problem", "dynamics.preset", "solver.qc2qp", "controller.type", "controller.switch_rule",
                "simulation.sampler"}
@@ -397,16 +412,25 @@ def da_valid(draw) -> dict:
     controller = {"type": ctype, "Ns_max": draw(st.integers(6, 9)), "inner_steps": draw(st.integers(4, 6))}
     if ctype == "robust_mpc":
         controller["switch_rule"] = draw(st.sampled_from(["planned", "definition-5.2"]))
+    Ts = draw(st.sampled_from([0.1, 0.15]))
+    Q, R = draw(_pos(0.1, 3)), draw(_pos(0.1, 3))
+    dynamics = {"preset": "double_integrator", "dim": 2, "Ts": Ts}
+    if draw(st.booleans()):                      # the same model given discrete (its exact ZOH)
+        dynamics = dict(zip(("Ad", "Bd"), zoh_double_integrator(Ts)), Ts=Ts)
+    weights = {"Qd": Ts * Q, "Rd": Ts * R} if draw(st.booleans()) else {"Q": Q, "R": R}
+    simulation = {"trials": 1, "seed": draw(st.integers(0, 2 ** 32)),
+                  "sampler": draw(st.sampled_from(["uniform", "vertex"]))}
+    if draw(st.booleans()):                      # else 0.375 d1
+        simulation["switch_margin"] = draw(_pos(0.2, 2.0))
     return {
         "problem": "denied_area",
-        "dynamics": {"preset": "double_integrator", "dim": 2, "Ts": draw(st.sampled_from([0.1, 0.15]))},
-        "weights": {"Q": draw(_pos(0.1, 3)), "R": draw(_pos(0.1, 3))},
+        "dynamics": dynamics,
+        "weights": weights,
         "areas": {"D_p": 1, "d1": d1, "d2": d2},
         "x0": x0,
         "perturbation": perturbation,
         "controller": controller,
-        "simulation": {"trials": 1, "seed": draw(st.integers(0, 2 ** 32)),
-                       "sampler": draw(st.sampled_from(["uniform", "vertex"]))},
+        "simulation": simulation,
     }
 
 

@@ -495,6 +495,84 @@ def test_thesis_ch5_example_matches_section_5_5():
     assert (sim["sampler"], sim["compare_nominal"], sim["compare_rules"], sim["trials"]) == ("both", True, True, 100)
 
 
+def _zoh_double_integrator(Ts: float):
+    """The exact ZOH (5.2) of the 2-D double integrator: Ad = [[I, Ts I], [0, I]], Bd = [[Ts^2/2 I], [Ts I]]."""
+    I, Z = np.eye(2), np.zeros((2, 2))
+    return np.block([[I, Ts * I], [Z, I]]), np.vstack([0.5 * Ts ** 2 * I, Ts * I])
+
+
+@pytest.mark.parametrize("dynamics, weights", [("discrete", "continuous"), ("continuous", "discrete"),
+                                               ("discrete", "discrete")])
+def test_yaml_discrete_model_and_weights_build_the_api_problem(dynamics, weights):
+    """dynamics: {Ad, Bd, Ts} (used as given) and weights: {Qd, Rd}: the problem of the API call with
+    Ad, Bd / Qd, Rd; with the ZOH of the thesis model and Qd = Ts Q, Rd = Ts R, the continuous problem."""
+    from twostage.config.denied_area import build_denied_area
+    from twostage.denied import DeniedAreaProblem
+    from twostage.sets import Polytope
+
+    cfg = copy.deepcopy(load_config(example_path("thesis-ch5")))
+    Ts = cfg["dynamics"]["Ts"]
+    Ad, Bd = _zoh_double_integrator(Ts)
+    kw = {}
+    if dynamics == "discrete":
+        cfg["dynamics"] = {"Ad": Ad.tolist(), "Bd": Bd.tolist(), "Ts": Ts}
+        A = B = None
+        kw.update(Ad=Ad, Bd=Bd)
+    else:
+        A, B = np.array(cfg["dynamics"]["A"], float), np.array(cfg["dynamics"]["B"], float)
+    Q = R = None
+    if weights == "discrete":
+        cfg["weights"] = {"Qd": Ts, "Rd": [Ts, Ts]}
+        kw.update(Qd=Ts * np.eye(4), Rd=Ts * np.eye(2))
+    else:
+        Q, R = np.eye(4), np.eye(2)
+    got, settings = build_denied_area(cfg)
+    want = DeniedAreaProblem(A, B, Ts, Q, R, np.eye(2), 4.0, 2.0, np.array([10.0, 0, 2, -5]),
+                             Polytope.box(np.full(4, 0.1)), Ns_max=30, inner_steps=5, **kw)
+    assert got.to_dict() == want.to_dict()
+    continuous, _ = build_denied_area(example_path("thesis-ch5"))
+    for name in ("Ad", "Bd", "QD", "RD"):
+        np.testing.assert_allclose(getattr(got, name), getattr(continuous, name), rtol=0, atol=1e-15)
+    assert got.horizons == continuous.horizons and got.c == continuous.c
+    np.testing.assert_allclose(got.inner_vertices, continuous.inner_vertices, rtol=0, atol=1e-12)
+    assert (got.A is None) == (dynamics == "discrete") and (got.Q is None) == (weights == "discrete")
+    assert settings["simulation"]["switch_margin"] == cfg["simulation"].get("switch_margin")   # None: 0.375 d1
+
+
+DENIED_BAD = [
+    ("dynamics-mixed", {"dynamics": {"A": 0, "Ad": 1, "Bd": [[0, 0], [0, 0], [1, 0], [0, 1]], "Ts": 0.1}},
+     "dynamics: give one form: A and B (continuous), Ad and Bd (discrete) or preset, not several (got A, Ad, Bd)"),
+    ("dynamics-Bd-missing", {"dynamics": {"Ad": 1, "Ts": 0.1}}, "dynamics.Bd: missing required key"),
+    ("dynamics-Ts-missing", {"dynamics": {"Ad": 1, "Bd": [[0, 0], [0, 0], [1, 0], [0, 1]]}},
+     "dynamics.Ts: missing required key (sampling time)"),
+    ("dynamics-Ad-shape", {"dynamics": {"Ad": [[1, 0], [0, 1]], "Bd": [[0, 0], [0, 0], [1, 0], [0, 1]], "Ts": 0.1}},
+     "dynamics.Ad: expected shape (4, 4) (dynamics.Bd has 4 rows), got (2, 2)"),
+    ("dynamics-Bd-flat", {"dynamics": {"Ad": 1, "Bd": [1, 1, 1, 1], "Ts": 0.1}}, "dynamics.Bd: must be a list of rows"),
+    ("dynamics-n-2", {"dynamics": {"Ad": [[1, 0.1], [0, 1]], "Bd": [[0], [0.1]], "Ts": 0.1}},
+     "dynamics.Ad: the state dimension must be 2p with p = 2 or 3 (n = 4 or 6), got n = 2"),
+    ("dynamics-discrete-unreachable", {"dynamics": {"Ad": 1, "Bd": [[0, 0], [0, 0], [1, 0], [0, 0]], "Ts": 0.1}},
+     "dynamics: the pair must be reachable"),
+    ("weights-mixed", {"weights": {"Q": 1, "Rd": 1}},
+     "weights: give either Q and R or the discrete Qd and Rd, not both (got Q, Rd)"),
+    ("weights-Rd-missing", {"weights": {"Qd": 0.1}}, "weights.Rd: missing required key"),
+    ("weights-empty", {"weights": {}}, "weights: give Q and R, or the discrete Qd and Rd"),
+    ("weights-Qd-not-PSD", {"weights": {"Qd": -1, "Rd": 1}}, "weights.Qd: must be positive semidefinite"),
+    ("weights-Rd-singular", {"weights": {"Qd": 1, "Rd": [1, 0]}}, "weights.Rd: must be positive definite"),
+    ("weights-Qd-shape", {"weights": {"Qd": [1, 1, 1], "Rd": 1}}, "weights.Qd: diagonal has 3 entries, expected 4"),
+    ("switch-margin-zero", {"simulation": {"switch_margin": 0}}, "simulation.switch_margin: must be positive, got 0"),
+]
+
+
+@pytest.mark.parametrize("edit, expected", [c[1:] for c in DENIED_BAD], ids=[c[0] for c in DENIED_BAD])
+def test_bad_denied_area_config(tmp_path, capsys, edit, expected):
+    cfg = copy.deepcopy(load_config(example_path("thesis-ch5")))
+    cfg.update(edit)
+    path = write_yaml(tmp_path, cfg)
+    line = cli_error(capsys, ["solve", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
+    assert line.startswith(f"twostage: error: {expected}"), line
+    assert line == f"twostage: error: {api_error(path)}" and api_error(cfg) == api_error(path)
+
+
 # ----------------------------------------------------------------------------- hostile input
 def _nested(depth: int, leaf=1):
     value = leaf

@@ -75,6 +75,14 @@ def test_time_costly_malformed_configs(work, mut):
     assert _malformed("time_costly malformed", rc.TC_BASE, rc.TC_TOP, work, mut) in ("valid", "rejected")
 
 
+@rc.fuzz_settings(300)
+@given(rc.mutations(rc.DA_DISCRETE))
+def test_denied_area_malformed_discrete_model(work, mut):
+    """The issue-12 keys dynamics: {Ad, Bd, Ts} and weights: {Qd, Rd} mutated like the others."""
+    assert _malformed("denied_area malformed (discrete)", rc.DA_DISCRETE, rc.DA_DISCRETE_TOP, work, mut) in (
+        "valid", "rejected")
+
+
 @rc.fuzz_settings(400)
 @given(rc.mutations(rc.TC_ELLIPSOIDS))
 def test_time_costly_malformed_ellipsoids_and_position(work, mut):
@@ -183,13 +191,20 @@ def test_denied_area_valid_configs(work, cfg):
     pd = res["problem_data"]
     Dp, d1, d2 = np.array(pd["D_p"]), pd["d1"], pd["d2"]
     margin = res["simulation"]["switch_margin"]
+    assert margin == cfg["simulation"].get("switch_margin", 0.375 * cfg["areas"]["d1"])
+    Ts = cfg["dynamics"]["Ts"]
+    assert (pd["A"] is None) == ("Ad" in cfg["dynamics"]) and (pd["Q"] is None) == ("Qd" in cfg["weights"])
+    np.testing.assert_allclose(pd["Ad"], rc.zoh_double_integrator(Ts)[0], rtol=0, atol=1e-14)
     for tr in res["trials"]:
         X = np.array(tr["states"])
         assert np.all(np.isfinite(X))
         norm = lambda x: float(np.sqrt(x[:2] @ Dp @ x[:2]))  # noqa: E731
         dist, term = norm(X[tr["switch_step"]]) - d1, norm(X[-1])
-        # the success claim is recomputed from the recorded states, never taken from a solver
-        assert tr["success"] == (0 <= dist <= margin and term <= d2 and not tr["error"])
+        # the claims are recomputed from the recorded states, never taken from a solver: success = switched
+        # outside + target; near_boundary = the thesis's criterion (within the margin of the boundary)
+        ok = not tr["error"] and term <= d2
+        assert tr["success"] == (dist >= 0 and ok)
+        assert tr["near_boundary"] == (0 <= dist <= margin and ok)
     assert res["summary"]["solver_failures"] == sum(bool(t["error"]) for t in res["trials"])
     assert res["recheck"]["dynamics_ok"] and res["recheck"]["all_w_in_W"]
 

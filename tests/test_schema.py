@@ -20,8 +20,9 @@ from twostage.cli import schema as cli_schema  # noqa: E402
 from twostage.config import registry  # noqa: E402
 from twostage.config.loader import load_config  # noqa: E402
 from twostage.config.quadrotor import parse_settings  # noqa: E402
-from twostage.config.schema import MISSING, Either, Matrix, Number, Section  # noqa: E402
+from twostage.config.schema import MISSING, Either, Forms, Matrix, Number, Section  # noqa: E402
 from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, SWITCH_RULES, TIME_COSTLY_SOLVER  # noqa: E402
+from twostage.denied.simulation import RELATIVE_SWITCH_MARGIN  # noqa: E402
 from twostage.examples import example_path, list_examples  # noqa: E402
 from twostage.quadrotor.settings import SIMULATION, ExperimentSettings  # noqa: E402
 
@@ -88,7 +89,12 @@ def test_defaults_come_from_the_defaults_table():
     for key, value in DENIED_CONTROLLER.items():
         assert da.lookup(f"controller.{key}").default == value
     for key, value in DENIED_SIMULATION.items():
-        assert da.lookup(f"simulation.{key}").default == value
+        if key != "switch_margin":
+            assert da.lookup(f"simulation.{key}").default == value
+    # the near-boundary margin is relative unless given: None (the study takes 0.375 d1, = 1.5 for d1 = 4)
+    margin = da.lookup("simulation.switch_margin")
+    assert margin.default is None and margin.default_text() == "0.375 d1" and "default" not in margin.json()
+    assert RELATIVE_SWITCH_MARGIN * 4 == DENIED_SIMULATION["switch_margin"] == 1.5
     assert da.lookup("controller.switch_rule").choices == SWITCH_RULES
     assert da.lookup("simulation.trials").le == LIMITS["trials"] and da.lookup("controller.Ns_max").le == LIMITS["steps"]
     for key in ("trials", "seed", "workers"):
@@ -122,7 +128,9 @@ def test_lookup_gives_the_spec_of_a_key_path():
     d1 = da.lookup("areas.d1")
     assert isinstance(d1, Number) and d1.gt == 0 and d1.required and d1.type_text() == "number > 0"
     assert isinstance(da.lookup("perturbation.box"), Either)
-    assert isinstance(da.lookup("dynamics.A"), Matrix) and isinstance(da.lookup("weights"), Section)
+    assert isinstance(da.lookup("dynamics.A"), Matrix) and isinstance(da.lookup("weights"), Forms)
+    assert isinstance(registry.schema_for("time_costly").lookup("weights"), Section)
+    assert isinstance(da.lookup("weights.Qd"), Matrix) and isinstance(da.lookup("dynamics.Ad"), Matrix)
     assert da.lookup("controller.Ns").when.values == ("nominal", "robust_plan")
     assert da.lookup("simulation.seed").validate(3, "sweep.grid.seed") == 3
     with pytest.raises(ConfigError, match=r"^sweep.grid.seed: must be at least 0, got -1"):
@@ -171,7 +179,7 @@ def test_walker_fills_defaults_and_conditional_keys():
     del cfg["simulation"]
     _, _, opts = registry.build(cfg)
     assert opts["controller"] == {"type": "nominal", "Ns_max": 30, "inner_steps": 5, "feedback": True}
-    assert opts["simulation"] == dict(DENIED_SIMULATION)
+    assert opts["simulation"] == dict(DENIED_SIMULATION, switch_margin=None)
     cfg["controller"]["switch_rule"] = "planned"
     with pytest.raises(ConfigError, match=r"^controller.switch_rule: only for type robust_mpc, not nominal$"):
         registry.build(cfg)

@@ -32,6 +32,11 @@ API_PATHS = {
     "A": "dynamics.A",
     "B": "dynamics.B",
     "A, B": "dynamics",
+    "Ad": "dynamics.Ad",
+    "Bd": "dynamics.Bd",
+    "Ad, Bd": "dynamics",
+    "Qd": "weights.Qd",
+    "Rd": "weights.Rd",
     "dim": "dynamics.dim",
     "dynamics": "dynamics",
     "Ts": "dynamics.Ts",
@@ -69,7 +74,7 @@ def _record_sizes(system: LTISystem, ctx: dict) -> None:
 
 
 def _b_rows(ctx: dict) -> int | None:
-    B = ctx["siblings"].get("B")
+    B = ctx["siblings"].get("B", ctx["siblings"].get("Bd"))
     return None if B is None else B.shape[0]
 
 
@@ -94,15 +99,25 @@ def _build_matrices(values: dict, key: str, ctx: dict) -> Any:
     return dict(values, system=system)
 
 
-def dynamics_spec(*, sampled: bool) -> Forms:
-    """The ``dynamics`` section: ``{preset, dim}`` or ``{A, B}`` (plus ``Ts`` when ``sampled``).
+def _build_discrete(values: dict, key: str, ctx: dict) -> Any:
+    Bd = values["Bd"]
+    ctx.update(n=Bd.shape[0], m=Bd.shape[1], p=Bd.shape[0] // 2, system=None)
+    return dict(values)
 
-    The walked value is a dict of the keys given plus ``system`` (the :class:`LTISystem`).
+
+def dynamics_spec(*, sampled: bool, discrete: bool = False) -> Forms:
+    """The ``dynamics`` section: ``{preset, dim}`` or ``{A, B}`` (plus ``Ts`` when ``sampled``), and with
+    ``discrete`` also ``{Ad, Bd, Ts}`` (a discrete model used as given, no zero-order hold).
+
+    The walked value is a dict of the keys given plus ``system`` (the :class:`LTISystem` of a continuous
+    model; the discrete form has none).
     """
     common: dict = {}
     if sampled:
-        common["Ts"] = Number("sampling time of the zero-order-hold discretisation (5.2), s", gt=0, required=True,
-                              missing="sampling time of the ZOH discretisation (5.2)")
+        doc = ("sampling time, s: of the zero-order hold (5.2), or of the discrete model Ad, Bd" if discrete else
+               "sampling time of the zero-order-hold discretisation (5.2), s")
+        common["Ts"] = Number(doc, gt=0, required=True,
+                              missing="sampling time" + ("" if discrete else " of the ZOH discretisation (5.2)"))
     preset = Section(
         "a preset model", {
             **common,
@@ -119,13 +134,38 @@ def dynamics_spec(*, sampled: bool) -> Forms:
             "B": Matrix("input matrix (n x m), a list of rows", rows_only=True, required=True,
                         rows_message="must be a list of rows (n x m), e.g. [[0], [1]] for one input"),
         }, order=[*common, "B", "A"], build=_build_matrices)
-    empty = ("give A and B, or preset (e.g. preset: double_integrator), with Ts" if sampled else
-             "give either A and B, or preset (e.g. preset: double_integrator)")
-    doc = ("the linear model x' = A x + B u (4.1), discretised by zero-order hold with Ts (5.2)" if sampled else
-           "the linear model x' = A x + B u (4.1)")
-    return Forms(doc, forms={"preset": preset, "matrices": matrices},
-                 select=lambda keys: "preset" if "preset" in keys else "matrices", empty=empty, common=list(common),
-                 required=True)
+    forms = {"preset": preset, "matrices": matrices}
+    if discrete:
+        forms["discrete"] = Section(
+            "x_{k+1} = Ad x_k + Bd u_k + w_k (5.6), used as given (no zero-order hold)", {
+                **common,
+                "Ad": Matrix("discrete state matrix (n x n)", shape=(_b_rows, _b_rows),
+                             what=" (dynamics.Bd has {rows} rows)", required=True),
+                "Bd": Matrix("discrete input matrix (n x m), a list of rows", rows_only=True, required=True,
+                             rows_message="must be a list of rows (n x m), e.g. [[0], [1]] for one input"),
+            }, order=[*common, "Bd", "Ad"], build=_build_discrete)
+    if discrete:
+        empty = "give A and B (continuous), Ad and Bd (discrete) or preset (e.g. preset: double_integrator), with Ts"
+    elif sampled:
+        empty = "give A and B, or preset (e.g. preset: double_integrator), with Ts"
+    else:
+        empty = "give either A and B, or preset (e.g. preset: double_integrator)"
+    if discrete:
+        doc = ("the linear model: x' = A x + B u (4.1), discretised by zero-order hold with Ts (5.2), a preset, or "
+               "the discrete Ad, Bd as given")
+    elif sampled:
+        doc = "the linear model x' = A x + B u (4.1), discretised by zero-order hold with Ts (5.2)"
+    else:
+        doc = "the linear model x' = A x + B u (4.1)"
+
+    def select(keys: set) -> str:
+        if "preset" in keys:
+            return "preset"
+        return "discrete" if discrete and keys & {"Ad", "Bd"} else "matrices"
+
+    mixed = ("give one form: A and B (continuous), Ad and Bd (discrete) or preset, not several (got {got})"
+             if discrete else "")
+    return Forms(doc, forms=forms, select=select, empty=empty, common=list(common), mixed=mixed, required=True)
 
 
 # ----------------------------------------------------------------------------- position
@@ -199,9 +239,27 @@ def _same_size_as_position(value: Any, key: str, ctx: dict) -> None:
 
 
 # ----------------------------------------------------------------------------- weights, areas, x0
-def weights_spec(*, sampled: bool) -> Section:
-    """``weights: {Q, R}`` (their definiteness is checked by the problem)."""
+def weights_spec(*, sampled: bool, discrete: bool = False) -> Section | Forms:
+    """``weights: {Q, R}`` (their definiteness is checked by the problem); with ``discrete`` also the
+    discrete weights ``{Qd, Rd}`` used as given (a :class:`Forms`)."""
     scale = " (Q^D = Ts Q)" if sampled else ""
+    continuous = _weights_section(sampled, scale)
+    if not discrete:
+        return continuous
+    given = Section("the discrete weights Q^D, R^D of (5.3), used as given", {
+        "Qd": Matrix("discrete state weight Q^D, symmetric positive semidefinite; x^T Q^D x is measured from the "
+                     "origin of the state", shape=("n", "n"), what=" (n = {n} states)", required=True),
+        "Rd": Matrix("discrete input weight R^D, symmetric positive definite", shape=("m", "m"),
+                     what=" (m = {m} inputs)", required=True),
+    })
+    return Forms("cost weights: Q, R (4.10)-(4.11), discretised Q^D = Ts Q, R^D = Ts R, or the discrete Qd, Rd",
+                 forms={"continuous": continuous, "discrete": given},
+                 select=lambda keys: "discrete" if keys & {"Qd", "Rd"} else "continuous",
+                 empty="give Q and R, or the discrete Qd and Rd",
+                 mixed="give either Q and R or the discrete Qd and Rd, not both (got {got})", required=True)
+
+
+def _weights_section(sampled: bool, scale: str) -> Section:
     return Section("cost weights (4.10)-(4.11)" + (", discretised Q^D = Ts Q, R^D = Ts R" if sampled else ""), {
         "Q": Matrix("state weight, symmetric positive semidefinite" + scale + "; x^T Q x is measured from the "
                     "origin of the state, wherever the areas are", shape=("n", "n"),

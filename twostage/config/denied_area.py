@@ -5,7 +5,9 @@
     problem: denied_area
     dynamics: {A: matrix, B: list of rows, Ts: number}   # continuous (4.1); ZOH (5.2) with Ts
                                  # or {preset: double_integrator, dim: 2 | 3, Ts: number}; n = 4 or 6
+                                 # or {Ad: matrix, Bd: list of rows, Ts: number}: discrete, used as given
     weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD)}   # Q^D = Ts Q, R^D = Ts R
+                                 # or {Qd: matrix, Rd: matrix}: the discrete Q^D, R^D as given
     areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # denied |x_p|_D_p <= d1, target <= d2
     x0: [n numbers]              # outside the denied area
     perturbation:                # the polytope W of (5.7); exactly one of
@@ -23,7 +25,7 @@
       trials: 100                # Monte Carlo trials per run (default 100)
       seed: 0                    # trial i uses SeedSequence(seed).spawn(trials)[i] (default 0)
       sampler: uniform           # uniform | vertex | both (one Monte Carlo per sampler)
-      switch_margin: 1.5         # proper switch: d1 <= |x_s,p|_D_p <= d1 + margin (default 1.5)
+      switch_margin: 1.5         # near boundary: d1 <= |x_s,p|_D_p <= d1 + margin (default 0.375 d1)
       workers: 1                 # worker processes (default 1)
       compare_nominal: false     # also run the nominal controller on the same seeds (Fig. 5.1)
       nominal_Ns: 19             # its switching time (default: best (EP5) plan); needs compare_nominal
@@ -45,6 +47,7 @@ from twostage.config.schema import (Choice, Const, Either, Flag, Integer, Matrix
                                     Vector, When, check_problem, reprefix)
 from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, SWITCH_RULES
 from twostage.denied import DeniedAreaProblem
+from twostage.denied.simulation import RELATIVE_SWITCH_MARGIN
 from twostage.errors import ConfigError
 from twostage.sets import Polytope
 
@@ -93,9 +96,9 @@ def _build_W(values: dict, key: str, ctx: dict) -> Polytope:
 
 
 def _check_n(dyn: dict, key: str, ctx: dict) -> None:
-    n = dyn["system"].n
+    n = ctx["n"]
     if n not in (4, 6):
-        where = "dynamics.dim" if "preset" in dyn else "dynamics.A"
+        where = "dynamics.dim" if "preset" in dyn else "dynamics.Ad" if "Ad" in dyn else "dynamics.A"
         raise ConfigError(f"{where}: the state dimension must be 2p with p = 2 or 3 (n = 4 or 6), got n = {n}")
 
 
@@ -103,7 +106,7 @@ def _steps(doc: str, default: int) -> Integer:
     return Integer(doc, ge=1, le=LIMITS["steps"], default=default)
 
 
-_dynamics = dynamics_spec(sampled=True)
+_dynamics = dynamics_spec(sampled=True, discrete=True)
 _dynamics.check = _check_n
 
 SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area under bounded perturbations "
@@ -111,7 +114,7 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
     "a denied_area configuration", {
         "problem": Const(NAME, "the problem type", required=True),
         "dynamics": _dynamics,
-        "weights": weights_spec(sampled=True),
+        "weights": weights_spec(sampled=True, discrete=True),
         "areas": areas_spec(area=_AREA, ellipsoids=False),
         "x0": x0_spec(area=_AREA),
         "perturbation": Section("the polytope W of (5.7) that every w_k lies in; exactly one form", {
@@ -148,8 +151,9 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
                             default=DENIED_SIMULATION["seed"]),
             "sampler": Choice("the perturbations: uniform in W | uniform over its vertices | both (one run each)",
                               choices=SAMPLERS, default=DENIED_SIMULATION["sampler"]),
-            "switch_margin": Number("proper switch: d1 <= |x_s,p|_D_p <= d1 + switch_margin", gt=0,
-                                    default=DENIED_SIMULATION["switch_margin"]),
+            "switch_margin": Number("near-boundary switch (the thesis's criterion; success needs only outside + "
+                                    "target): d1 <= |x_s,p|_D_p <= d1 + switch_margin, absolute when given",
+                                    gt=0, default=None, shown=f"{RELATIVE_SWITCH_MARGIN:g} d1"),
             "workers": Integer("worker processes (the records do not depend on it)", ge=1, le=LIMITS["workers"],
                                default=DENIED_SIMULATION["workers"]),
             "compare_nominal": Flag("also run the nominal controller on the same seeds (Fig. 5.1)",
@@ -188,7 +192,8 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
     settings : dict
         ``{"controller": {type, Ns_max, inner_steps, [Ns], [switch_rule], [feedback]}, "simulation":
         {trials, seed, sampler, switch_margin, workers, compare_nominal, [nominal_Ns], compare_rules}}``
-        with every default filled in.
+        with every default filled in; ``switch_margin`` is None when not given (the study then takes
+        0.375 x the area radius, :func:`twostage.denied.simulation.default_switch_margin`).
 
     Raises
     ------
@@ -201,7 +206,7 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
         raise ConfigError("sweep: this is a campaign (a swept denied_area configuration); run it with "
                           "'twostage sweep', or remove the sweep section to solve the base configuration")
     v = SCHEMA.walk(cfg)
-    system, Ts = v["dynamics"]["system"], v["dynamics"]["Ts"]
+    dyn, Ts = v["dynamics"], v["dynamics"]["Ts"]
     weights, areas, W = v["weights"], v["areas"], v["perturbation"]
     controller, simulation = v["controller"], v["simulation"]
     ctype = controller["type"]
@@ -209,10 +214,18 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
         raise ConfigError("simulation.compare_nominal: the controller is already nominal")
     if simulation["compare_rules"] and ctype != "robust_mpc":
         raise ConfigError(f"simulation.compare_rules: only for controller type robust_mpc, not {ctype}")
+    extra = {}
+    if "Ad" in dyn:                                    # a discrete model, used as given
+        A = B = None
+        extra.update(Ad=dyn["Ad"], Bd=dyn["Bd"])
+    else:
+        A, B = dyn["system"].A, dyn["system"].B
+    Q, R = weights.get("Q"), weights.get("R")
+    if "Qd" in weights:                                # the discrete weights, used as given
+        extra.update(Qd=weights["Qd"], Rd=weights["Rd"])
     try:
-        problem = DeniedAreaProblem(system.A, system.B, Ts, weights["Q"], weights["R"], areas["D_p"], areas["d1"],
-                                    areas["d2"], v["x0"], W, Ns_max=controller["Ns_max"],
-                                    inner_steps=controller["inner_steps"])
+        problem = DeniedAreaProblem(A, B, Ts, Q, R, areas["D_p"], areas["d1"], areas["d2"], v["x0"], W,
+                                    Ns_max=controller["Ns_max"], inner_steps=controller["inner_steps"], **extra)
     except ConfigError as err:
         msg = str(err)
         if msg.startswith("Ns_max:") and msg.endswith("index None"):
@@ -223,7 +236,7 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
         _check_Ns(problem, controller["Ns"], "controller.Ns", ctype)
     if "nominal_Ns" in simulation:
         _check_Ns(problem, simulation["nominal_Ns"], "simulation.nominal_Ns", "nominal")
-    n = system.n
+    n = problem.n
     if simulation["sampler"] in ("uniform", "both") and problem.W.affine_dim < n:
         raise ConfigError(f"perturbation: W has no interior (dimension {problem.W.affine_dim} < n = {n}); uniform "
                           "sampling is undefined (use simulation.sampler: vertex)")
