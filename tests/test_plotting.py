@@ -33,7 +33,7 @@ from twostage.plotting import quadrotor as pquad
 from twostage.plotting import series as pser
 from twostage.plotting import timecostly as ptc
 from twostage.plotting.bench import figure_suite
-from twostage.plotting._common import PSSS
+from twostage.plotting._common import PSSS, problem_name
 from twostage.plotting.campaign import figure_heatmap
 
 EXAMPLES = Path(__file__).parent / "data" / "examples"
@@ -684,7 +684,7 @@ def test_time_costly_time_series(ch4):
 
 
 def test_denied_area_time_series(ch5):
-    fig = pden.figures_denied_area(ch5)["time_series.png"]
+    fig = pser.figure_denied_area_series(ch5)
     ft = ch5["featured_trial"]
     run = ch5["runs"][ft["run"]]
     tr = run["trials"][ft["index"]]
@@ -712,7 +712,7 @@ def test_denied_area_time_series(ch5):
 
 
 def test_quadrotor_time_series(ch6):
-    fig = pquad.figures_quadrotor_denied_area(ch6)["time_series.png"]
+    fig = pser.figure_quadrotor_series(ch6)
     pd = ch6["problem_data"]
     Ns, N = pd["Ns"], pd["N"]
     i = pquad.featured_flight(ch6)
@@ -759,16 +759,18 @@ def test_titles_name_the_problem(name, chapter):
     assert data["config_source"] == f"example:{name}"
     thesis = make(data)
     assert any(f"cf. thesis Fig. {chapter}." in t for fig in thesis.values() for t in _titles(fig))
-    for source in ("/home/me/my problem.yaml", "mapping"):
-        figs = make({**data, "config_source": source})
-        assert list(figs) == list(thesis)
-        for fname, fig in figs.items():
-            titles = _titles(fig)
-            assert titles and not [t for t in titles if "thesis" in t], (fname, titles)
-            if source != "mapping":
-                assert any(t.startswith("my problem.yaml: ") for t in titles), (fname, titles)
+    figs = make({**data, "config_source": "/home/me/my problem.yaml"})
+    assert list(figs) == list(thesis)
+    for fname, fig in figs.items():
+        titles = _titles(fig)
+        assert titles and not [t for t in titles if "thesis" in t], (fname, titles)
+        assert any(t.startswith("my problem.yaml: ") for t in titles), (fname, titles)
+    # a mapping or no provenance: plain titles
     no_source = {k: v for k, v in data.items() if k != "config_source"}
-    assert not [t for fig in make(no_source).values() for t in _titles(fig) if "thesis" in t]
+    plain = [t for fig in make(no_source).values() for t in _titles(fig)]
+    assert plain and not [t for t in plain if "thesis" in t or "my problem" in t]
+    assert problem_name({"config_source": "mapping"}) == "" and problem_name(no_source) == ""
+    assert problem_name({"config_source": "example:sweep-ch5"}) == "example sweep-ch5"
 
 
 def test_legends_spell_out_the_glossary(ch5, ch6):
