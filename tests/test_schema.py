@@ -349,6 +349,28 @@ def test_json_schema_accepts_and_rejects_the_new_keys():
             registry.build(broken)
 
 
+def test_json_schema_accepts_and_rejects_the_discrete_denied_area_keys():
+    v = validator("denied_area")
+    cfg = example("thesis-ch5")
+    Ad = [[1, 0, 0.1, 0], [0, 1, 0, 0.1], [0, 0, 1, 0], [0, 0, 0, 1]]
+    Bd = [[0.005, 0], [0, 0.005], [0.1, 0], [0, 0.1]]
+    cfg["dynamics"] = {"Ad": Ad, "Bd": Bd, "Ts": 0.1}
+    cfg["weights"] = {"Qd": 0.1, "Rd": [0.1, 0.1]}
+    del cfg["simulation"]["switch_margin"]
+    assert not list(v.iter_errors(cfg))
+    registry.build(cfg)
+    bad = [("dynamics", {"Ad": Ad, "Bd": Bd}), ("dynamics", {"Ad": Ad, "Bd": Bd, "A": Ad, "Ts": 0.1}),
+           ("dynamics", {"Ad": Ad, "Ts": 0.1}), ("weights", {"Qd": 1, "R": 1}), ("weights", {"Qd": 1}),
+           ("weights", {"Qd": "identity", "Rd": 1})]
+    for key, value in bad:
+        broken = dict(cfg, **{key: value})
+        assert list(v.iter_errors(broken)), (key, value)
+        with pytest.raises(ConfigError, match=rf"^{key}"):
+            registry.build(broken)
+    forms = {f["title"] for f in registry.schema_for("denied_area").json_schema()["properties"]["dynamics"]["oneOf"]}
+    assert forms == {"preset", "matrices", "discrete"}
+
+
 def test_problem_type_is_a_frozen_dataclass():
     kind = registry.PROBLEMS["time_costly"]
     assert dataclasses.replace(kind, solve=print).solve is print
