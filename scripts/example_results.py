@@ -49,7 +49,7 @@ def run_case(name: str, workdir: Path) -> dict:
     """Run one case in ``workdir``; returns {"files": {name: stripped JSON}, "stdout": [lines]}."""
     out = workdir / name
     args = list(CASES[name]) + ["--out", str(out)]
-    proc = subprocess.run(["twostage", *args],
+    proc = subprocess.run([sys.executable, "-m", "twostage", *args],
                           capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"{name}: exit {proc.returncode}: {proc.stderr.strip()}")

@@ -113,7 +113,8 @@ def test_rows_fields_and_seeds(runs, small):
         assert r["params"] == small.cells[r["cell"]].params
         assert r["solve_ms_median"] > 0 and r["solve_ms_max"] >= r["solve_ms_median"] and r["solve_ms_total"] > 0
         assert r["wall_s"] > 0 and r["host"] and r["pid"] == os.getpid()
-        assert r["success"] == (r["proper_switch"] and r["target_reached"])
+        assert r["success"] == (r["switched_outside"] and r["target_reached"])   # issue 12: honest label
+        assert r["near_boundary"] == (r["proper_switch"] and r["target_reached"])  # the thesis's criterion
     assert len({r["seed"] for r in rows}) == len(rows)
     json.dumps(rows, allow_nan=False)                                  # strict JSON
 

@@ -245,7 +245,7 @@ def test_user_yaml_3d_plots(tmp_path):
     res = _strict_json(tmp_path / "result.json")
     figs = figures_time_costly(res)
     assert list(figs) == ["fig4_5_trajectory.png", "fig4_5_trajectory_3d.png", "fig4_4_objective.png",
-                          "fig4_3_bisection.png"]
+                          "fig4_3_bisection.png", "time_series.png"]
     ax3, = figs["fig4_5_trajectory_3d.png"].axes
     arcs = {ln.get_label(): np.column_stack(ln.get_data_3d()) for ln in ax3.get_lines()}
     x = np.array(res["trajectory"]["x"])[:, :3]

@@ -9,7 +9,7 @@ from __future__ import annotations
 from types import MappingProxyType
 
 __all__ = ["LIMITS", "TIME_COSTLY_SOLVER", "DENIED_CONTROLLER", "DENIED_SIMULATION", "SWITCH_RULES",
-           "SWITCH_MARGIN", "CONFIG_MAX_BYTES", "CONFIG_MAX_DEPTH"]
+           "SWITCH_MARGIN", "RELATIVE_SWITCH_MARGIN", "CONFIG_MAX_BYTES", "CONFIG_MAX_DEPTH"]
 
 #: Upper limits of the counts (a larger value is an error naming the key, not a hang or a crash).
 LIMITS = MappingProxyType({
@@ -29,12 +29,15 @@ SWITCH_RULES = ("planned", "definition-5.2")
 #: ``controller`` section of ``denied_area`` (and the controllers' keywords).
 DENIED_CONTROLLER = MappingProxyType({"Ns_max": 30, "inner_steps": 5, "switch_rule": "planned", "feedback": True})
 
-#: Proper switch: ``d1 <= |x_s,p|_{D_p} <= d1 + SWITCH_MARGIN``.
+#: The thesis's near-boundary switch: ``d1 <= |x_s,p|_{D_p} <= d1 + margin``, with the margin absolute when
+#: given (``simulation.switch_margin``) and otherwise RELATIVE_SWITCH_MARGIN x the area radius (1.5 for the
+#: thesis's d1 = 4). SWITCH_MARGIN is the thesis's absolute value.
 SWITCH_MARGIN = 1.5
+RELATIVE_SWITCH_MARGIN = 0.375
 
 #: ``simulation`` section of ``denied_area``.
 DENIED_SIMULATION = MappingProxyType({"trials": 100, "seed": 0, "sampler": "uniform", "workers": 1,
-                                      "switch_margin": SWITCH_MARGIN, "compare_nominal": False,
+                                      "switch_margin": None, "compare_nominal": False,
                                       "compare_rules": False})
 
 #: Configuration files larger than this are refused before parsing.
