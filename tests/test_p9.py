@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from twostage import codegen
-from twostage.errors import ConfigError
+from twostage.errors import ConfigError, SolverError
 from twostage.linear import DiscreteLQ
 from twostage.quadrotor import p9 as P
+from twostage.quadrotor import p9_timing as T
 from twostage.sets import Polytope, propagated_inner_set
 
 TOL = 1e-6
@@ -270,6 +271,7 @@ def test_fallback_without_compiler(how, cache, monkeypatch, tmp_path):
     assert len(cw) == 1, [str(w.message) for w in rec]
     assert p1.backend == p2.backend == "interpreted" and p1.build_info is None
     assert "compiled" not in p1.available_backends
+    assert p1.realtime().path == "python" and p1.realtime().backend == "interpreted"
     assert not list(empty.glob("*.so")) and not list(empty.glob(".build-*"))
     for _ in range(5):
         s = random_state(rng, ref)
@@ -278,6 +280,7 @@ def test_fallback_without_compiler(how, cache, monkeypatch, tmp_path):
         assert a.backend == c.backend == "interpreted"
         np.testing.assert_allclose(a.s_N, ref.solve(s).s_N, atol=1e-12)
         np.testing.assert_allclose(a.s_N, ref.solve(s, "osqp").s_N, atol=TOL)
+        assert p1.realtime().call(s) == 0 and np.array_equal(p1.realtime().s_N, a.s_N)
         if twin is not None:
             t = twin.solve(s)
             assert t.backend == "compiled"
@@ -411,12 +414,14 @@ def test_controls_reach_optimal_terminal_state(cache):
 @needs_cc
 def test_time_solves_reports_every_backend(cache):
     p9 = P.thesis_example(12, cache_dir=cache)
-    res = P.time_solves(p9, 200, n_slow=5)
-    assert set(res) == {"compiled", "compiled_ctypes", "compiled_solve", "interpreted_buffer", "interpreted",
-                        "osqp", "clarabel", "cvxpy"}
-    for r in res.values():
+    res = T.time_solves(p9, 200, n_slow=5)
+    assert set(res) == {"compiled", "compiled_ctypes", "compiled_solve", "realtime", "interpreted_buffer",
+                        "interpreted", "osqp", "clarabel", "cvxpy"} == set(T.TIMING_KEYS)
+    cold = T.time_solves(p9, 20, backends=T.COLD_TIMING_KEYS, n_slow=5)
+    assert set(cold) == {"compiled_cold", "compiled_solve_cold", "realtime_cold"} and cold["realtime_cold"]["n"] == 5
+    for r in list(res.values()) + list(cold.values()):
         assert 0 < r["min_us"] <= r["median_us"] <= r["max_us"]
-    print({k: round(r["median_us"], 2) for k, r in res.items()})
+    print({k: round(r["median_us"], 2) for k, r in {**res, **cold}.items()})
 
 
 def test_config_errors(cache):
@@ -441,3 +446,154 @@ def test_config_errors(cache):
         p9.solve(np.zeros(3))
     q = p9.qp(np.ones(4))
     assert q["A"].shape == (8, 4) and np.all(q["A"][:, 2:] == 0) and np.all(np.isinf(q["lba"]))
+
+
+# ---------------------------------------------------------------------------- the in-loop call (p9_realtime)
+def _outputs(sol):
+    return [sol.s_N, np.array([sol.cost]), sol.lam, sol.u]
+
+
+def _rt_outputs(rt):
+    return [rt.s_N, rt.cost, rt.lam, rt.u]
+
+
+def _delay_augmented_problem(cache, rng, d=4):
+    from twostage.quadrotor.problem import delay_augmented
+
+    _, _, Ad, Bd = _model(rng)
+    Aa, Ba = delay_augmented(Ad, Bd, d)
+    V = _random_polygon(rng, 6) * 0.1
+    return P.P9Problem(Aa, Ba, 0.02 * np.eye(2), 50, V, np.eye(2), 0.6, 16, cache_dir=cache)
+
+
+@needs_cc
+def test_realtime_is_the_generated_function_bit_for_bit(cache):
+    # the driver (DAQP set up once) against the generated function: every output with ==, on both
+    # driver paths; and against two independent QP solvers (OSQP, Clarabel)
+    from twostage.quadrotor.p9_realtime import RealtimeP9
+
+    rng = np.random.default_rng(12)
+    problems = [random_problem(rng, cache)[0] for _ in range(25)] + [_delay_augmented_problem(cache, rng)]
+    n_states = n_active = 0
+    for p9 in problems:
+        rts = [p9.realtime(), RealtimeP9(p9, "ctypes")]
+        assert rts[0].path == "extension" or codegen.extension_include_dirs() is None
+        assert rts[1].path == "ctypes" and rts[0].fallback_reason is None
+        for _ in range(8):
+            s = random_state(rng, p9) if p9.n == 4 else rng.normal(size=p9.n) * rng.uniform(0.3, 3.0)
+            ref = p9.solve(s, "compiled")
+            assert ref.optimal
+            for rt in rts:
+                assert rt.call(s) == 0
+                for a, b in zip(_rt_outputs(rt), _outputs(ref)):
+                    assert np.array_equal(a, b), (rt.path, a, b)
+                sol = rt.solution()
+                assert sol.optimal and sol.backend == "compiled" and sol.info["exitflag"] == 1
+                assert np.array_equal(sol.u, ref.u) and sol.u is not rt.u            # a copy
+            for b in ("osqp", "clarabel"):
+                other = p9.solve(s, b)
+                np.testing.assert_allclose(rts[0].s_N, other.s_N, atol=TOL)
+                np.testing.assert_allclose(rts[0].u, other.u, atol=TOL * (1 + np.abs(other.u).max()))
+            n_states += 1
+            n_active += bool(np.any(rts[0].lam > 1e-8))
+        rts[1].close()
+    assert n_states == 8 * len(problems) and n_active >= n_states // 2
+
+
+@needs_cc
+def test_realtime_infeasible(cache):
+    from twostage.quadrotor.p9_realtime import RealtimeP9
+
+    rng = np.random.default_rng(13)
+    p9, _ = random_problem(rng, cache, kind="vertices", n_facets=12, fit=3.0)
+    assert not p9.feasible
+    s = random_state(rng, p9)
+    for rt in (p9.realtime(), RealtimeP9(p9, "ctypes"), RealtimeP9(p9, "buffer")):
+        assert rt.call(s) != 0
+        sol = rt.solution()
+        assert sol.status == "infeasible" and sol.backend == "compiled" and sol.s_N is None
+        if rt.path != "buffer":
+            assert rt.exitflag == -1 and sol.info["exitflag"] == -1           # DAQP EXIT_INFEASIBLE
+        else:
+            assert sol.info["classified_by"] == "interpreted"
+
+
+@needs_cc
+def test_realtime_paths(cache):
+    from twostage.quadrotor.p9_realtime import RealtimeP9
+
+    rng = np.random.default_rng(14)
+    p9, _ = random_problem(rng, cache, n_facets=8, n_steps=20, kind="vertices")
+    s = random_state(rng, p9)
+    ref = p9.solve(s)
+    # the generated function through its own Function.buffer(): bit for bit as well
+    buf = RealtimeP9(p9, "buffer")
+    assert buf.path == "buffer" and buf.call(s) == 0 and buf.exitflag is None
+    assert all(np.array_equal(a, b) for a, b in zip(_rt_outputs(buf), _outputs(ref)))
+    # the plugin is not daqp, or the options are unknown to the driver: the generated function
+    data = (p9.Ad, p9.Bd, p9.RD, p9.n_steps, p9.position_vertices)
+    q9 = P.P9Problem(*data, target=(p9.G_t, p9.g_t), plugin="osqp", cache_dir=cache)
+    assert q9.realtime().path == "buffer" and "osqp" in q9.realtime().fallback_reason
+    assert q9.realtime().call(s) == 0
+    np.testing.assert_allclose(q9.realtime().s_N, q9.solve(s).s_N, atol=0)
+    o9 = P.P9Problem(*data, target=(p9.G_t, p9.g_t), cache_dir=cache)
+    o9._plugin_opts = {**o9._plugin_opts, "daqp": {**o9._plugin_opts["daqp"], "a_future_option": 1}}
+    assert o9.realtime().path == "buffer" and "unknown" in o9.realtime().fallback_reason
+    # tightened DAQP options reach the driver: still the generated function's results
+    t9 = P.P9Problem(*data, target=(p9.G_t, p9.g_t), plugin_options={"daqp": {"primal_tol": 1e-12}},
+                     cache_dir=cache)
+    assert t9.realtime().path in ("extension", "ctypes") and t9.realtime().call(s) == 0
+    assert all(np.array_equal(a, b) for a, b in zip(_rt_outputs(t9.realtime()), _outputs(t9.solve(s))))
+    # no compiled backend: P9Problem.solve with the problem's backend, outputs copied in place
+    i9 = P.P9Problem(*data, target=(p9.G_t, p9.g_t), backend="interpreted", cache_dir=cache)
+    rt = i9.realtime()
+    assert rt.path == "python" and rt.backend == "interpreted" and rt.call(s) == 0
+    assert all(np.array_equal(a, b) for a, b in zip(_rt_outputs(rt), _outputs(i9.solve(s))))
+    assert rt.solution().backend == "interpreted"
+    with pytest.raises(ConfigError, match="path"):
+        RealtimeP9(i9, "extension")
+    with pytest.raises(ConfigError, match="path"):
+        RealtimeP9(p9, "fast")
+
+
+@needs_cc
+def test_realtime_self_check_failure_uses_the_generated_function(cache, monkeypatch):
+    from twostage.quadrotor import p9_realtime
+
+    rng = np.random.default_rng(15)
+    p9, _ = random_problem(rng, cache, n_facets=8, n_steps=20)
+    monkeypatch.setattr(p9_realtime.RealtimeP9, "_self_check", lambda self: "state 0: outputs differ")
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        rt = p9_realtime.RealtimeP9(p9)
+    assert rt.path == "buffer" and "self-check" in rt.fallback_reason
+    assert sum(issubclass(w.category, codegen.CodegenWarning) for w in rec) == 1
+    s = random_state(rng, p9)
+    assert rt.call(s) == 0
+    assert all(np.array_equal(a, b) for a, b in zip(_rt_outputs(rt), _outputs(p9.solve(s))))
+    with pytest.raises(SolverError, match="disagrees"):
+        p9_realtime.RealtimeP9(p9, "ctypes")                 # asked for explicitly: an error
+
+
+@needs_cc
+def test_realtime_call_input_and_lifetime(cache):
+    import gc
+
+    p9 = P.thesis_example(10, n_steps=30, cache_dir=cache)
+    rt = p9.realtime()
+    s = np.array([1.7, -0.3, -0.9, 0.2])
+    assert rt(list(s)) == 0                                   # __call__ validates and converts
+    x = rt.s_N.copy()
+    if rt.path == "extension":
+        for bad in (list(s), s.astype(np.float32), s[:3], np.tile(s, (2, 1))[:, 0], np.r_[s, 0.0]):
+            with pytest.raises(TypeError, match="s_Ns"):
+                rt.call(bad)
+    with pytest.raises(ConfigError, match="s_Ns"):
+        rt([1.0, 2.0])
+    # the call keeps the driver and its arrays alive on its own
+    call, out = rt.call, rt.s_N
+    p9._realtime = None
+    del rt
+    gc.collect()
+    out[:] = 0.0
+    assert call(s) == 0 and np.array_equal(out, x)

@@ -232,7 +232,7 @@ def test_result_face(run):
 
     figs = result.plot()
     assert sorted(figs) == sorted(["fig6_11_trajectory.png", "fig6_11_all_trials.png",
-                                   "fig6_11_terminal_errors.png", "fig6_12_attitude.png"])
+                                   "fig6_11_terminal_errors.png", "fig6_12_attitude.png", "time_series.png"])
     assert all(isinstance(f, Figure) for f in figs.values())
 
 
@@ -260,7 +260,7 @@ def test_figures_written(run, tmp_path):
     paths = QR.plot_quadrotor_denied_area(data, tmp_path)
     names = sorted(p.name for p in paths)
     assert names == sorted(["fig6_11_trajectory.png", "fig6_11_all_trials.png", "fig6_11_terminal_errors.png",
-                            "fig6_12_attitude.png"])
+                            "fig6_12_attitude.png", "time_series.png"])
     for p in paths:
         assert p.stat().st_size > 20_000
         w, h = _png_size(p)

@@ -11,6 +11,9 @@ Generic helpers, used by :mod:`twostage.quadrotor.p9` for the compiled (P9) solv
 * :func:`compile_function` - both of the above, then ``casadi.external`` to load it back.
 * :class:`RawFunction` - ``ctypes`` access to a generated library: checks the memory handle returned
   by ``<name>_checkout`` and calls ``<name>(arg, res, iw, w, mem)`` on caller-bound numpy buffers.
+* :func:`extension_include_dirs`, :func:`load_extension` - for a hand-written C source that is also a
+  CPython extension module (the real-time (P9) driver of :mod:`twostage.quadrotor.p9_realtime`): the
+  ``Python.h`` and numpy include directories (``None`` without the CPython headers) and the loader.
 
 Linking generated conic solvers (what the casadi 3.8 wheel ships)
 ----------------------------------------------------------------
@@ -86,6 +89,9 @@ __all__ = [
     "generate_source",
     "build_shared_library",
     "compile_function",
+    "extension_include_dirs",
+    "extension_tag",
+    "load_extension",
     "reset_warnings",
 ]
 
@@ -402,6 +408,58 @@ def compile_function(f, *, libraries: Sequence[str] = (), max_threads: int = DEF
             _warn_once(f"load-failed:{name}", f"loading {info.path} failed ({exc}); "
                        "using the interpreted CasADi solver")
         return None, None
+
+
+# ============================================================================ CPython extensions
+def extension_include_dirs() -> list[str] | None:
+    """Include directories of a CPython extension that uses the numpy C API.
+
+    Returns
+    -------
+    list of str or None
+        ``[<Python.h directory>, <numpy include directory>]``, or ``None`` when this interpreter's
+        headers are not installed (e.g. no ``python3-dev``): callers then use ``ctypes`` instead.
+    """
+    import sysconfig
+
+    py = sysconfig.get_paths().get("include")
+    if not py or not (Path(py) / "Python.h").is_file():
+        return None
+    return [str(py), str(np.get_include())]
+
+
+def extension_tag() -> str:
+    """What a compiled extension depends on besides its source (interpreter ABI, numpy version)."""
+    import sys
+    import sysconfig
+
+    return f"{sys.implementation.cache_tag} {sysconfig.get_config_var('EXT_SUFFIX')} numpy {np.__version__}"
+
+
+def load_extension(name: str, path: str | os.PathLike):
+    """Load the CPython extension module ``name`` (its ``PyInit_<name>``) from the shared library ``path``.
+
+    The module is not entered in :data:`sys.modules`.
+
+    Parameters
+    ----------
+    name : str
+        Module name (the ``PyInit_`` suffix).
+    path : path
+        The shared library.
+
+    Returns
+    -------
+    module
+    """
+    import importlib.machinery
+    import importlib.util
+
+    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+    spec = importlib.util.spec_from_file_location(name, str(path), loader=loader)
+    module = importlib.util.module_from_spec(spec)
+    loader.exec_module(module)
+    return module
 
 
 # ============================================================================ ctypes access

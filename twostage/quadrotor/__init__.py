@@ -3,7 +3,8 @@
 Modules (in dependency order): :mod:`~twostage.quadrotor.models` (rigid body), :mod:`~.integrate`
 (RK4 blocks), :mod:`~.observer` (FIR, Luenberger, packet loss), :mod:`~.controllers` (gains, control
 laws, vehicles), :mod:`~.flight` (references, sensors, :func:`~.flight.simulate_flight`), :mod:`~.sysid`
-(horizontal model, ``W``, propagated sets), :mod:`~.p9` (the inner-stage QP), and the Section 6.4.7
+(horizontal model, ``W``, propagated sets), :mod:`~.p9` (the inner-stage QP; its result type in
+:mod:`~.p9_solution`, the in-loop call in :mod:`~.p9_realtime`, timings in :mod:`~.p9_timing`), and the Section 6.4.7
 experiment: :mod:`~.settings` -> :mod:`~.problem` -> :mod:`~.experiment` (the Monte Carlo) ->
 :mod:`~.result`.
 

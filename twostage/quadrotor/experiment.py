@@ -18,7 +18,7 @@ import numpy as np
 
 from twostage.errors import ConfigError
 from twostage.parallel import Interrupted, Setup, run_tasks
-from twostage.quadrotor.p9 import time_solves
+from twostage.quadrotor.p9_timing import time_solves
 from twostage.quadrotor.problem import QuadrotorDeniedAreaProblem, TrialRecord
 from twostage.quadrotor.result import QuadrotorDeniedAreaResult
 from twostage.quadrotor.settings import SIMULATION

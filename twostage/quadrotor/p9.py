@@ -55,6 +55,9 @@ Backends (:data:`BACKENDS`)
   buffers bound once (about a microsecond per solve).  See :mod:`twostage.codegen`.
 * ``"interpreted"`` - the same CasADi Function evaluated by CasADi's VM (normal call).  Used
   automatically, after one :class:`twostage.codegen.CodegenWarning`, when there is no C compiler.
+* In a control loop, :meth:`P9Problem.realtime` instead of :meth:`P9Problem.solve`: the same results
+  (bit for bit for ``"compiled"``) from a driver that sets DAQP up once and is called as a CPython
+  builtin, outputs written in place (:mod:`twostage.quadrotor.p9_realtime`).
 * ``"osqp"``, ``"clarabel"`` - native APIs (set up once, ``update(q=...)`` per solve), tightened
   tolerances (OSQP: ``eps_abs = eps_rel = 1e-10`` with polishing).  References for the tests.
 * ``"cvxpy"`` - the thesis form, written directly: with vertices available the ``m * n_f`` vertex
@@ -66,7 +69,7 @@ Generated conic plugins, measured here (casadi 3.8.2 wheel, gcc 12, ``-O2``; the
 (static ``libosqpstatic.a``; about 60 us with the tight tolerances), ``qrqp`` generates
 self-contained C but fails on some well-conditioned instances ("Failed to calculate search
 direction", casadi#3141; 3 of 1000 here), so ``daqp`` is the default.  The thesis needed 7.1 ms with
-CVXGEN for a 20 ms control period.  Reproduce with ``python -m twostage.quadrotor.p9``.
+CVXGEN for a 20 ms control period.  Reproduce with ``python -m twostage.quadrotor.p9_timing``.
 
 Infeasibility: every backend reports ``status == "infeasible"`` (and no ``s_N``) from its own
 solver status (DAQP exit flag ``-1``, OSQP/Clarabel/cvxpy primal-infeasible statuses).  The C code
@@ -85,12 +88,8 @@ approximation (6.35) can be passed the same way.  (In (6.35) the ``B^D u_k`` ter
 """
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import threading
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
@@ -102,6 +101,9 @@ from twostage import _validate as v
 from twostage import codegen
 from twostage.errors import ConfigError, SolverError
 from twostage.linear import discretize_zoh
+from twostage.quadrotor.p9_realtime import RealtimeP9
+from twostage.quadrotor.p9_solution import DAQP_INFEASIBLE as _DAQP_INFEASIBLE
+from twostage.quadrotor.p9_solution import P9Solution
 from twostage.sets import Polytope, propagated_inner_set
 
 __all__ = [
@@ -112,14 +114,11 @@ __all__ = [
     "collapse_constraints",
     "P9Solution",
     "P9Problem",
-    "time_solves",
     "thesis_example",
     "quadrotor_model",
 ]
 
 BACKENDS = ("compiled", "interpreted", "osqp", "clarabel", "cvxpy")
-
-_DAQP_INFEASIBLE = -1      # EXIT_INFEASIBLE in daqp/constants.h
 
 
 # ============================================================================ target polygon
@@ -269,31 +268,6 @@ def collapse_constraints(G, g, propagated, n: int = 4) -> np.ndarray:
     return g - support_values(propagated, G, n)
 
 
-# ============================================================================ results
-@dataclass(frozen=True)
-class P9Solution:
-    """Result of :meth:`P9Problem.solve`.
-
-    status : ``"optimal"`` or ``"infeasible"`` (then ``s_N``, ``cost``, ``lam``, ``u`` are ``None``).
-    s_N : (n,) optimal terminal state; cost : (P9) objective at ``s_N``;
-    lam : (n_f,) multipliers of the facet rows ``A s_N <= b`` (>= 0);
-    u : (N - Ns, m) open-loop controls (6.38), row ``j`` is ``u_{Ns+j}``;
-    backend : backend that produced it; info : solver details (return codes, iterations).
-    """
-
-    status: str
-    backend: str
-    s_N: np.ndarray | None = None
-    cost: float | None = None
-    lam: np.ndarray | None = None
-    u: np.ndarray | None = None
-    info: dict = field(default_factory=dict)
-
-    @property
-    def optimal(self) -> bool:
-        return self.status == "optimal"
-
-
 # ============================================================================ the problem
 class P9Problem:
     """(P9) for fixed ``(A^D, B^D, R^D)``, inner horizon ``N - Ns``, propagated set and target.
@@ -407,6 +381,8 @@ class P9Problem:
                 self.backend = "interpreted"
         self._bufs: dict[str, tuple] = {}
         self._osqp = self._clarabel = self._cvxpy = None
+        self._cache_dir = cache_dir
+        self._realtime = None
 
     # ------------------------------------------------------------------ CasADi
     @staticmethod
@@ -439,6 +415,7 @@ class P9Problem:
                 opts[k] = {**opts[k], **val}
             else:
                 opts[k] = val
+        self._plugin_opts = opts
         self.name = f"p9_{self.plugin}_n{n}_m{m}_f{nf}_h{ns}"
         qp = ca.conic(f"{self.name}_qp", self.plugin, {"h": ca.Sparsity.dense(n, n), "a": self._A_sp}, opts)
         e = Phi @ s0
@@ -488,6 +465,25 @@ class P9Problem:
                                np.zeros(self.m * self.n_steps)]):
             raw.bind_res(i, a)
         return raw
+
+    def realtime(self) -> RealtimeP9:
+        """The (P9) call of a control loop (built on first use; one per problem, for one thread).
+
+        Same results as :meth:`solve` with the default backend (bit for bit for ``"compiled"``),
+        without its per-call overhead: see :mod:`twostage.quadrotor.p9_realtime`.
+
+        Returns
+        -------
+        RealtimeP9
+            ``rt.call(s_Ns) -> 0`` when optimal; outputs in ``rt.s_N``, ``rt.cost``, ``rt.lam``, ``rt.u``;
+            ``rt.solution()`` copies them into a :class:`P9Solution`.
+        """
+        if self._realtime is None:
+            rt = RealtimeP9(self)                # its self-check takes self._lock
+            with self._lock:
+                if self._realtime is None:
+                    self._realtime = rt
+        return self._realtime
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -670,121 +666,6 @@ class P9Problem:
         raise SolverError(f"cvxpy: {prob.status}")
 
 
-# ============================================================================ timing
-@contextlib.contextmanager
-def _quiet_fd1():
-    """Send the C-level stdout to /dev/null (OSQP prints "Polishing not needed" even when not verbose)."""
-    sys.stdout.flush()
-    try:
-        saved = os.dup(1)
-    except OSError:  # pragma: no cover
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
-def _stats_us(ns: list[int]) -> dict:
-    a = np.asarray(ns, dtype=float) / 1e3
-    return {"median_us": float(np.median(a)), "min_us": float(a.min()), "max_us": float(a.max()),
-            "mean_us": float(a.mean()), "p99_us": float(np.percentile(a, 99)), "n": int(a.size)}
-
-
-def time_solves(p9: P9Problem, n: int = 2000, *, backends=None, states=None, seed: int = 0,
-                n_slow: int = 100) -> dict[str, dict]:
-    """Per-solve wall time in microseconds (``time.perf_counter_ns``) for each backend.
-
-    Timings are not asserted anywhere; they depend on the machine.
-
-    Parameters
-    ----------
-    p9 : P9Problem
-    n : int
-        Solves per fast backend.
-    backends : iterable of str, optional
-        A subset of the keys below (default: all available).
-    states : array_like, optional
-        (k, n) initial states, cycled (default: random switching states drawn with ``seed``).
-    seed : int
-    n_slow : int
-        The slow backends (interpreted, cvxpy, osqp, clarabel) use ``min(n, n_slow)`` solves.
-
-    Returns
-    -------
-    dict
-        backend -> ``{median_us, min_us, max_us, mean_us, p99_us, n}``.  Keys: ``"compiled"`` (the
-        generated C through ``Function.buffer()``: QP + (6.38) controls, input copied in before the clock
-        starts), ``"compiled_ctypes"`` (same library through ctypes), ``"compiled_solve"``
-        (:meth:`P9Problem.solve`, Python wrapper included), ``"interpreted_buffer"`` (CasADi VM through
-        ``Function.buffer()``), ``"interpreted"`` (normal CasADi call, via :meth:`P9Problem.solve`),
-        ``"osqp"``, ``"clarabel"`` (native solve after ``update(q)``, plus the controls) and ``"cvxpy"``.
-    """
-    if states is None:
-        rng = np.random.default_rng(seed)
-        states = rng.normal(size=(max(n, 1), p9.n))
-    states = np.atleast_2d(np.asarray(states, dtype=float))
-    wanted = backends or ("compiled", "compiled_ctypes", "compiled_solve", "interpreted_buffer",
-                          "interpreted", "osqp", "clarabel", "cvxpy")
-    out: dict[str, dict] = {}
-    clock = time.perf_counter_ns
-    k = len(states)
-
-    def loop(fn, count):
-        fn(states[0])                                  # warm-up (builds reference solvers, caches)
-        t = []
-        for i in range(count):
-            s = states[i % k]
-            t0 = clock()
-            fn(s)
-            t.append(clock() - t0)
-        return _stats_us(t)
-
-    for name in wanted:
-        if name in ("compiled", "interpreted_buffer"):
-            which = "compiled" if name == "compiled" else "interpreted"
-            if which == "compiled" and p9._ext is None:
-                continue
-            fb, ev, ins, _ = p9._buffer(which)
-            s_in = ins[0]
-            ev()
-            t = []
-            for i in range(n):
-                s_in[:] = states[i % k]
-                t0 = clock()
-                ev()
-                t.append(clock() - t0)
-            out[name] = _stats_us(t)
-        elif name == "compiled_ctypes":
-            if p9.build_info is None:
-                continue
-            raw = p9.raw_ctypes()
-            s_in = raw._keep[("in", 0)]
-            t = []
-            for i in range(n):
-                s_in[:] = states[i % k]
-                t0 = clock()
-                raw()
-                t.append(clock() - t0)
-            raw.close()
-            out[name] = _stats_us(t)
-        elif name == "compiled_solve":
-            if p9._ext is None:
-                continue
-            out[name] = loop(lambda s: p9.solve(s, "compiled"), n)
-        elif name in ("interpreted", "osqp", "clarabel", "cvxpy"):
-            with _quiet_fd1() if name == "osqp" else contextlib.nullcontext():
-                out[name] = loop(lambda s, _b=name: p9.solve(s, _b), min(n, n_slow))
-        else:
-            raise ConfigError(f"backends: unknown timing key {name!r}")
-    return out
-
-
 # ============================================================================ thesis example
 def quadrotor_model(ax: float = -0.35, ay: float = -0.34, bx: float = -4.87, by: float = 5.01,
                     Ts: float = 0.02) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -842,31 +723,3 @@ def thesis_example(n_facets: int = 16, *, n_steps: int = 50, set_horizon: int = 
     W = Polytope.box(list(w_half_widths))
     V = propagated_inner_set(Ad, W, set_horizon).polygon_vertices((0, 1))
     return P9Problem(Ad, Bd, Ts * np.eye(2), n_steps, V, np.eye(2), radius, n_facets, **kwargs)
-
-
-def _main(argv=None) -> None:  # pragma: no cover - command-line timing report
-    import argparse
-
-    ap = argparse.ArgumentParser(description="Time the (P9) backends on the Section 6.4.7 example.")
-    ap.add_argument("--facets", type=int, default=16)
-    ap.add_argument("-n", type=int, default=20000, help="solves per fast backend")
-    ap.add_argument("--slow", type=int, default=300, help="solves per slow backend")
-    ap.add_argument("--plugin", default="daqp")
-    args = ap.parse_args(argv)
-    p9 = thesis_example(args.facets, plugin=args.plugin)
-    rng = np.random.default_rng(0)
-    ang = rng.uniform(0, 2 * np.pi, args.n)
-    rad = rng.uniform(1.5, 2.0, args.n)
-    pos = np.column_stack([rad * np.cos(ang), rad * np.sin(ang)])
-    vel = -0.8 * pos / rad[:, None] + rng.normal(scale=0.3, size=(args.n, 2))
-    states = np.hstack([pos, vel])
-    res = time_solves(p9, args.n, states=states, n_slow=args.slow)
-    print(f"(P9) thesis example: n_f = {p9.n_facets}, N - Ns = {p9.n_steps}, plugin = {p9.plugin}, "
-          f"backend = {p9.backend}, library = {p9.build_info.path if p9.build_info else None}")
-    print(f"{'backend':20s} {'median':>9s} {'min':>9s} {'p99':>9s} {'max':>9s} {'n':>7s}   [us]")
-    for name, r in res.items():
-        print(f"{name:20s} {r['median_us']:9.2f} {r['min_us']:9.2f} {r['p99_us']:9.2f} {r['max_us']:9.2f} {r['n']:7d}")
-
-
-if __name__ == "__main__":  # pragma: no cover
-    _main()

@@ -72,9 +72,11 @@ Choices (deliberate; each measured, see "Numbers" below)
   position (uniform angle, radius uniform in ``simulation.start_radius``), the constant horizontal
   disturbance force (uniform in ``[-F, F]^2``), the planner's initial position noise and the seed of
   the flight (sensor noise, packet loss); results do not depend on ``workers``.
-* **Timing.**  ``planner_ms``: the :func:`solve_p4` call of one flight; ``p9_us``: one
-  :meth:`P9Problem.solve` call (generated C through ``Function.buffer()`` plus the Python wrapper);
-  ``p9_raw_us``: the generated C alone (:func:`~twostage.quadrotor.p9.time_solves`, 2000 solves on the
+* **Timing.**  ``planner_ms``: the :func:`solve_p4` call of one flight; ``p9_us``: the in-loop (P9)
+  call ``P9Problem.realtime().call(z)`` (:mod:`~twostage.quadrotor.p9_realtime`: the state in, ``s_N``
+  and the (6.38) commands written in place; the :class:`P9Solution` is copied out after the clock
+  stops), with the caches as the simulated flight left them;
+  ``p9_raw_us``: the generated C alone (:func:`~twostage.quadrotor.p9_timing.time_solves`, 2000 solves on the
   flights' switching states).  Each process warms both solvers up once before its first flight.
 
 Numbers (``twostage solve --example thesis-ch6``: 50 flights, seed 0, 1 worker; 2-CPU machine, casadi 3.8 wheel, gcc)
@@ -90,7 +92,9 @@ Numbers (``twostage solve --example thesis-ch6``: 50 flights, seed 0, 1 worker; 
 * Solve times: planner (Algorithm 1; every flight on the convex branch (P4-1), CLARABEL) median
   2.9 ms, max 3.7 ms; (P9) compiled (DAQP, 12 states, 16 facets) median 114 us, max 245 us per
   :meth:`P9Problem.solve` - one call right after 1.5 s of simulated flight, i.e. with cold caches (the
-  same call in a loop: about 12 us) - and 4.1 us median for the generated C alone.  The thesis:
+  same call in a loop: about 12 us) - and 4.1 us median for the generated C alone.  The in-loop call
+  that replaced it (bit-identical results) cut the in-flight time by 6-7x on the same (then loaded)
+  machine: median 196 -> 30 us over 20-40 flights (``twostage bench p9`` for the side-by-side).  The thesis:
   SeDuMi 65 ms, CVXGEN 7.1 ms.  Maxima depend on the machine's load (with 2 workers on 2 busy CPUs
   single solves took up to 60 ms / 12 ms).
 * Wall time about 11 s: build 4.4 s (identification flights 4.0 s), 50 flights 3.5 s.
@@ -253,6 +257,9 @@ class TrialRecord:
         PSTS polygon; entered the denied circle before ``Ns``.
     min_outer_radius, flight_s : float
         Smallest distance to the centre before ``Ns`` (m); wall time of the flight (s).
+    p9_call : str
+        Path of the in-loop (P9) call (:attr:`~twostage.quadrotor.p9_realtime.RealtimeP9.path`; in the
+        ``timing`` of ``result.json``, not per flight).
     """
 
     index: int
@@ -288,6 +295,7 @@ class TrialRecord:
     entered_denied_early: bool
     min_outer_radius: float
     flight_s: float
+    p9_call: str = ""
 
     @property
     def terminal_distance(self) -> float:
@@ -527,7 +535,7 @@ class QuadrotorDeniedAreaProblem:
         if not self._warm:
             r = 0.5 * sum(self.settings.start_radius)
             self.plan(np.array([r, 0.0, 0.0, 0.0]))
-            self.p9().solve(np.r_[self.d1_plan, 0.0, np.zeros(self.Aa.shape[0] - 2)])
+            self.p9().realtime().call(np.r_[self.d1_plan, 0.0, np.zeros(self.Aa.shape[0] - 2)])
             self.vehicle().block()
             self.vehicle().position_law_stacked()
             self._warm = True
@@ -622,9 +630,11 @@ class QuadrotorDeniedAreaProblem:
         log1 = simulate_flight(veh, reference(np.zeros((ni, 2))), x0, **kw)
         z = self.switching_state(log1)
         p9 = self.p9()
+        rt = p9.realtime()
         c0 = time.perf_counter_ns()
-        sol = p9.solve(z)
+        rt.call(z)                                       # the in-loop call: s_N, u written in place
         p9_ns = time.perf_counter_ns() - c0
+        sol = rt.solution()
         if sol.optimal:
             u_inner, s_N = sol.u, sol.s_N
             predicted = p9.simulate(z, u_inner)[:, :2]
@@ -650,7 +660,7 @@ class QuadrotorDeniedAreaProblem:
             switch_outside=bool(np.linalg.norm(hs[Ns, :2]) > st.denied_radius),
             success=bool(np.linalg.norm(pN) <= st.target_radius), inside_psts=inside_psts,
             entered_denied_early=bool(np.any(radii <= st.denied_radius)), min_outer_radius=float(radii.min()),
-            flight_s=time.perf_counter() - t_start)
+            flight_s=time.perf_counter() - t_start, p9_call=rt.path)
 
     # ------------------------------------------------------------------ export
     def to_dict(self) -> dict:

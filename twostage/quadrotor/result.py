@@ -42,7 +42,7 @@ class QuadrotorDeniedAreaResult(Result):
     wall_time : float
         Seconds for the flights.
     p9_raw : dict or None
-        Timing of the generated (P9) C code alone (:func:`~twostage.quadrotor.p9.time_solves`).
+        Timing of the generated (P9) C code alone (:func:`~twostage.quadrotor.p9_timing.time_solves`).
     partial : bool
         True when the run was interrupted: ``records`` holds exactly the finished flights.
     """
@@ -93,7 +93,9 @@ class QuadrotorDeniedAreaResult(Result):
             "planner_ms_max": float(pl.max()) if R else None, "planner_ms_mean": float(pl.mean()) if R else None,
             "p9_us_median": float(np.median(p9)) if R else None, "p9_us_max": float(p9.max()) if R else None,
             "p9_us_mean": float(p9.mean()) if R else None,
+            "p9_us_p99": float(np.percentile(p9, 99)) if R else None,
             "p9_backend": backends[0] if len(backends) == 1 else ",".join(backends),
+            "p9_call": ",".join(sorted({r.p9_call for r in R})) if R else None,
             "p9_plugin": self.problem.settings.plugin,
             "p9_raw_us_median": raw.get("median_us"), "p9_raw_us_max": raw.get("max_us"),
             "p9_raw_us_p99": raw.get("p99_us"), "p9_raw_solves": raw.get("n"),
@@ -191,7 +193,7 @@ def summarize_quadrotor_denied_area(data: Mapping, out: TextIO) -> None:
     w("\nSolve times\n")
     w(f"  planner (EP5, Algorithm 1)  median {_f(tm['planner_ms_median'])} ms, max {_f(tm['planner_ms_max'])} ms\n")
     w(f"  (P9) {tm['p9_backend']} ({tm['p9_plugin']})   median {_f(tm['p9_us_median'])} us, max "
-      f"{_f(tm['p9_us_max'])} us per P9Problem.solve")
+      f"{_f(tm['p9_us_max'])} us per in-loop call ({tm.get('p9_call') or 'P9Problem.solve'})")
     if tm.get("p9_raw_us_median") is not None:
         w(f"; generated C alone median {_f(tm['p9_raw_us_median'])} us, max {_f(tm['p9_raw_us_max'])} us "
           f"({tm['p9_raw_solves']} solves)")
