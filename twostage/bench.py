@@ -33,6 +33,7 @@ from twostage.qc2qp import solve_p4
 from twostage.quadrotor.integrate import rk4_step
 from twostage.quadrotor.models import dynamics, hover_rotor_speed, hover_state, hummingbird_params
 from twostage.quadrotor.p9 import thesis_example as p9_thesis_example
+from twostage.quadrotor.p9_timing import COLD_FLUSH_BYTES as P9_COLD_FLUSH_BYTES
 from twostage.results import save_figures
 from twostage.sets import MinkowskiSumOfMaps, Polytope, inner_transition_maps
 from twostage.timecostly import TimeCost, TimeCostlyProblem, TimeCostlySolver
@@ -282,7 +283,7 @@ def _p9_batched(p9, k: int):
 
 
 def _p9_suite(quick: bool) -> Suite:
-    """(P9) of Section 6.4.7: generated C (DAQP) through ``Function.buffer()`` vs interpreted and reference QPs."""
+    """(P9) of Section 6.4.7: generated C (DAQP), the in-loop call (warm and after a cache flush), reference QPs."""
     p9 = p9_thesis_example(16)
     rng = np.random.default_rng(1)
     states = [np.array([1.6, 0.4, -1.2, -0.3]) + rng.normal(scale=[0.1, 0.1, 0.2, 0.2]) for _ in range(
@@ -308,6 +309,27 @@ def _p9_suite(quick: bool) -> Suite:
         def compiled(s):
             raise Skip
     batched = _p9_batched(p9, len(states))
+    rt = p9.realtime()
+    flush = np.zeros(P9_COLD_FLUSH_BYTES // 8)
+
+    def in_loop(s):  # what the flight loop times: state in, s_N and the (6.38) controls in place
+        t0 = time.perf_counter()
+        rt.call(s)
+        return Timed(rt.s_N.copy(), [time.perf_counter() - t0])
+
+    def cold(fn, answer, budget=400):
+        """``fn`` after writing P9_COLD_FLUSH_BYTES (about what one simulated flight leaves behind)."""
+        count = [0]
+
+        def run(s):
+            flush[:] += 1.0
+            t0 = time.perf_counter()
+            out = fn(s)
+            dt = time.perf_counter() - t0
+            count[0] += 1
+            return Timed(answer(out), [dt] if count[0] <= budget else [])
+        return run
+
     contenders = [
         Contender("cvxpy+Clarabel", via("cvxpy"), reference=True),
         Contender("Clarabel (native)", via("clarabel")),
@@ -316,6 +338,12 @@ def _p9_suite(quick: bool) -> Suite:
         Contender("CasADi conic, Function.buffer()", buffer_call("interpreted")),
         Contender("generated C (daqp), Function.buffer()", compiled),
         Contender(f"generated C (daqp), {len(states)} solves per call (map)", batched),
+        Contender(f"P9Problem.solve ({p9.backend})", via(p9.backend)),
+        Contender(f"in-loop call, P9Problem.realtime ({rt.path})", in_loop),
+        Contender("P9Problem.solve, cold (4 MiB flush before)",
+                  cold(lambda s: p9.solve(s), lambda sol: sol.s_N)),
+        Contender(f"in-loop call ({rt.path}), cold (4 MiB flush before)",
+                  cold(rt.call, lambda _ret: rt.s_N.copy())),
     ]
 
     def agree(a, ref):
