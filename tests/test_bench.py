@@ -37,6 +37,38 @@ def test_bench_quick_structure(quick_run):
     assert len(rows) == len(report["records"]) and keys <= set(rows[0])
 
 
+def test_bench_pmpc_default_path_and_latency(quick_run):
+    """pmpc: the library's default path is flagged, every contender keeps its per-step latencies, the
+    fast solver's decisions are compared with IPOPT's (switch step, Ns* at every step)."""
+    _, out = quick_run
+    report = json.loads((out / "bench.json").read_text())
+    recs = {r["contender"]: r for r in report["records"] if r["suite"] == "pmpc"}
+    assert [r["contender"] for r in recs.values() if r["default"]] == ["IPOPT warm (primal+dual)"]
+    fast = recs["batched interior point (FastPMPCSolver)"]
+    for r in recs.values():
+        lat = r["latency"]
+        assert lat["calls"] == r["calls"] == len(r["samples_s"])
+        assert r["min_s"] <= lat["p50_s"] <= lat["p99_s"] <= lat["max_s"] == r["max_s"]
+        assert r["details"][0]["Ns_star"] and r["details"][0]["switch_step"] is not None
+    assert fast["details"][0]["Ns_star"] == recs["IPOPT warm (primal+dual)"]["details"][0]["Ns_star"]
+    assert fast["details"][0]["outcomes"].get("fast", 0) > 0
+    hist = report["latency_histograms"]["pmpc"]
+    assert len(hist["edges_s"]) == len(next(iter(hist["counts"].values()))) + 1
+    assert sum(hist["counts"][fast["contender"]]) == fast["calls"]
+    assert (out / "bench_pmpc_latency.png").stat().st_size > 0
+    assert "p99" in (out / "bench.md").read_text()
+
+
+def test_same_decisions_rule():
+    ref = {"success": True, "switch_step": 3, "Ns_star": [5, 5, 4, None], "plan_costs": [10.0, 9.0, 8.0, None]}
+    assert bench._same_decisions(dict(ref), ref)
+    tie = dict(ref, Ns_star=[5, 6, 4, None], plan_costs=[10.0, 9.0 + 1e-7, 8.0, None], switch_step=4)
+    assert bench._same_decisions(tie, ref)
+    other = dict(tie, plan_costs=[10.0, 9.1, 8.0, None])
+    assert not bench._same_decisions(other, ref)
+    assert not bench._same_decisions(dict(ref, success=False), ref)
+
+
 def test_bench_contenders_agree(quick_run):
     _, out = quick_run
     report = json.loads((out / "bench.json").read_text())

@@ -25,6 +25,8 @@ import numpy as np
 
 from twostage import campaign, codegen, denied
 from twostage.config.loader import load_config
+from twostage.denied import fast_ipm
+from twostage.denied.fast_pmpc import FastPMPCSolver
 from twostage.errors import ConfigError
 from twostage.examples import example_path
 from twostage.linear import discretize_zoh, double_integrator
@@ -58,6 +60,7 @@ class Contender:
     name: str
     run: Callable[[Any], Any]
     reference: bool = False
+    default: bool = False  # the library's default path for this task
 
 
 @dataclass
@@ -72,6 +75,7 @@ class Suite:
     rounds: int = 5
     instance_labels: list[str] | None = None
     describe: Callable[[Any], dict] | None = None  # per-instance facts of an answer (sizes, iterations)
+    keep_samples: bool = False  # write every timed call (e.g. per MPC step) into the records
 
 
 @dataclass
@@ -87,9 +91,12 @@ class Record:
     ratio_to_reference: float
     agrees: bool
     reference: bool = False
+    default: bool = False
+    p99_s: float = float("nan")
     errors: list[str] = field(default_factory=list)
     per_instance_median_s: list[float] = field(default_factory=list)
     details: list[dict | None] = field(default_factory=list)
+    samples_s: list[float] | None = None
 
 
 def machine_info() -> dict:
@@ -159,9 +166,11 @@ def run_suite(suite: Suite, *, rounds: int | None = None) -> list[Record]:
             min_s=float(np.min(flat)) if flat else float("nan"),
             max_s=float(np.max(flat)) if flat else float("nan"), calls=len(flat),
             ratio_to_reference=med / ref_med if flat and ref_med > 0 else float("nan"), agrees=bool(agrees),
-            reference=i == ref_idx, errors=errors[i][:5],
+            reference=i == ref_idx, default=bool(c.default),
+            p99_s=float(np.percentile(flat, 99)) if flat else float("nan"), errors=errors[i][:5],
             per_instance_median_s=[float(np.median(tj)) if tj else float("nan") for tj in times[i]],
-            details=[None if (a is None or suite.describe is None) else suite.describe(a) for a in answers[i]]))
+            details=[None if (a is None or suite.describe is None) else suite.describe(a) for a in answers[i]],
+            samples_s=[float(t) for t in flat] if suite.keep_samples else None))
     return records
 
 
@@ -355,34 +364,62 @@ def _p9_suite(quick: bool) -> Suite:
 
 
 def _pmpc_suite(quick: bool) -> Suite:
-    """One step of the thesis-ch5 robust MPC: IPOPT warm vs cold vs CasADi sqpmethod (per-step times)."""
+    """Thesis-ch5 robust MPC trials: the library's default path (IPOPT warm) vs IPOPT cold vs the batched
+    interior point (:class:`twostage.denied.fast_pmpc.FastPMPCSolver`); times per outer step."""
     pr = denied.thesis_example()
     seeds = [0] if quick else list(range(6))
     ctrls = {}
 
+    def make(name, kw):
+        if name == "fast":
+            c = denied.RobustMPCController(pr, switch_rule="planned", build=False)
+            c.solver = FastPMPCSolver(pr)
+            t0 = time.perf_counter()
+            c.solver.build_all()              # kernel, horizon data and the first step from x0
+            c.prepare_s = time.perf_counter() - t0
+            return c
+        return denied.RobustMPCController(pr, switch_rule="planned", **kw)
+
     def contender(name, **kw):
         def run(seed):
             if name not in ctrls:
-                ctrls[name] = denied.RobustMPCController(pr, switch_rule="planned", **kw)
+                ctrls[name] = make(name, kw)
             c = ctrls[name]
             rec = denied.simulate_trial(pr, lambda _p: c, denied.UniformSampler(pr.W), np.random.default_rng(seed))
             outer = [t for k, t in enumerate(c.step_times) if k < (rec.switch_step or len(c.step_times))]
+            log = [e for step in c.solves for e in step]
             ans = {"success": bool(rec.success), "switch_step": rec.switch_step, "cost": float(rec.cost),
-                   "iterations": int(np.sum(c.step_iterations)), "false_infeasible": int(c.false_infeasible)}
+                   "Ns_star": [p.Ns_star for p in c.plans], "plan_costs": [p.cost for p in c.plans],
+                   "iterations": int(np.sum(c.step_iterations)), "false_infeasible": int(c.false_infeasible),
+                   "subproblems": len(log), "outcomes": dict(sorted(
+                       {o: sum(e["outcome"] == o for e in log) for o in {e["outcome"] for e in log}}.items())),
+                   "step0_s": float(c.step_times[0]), "max_step_s": float(max(outer)) if outer else None}
+            if name == "fast":
+                ans["prepare_s"] = float(c.prepare_s)
+                ans["kernel"] = "c" if fast_ipm.compiled_available() else "numpy"
             return Timed(ans, outer)
         return run
 
-    contenders = [Contender("IPOPT warm (primal+dual)", contender("warm"), reference=True),
-                  Contender("IPOPT cold", contender("cold", warm_start=False, seed_starts=False))]
-    if not quick:  # ~10x slower than IPOPT: only in the full run
-        contenders.append(Contender("CasADi sqpmethod + qrqp", contender("sqp", nlp_solver="sqpmethod")))
-
-    def agree(a, ref):
-        return a["success"] == ref["success"] and abs(a["cost"] - ref["cost"]) <= 1e-3 * max(1.0, abs(ref["cost"]))
-
+    contenders = [Contender("IPOPT warm (primal+dual)", contender("warm"), reference=True, default=True),
+                  Contender("IPOPT cold", contender("cold", warm_start=False, seed_starts=False)),
+                  Contender("batched interior point (FastPMPCSolver)", contender("fast"))]
     return Suite("pmpc", "robust variable-horizon MPC step (thesis-ch5, Ns_max = 30); times per outer step",
-                 seeds, contenders, agree, rounds=1, instance_labels=[f"trial seed {s}" for s in seeds],
-                 describe=lambda a: a)
+                 seeds, contenders, _same_decisions, rounds=1, instance_labels=[f"trial seed {s}" for s in seeds],
+                 describe=lambda a: a, keep_samples=True)
+
+
+def _same_decisions(a: dict, ref: dict) -> bool:
+    """The same switch step and ``Ns*`` at every step, or, at the first step where ``Ns*`` differs (same
+    state up to there), a plan whose cost is within 1e-6 relative of the reference's (a tie)."""
+    if a["success"] != ref["success"]:
+        return False
+    if a["switch_step"] == ref["switch_step"] and a["Ns_star"] == ref["Ns_star"]:
+        return True
+    for j, (x, y) in enumerate(zip(a["Ns_star"], ref["Ns_star"])):
+        if x != y:
+            ca, cr = a["plan_costs"][j], ref["plan_costs"][j]
+            return ca is not None and cr is not None and abs(ca - cr) <= 1e-6 * max(1.0, abs(cr))
+    return False
 
 
 def thesis_campaign(replicates: int, *, Ns_max: int | None = None, seed: int = 0) -> campaign.Campaign:
@@ -554,7 +591,7 @@ def format_table(records: Sequence[Record]) -> str:
     for r in records:
         lines.append(f"{r.suite:10s} {r.contender[:44]:44s} {_fmt_s(r.median_s):>11s} {_fmt_s(r.min_s):>11s} "
                      f"{_fmt_s(r.max_s):>11s} {r.calls:6d} {r.ratio_to_reference:8.3g} "
-                     f"{'yes' if r.agrees else 'NO'}{' (ref)' if r.reference else ''}")
+                     f"{'yes' if r.agrees else 'NO'}{' (ref)' if r.reference else ''}{' (default)' if r.default else ''}")
     return "\n".join(lines)
 
 
@@ -563,11 +600,13 @@ def format_markdown(report: dict) -> str:
     m = report["machine"]
     vers = ", ".join(f"{k} {v}" for k, v in m["versions"].items() if v)
     lines = [f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}; {vers}.", "",
-             "| suite | contender | median | min | max | calls | ratio to reference | agrees |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| suite | contender | median | p99 | min | max | calls | ratio to reference | agrees |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in report["records"]:
-        lines.append(f"| {r['suite']} | {r['contender']}{' (reference)' if r['reference'] else ''} | "
-                     f"{_fmt_s(r['median_s'])} | {_fmt_s(r['min_s'])} | {_fmt_s(r['max_s'])} | {r['calls']} | "
+        tags = [t for t, on in (("reference", r["reference"]), ("default", r.get("default"))) if on]
+        lines.append(f"| {r['suite']} | {r['contender']}{' (' + ', '.join(tags) + ')' if tags else ''} | "
+                     f"{_fmt_s(r['median_s'])} | {_fmt_s(r.get('p99_s', float('nan')))} | {_fmt_s(r['min_s'])} | "
+                     f"{_fmt_s(r['max_s'])} | {r['calls']} | "
                      f"{r['ratio_to_reference']:.3g} | {'yes' if r['agrees'] else 'NO'} |")
     return "\n".join(lines)
 
@@ -592,6 +631,91 @@ def _plot_suite(suite: Suite, records: list[Record], path: Path) -> Path:
     return written
 
 
+def latency(record: Record) -> dict | None:
+    """The per-call latency distribution of a record that kept its samples (``Suite.keep_samples``).
+
+    Parameters
+    ----------
+    record : Record
+
+    Returns
+    -------
+    dict or None
+        ``p50_s``, ``p99_s``, ``max_s``, ``calls`` and the histogram ``edges_s`` (log-spaced bin edges
+        shared by the suite's records when given by :func:`latency_histograms`) - or None without samples.
+    """
+    if not record.samples_s:
+        return None
+    x = np.asarray(record.samples_s, float)
+    return {"p50_s": float(np.median(x)), "p99_s": float(np.percentile(x, 99)), "max_s": float(np.max(x)),
+            "calls": int(x.size)}
+
+
+def latency_histograms(records: Sequence[Record], bins: int = 40) -> dict:
+    """Histogram data of the records' samples on common log-spaced bins (the data of the latency figure).
+
+    Parameters
+    ----------
+    records : sequence of Record
+        One suite's records (those without samples are skipped).
+    bins : int
+
+    Returns
+    -------
+    dict
+        ``edges_s`` (bins + 1,) and ``counts`` {contender: list of counts}.
+    """
+    kept = [r for r in records if r.samples_s]
+    if not kept:
+        return {"edges_s": [], "counts": {}}
+    allx = np.concatenate([np.asarray(r.samples_s, float) for r in kept])
+    lo, hi = float(np.min(allx)), float(np.max(allx))
+    edges = np.geomspace(max(lo, 1e-7) / 1.05, hi * 1.05, bins + 1)
+    return {"edges_s": edges.tolist(),
+            "counts": {r.contender: np.histogram(r.samples_s, bins=edges)[0].tolist() for r in kept}}
+
+
+def format_latency(records: Sequence[Record]) -> list[str]:
+    """One line per record with samples: p50, p99 and max per call."""
+    out = []
+    for r in records:
+        d = latency(r)
+        if d:
+            out.append(f"{r.suite:10s} {r.contender[:44]:44s} latency p50 {_fmt_s(d['p50_s'])}, p99 "
+                       f"{_fmt_s(d['p99_s'])}, max {_fmt_s(d['max_s'])} ({d['calls']} calls)")
+    return out
+
+
+def _plot_latency(suite: Suite, records: list[Record], path: Path) -> Path:
+    """Write the per-call latency histogram of a suite that keeps its samples.
+
+    Drawn here with matplotlib's object API (:class:`matplotlib.figure.Figure`, no pyplot) because
+    :mod:`twostage.plotting.bench` has no latency figure yet; the data are :func:`latency_histograms`.
+    """
+    from matplotlib.figure import Figure  # heavy: loaded only when plotting
+
+    data = latency_histograms(records)
+    edges = np.asarray(data["edges_s"]) * 1e3
+    fig = Figure(figsize=(8, 4.8), layout="constrained")
+    ax = fig.add_subplot()
+    for r in records:
+        counts = data["counts"].get(r.contender)
+        if counts is None:
+            continue
+        d = latency(r)
+        label = (f"{r.contender}: p50 {_fmt_s(d['p50_s'])}, p99 {_fmt_s(d['p99_s'])}, max {_fmt_s(d['max_s'])}"
+                 + ("" if r.agrees else " (DISAGREES)"))
+        ax.stairs(counts, edges, label=label, linewidth=1.5)
+    ax.set_xscale("log")
+    ax.set_xlabel("time per call [ms]")
+    ax.set_ylabel("calls")
+    ax.set_title(f"{suite.name}: {suite.description}", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=1, fontsize=8, frameon=False)
+    written, = save_figures({path.name: fig}, path.parent, dpi=120)
+    return written
+
+
 def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | Path | None = None,
         plots: bool = True, log: Callable[[str], Any] = print) -> dict:
     """Run suites (all when ``None``), print the table, write ``bench.json``, ``bench.csv`` and PNGs."""
@@ -613,9 +737,19 @@ def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | 
         log(f"[{name}] {suite.description} ({len(suite.instances)} instances, {time.perf_counter() - t0:.1f} s)")
         if outdir is not None and plots:
             figures.append(str(_plot_suite(suite, recs, outdir / f"bench_{name}.png")))
+            if suite.keep_samples:
+                figures.append(str(_plot_latency(suite, recs, outdir / f"bench_{name}_latency.png")))
     log(format_table(records))
+    for line in format_latency(records):
+        log(line)
+    hist = {}
+    for name in names:
+        recs = [r for r in records if r.suite == name and r.samples_s]
+        if recs:
+            hist[name] = latency_histograms(recs)
     report = {"machine": machine_info(), "quick": bool(quick), "wall_s": time.perf_counter() - t_start,
-              "records": [asdict(r) for r in records], "figures": figures}
+              "records": [dict(asdict(r), latency=latency(r)) for r in records], "latency_histograms": hist,
+              "figures": figures}
     if outdir is not None:
         (outdir / "bench.json").write_text(json.dumps(report, indent=2, default=float))
         (outdir / "bench.md").write_text(format_markdown(report) + "\n")

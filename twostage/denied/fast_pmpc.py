@@ -65,6 +65,8 @@ __all__ = ["FastPMPCSolver", "DROP_TOL"]
 #: Blocks ``M_m`` of the lifted map whose entries are below this fraction of the largest block's are
 #: dropped (``w_m = 0``).
 DROP_TOL = 1e-12
+#: First steps kept per solver (one per initial state, oldest dropped first).
+_FIRST_STEPS_KEPT = 16
 
 
 # ============================================================================ static data per horizon
@@ -141,6 +143,7 @@ class FastPMPCSolver(PMPCSolver):
         self.m = 2 * self.mo + self.mi + self.q * self.mw
         self._consts = (pr.d1 * (1 + BACKOFF), BACKOFF * pr.d1 ** 2, pr.d2 ** 2 * (1 - BACKOFF))
         self._h: dict[int, _Horizon] = {}
+        self._stacks: dict[tuple, dict] = {}
         self._step: tuple | None = None           # (x bytes, j) of the cached step
         self._cache: dict[int, tuple] = {}        # h -> (result or None, state, kind)
         self._memory: dict[int, tuple] = {}       # Ns -> (h, z, lam, t) of the last step
@@ -252,18 +255,6 @@ class FastPMPCSolver(PMPCSolver):
                 wq[i * n:(i + 1) * n] = w[b]
         return np.concatenate([u, v / np.linalg.norm(v), wq, rN])
 
-    def _expand(self, H: _Horizon, x, z) -> dict[str, np.ndarray]:
-        """The solution (as :meth:`PMPCSolver.unpack`) of a reduced point."""
-        n = self.pr.n
-        r = H.Ax @ x + H.Y @ z[self.iu]
-        v = z[self.iv]
-        s = self.pr.d1 * self.LinvT @ (v / np.linalg.norm(v))
-        wq = z[self.iw]
-        w = np.zeros((H.h, n))
-        for i, b in enumerate(H.blocks):
-            w[b] = wq[i * n:(i + 1) * n]
-        return dict(r=r, s=s, r0=r + H.Mq @ wq, rN=z[self.ir].copy(), w=w)
-
     def convert_start(self, res: SubproblemResult, h_new: int, *, ball: bool = True, kind: str) -> dict:
         """Seed horizon ``h_new`` from ``res``: the primal point resized as :meth:`PMPCSolver.convert_start`
         does (the duals only when ``res`` came from IPOPT; the batch keeps its own).
@@ -313,6 +304,8 @@ class FastPMPCSolver(PMPCSolver):
                  "log": self.log[counters[3]:]}
         self.n_false_infeasible, self.n_confirmed_infeasible, self.n_warm_retries = counters[:3]
         del self.log[counters[3]:]
+        while len(self._step0) >= _FIRST_STEPS_KEPT:      # bounded: runs from many initial states
+            del self._step0[next(iter(self._step0))]
         self._step0[key] = entry
         self.prepare_time += time.perf_counter() - t0
         return entry
@@ -375,23 +368,20 @@ class FastPMPCSolver(PMPCSolver):
         """
         pr = self.pr
         n, p = pr.n, pr.p
-        Y = np.stack([H.Y for H in hs])
-        a = np.stack([H.Ax @ x for H in hs])
-        Mq = np.stack([H.Mq for H in hs])
+        st = self._stacked(hs)
+        Y, a, Mq = st["Y"], st["Ax"] @ x, st["Mq"]
         u, v, wq, rN = z[:, self.iu], z[:, self.iv], z[:, self.iw], z[:, self.ir].copy()
         r = a + (Y @ u[:, :, None])[:, :, 0]
         us = v / np.sqrt((v * v).sum(axis=1))[:, None]
         s = pr.d1 * (us @ self.LinvT.T)
         r0 = r + (Mq @ wq[:, :, None])[:, :, 0]
-        X1 = np.stack([H.X1 for H in hs])
-        X2 = np.stack([H.X2 for H in hs])
-        X3 = np.stack([H.X3 for H in hs])
+        X1, X2, X3 = st["X1"], st["X2"], st["X3"]
         outer = (x @ X1 @ x) + 2 * ((x @ X2) * r).sum(axis=1) + (r * (X3 @ r[:, :, None])[:, :, 0]).sum(axis=1)
         e = r0 @ pr.A_inner.T - rN
         values = outer + 0.5 * (e * (e @ pr.Delta_inv.T)).sum(axis=1)
         # the own check (PMPCSolver.violation, row by row)
         c = r[:, :p]
-        V = np.stack([H.Vex for H in hs])
+        V = st["Vex"]
         nvec = s @ pr.D_p.T
         nn = np.maximum(np.sqrt((nvec * nvec).sum(axis=1)), 1e-300)
         sep = ((c[:, None, :] + V - s[:, None, :]) * nvec[:, None, :]).sum(axis=2) / nn[:, None]
@@ -403,7 +393,7 @@ class FastPMPCSolver(PMPCSolver):
         memb = np.abs(r0 - r - (Mq @ wq[:, :, None])[:, :, 0]).max(axis=1)
         B = z.shape[0]
         wb = wq.reshape(B, self.q, n)
-        kept = np.array([[k < len(H.blocks) for k in range(self.q)] for H in hs])
+        kept = st["kept"]
         wrow = np.where(kept[:, :, None], wb @ self.Gw.T - self.gw, -np.inf).reshape(B, -1).max(axis=1)
         viol = np.maximum.reduce([np.maximum(0.0, -sep.min(axis=1)), sphere, np.maximum(0.0, -ball.min(axis=1)),
                                   np.maximum(0.0, -psts.min(axis=1)), memb, np.maximum(0.0, wrow)])
@@ -444,15 +434,30 @@ class FastPMPCSolver(PMPCSolver):
                 lam[rows] = np.maximum(-lg[nf + b * mw:nf + (b + 1) * mw], 0.0)
         return z, np.maximum(lam, 0.0), np.zeros(self.m)
 
+    def _stacked(self, hs: list[_Horizon]) -> dict:
+        """The static per-horizon arrays of ``hs`` stacked along a batch axis (cached per horizon list)."""
+        key = tuple(H.h for H in hs)
+        hor = tuple(self.pr.horizons)
+        if key != hor and key == hor[:len(key)]:              # the candidates of a step: a prefix
+            full = self._stacked([self._horizon(h) for h in hor])
+            return {k: a[:len(key)] for k, a in full.items()}
+        st = self._stacks.get(key)
+        if st is None:
+            names = ("Hf", "Gx", "F0", "CY", "Ax", "Vo", "Y", "Mq", "X1", "X2", "X3", "Vex")
+            st = {k: np.ascontiguousarray(np.stack([getattr(H, k) for H in hs])) for k in names}
+            st["CAx"] = self.pr.C @ st["Ax"]
+            st["kept"] = np.array([[k < len(H.blocks) for k in range(self.q)] for H in hs])
+            self._stacks[key] = st
+        return st
+
     def _batch(self, hs: list[_Horizon], x: np.ndarray) -> fast_ipm.IPMBatch:
         """The interior-point data of the horizons ``hs`` at the state ``x``."""
         pr = self.pr
         c1, c2, c3 = self._consts
+        st = self._stacked(hs)
         return fast_ipm.IPMBatch(
             pr.n, pr.p, self.q, self.L, pr.D_p, self.Vi, self.Gw, self.gw, pr.d2, float(np.linalg.norm(x[:pr.p])),
-            c1, c2, c3, np.stack([H.Hf for H in hs]), np.stack([H.Gx @ x for H in hs]),
-            np.array([x @ H.F0 @ x for H in hs]), np.stack([H.CY for H in hs]),
-            np.stack([pr.C @ (H.Ax @ x) for H in hs]), np.stack([H.Vo for H in hs]))
+            c1, c2, c3, st["Hf"], st["Gx"] @ x, (st["F0"] @ x) @ x, st["CY"], st["CAx"] @ x, st["Vo"])
 
     def _shift(self, Ho: _Horizon, Hn: _Horizon, z: np.ndarray, x) -> np.ndarray:
         """A reduced point of ``Ho`` (previous step) as a start for ``Hn`` at ``x``."""
@@ -539,7 +544,10 @@ class FastPMPCSolver(PMPCSolver):
         self.n_false_infeasible += dfi
         self.n_confirmed_infeasible += dci
         self.n_warm_retries += dwr
-        self._cache = {h: (r, None, r.first_kind) for h, r in entry["results"].items()}
+        if "states" not in entry:                # the batch layout of the first step (once per x0)
+            entry["states"] = {h: self._state_of(h, x, r) if r.feasible and r.z is not None else None
+                               for h, r in entry["results"].items()}
+        self._cache = {h: (r, entry["states"][h], r.first_kind) for h, r in entry["results"].items()}
 
     def solve_multistart(self, h: int, x_j, *, ball: bool = True, n_starts: int = 6, Ns: int | None = None,
                          extra_starts: Sequence[np.ndarray] = ()) -> SubproblemResult:
