@@ -21,8 +21,8 @@ from twostage.config import registry  # noqa: E402
 from twostage.config.loader import load_config  # noqa: E402
 from twostage.config.quadrotor import parse_settings  # noqa: E402
 from twostage.config.schema import MISSING, Either, Forms, Matrix, Number, Section  # noqa: E402
-from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, SWITCH_RULES, TIME_COSTLY_SOLVER  # noqa: E402
-from twostage.denied.simulation import RELATIVE_SWITCH_MARGIN  # noqa: E402
+from twostage.defaults import (DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, RELATIVE_SWITCH_MARGIN,  # noqa: E402
+                               SWITCH_MARGIN, SWITCH_RULES, TIME_COSTLY_SOLVER)
 from twostage.examples import example_path, list_examples  # noqa: E402
 from twostage.quadrotor.settings import SIMULATION, ExperimentSettings  # noqa: E402
 
@@ -89,12 +89,11 @@ def test_defaults_come_from_the_defaults_table():
     for key, value in DENIED_CONTROLLER.items():
         assert da.lookup(f"controller.{key}").default == value
     for key, value in DENIED_SIMULATION.items():
-        if key != "switch_margin":
-            assert da.lookup(f"simulation.{key}").default == value
+        assert da.lookup(f"simulation.{key}").default == value
     # the near-boundary margin is relative unless given: None (the study takes 0.375 d1, = 1.5 for d1 = 4)
     margin = da.lookup("simulation.switch_margin")
     assert margin.default is None and margin.default_text() == "0.375 d1" and "default" not in margin.json()
-    assert RELATIVE_SWITCH_MARGIN * 4 == DENIED_SIMULATION["switch_margin"] == 1.5
+    assert RELATIVE_SWITCH_MARGIN * 4 == SWITCH_MARGIN == 1.5
     assert da.lookup("controller.switch_rule").choices == SWITCH_RULES
     assert da.lookup("simulation.trials").le == LIMITS["trials"] and da.lookup("controller.Ns_max").le == LIMITS["steps"]
     for key in ("trials", "seed", "workers"):
@@ -179,7 +178,7 @@ def test_walker_fills_defaults_and_conditional_keys():
     del cfg["simulation"]
     _, _, opts = registry.build(cfg)
     assert opts["controller"] == {"type": "nominal", "Ns_max": 30, "inner_steps": 5, "feedback": True}
-    assert opts["simulation"] == dict(DENIED_SIMULATION, switch_margin=None)
+    assert opts["simulation"] == dict(DENIED_SIMULATION) and opts["simulation"]["switch_margin"] is None
     cfg["controller"]["switch_rule"] = "planned"
     with pytest.raises(ConfigError, match=r"^controller.switch_rule: only for type robust_mpc, not nominal$"):
         registry.build(cfg)

@@ -45,9 +45,8 @@ from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, weights
 from twostage.config.loader import load_config
 from twostage.config.schema import (Choice, Const, Either, Flag, Integer, Matrix, Number, Opaque, Schema, Section,
                                     Vector, When, check_problem, reprefix)
-from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, SWITCH_RULES
+from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, RELATIVE_SWITCH_MARGIN, SWITCH_RULES
 from twostage.denied import DeniedAreaProblem
-from twostage.denied.simulation import RELATIVE_SWITCH_MARGIN
 from twostage.errors import ConfigError
 from twostage.sets import Polytope
 
@@ -153,7 +152,8 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
                               choices=SAMPLERS, default=DENIED_SIMULATION["sampler"]),
             "switch_margin": Number("near-boundary switch (the thesis's criterion; success needs only outside + "
                                     "target): d1 <= |x_s,p|_D_p <= d1 + switch_margin, absolute when given",
-                                    gt=0, default=None, shown=f"{RELATIVE_SWITCH_MARGIN:g} d1"),
+                                    gt=0, default=DENIED_SIMULATION["switch_margin"],
+                                    shown=f"{RELATIVE_SWITCH_MARGIN:g} d1"),
             "workers": Integer("worker processes (the records do not depend on it)", ge=1, le=LIMITS["workers"],
                                default=DENIED_SIMULATION["workers"]),
             "compare_nominal": Flag("also run the nominal controller on the same seeds (Fig. 5.1)",
