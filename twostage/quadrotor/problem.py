@@ -93,8 +93,8 @@ Numbers (``twostage solve --example thesis-ch6``: 50 flights, seed 0, 1 worker; 
   2.9 ms, max 3.7 ms; (P9) compiled (DAQP, 12 states, 16 facets) median 114 us, max 245 us per
   :meth:`P9Problem.solve` - one call right after 1.5 s of simulated flight, i.e. with cold caches (the
   same call in a loop: about 12 us) - and 4.1 us median for the generated C alone.  The in-loop call
-  that replaced it (bit-identical results) cut the in-flight time by 6-7x on the same (then loaded)
-  machine: median 196 -> 30 us over 20-40 flights (``twostage bench p9`` for the side-by-side).  The thesis:
+  that replaced it (bit-identical results), 50 flights on the same machine under load (where the generated
+  C alone took 17-19 us): median 190 -> 30 us, p99 1900 -> 68 us (``twostage bench p9`` side by side).  The thesis:
   SeDuMi 65 ms, CVXGEN 7.1 ms.  Maxima depend on the machine's load (with 2 workers on 2 busy CPUs
   single solves took up to 60 ms / 12 ms).
 * Wall time about 11 s: build 4.4 s (identification flights 4.0 s), 50 flights 3.5 s.
