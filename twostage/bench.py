@@ -641,8 +641,8 @@ def latency(record: Record) -> dict | None:
     Returns
     -------
     dict or None
-        ``p50_s``, ``p99_s``, ``max_s``, ``calls`` and the histogram ``edges_s`` (log-spaced bin edges
-        shared by the suite's records when given by :func:`latency_histograms`) - or None without samples.
+        ``p50_s``, ``p99_s``, ``max_s`` and ``calls``, or None without samples (the histogram is
+        :func:`latency_histograms`).
     """
     if not record.samples_s:
         return None

@@ -142,6 +142,9 @@ class FastPMPCSolver(PMPCSolver):
         self.mo, self.mi, self.mw = pr.sets.m_outer, len(self.Vi), len(self.gw)
         self.m = 2 * self.mo + self.mi + self.q * self.mw
         self._consts = (pr.d1 * (1 + BACKOFF), BACKOFF * pr.d1 ** 2, pr.d2 ** 2 * (1 - BACKOFF))
+        #: the batch covers (P-MPC) as PMPCSolver poses it with the positions first (C = [I 0]); any other
+        #: layout is solved by PMPCSolver alone
+        self.supported = bool(np.array_equal(pr.C, np.hstack([np.eye(p), np.zeros((p, n - p))])))
         self._h: dict[int, _Horizon] = {}
         self._stacks: dict[tuple, dict] = {}
         self._step: tuple | None = None           # (x bytes, j) of the cached step
@@ -497,7 +500,7 @@ class FastPMPCSolver(PMPCSolver):
         """
         x = np.asarray(x_j, float)
         h = int(h)
-        if not ball or h not in self.pr.horizons or self._delegate:
+        if not ball or h not in self.pr.horizons or self._delegate or not self.supported:
             return super().solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
         Ns = h if Ns is None else int(Ns)
         j = Ns - h
@@ -516,7 +519,8 @@ class FastPMPCSolver(PMPCSolver):
             if res.outcome == "fast":
                 self.n_fast += 1
             self.log.append(res.summary())
-            self._memory[Ns] = (h,) + (state if state is not None else self._state_of(h, x, res))
+            if res.feasible and res.z is not None:
+                self._memory[Ns] = (h,) + (state if state is not None else self._state_of(h, x, res))
             return res
         self.n_fallback += 1
         if witness_hint is None and self.pr.p == 2 and state is not None:
@@ -562,7 +566,7 @@ class FastPMPCSolver(PMPCSolver):
         """
         x = np.asarray(x_j, float)
         Ns = h if Ns is None else int(Ns)
-        if not ball or len(extra_starts) or Ns != h or h not in self.pr.horizons:
+        if not ball or len(extra_starts) or Ns != h or h not in self.pr.horizons or not self.supported:
             return super().solve_multistart(h, x, ball=ball, n_starts=n_starts, Ns=Ns, extra_starts=extra_starts)
         self._first_step(x, n_starts)
         self._step = None
