@@ -151,6 +151,7 @@ class FastPMPCSolver(PMPCSolver):
         self._cache: dict[int, tuple] = {}        # h -> (result or None, state, kind)
         self._memory: dict[int, tuple] = {}       # Ns -> (h, z, lam, t) of the last step
         self._step0: dict[bytes, dict] = {}       # x0 bytes -> first step (kept across runs)
+        self._oracle: dict[bytes, FeasibilityResult] = {}   # this step's oracle verdicts per vertex set
         self.n_fast = self.n_fallback = 0
         self.batch_times: list[float] = []
         self.batch_iterations: list[int] = []
@@ -164,6 +165,7 @@ class FastPMPCSolver(PMPCSolver):
         self._step = None
         self._cache = {}
         self._memory = {}
+        self._oracle = {}
         self.n_fast = self.n_fallback = 0
         self.batch_times = []
         self.batch_iterations = []
@@ -511,6 +513,7 @@ class FastPMPCSolver(PMPCSolver):
             else:
                 self._solve_step(x, j)
             self._memory = {}
+            self._oracle = {}
             self._step = key
         res, state, kind = self._cache.get(h, (None, None, "cold"))
         if res is not None:
@@ -523,12 +526,18 @@ class FastPMPCSolver(PMPCSolver):
                 self._memory[Ns] = (h,) + (state if state is not None else self._state_of(h, x, res))
             return res
         self.n_fallback += 1
+        if witness_hint is None and state is not None:
+            witness_hint = self._sibling_witness(h, x)
         if witness_hint is None and self.pr.p == 2 and state is not None:
-            # the exact 2-D oracle first: a confirmed infeasibility needs no IPOPT run, a feasible verdict
-            # is handed to IPOPT with its witness
+            # no sibling: the exact 2-D oracle (once per vertex set and step): a confirmed infeasibility
+            # needs no IPOPT run; a feasible verdict goes to IPOPT with its witness
             tic = time.perf_counter()
-            cert = feasibility_oracle(self.pr.outer_vertices(h), float(np.linalg.norm(x[:self.pr.p])),
-                                      self.pr.D_p, self.pr.d1)
+            key = self._horizon(h).Vex.tobytes()
+            cert = self._oracle.get(key)
+            if cert is None:
+                cert = feasibility_oracle(self.pr.outer_vertices(h), float(np.linalg.norm(x[:self.pr.p])),
+                                          self.pr.D_p, self.pr.d1)
+                self._oracle[key] = cert
             if not cert.feasible:
                 self.n_confirmed_infeasible += 1
                 res = SubproblemResult(h, Ns, False, math.inf, None, None, None, None, None, math.inf, "infeasible",
@@ -541,6 +550,29 @@ class FastPMPCSolver(PMPCSolver):
         if res.feasible and res.z is not None:
             self._memory[Ns] = (h,) + self._state_of(h, x, res)
         return res
+
+    def _sibling_witness(self, h: int, x: np.ndarray) -> FeasibilityResult | None:
+        """A witness of (5.41)-(5.44) for horizon ``h`` at this step from another horizon of the batch.
+
+        (5.41)-(5.44) see a horizon only through the position vertices of its ``W^o`` and ``|x_j|_p``; a
+        horizon of the same step with the same vertices (every ``h >= c`` for the thesis's controller)
+        and no reachability rows whose point passed the own check proves ``h`` feasible, and its
+        ``(r_Ns,p, r_s)`` is a witness (PMPCSolver.solve re-solves from it if IPOPT fails).
+        """
+        H = self._horizon(h)
+        if H.N is not None:
+            return None
+        for hh, (res, _state, _kind) in self._cache.items():
+            Hh = self._horizon(hh)
+            if hh == h or res is None or not res.feasible or res.outcome != "fast" or Hh.N is not None:
+                continue
+            if Hh.Vex.shape != H.Vex.shape or not np.allclose(Hh.Vex, H.Vex, rtol=0.0, atol=1e-12):
+                continue
+            res_p = self.pr.psss_residuals(h, x, res.r_Ns, res.r_s)
+            margin = float(min(np.min(res_p["sep"]), np.min(res_p["ball"])))
+            return FeasibilityResult(True, margin, self.pr.position(res.r_Ns).copy(), res.r_s.copy(),
+                                     f"horizon {hh} of the same step")
+        return None
 
     def _use_first_step(self, x: np.ndarray) -> None:
         entry = self._first_step(x, 6)
