@@ -101,8 +101,11 @@ def test_rows_identical_across_executors(runs, small):
         assert {r["executor"] for r in rows} == {runs[kind][1].executor}
     assert runs["pool"][1].executor == "pool(2)" and runs["dask"][1].executor == "dask-local(2)"
     assert all(r["error"] is None for r in runs["inprocess"][0])
-    succ = {(r["cell"], r["replicate"]): r["success"] for r in runs["inprocess"][0]}
-    assert any(succ.values()) and not all(succ.values())          # a campaign with both outcomes
+    # a campaign with both outcomes of the thesis's criterion (every agent here switches outside and reaches
+    # the target, so the honest `success` of issue 12 is all true; near the boundary or not varies)
+    near = {(r["cell"], r["replicate"]): r["near_boundary"] for r in runs["inprocess"][0]}
+    assert any(near.values()) and not all(near.values())
+    assert all(r["success"] == (r["switched_outside"] and r["target_reached"]) for r in runs["inprocess"][0])
 
 
 def test_rows_fields_and_seeds(runs, small):
