@@ -36,14 +36,14 @@ from __future__ import annotations
 
 import ctypes
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from twostage import codegen
 from twostage.errors import ConfigError
 
-__all__ = ["IPM_DEFAULTS", "IPMBatch", "IPMResult", "solve_batch", "compiled_available", "KERNEL_SOURCE"]
+__all__ = ["IPM_DEFAULTS", "IPMBatch", "IPMResult", "options", "solve_batch", "compiled_available", "KERNEL_SOURCE"]
 
 #: Options of the interior-point method.
 IPM_DEFAULTS = {
@@ -85,7 +85,6 @@ class IPMBatch:
     CY: np.ndarray
     Ca: np.ndarray
     Vo: np.ndarray
-    _derived: dict = field(default_factory=dict, repr=False)
 
     @property
     def nz(self) -> int:
@@ -124,7 +123,21 @@ class IPMResult:
 
 
 def options(overrides: dict | None) -> dict:
-    """:data:`IPM_DEFAULTS` with ``overrides`` (unknown keys are a ConfigError)."""
+    """:data:`IPM_DEFAULTS` with ``overrides``.
+
+    Parameters
+    ----------
+    overrides : dict or None
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    twostage.ConfigError
+        An unknown option (one line naming ``ipm_options``).
+    """
     unknown = set(overrides or {}) - set(IPM_DEFAULTS)
     if unknown:
         raise ConfigError(f"ipm_options: unknown option(s) {', '.join(sorted(unknown))}")
@@ -584,10 +597,6 @@ static int finite_all(const double *x, int k) {
   return 1;
 }
 
-typedef struct {
-  double *G, *J, *Y1, *us, *c, nv;
-} eval_t;
-
 static void direction(const prob_t *P, const double *J, const double *K, const double *d, const double *base,
                       const double *t, const double *Sig, const double *rp, const double *rc,
                       double *rhs, double *y, double *dz, double *dt, double *dl) {
@@ -793,7 +802,12 @@ def _kernel():
 
 
 def compiled_available() -> bool:
-    """Whether the C kernel builds and loads on this machine."""
+    """Whether the C kernel builds and loads on this machine (building it on the first call).
+
+    Returns
+    -------
+    bool
+    """
     return _kernel() is not None
 
 
