@@ -375,6 +375,7 @@ def tc_valid(draw) -> dict:
 #: (duplicates, out of range, negative, another length than the shape, not integers, not a list).
 POSITION_VALUES = st.one_of(
     st.lists(st.integers(-3, 7), min_size=0, max_size=5),
+    st.permutations([0, 1, 2, 3]).map(lambda idx: list(idx[:2])),          # valid: two distinct states
     st.sampled_from([[0, 0], [1, 1, 0], [0, 4], [4, 5], [-1, 0], [0], [0, 1, 2], [0, 1, 2, 3], [0, 1.5], [0.0, 1.0],
                      [0, "1"], [[0], [1]], [None, 1], [True, 0], 0, 1.0, "0, 1", {"x": 0}, None, [HUGE_INT, 0]]))
 
