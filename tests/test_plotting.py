@@ -100,6 +100,20 @@ def extent_along_axes(points: np.ndarray, D: np.ndarray) -> np.ndarray:
 SKEWED = [[1.5, 0.4], [0.4, 0.7]]
 
 
+def with_shape(data: dict, D, p: int | None = None) -> dict:
+    """``data`` (a copy) whose concentric areas have shape ``D`` (``D_p`` and ``area``/``target``) and, for
+    ``p`` given, the position ``x[0:p]``."""
+    data = copy.deepcopy(data)
+    pd = data["problem_data"]
+    D = np.asarray(D, dtype=float)
+    pd["D_p"] = D.tolist()
+    for key, radius in (("area", pd["d1"]), ("target", pd["d2"])):
+        pd[key] = {"shape": D.tolist(), "radius": radius, "center": [0.0] * len(D)}
+    if p is not None:
+        pd["position"] = list(range(p))
+    return data
+
+
 # ----------------------------------------------------------------------------- Chapter 4
 def test_time_costly_figures(ch4):
     figs = ptc.figures_time_costly(ch4)
@@ -135,8 +149,7 @@ def test_time_costly_figures(ch4):
 
 def test_time_costly_target_ellipse_follows_D_p(ch4):
     """A skewed D_p: the drawn target boundary is {z : z' D_p z = d2^2}, semi-axes d2 / sqrt(eig)."""
-    data = copy.deepcopy(ch4)
-    data["problem_data"]["D_p"] = SKEWED
+    data = with_shape(ch4, SKEWED)
     ax, = ptc.figure_trajectory(data).axes
     pts = xy(line(ax, "target area boundary"))
     D, d2 = np.asarray(SKEWED), data["problem_data"]["d2"]
@@ -154,7 +167,7 @@ def test_time_costly_3d_shadow_and_axes(ch4):
     i0 = int(np.argmin(np.abs(np.asarray(data["trajectory"]["t"]) - data["t0"])))
     data["switching_state"], data["terminal_state"] = x3[i0].tolist(), x3[-1].tolist()
     D = np.array([[1.5, 0.2, 0.3], [0.2, 0.8, 0.1], [0.3, 0.1, 2.0]])
-    data["problem_data"]["D_p"] = D.tolist()
+    data = with_shape(data, D, p=3)
     figs = ptc.figures_time_costly(data)
     assert list(figs) == ["fig4_5_trajectory.png", "fig4_5_trajectory_3d.png", "fig4_4_objective.png",
                           "fig4_3_bisection.png", "time_series.png"]
@@ -446,8 +459,10 @@ def test_heatmap_panels_and_errors():
 
 # ----------------------------------------------------------------------------- bench
 def test_bench_suite_figure():
-    recs = [Record("s", "reference", 1e-3, 1e-3, 2e-3, 9, 1.0, True, True, [], [1e-3, 2e-3, 5e-4]),
-            Record("s", "fast", 1e-4, 1e-4, 2e-4, 9, 0.1, False, False, [], [1e-4, 3e-4, 2e-4])]
+    recs = [Record("s", "reference", 1e-3, 1e-3, 2e-3, 9, 1.0, True, reference=True,
+                   per_instance_median_s=[1e-3, 2e-3, 5e-4]),
+            Record("s", "fast", 1e-4, 1e-4, 2e-4, 9, 0.1, False, reference=False,
+                   per_instance_median_s=[1e-4, 3e-4, 2e-4])]
     for records in (recs, [asdict(r) for r in recs]):
         fig = figure_suite("s", records, description="three instances", instance_labels=["a", "b", "c"])
         ax, = fig.axes
@@ -539,6 +554,7 @@ def test_time_costly_3d_off_centre(ch4):
     area = {"shape": [[1.0, 0.2, 0.0], [0.2, 2.0, 0.0], [0.0, 0.0, 0.5]], "radius": 4.0, "center": [0.5, 0.2, -0.3]}
     target = {"shape": (1.5 * np.eye(3)).tolist(), "radius": 1.0, "center": [0.8, -0.3, 0.2]}
     data = off_centre(data, area, target)
+    data["problem_data"]["position"] = [0, 1, 2]
     figs = ptc.figures_time_costly(data)
     assert "fig4_5_trajectory_3d.png" in figs
     ax3, = figs["fig4_5_trajectory_3d.png"].axes
@@ -654,7 +670,7 @@ def test_3d_axis_labels_inside_the_canvas(ch4, ch5_3d):
     x3 = np.hstack([x[:, :2], np.linspace(1.0, 0.0, len(x))[:, None], x[:, 2:], np.zeros((len(x), 1))])
     data["trajectory"]["x"] = x3.tolist()
     data["switching_state"], data["terminal_state"] = x3[200].tolist(), x3[-1].tolist()
-    data["problem_data"]["D_p"] = np.eye(3).tolist()
+    data = with_shape(data, np.eye(3), p=3)
     fig = ptc.figure_trajectory_3d(data)
     ax, = fig.axes
     label_inside_canvas(fig, [ax.xaxis.label, ax.yaxis.label, ax.zaxis.label])
