@@ -50,7 +50,7 @@ class P4Result:
     qc2qp : the :class:`QC2QPResult` of (P4-2) or None.
     dual_bound : the lower bound used for ``gap``.
     constraint_residuals : (y^T G1 y - d1^2, y^T G2 y - d2^2).
-    on_sphere : |y^T G1 y - d1^2| <= active_tol * d1^2 (the equality constraint of (P4)).
+    on_sphere : ``|y^T G1 y - d1^2| <= active_tol * d1^2`` (the equality constraint of (P4)).
     p41_value, p41_dual_bound, p41_multipliers : data of the convex relaxation (P4-1).
     dual_multipliers : ``(mu1, mu2)`` of the dual-Newton path (``mu1`` free, > 0 on branch P4-2); a
         warm start for a nearby instance (``solve_p4(..., warm_start=...)``).
