@@ -36,6 +36,7 @@ extensions = [
     "myst_parser",
     "sphinx_gallery.gen_gallery",
     "config_reference",
+    "api_coverage",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
