@@ -78,7 +78,8 @@ sphinx_gallery_conf = {
 # -- HTML
 html_theme = "pydata_sphinx_theme"
 html_title = f"twostage {release}"
-html_static_path: list = []
+html_static_path = ["_static"]
+html_css_files = ["twostage.css"]
 html_theme_options = {
     "navigation_depth": 3,
     "show_toc_level": 2,

@@ -3,7 +3,9 @@
 ``Result.plot()`` returns ``{file name: matplotlib.figure.Figure}`` built with matplotlib's object
 API (no pyplot), which the default scraper does not see. This one shows, after each code block,
 every ``Figure`` that the block bound to a variable (directly, or as a value of a dict, list or
-tuple) and that was not shown before, in the order the variables were bound.
+tuple) and that was not shown before, in the order the variables were bound. Names starting with
+``_`` are skipped (``_figures = result.plot()`` keeps all figures without showing them); pyplot
+figures are left to sphinx-gallery's matplotlib scraper.
 """
 from __future__ import annotations
 
@@ -36,8 +38,8 @@ def scraper(block, block_vars, gallery_conf, **kwargs):
         if name.startswith("_"):
             continue
         for fig in _figures(value):
-            if fig in _SHOWN:
-                continue
+            if fig in _SHOWN or getattr(fig.canvas, "manager", None) is not None:
+                continue  # shown before, or a pyplot figure (the matplotlib scraper shows those)
             _SHOWN.add(fig)
             path = PurePosixPath(next(paths))
             fig.savefig(path, dpi=100)
