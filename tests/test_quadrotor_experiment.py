@@ -354,7 +354,7 @@ def test_cli_solves_the_thesis_ch6_example(tmp_path, capsys, built):
     assert len(_untimed(summary)) > 15
     mine = strip_volatile(result.to_dict())
     theirs = strip_volatile({k: v for k, v in data.items()
-                             if k not in ("warnings", "version", "config", "config_source")})
+                             if k not in ("warnings", "version", "config", "config_source", "environment")})
     assert mine == theirs
     assert data["summary"]["trials"] == 2
     assert data["summary"]["target_rate"] == 1.0 and data["summary"]["switch_outside_rate"] == 1.0

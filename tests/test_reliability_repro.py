@@ -76,6 +76,8 @@ def test_volatile_keys_are_only_timings_and_worker_counts():
     assert VOLATILE_KEYS == {
         # denied_area result.json
         "timing", "wall_s", "total_wall_s", "step_ms", "step_ms_median", "step_ms_max", "trial_s_median", "workers",
+        # the software environment (package versions, Python, platform)
+        "environment",
         # quadrotor flights (per-flight times, the (P9) build) and campaign rows
         "flight_s", "us", "ms", "seconds", "compile_s", "cached", "build_s",
         "pid", "solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total"}

@@ -16,7 +16,6 @@ import os
 import platform
 import time
 from dataclasses import asdict, dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -27,6 +26,7 @@ from twostage import campaign, codegen, denied
 from twostage.config.loader import load_config
 from twostage.denied import fast_ipm
 from twostage.denied.fast_pmpc import FastPMPCSolver
+from twostage.environment import environment
 from twostage.errors import ConfigError
 from twostage.examples import example_path
 from twostage.linear import discretize_zoh, double_integrator
@@ -109,14 +109,9 @@ def machine_info() -> dict:
                 break
     except OSError:
         pass
-    versions = {}
-    for pkg in ("twostage", "numpy", "scipy", "casadi", "cvxpy", "clarabel", "osqp", "scs"):
-        try:
-            versions[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            versions[pkg] = None
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "platform": platform.platform(), "versions": versions}
+    env = environment()
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": env["python"], "platform": env["platform"],
+            "versions": dict(env["packages"])}
 
 
 def run_suite(suite: Suite, *, rounds: int | None = None) -> list[Record]:
@@ -747,7 +742,7 @@ def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | 
         recs = [r for r in records if r.suite == name and r.samples_s]
         if recs:
             hist[name] = latency_histograms(recs)
-    report = {"machine": machine_info(), "quick": bool(quick), "wall_s": time.perf_counter() - t_start,
+    report = {"machine": machine_info(), "environment": environment(), "quick": bool(quick), "wall_s": time.perf_counter() - t_start,
               "records": [dict(asdict(r), latency=latency(r)) for r in records], "latency_histograms": hist,
               "figures": figures}
     if outdir is not None:

@@ -52,6 +52,8 @@ def dumps(record: Any) -> str:
 #: byte-identical JSON, whatever ``--workers``.
 VOLATILE_KEYS = frozenset({"timing", "wall_s", "total_wall_s", "step_ms", "step_ms_median", "step_ms_max",
                            "trial_s_median", "workers",
+                           # the software environment (package versions, Python, platform)
+                           "environment",
                            # quadrotor flights: per-flight times, the (P9) build (compiled now or cached)
                            "flight_s", "us", "ms", "seconds", "compile_s", "cached", "build_s",
                            # campaign rows

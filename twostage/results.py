@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from twostage import jsonio
+from twostage.environment import environment
 
 __all__ = ["Result", "PartialResult", "save_figures"]
 
@@ -68,7 +69,11 @@ class Result:
 
     @property
     def provenance(self) -> dict | None:
-        """``{"warnings", "version", "config", "config_source"}``, or None outside :func:`twostage.solve`."""
+        """``{"warnings", "version", "config", "config_source"}``, or None outside :func:`twostage.solve`.
+
+        :meth:`to_dict` writes these keys next to the result, plus ``environment``
+        (:func:`twostage.environment.environment`: package versions, Python, platform).
+        """
         return getattr(self, "_provenance", None)
 
     # -- the public face
@@ -89,6 +94,7 @@ class Result:
             data["version"] = prov["version"] or __version__
             data["config"] = prov["config"]
             data["config_source"] = prov["config_source"]
+            data["environment"] = environment()
         return jsonio.to_jsonable(data)
 
     def summary(self) -> str:

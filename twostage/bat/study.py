@@ -16,6 +16,7 @@ from typing import Mapping, TextIO
 from twostage import __version__
 from twostage.bat.analysis import BatAnalysis, analyze_dataset, format_table
 from twostage.bat.dataset import BatDataset, example_dir, load_dataset
+from twostage.environment import environment
 from twostage.errors import ConfigError
 from twostage.results import Result, save_figures
 
@@ -106,6 +107,7 @@ class BatResult(Result):
         record["figures"] = list(self.figures_written)
         record["warnings"] = self.warnings
         record["version"] = __version__
+        record["environment"] = environment()
         record["command"] = self.command
         return record
 

@@ -26,6 +26,7 @@ import numpy as np
 from twostage.campaign.spec import Campaign, Cell, Trial, canonical, one_line
 from twostage.campaign.store import ROWS_FILE, TrialStore, check_resume, latest_rows
 from twostage.config.denied_area import build_denied_area
+from twostage.environment import environment
 from twostage.denied import make_controller_factory, make_sampler, simulate_trial
 from twostage.errors import ConfigError
 from twostage.jsonio import to_jsonable
@@ -331,7 +332,7 @@ def run_campaign(campaign: Campaign, directory: str | os.PathLike, executor=None
         runs = list((manifest or {}).get("runs", []))
         if todo:
             runs.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "executor": label, "trials": len(todo),
-                         "version": __version__})
+                         "version": __version__, "environment": environment()})
         man["runs"] = runs
         store.write_manifest(man)
         t0 = time.perf_counter()

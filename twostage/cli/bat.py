@@ -31,7 +31,7 @@ PROG = "twostage bat"
 EXIT_OK, EXIT_USAGE = 0, 2
 #: Top-level keys of ``result.json`` (documented in docs/bat.md).
 RESULT_KEYS = ("analysis", "synthetic", "description", "data_dir", "trials_file", "processing", "table", "trials",
-               "skipped", "counts", "figures", "warnings", "version", "command")
+               "skipped", "counts", "figures", "warnings", "version", "environment", "command")
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
