@@ -151,7 +151,7 @@ def test_same_as_the_command_line(tmp_path, study, data):
         code = cli_main(["solve", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
     assert code == 0, err.getvalue()
     cli = json.loads((tmp_path / "out" / "result.json").read_text(encoding="utf-8"))
-    provenance = {"warnings", "version", "config", "config_source"}
+    provenance = {"warnings", "version", "config", "config_source", "environment"}
     assert set(cli) - set(data) == provenance
     assert strip_volatile({k: v for k, v in cli.items() if k not in provenance}) == strip_volatile(data)
     printed = _untimed(out.getvalue())
