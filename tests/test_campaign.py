@@ -418,7 +418,7 @@ def _hand_campaign(tmp_path, rows_spec, replicates=3):
         row = dict.fromkeys(cp.ROW_FIELDS)
         row.update(cell=cell, replicate=rep, seed=camp.trial_seed(cell, rep), params=camp.cells[cell].params,
                    success=success, proper_switch=success or error is None, target_reached=error is None,
-                   error=error, cost=cost, solve_ms_median=10.0 + cell)
+                   near_boundary=success and rep == 0, error=error, cost=cost, solve_ms_median=10.0 + cell)
         store.append(row)
     store.close()
     return camp
@@ -438,12 +438,15 @@ def test_summary_matches_hand_count(tmp_path):
     g0 = s.groups[0]
     assert g0["success_rate"] == pytest.approx(2 / 3) and g0["cost_median"] == 2.0
     assert s.groups[1]["proper_switch_rate"] == 0.5 and s.groups[1]["target_rate"] == 0.5
+    # the thesis's near-boundary criterion (issue 12) beside success: only replicate 0 of cell 0
+    assert g0["near_boundary_rate"] == pytest.approx(1 / 3) and s.groups[1]["near_boundary_rate"] == 0.0
     assert s.total["finished"] == 9 and s.total["planned"] == 12 and s.total["success"] == 4
     assert s.total["success_rate"] == pytest.approx(4 / 9)
     table = cp.format_summary(s)
     lines = table.splitlines()
-    assert lines[2].split() == ["0.05", "2", "3/3", "66.7%", "100.0%", "100.0%", "0", "2", "10"]
-    assert lines[3].split()[:5] == ["0.05", "2.5", "2/3", "50.0%", "50.0%"]
+    assert lines[0].split()[:4] == ["box", "d2", "trials", "success"] and lines[0].split()[4] == "near+tgt"
+    assert lines[2].split() == ["0.05", "2", "3/3", "66.7%", "33.3%", "100.0%", "100.0%", "0", "2", "10"]
+    assert lines[3].split()[:6] == ["0.05", "2.5", "2/3", "50.0%", "0.0%", "50.0%"]
     assert lines[-1].split()[:3] == ["all", "9/12", "44.4%"]
     # pooled over d2: one axis
     s1 = cp.summarize_campaign(tmp_path, axes=["d2"])

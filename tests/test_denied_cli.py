@@ -70,7 +70,7 @@ def test_example_exit_summary_and_no_progress_off_tty(ch5):
     assert code == 0, err
     assert err == ""                      # the progress line only appears on a terminal
     for fragment in ("Denied area", "robust_mpc (planned) / uniform", "robust_mpc (planned) / vertex",
-                     "robust_mpc (definition-5.2) / uniform", "nominal (Ns=19) / vertex", "success", "proper switch",
+                     "robust_mpc (definition-5.2) / uniform", "nominal (Ns=19) / vertex", "success", "near boundary",
                      "target", "switching step", "cost", "step time", "false infeasible", "switch reasons",
                      "(EP5) plan", "Recheck", "every w_k in W: yes", "Wall time", str(out_dir / "result.json")):
         assert fragment in out, fragment

@@ -79,7 +79,9 @@ class CampaignSummary:
     groups : list of dict
         One per combination of axis labels that has planned trials, in axis order: ``index`` (label
         index per axis), ``labels`` (axis name -> label), ``planned``/``finished`` trials, ``success``
-        (count), ``success_rate``, ``proper_switch_rate``, ``target_rate`` (over finished trials; NaN
+        (count), ``success_rate`` (switched outside the denied area and reached the target),
+        ``near_boundary_rate`` (the thesis's criterion: near the boundary and the target),
+        ``proper_switch_rate``, ``target_rate`` (over finished trials; NaN
         when none finished), ``errors``, ``cost_median`` (over trials without an error),
         ``solve_ms_median`` (of the rows' per-step medians), ``wall_s_median``.
     total : dict
@@ -117,7 +119,8 @@ def _stats_of(rows: Sequence[Mapping], planned: int) -> dict:
         return float(np.median(vals)) if vals else math.nan
 
     return {"planned": planned, "finished": n, "success": sum(bool(r.get("success")) for r in rows),
-            "success_rate": rate("success"), "proper_switch_rate": rate("proper_switch"),
+            "success_rate": rate("success"), "near_boundary_rate": rate("near_boundary"),
+            "proper_switch_rate": rate("proper_switch"),
             "target_rate": rate("target_reached"), "errors": n - len(ok), "cost_median": med("cost"),
             "solve_ms_median": med("solve_ms_median"), "wall_s_median": med("wall_s", rows)}
 
@@ -212,6 +215,10 @@ def _num(x: float, fmt: str = ".4g") -> str:
 def format_summary(s: CampaignSummary | Mapping) -> str:
     """The per-cell table (one line per group, then the total when there are several groups).
 
+    Columns: trials (finished/planned), ``success`` (outside + target), ``near+tgt`` (the thesis's
+    near-boundary criterion with the target, ``near_boundary_rate``), ``proper`` (near the boundary),
+    ``target``, errors, the median cost and the median solve time.
+
     Parameters
     ----------
     s : CampaignSummary or mapping
@@ -228,13 +235,15 @@ def format_summary(s: CampaignSummary | Mapping) -> str:
         names, groups, total = list(s["axes"]), s["groups"], s["total"]
     widths = [max([len(n)] + [len(g["labels"][n]) for g in groups]) for n in names]
     head = "  ".join(f"{n:<{w}}" for n, w in zip(names, widths))
-    cols = f"{'trials':>9} {'success':>8} {'proper':>8} {'target':>8} {'errors':>6} {'cost med':>9} {'solve ms':>9}"
+    cols = (f"{'trials':>9} {'success':>8} {'near+tgt':>8} {'proper':>8} {'target':>8} {'errors':>6} "
+            f"{'cost med':>9} {'solve ms':>9}")
     lines = [(head + "  " if head else "") + cols]
     lines.append("-" * len(lines[0]))
 
     def line(lbl: str, st: dict) -> str:
         tr = f"{st['finished']}/{st['planned']}"
-        return (f"{lbl}{tr:>9} {_pct(st['success_rate']):>8} {_pct(st['proper_switch_rate']):>8} "
+        return (f"{lbl}{tr:>9} {_pct(st['success_rate']):>8} {_pct(st.get('near_boundary_rate')):>8} "
+                f"{_pct(st['proper_switch_rate']):>8} "
                 f"{_pct(st['target_rate']):>8} {st['errors']:>6} {_num(st['cost_median']):>9} "
                 f"{_num(st['solve_ms_median'], '.3g'):>9}")
 

@@ -6,9 +6,12 @@
     dynamics: {A: matrix, B: list of rows, Ts: number}   # continuous (4.1); ZOH (5.2) with Ts
                                  # or {preset: double_integrator, dim: 2 | 3, Ts: number}; n = 4 or 6
                                  # or {Ad: matrix, Bd: list of rows, Ts: number}: discrete, used as given
+    position: [i, j]             # indices in x of the positions y = C x (p = 2 or 3); inferred only for the
+                                 # kinematic form x = [x_p; x_v] (a discrete model: its exact ZOH), else required
     weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD)}   # Q^D = Ts Q, R^D = Ts R
                                  # or {Qd: matrix, Rd: matrix}: the discrete Q^D, R^D as given
-    areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # denied |x_p|_D_p <= d1, target <= d2
+    areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # denied |y|_D_p <= d1, target <= d2
+    # or areas: {area: {shape, radius, center}, target: {shape, radius, center}}   # (y - c)^T S (y - c) <= r^2
     x0: [n numbers]              # outside the denied area
     perturbation:                # the polytope W of (5.7); exactly one of
       box: 0.1                   #   [-0.1, 0.1]^n (or a list of n half-widths)
@@ -31,6 +34,10 @@
       nominal_Ns: 19             # its switching time (default: best (EP5) plan); needs compare_nominal
       compare_rules: false       # robust_mpc: also run the other switching rule (Fig. 5.9)
 
+An ellipsoid's ``shape`` defaults to the identity and its ``center`` to the origin; the target must lie
+inside the area (checked exactly). The outer-stage cost ``x^T Q x`` is measured from the origin of the
+state, wherever the areas are: put the origin where the outer stage should pull.
+
 A ``sweep`` section makes the configuration a campaign (``twostage sweep``, :mod:`twostage.campaign`).
 ``twostage schema denied_area`` prints every key with its type, default and meaning.
 """
@@ -41,14 +48,17 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, weights_spec, x0_spec
+from twostage.config.common import (API_PATHS, _record_position, _rekey, areas_spec, dynamics_spec, position_spec,
+                                    weights_spec, x0_spec)
 from twostage.config.loader import load_config
-from twostage.config.schema import (Choice, Const, Either, Flag, Integer, Matrix, Number, Opaque, Schema, Section,
-                                    Vector, When, check_problem, reprefix)
+from twostage.config.schema import (MISSING, Choice, Const, Either, Flag, Integer, Matrix, Number, Opaque, Schema,
+                                    Section, Vector, When, check_problem, reprefix)
 from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, RELATIVE_SWITCH_MARGIN, SWITCH_RULES
 from twostage.denied import DeniedAreaProblem
+from twostage.denied.problem import discrete_position_indices
 from twostage.errors import ConfigError
 from twostage.sets import Polytope
+from twostage.values import as_list, kind_of
 
 __all__ = ["NAME", "SCHEMA", "CONTROLLERS", "SAMPLERS", "build_denied_area"]
 
@@ -95,10 +105,45 @@ def _build_W(values: dict, key: str, ctx: dict) -> Polytope:
 
 
 def _check_n(dyn: dict, key: str, ctx: dict) -> None:
+    """At least 4 states (p = 2 or 3 positions and more); a discrete model is recorded for ``position``."""
     n = ctx["n"]
-    if n not in (4, 6):
+    if n < 4:
         where = "dynamics.dim" if "preset" in dyn else "dynamics.Ad" if "Ad" in dyn else "dynamics.A"
         raise ConfigError(f"{where}: the state dimension must be 2p with p = 2 or 3 (n = 4 or 6), got n = {n}")
+    ctx["discrete_model"] = (dyn["Ad"], dyn["Bd"], dyn["Ts"]) if "Ad" in dyn else None
+
+
+def _position_spec():
+    """:func:`~twostage.config.common.position_spec` that also knows a discrete model ``{Ad, Bd, Ts}``
+    (inferred only for the exact ZOH of the kinematic form: :func:`twostage.denied.problem.discrete_position_indices`)."""
+    spec = position_spec()
+    parse, absent = spec.parser, spec.absent
+
+    def discrete(value, key: str, ctx: dict, explicit: bool):
+        Ad, Bd, Ts = ctx["discrete_model"]
+        try:
+            idx = discrete_position_indices(Ad, Bd, Ts, value)
+        except ConfigError as err:
+            raise _rekey(err, key) from None
+        _record_position(idx, ctx, explicit=explicit)
+        return idx
+
+    def parse_any(value, key: str, ctx: dict):
+        if ctx.get("discrete_model") is None:
+            return parse(value, key, ctx)
+        raw = as_list(value)
+        if not isinstance(raw, (list, tuple)):
+            raise ConfigError(f"{key}: must be a list of state indices (e.g. [0, 1]), got {kind_of(value)}")
+        return discrete(raw, key, ctx, True)
+
+    def absent_any(key: str, ctx: dict):
+        if ctx.get("discrete_model") is None:
+            return absent(key, ctx)
+        discrete(None, key, ctx, False)
+        return MISSING
+
+    spec.parser, spec.absent = parse_any, absent_any
+    return spec
 
 
 def _steps(doc: str, default: int) -> Integer:
@@ -113,8 +158,9 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
     "a denied_area configuration", {
         "problem": Const(NAME, "the problem type", required=True),
         "dynamics": _dynamics,
+        "position": _position_spec(),
         "weights": weights_spec(sampled=True, discrete=True),
-        "areas": areas_spec(area=_AREA, ellipsoids=False),
+        "areas": areas_spec(area=_AREA),
         "x0": x0_spec(area=_AREA),
         "perturbation": Section("the polytope W of (5.7) that every w_k lies in; exactly one form", {
             "box": Either("W = [-h, h]^n: one half-width h for every state, or n of them",
@@ -223,8 +269,12 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
     Q, R = weights.get("Q"), weights.get("R")
     if "Qd" in weights:                                # the discrete weights, used as given
         extra.update(Qd=weights["Qd"], Rd=weights["Rd"])
+    if "position" in v:
+        extra["position"] = v["position"]
+    if "area" in areas:                                # the ellipsoids, each with its shape and centre
+        extra.update(area=areas["area"], target=areas["target"])
     try:
-        problem = DeniedAreaProblem(A, B, Ts, Q, R, areas["D_p"], areas["d1"], areas["d2"], v["x0"], W,
+        problem = DeniedAreaProblem(A, B, Ts, Q, R, areas.get("D_p"), areas.get("d1"), areas.get("d2"), v["x0"], W,
                                     Ns_max=controller["Ns_max"], inner_steps=controller["inner_steps"], **extra)
     except ConfigError as err:
         msg = str(err)

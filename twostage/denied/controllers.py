@@ -197,8 +197,8 @@ class NominalController(Controller):
             u = pr.outer_control(x, pl.Ns - k, pl.r_Ns)
             if k == 0:
                 self.plans.append(StepPlan(0, self.x0.copy(), pl.Ns, pl.value, pl.r_Ns, None, pl.r_Ns, pl.r_N,
-                                           pl.x[: pl.Ns + 1], pl.x[pl.Ns:], pr.position(pl.r_Ns)[None, :],
-                                           pr.position(pl.r_N)[None, :]))
+                                           pl.x[: pl.Ns + 1], pl.x[pl.Ns:], pr.positions(pl.r_Ns)[None, :],
+                                           pr.positions(pl.r_N)[None, :]))
         else:
             self._switch(k, f"planned switching time Ns={pl.Ns} (EP5)", pl.u[pl.Ns:])
             u = self._inner(k)
@@ -275,8 +275,8 @@ class RobustPlanController(Controller):
                 Xo = pr.outer_trajectory(self.x0, p8.h, p8.r_Ns)
                 ui, Xi = pr.inner_controls(p8.r0i, p8.r_N)
                 self.plans.append(StepPlan(0, self.x0.copy(), p8.h, p8.value, p8.r_Ns, p8.r_s, p8.r0i, p8.r_N, Xo,
-                                           Xi, pr.position(p8.r_Ns) + pr.outer_vertices(p8.h),
-                                           pr.position(p8.r_N) + pr.inner_vertices))
+                                           Xi, pr.positions(p8.r_Ns) + pr.outer_vertices(p8.h),
+                                           pr.positions(p8.r_N) + pr.inner_vertices))
             Ns = self.p8.h
             if k < Ns:
                 u = pr.outer_control(np.asarray(measurement, float), Ns - k, self.p8.r_Ns)
@@ -424,8 +424,8 @@ class RobustMPCController(Controller):
                 ui, Xi = pr.inner_controls(r.r0i, r.r_N)
                 self.plans.append(StepPlan(k, x.copy(), Ns_star, r.value, r.r_Ns, r.r_s, r.r0i, r.r_N,
                                            pr.outer_trajectory(x, Ns_star - k, r.r_Ns), Xi,
-                                           pr.position(r.r_Ns) + pr.outer_vertices(Ns_star - k),
-                                           pr.position(r.r_N) + pr.inner_vertices, values))
+                                           pr.positions(r.r_Ns) + pr.outer_vertices(Ns_star - k),
+                                           pr.positions(r.r_N) + pr.inner_vertices, values))
                 self._prev = {Ns: r for Ns, r in results.items() if r.feasible}
             else:
                 reason = note or "no feasible switching time"

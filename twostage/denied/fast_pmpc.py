@@ -55,7 +55,7 @@ from typing import Sequence
 import numpy as np
 
 from twostage.denied import fast_ipm
-from twostage.denied.oracle import FeasibilityResult, feasibility_oracle
+from twostage.denied.oracle import FeasibilityResult
 from twostage.denied.pmpc import PMPCSolver, SubproblemResult
 from twostage.denied.problem import BACKOFF, DeniedAreaProblem
 from twostage.errors import ConfigError
@@ -142,9 +142,11 @@ class FastPMPCSolver(PMPCSolver):
         self.mo, self.mi, self.mw = pr.sets.m_outer, len(self.Vi), len(self.gw)
         self.m = 2 * self.mo + self.mi + self.q * self.mw
         self._consts = (pr.d1 * (1 + BACKOFF), BACKOFF * pr.d1 ** 2, pr.d2 ** 2 * (1 - BACKOFF))
-        #: the batch covers (P-MPC) as PMPCSolver poses it with the positions first (C = [I 0]); any other
-        #: layout is solved by PMPCSolver alone
-        self.supported = bool(np.array_equal(pr.C, np.hstack([np.eye(p), np.zeros((p, n - p))])))
+        #: the batch covers (P-MPC) as PMPCSolver poses it with the positions first (C = [I 0]) and the
+        #: thesis's concentric areas (one shape D_p, both centred at the origin); any other layout (another
+        #: selector, an off-centre area or target, a target shape of its own) is solved by PMPCSolver alone
+        self.supported = bool(np.array_equal(pr.C, np.hstack([np.eye(p), np.zeros((p, n - p))]))
+                              and pr.concentric)
         self._h: dict[int, _Horizon] = {}
         self._stacks: dict[tuple, dict] = {}
         self._step: tuple | None = None           # (x bytes, j) of the cached step
@@ -173,6 +175,8 @@ class FastPMPCSolver(PMPCSolver):
     def build_all(self, ball: bool = True) -> None:
         """Precompute the horizon data, build the C kernel (once per machine, cached) and, for (P-MPC),
         the first step from the problem's ``x0``."""
+        if not self.supported:                   # PMPCSolver alone (see ``supported``)
+            return super().build_all(ball)
         for h in self.pr.horizons:
             self._horizon(h)
         if self.backend != "numpy":
@@ -194,7 +198,8 @@ class FastPMPCSolver(PMPCSolver):
         n_starts : int
             Cold starts of the multistart.
         """
-        self._first_step(np.asarray(x0, float), n_starts)
+        if self.supported:                       # else every call goes to PMPCSolver (nothing to cache)
+            self._first_step(np.asarray(x0, float), n_starts)
 
     def _kept_blocks(self, h: int) -> list[int]:
         n = self.pr.n
@@ -535,8 +540,7 @@ class FastPMPCSolver(PMPCSolver):
             key = self._horizon(h).Vex.tobytes()
             cert = self._oracle.get(key)
             if cert is None:
-                cert = feasibility_oracle(self.pr.outer_vertices(h), float(np.linalg.norm(x[:self.pr.p])),
-                                          self.pr.D_p, self.pr.d1)
+                cert = self.pr.switching_oracle(h, x)
                 self._oracle[key] = cert
             if not cert.feasible:
                 self.n_confirmed_infeasible += 1
@@ -570,7 +574,7 @@ class FastPMPCSolver(PMPCSolver):
                 continue
             res_p = self.pr.psss_residuals(h, x, res.r_Ns, res.r_s)
             margin = float(min(np.min(res_p["sep"]), np.min(res_p["ball"])))
-            return FeasibilityResult(True, margin, self.pr.position(res.r_Ns).copy(), res.r_s.copy(),
+            return FeasibilityResult(True, margin, self.pr.positions(res.r_Ns).copy(), res.r_s.copy(),
                                      f"horizon {hh} of the same step")
         return None
 

@@ -246,7 +246,7 @@ def _oracle_margin(V, rho, D_p, d1, c, s) -> float:
 
 
 def feasibility_oracle(vertices, rho: float, D_p, d1: float, *, method: str = "auto",
-                       n_grid: int | None = None) -> FeasibilityResult:
+                       n_grid: int | None = None, center=None) -> FeasibilityResult:
     """Solver-independent test of (5.41)-(5.44) for one horizon.
 
     Parameters
@@ -254,7 +254,7 @@ def feasibility_oracle(vertices, rho: float, D_p, d1: float, *, method: str = "a
     vertices : (k, p) array
         Vertices of the position projection ``C W^o``.
     rho : float
-        ``|x_j|_p`` (5.43)-(5.44).
+        ``|x_j|_p`` (5.43)-(5.44) (``|C x_j - c_1|`` about the area's centre, see ``center``).
     D_p : (p, p) array
         Shape of the denied area.
     d1 : float
@@ -265,6 +265,10 @@ def feasibility_oracle(vertices, rho: float, D_p, d1: float, *, method: str = "a
         (see the module docstring; resolution-limited).
     n_grid : int, optional
         Grid points of ``"scan-nlp"`` (default 72 for p = 2, 160 for p = 3).
+    center : (p,) array, optional
+        The centre ``c_1`` of the denied area ``(y - c_1)^T D_p (y - c_1) <= d1^2`` (default: the origin).
+        (5.41)-(5.44) are invariant under the translation by ``c_1``: ``rho`` is then ``|C x_j - c_1|`` and the
+        witness ``(c, r_s)`` is returned in absolute positions.
 
     Returns
     -------
@@ -273,6 +277,11 @@ def feasibility_oracle(vertices, rho: float, D_p, d1: float, *, method: str = "a
     """
     V = np.asarray(vertices, dtype=float)
     p = V.shape[1]
+    if center is not None and np.any(center):
+        c0 = np.asarray(center, dtype=float).reshape(p)
+        res = feasibility_oracle(V, rho, D_p, d1, method=method, n_grid=n_grid)
+        shift = (lambda a: None if a is None else np.asarray(a, float) + c0)
+        return FeasibilityResult(res.feasible, res.margin, shift(res.c), shift(res.r_s), res.method)
     D_p = np.asarray(D_p, dtype=float)
     if method == "auto":
         method = "exact-2d" if p == 2 else "scan-nlp"

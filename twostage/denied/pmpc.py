@@ -61,7 +61,7 @@ from typing import Sequence
 
 import numpy as np
 
-from twostage.denied.oracle import FeasibilityResult, feasibility_oracle
+from twostage.denied.oracle import FeasibilityResult, feasibility_oracle  # noqa: F401 (re-exported)
 from twostage.denied.problem import BACKOFF, IPOPT_DEFAULTS, IPOPT_WARM, SQP_DEFAULTS, DeniedAreaProblem
 from twostage.errors import ConfigError, SolverError
 
@@ -143,21 +143,28 @@ class _NLP:
         M = ca.DM(pr.sets.lifted(h))         # constant of this horizon's instance (see class doc)
         Vo = ca.SX.sym("Vo", mo, p)
         Vi = ca.SX.sym("Vi", mi, p)
-        Dp = ca.DM(pr.D_p)
+        Dp = ca.DM(pr.D_p)                      # the area's shape S_1
+        Dt = ca.DM(pr.target.shape)             # the target's shape S_2 (= D_p for the thesis)
+        first = pr.position == tuple(range(p))
+        sel = (lambda z: z[:p]) if first else (lambda z: z[list(pr.position)])   # C z
+        c1 = None if pr.area.is_centered else ca.DM(pr.area.center)
+        c2 = None if pr.target.is_centered else ca.DM(pr.target.center)
         e = ca.mtimes(ca.DM(pr.A_inner), r0) - rN
         f = (ca.mtimes([x.T, Xi1, x]) + 2 * ca.mtimes([x.T, Xi2, r]) + ca.mtimes([r.T, Xi3, r])
              + 0.5 * ca.mtimes([e.T, ca.DM(pr.Delta_inv), e]))
-        cpos = r[:p]
-        nvec = ca.mtimes(Dp, s)
-        g = [ca.dot(cpos + Vo[k, :].T - s, nvec) for k in range(mo)]           # (5.41)
+        # positions about the area's centre c_1 (s is the absolute boundary point r_s)
+        cpos = sel(r) if c1 is None else sel(r) - c1
+        sc = s if c1 is None else s - c1
+        nvec = ca.mtimes(Dp, sc)
+        g = [ca.dot(cpos + Vo[k, :].T - sc, nvec) for k in range(mo)]          # (5.41)
         if not fixed_s:
-            g.append(ca.mtimes([s.T, Dp, s]) - pr.d1 ** 2)                   # (5.42)
+            g.append(ca.mtimes([sc.T, Dp, sc]) - pr.d1 ** 2)                 # (5.42)
         if ball:
-            rho2 = ca.sumsqr(x[:p])
+            rho2 = ca.sumsqr(sel(x) if c1 is None else sel(x) - c1)
             g += [rho2 - ca.sumsqr(cpos + Vo[k, :].T) for k in range(mo)]  # (5.44)
         for k in range(mi):                                                  # (5.24)
-            y = rN[:p] + Vi[k, :].T
-            g.append(pr.d2 ** 2 - ca.mtimes([y.T, Dp, y]))
+            y = sel(rN) + Vi[k, :].T if c2 is None else sel(rN) + Vi[k, :].T - c2
+            g.append(pr.d2 ** 2 - ca.mtimes([y.T, Dt, y]))
         g += list(ca.vertsplit(r0 - r - ca.mtimes(M, w)))                    # lifted W^o membership
         self.box = pr.W.box_bounds
         Gw, gw = pr.W.H
@@ -326,8 +333,8 @@ class PMPCSolver:
         """A start with ``r_s`` on the boundary in the direction of ``x_j`` (rotated by ``angle_offset``
         in the first position plane) and the PSSS centred between the boundary and ``|x_j|_p``."""
         pr = self.pr
-        p = pr.p
-        xp = np.asarray(x_j, float)[:p]
+        c1 = pr.area.center
+        xp = pr.positions(x_j) - c1
         u = xp / max(np.linalg.norm(xp), 1e-12)
         if angle_offset:
             cth, sth = math.cos(angle_offset), math.sin(angle_offset)
@@ -337,7 +344,7 @@ class PMPCSolver:
         rho = float(np.linalg.norm(xp))
         rad = 0.5 * (np.linalg.norm(s) + rho)
         c = u * max(rad, np.linalg.norm(s) + 1e-3) - pr.outer_vertices(h).mean(axis=0)
-        return self.seed_from_witness(h, x_j, c, s)
+        return self.seed_from_witness(h, x_j, c + c1, s + c1)
 
     def seed_from_witness(self, h: int, x_j, c, s) -> np.ndarray:
         """Full start from a position witness ``(c, s)``: the switching state ``r`` with position ``c``
@@ -522,9 +529,8 @@ class PMPCSolver:
             return done(sol, z, lxo, lgo, viol, "corrected", info0,
                         note=f"IPOPT {info0['status']} but its point is feasible (violation {viol:.2g})")
         # 3. the solver-independent test of (5.41)-(5.44)
-        rho = float(np.linalg.norm(x_j[:pr.p]))
         if ball:
-            cert = witness_hint or feasibility_oracle(pr.outer_vertices(h), rho, pr.D_p, pr.d1)
+            cert = witness_hint or pr.switching_oracle(h, x_j)
         else:   # (P8): (5.41)-(5.42) alone are always feasible - a far-away PSSS
             cert = FeasibilityResult(True, math.inf, None, None, "trivial")
         if not cert.feasible:

@@ -49,14 +49,14 @@ from scipy.optimize import minimize
 from twostage import _validate as v
 from twostage.defaults import DENIED_CONTROLLER, LIMITS
 from twostage.errors import ConfigError, SolverError
-from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable
-from twostage.qc2qp import P4Result, solve_p4
-from twostage.sets import (Polytope, PropagatedSets, closed_loop_steps_to_go, inner_transition_maps,
+from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable, position_indices
+from twostage.qc2qp import P4Result, solve_p4, solve_qc2qp_boundary
+from twostage.sets import (Ellipsoid, Polytope, PropagatedSets, closed_loop_steps_to_go, inner_transition_maps,
                            outer_transition_maps)
 from twostage.values import as_list, is_number, kind_of, parse_int, parse_matrix, parse_number, parse_vector
 
 __all__ = ["DeniedAreaProblem", "NominalPlan", "P7Result", "OuterTerms", "BACKOFF", "IPOPT_DEFAULTS",
-           "IPOPT_WARM", "SQP_DEFAULTS"]
+           "IPOPT_WARM", "SQP_DEFAULTS", "discrete_position_indices"]
 
 IPOPT_DEFAULTS: dict[str, Any] = {
     "print_level": 0,
@@ -178,6 +178,71 @@ def _describe_W(W: Polytope) -> str:
     return f"polytope with {len(W.vertices)} vertices"
 
 
+def _selected(S: np.ndarray, position: tuple[int, ...], n: int) -> np.ndarray:
+    """``C^T S C`` for the position selector ``C`` (``blkdiag(S, 0)`` for the positions first)."""
+    D = np.zeros((n, n))
+    D[np.ix_(list(position), list(position))] = S
+    return D
+
+
+def _fmt(y: Any) -> str:
+    return "[" + ", ".join(f"{float(t):.4g}" for t in np.asarray(y).ravel()) + "]"
+
+
+def discrete_position_indices(Ad, Bd, Ts: float, position=None) -> tuple[int, ...]:
+    """The position indices of a discrete model ``x_{k+1} = Ad x_k + Bd u_k`` (given or inferred).
+
+    Given, they are checked as for a continuous model (:func:`twostage.linear.position_indices`).  Omitted,
+    they are inferred (``0, .., p - 1``) only when ``(Ad, Bd)`` is the zero-order hold (5.2) with ``Ts`` of a
+    model in the thesis's kinematic form: the principal matrix logarithm of ``[[Ad, Bd], [0, I]]`` divided
+    by ``Ts`` is ``[[A, B], [0, 0]]`` with ``A[:p, :p] = 0``, ``A[:p, p:] = I``, ``B[:p] = 0`` (to 1e-8
+    relative; the exact ZOH of the double integrator passes).
+
+    Parameters
+    ----------
+    Ad : (n, n) array; Bd : (n, m) array; Ts : float, the sampling time.
+    position : sequence of distinct integers in ``[0, n)``, or None to infer.
+
+    Returns
+    -------
+    tuple of int
+
+    Raises
+    ------
+    ConfigError
+        One line starting with ``position`` (as :func:`twostage.linear.position_indices`), or asking for
+        ``position`` when the model is not the ZOH of the kinematic form.
+    """
+    Ad, Bd = np.asarray(Ad, float), np.asarray(Bd, float)
+    if position is not None:
+        return position_indices(Ad, Bd, position)
+    n, m = Bd.shape
+    ok = False
+    if n % 2 == 0 and np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd)):
+        import warnings
+        from scipy.linalg import logm
+        E = np.block([[Ad, Bd], [np.zeros((m, n)), np.eye(m)]])
+        try:
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                L = np.asarray(logm(E), dtype=complex) / float(Ts)
+        except (ValueError, np.linalg.LinAlgError):      # pragma: no cover - logm of a singular matrix
+            L = None
+        if L is not None and np.all(np.isfinite(L)) and float(np.max(np.abs(L.imag))) <= 1e-9:
+            L = L.real
+            p = n // 2
+            tol = 1e-8 * max(1.0, float(np.max(np.abs(L))))
+            ok = bool(np.max(np.abs(L[:p, :p]), initial=0.0) <= tol
+                      and np.max(np.abs(L[:p, p:n] - np.eye(p)), initial=0.0) <= tol
+                      and np.max(np.abs(L[:p, n:]), initial=0.0) <= tol)
+    if not ok:
+        raise ConfigError(
+            f"position: missing: the discrete model (n = {n} states) is not the zero-order hold of the kinematic "
+            "form x = [positions; velocities] (n = 2p, x_p' = x_v), so which states are positions is unknown; "
+            "give their indices in x, e.g. position: [0, 1]")
+    return tuple(range(n // 2))
+
+
 # ============================================================================ set data
 def _hull_vertices(points: np.ndarray, scale: float) -> np.ndarray:
     """Vertices of the hull of ``points`` (k, p), p = 2 or 3, robust to lower dimension."""
@@ -209,12 +274,14 @@ def _projected_sum(maps: np.ndarray, W: Polytope, C: np.ndarray) -> list[np.ndar
 class _SetData:
     """Lifted maps and position-projection vertices of ``W^o`` (per horizon) and ``W^i``."""
 
-    def __init__(self, lq: DiscreteLQ, W: Polytope, Ns_max: int, inner_steps: int, p: int):
-        n = lq.n
-        self.C = np.hstack([np.eye(p), np.zeros((p, n - p))])
+    def __init__(self, lq: DiscreteLQ, W: Polytope, Ns_max: int, inner_steps: int, position: tuple[int, ...]):
+        n, p = lq.n, len(position)
+        self.C = np.zeros((p, n))
+        self.C[np.arange(p), list(position)] = 1.0
         F = closed_loop_steps_to_go(lq.Ad, lq.Bd, lq.H)
         if p == 2:
-            ps = PropagatedSets(W, Ns_max, closed_loop=F, Ad=lq.Ad, inner_max=inner_steps)
+            ps = PropagatedSets(W, Ns_max, closed_loop=F, Ad=lq.Ad, inner_max=inner_steps,
+                                position_dims=tuple(position))
             self.outer_maps = np.array(ps.outer.maps)
             self.inner_maps = np.array(ps.inner.maps[:inner_steps])
             self.outer_vertices = [np.array(ps.outer.polygon_vertices(h)) for h in range(Ns_max + 1)]
@@ -248,7 +315,9 @@ class NominalPlan:
     """(EP5) for one ``Ns`` and the controls (5.5a)-(5.5b) applied to the noiseless system (5.1).
 
     ``value`` is the total (P5) cost ``|x0|^2_Xi1 + y^T M y + 2 q^T y``; ``u`` (N, m) and ``x``
-    (N+1, n) with ``x[Ns] = r_Ns``, ``x[N] = r_N``.
+    (N+1, n) with ``x[Ns] = r_Ns``, ``x[N] = r_N``.  ``path``: which formulation answered, ``"p4"``
+    (:func:`~twostage.qc2qp.solve_p4`, both areas centred at the origin), ``"qc2qp"`` (the general QC2QP,
+    :func:`~twostage.qc2qp.solve_qc2qp_boundary`) or ``"fallback"`` (that QC2QP answered by IPOPT).
     """
 
     Ns: int
@@ -261,6 +330,7 @@ class NominalPlan:
     u: np.ndarray
     x: np.ndarray
     p4: P4Result
+    path: str = "p4"
 
 
 @dataclass
@@ -396,6 +466,9 @@ class DeniedAreaProblem:
     Bd: Any = None
     Qd: Any = None
     Rd: Any = None
+    position: Any = None
+    area: Any = None
+    target: Any = None
 
     def __post_init__(self) -> None:
         discrete = self.Ad is not None or self.Bd is not None
@@ -408,14 +481,23 @@ class DeniedAreaProblem:
         if A.shape[0] != A.shape[1]:
             raise ConfigError(f"{a}: must be square, got shape {A.shape}")
         n = A.shape[0]
-        if n not in (4, 6):
-            raise ConfigError(f"{a}: state dimension must be 2p with p = 2 or 3, got {n}")
-        p = n // 2
         B = v.matrix(self.Bd if discrete else self.B, b)
         if B.shape[0] != n:
             raise ConfigError(f"{b}: expected {n} rows to match {a}, got {B.shape[0]}")
         m = B.shape[1]
         Ts = _positive(self.Ts, "Ts")
+        if not is_reachable(A, B):
+            raise ConfigError(f"{a}, {b}: the pair must be reachable (Assumption 4.1)")
+        explicit = self.position is not None
+        if not explicit and n not in (4, 6):
+            raise ConfigError(f"{a}: state dimension must be 2p with p = 2 or 3, got {n} (or give position: the "
+                              "indices of the 2 or 3 position coordinates in x)")
+        with np.errstate(all="ignore"):
+            position = (discrete_position_indices(A, B, Ts, self.position) if discrete
+                        else position_indices(A, B, self.position))
+        p = len(position)
+        if p not in (2, 3):
+            raise ConfigError(f"position: the denied area needs p = 2 or 3 position coordinates, got {p} indices")
         weights_d = self.Qd is not None or self.Rd is not None
         q, r = ("Qd", "Rd") if weights_d else ("Q", "R")
         if weights_d and (self.Q is not None or self.R is not None):
@@ -426,26 +508,30 @@ class DeniedAreaProblem:
                                                  what=f" (n = {n} states)"), q)
         R = v.positive_definite(parse_matrix(self.Rd if weights_d else self.R, r, (m, m),
                                              what=f" (m = {m} inputs)"), r)
-        D_p = v.positive_definite(parse_matrix(self.D_p, "D_p", (p, p), what=f" (p = {p} position coordinates)"),
-                                  "D_p")
-        d1 = _positive(self.d1, "d1")
-        d2 = _positive(self.d2, "d2")
-        if not d1 > d2:
-            raise ConfigError(f"d2: must be smaller than d1 = {d1} (target inside the denied area), got {d2}")
+        area, target, shorthand = self._areas(p, explicit)
         x0 = parse_vector(self.x0, "x0", n, what=f" (n = {n} states)")
-        if float(np.sqrt(x0[:p] @ D_p @ x0[:p])) <= d1:
-            raise ConfigError("x0: must lie outside the denied area (|x0_p|_D_p > d1)")
+        y0 = x0[list(position)]
+        with np.errstate(over="ignore", invalid="ignore"):
+            level = float(area.value(y0))
+        if not level > area.radius ** 2:            # NaN-safe
+            if shorthand:
+                raise ConfigError("x0: must lie outside the denied area (|x0_p|_D_p > d1)")
+            raise ConfigError(f"x0: must lie outside the denied area (its position {_fmt(y0)} has |y - area.center|_S "
+                              f"= {math.sqrt(max(level, 0.0)):.4g} <= area.radius = {area.radius:g})")
         Ns_max = _int(self.Ns_max, "Ns_max", 1)
         inner_steps = _int(self.inner_steps, "inner_steps", 1)
         self.feas_tol = _positive(self.feas_tol, "feas_tol")
-        if not is_reachable(A, B):
-            raise ConfigError(f"{a}, {b}: the pair must be reachable (Assumption 4.1)")
         W = _as_polytope(self.W, n)
         self.discrete_model, self.discrete_weights = discrete, weights_d
         self.A, self.B = (None, None) if discrete else (A, B)
         self.Q, self.R = (None, None) if weights_d else (Q, R)
-        self.Ts, self.D_p = Ts, D_p
-        self.d1, self.d2, self.x0, self.W = d1, d2, x0, W
+        self.Ts, self.x0, self.W = Ts, x0, W
+        self.position, self.area, self.target = tuple(int(i) for i in position), area, target
+        # the area's shape and radius and the target's radius (also for ellipsoids given with their own
+        # centres; to_dict reports D_p, d1, d2 only for the concentric shorthand)
+        self.D_p, self.d1, self.d2 = np.array(area.shape), float(area.radius), float(target.radius)
+        self.concentric = bool(area.is_centered and target.is_centered
+                               and np.array_equal(area.shape, target.shape))
         self.Ns_max, self.inner_steps = Ns_max, inner_steps
         self.n, self.m, self.p = n, m, p
 
@@ -475,13 +561,13 @@ class DeniedAreaProblem:
         self._outer_terms: dict[int, "OuterTerms"] = {}
         # candidate horizons: h >= c, and shorter ones whose reachable switching states still cover
         # every position (rank C [B, AB, .., A^{h-1} B] = p), see OuterTerms
-        self.D = np.zeros((n, n))
-        self.D[:p, :p] = D_p
+        self.D = _selected(area.shape, self.position, n)                 # C^T S_1 C (blkdiag(D_p, 0))
+        self.D_target = _selected(target.shape, self.position, n)        # C^T S_2 C
         self.Delta = self.lq.delta(inner_steps)
         self.Delta_inv = _sym(np.linalg.inv(self.Delta))
         self.A_inner = np.linalg.matrix_power(self.Ad, inner_steps)
         with np.errstate(over="ignore", invalid="ignore"):
-            self.sets = _SetData(self.lq, W, Ns_max, inner_steps, p)
+            self.sets = _SetData(self.lq, W, Ns_max, inner_steps, self.position)
         if not (np.all(np.isfinite(self.sets.inner_vertices))
                 and all(np.all(np.isfinite(V)) for V in self.sets.outer_vertices)):
             raise ConfigError(f"W: too large: the propagated sets W^o, W^i overflow (max |w_i| = "
@@ -490,12 +576,52 @@ class DeniedAreaProblem:
         self.horizons = [h for h in range(1, Ns_max + 1) if h >= self.c or self.outer_terms(h).positions_reachable]
         # (5.24) must be satisfiable: the PSTS position set fits in the target
         rad = self._min_enclosing_radius(self.sets.inner_vertices)
+        d2, r2 = self.d2, ("d2" if shorthand else "target.radius")
         if not rad <= d2 * (1 - 1e-9):           # NaN-safe
             raise ConfigError(f"W: the predicted set of terminal states (5.14) does not fit in the target "
-                              f"(needs radius {rad:.4g} > d2 = {d2:g}, too large by {rad - d2:.3g} = "
-                              f"{100 * (rad - d2) / d2:.3g}% of d2); (P7) is infeasible")
+                              f"(needs radius {rad:.4g} > {r2} = {d2:g}, too large by {rad - d2:.3g} = "
+                              f"{100 * (rad - d2) / d2:.3g}% of {r2}); (P7) is infeasible")
         self._nominal_cache: dict[int, NominalPlan] = {}
         self._p7 = None
+
+    def _areas(self, p: int, explicit: bool) -> tuple[Ellipsoid, Ellipsoid, bool]:
+        """``(area, target, shorthand)`` from the ellipsoids or from the concentric ``D_p, d1, d2``."""
+        from twostage.timecostly.problem import _area_arg, _stated_size
+        shorthand = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is not None]
+        if self.area is not None or self.target is not None:
+            if shorthand:
+                raise ConfigError(f"{shorthand[0]}: give either area and target or the shorthand D_p, d1, d2, "
+                                  "not both")
+            missing = [k for k in ("area", "target") if getattr(self, k) is None]
+            if missing:
+                raise ConfigError(f"{missing[0]}: missing (area and target go together; or use the shorthand "
+                                  "D_p, d1, d2)")
+            area = _area_arg(self.area, "area", p, explicit)
+            target = _area_arg(self.target, "target", p, explicit)
+            ratio, point = target.containment(area)
+            if not ratio < 1.0:                       # NaN-safe
+                raise ConfigError(
+                    f"target: must lie inside the area, but it reaches |y - area.center|_S = {ratio:.6g} area.radius "
+                    f"at y = {_fmt(point)} ({100 * (ratio - 1):.3g} % of the area's radius beyond its boundary; "
+                    f"containment margin {1 - ratio:.3g})")
+            return area, target, False
+        missing = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is None]
+        if missing:
+            raise ConfigError(f"{missing[0]}: missing (give D_p, d1, d2, or area and target)")
+        if explicit:
+            k = _stated_size(self.D_p)
+            if k is not None and k != p:
+                raise ConfigError(f"position: has {p} indices but D_p is {k}x{k}; give one index per position "
+                                  "coordinate")
+        D_p = v.positive_definite(parse_matrix(self.D_p, "D_p", (p, p), what=f" (p = {p} position coordinates)"),
+                                  "D_p")
+        d1 = _positive(self.d1, "d1")
+        d2 = _positive(self.d2, "d2")
+        if not d1 > d2:
+            raise ConfigError(f"d2: must be smaller than d1 = {d1} (target inside the denied area), got {d2}")
+        if not math.isfinite(d1 * d1):
+            raise ConfigError(f"d1: too large (d1^2 overflows), got {d1:g}")
+        return Ellipsoid(D_p, d1, name="area"), Ellipsoid(D_p, d2, name="target"), True
 
     # ------------------------------------------------------------------ pickling (solvers are rebuilt)
     def __getstate__(self):
@@ -517,10 +643,11 @@ class DeniedAreaProblem:
         dict
             ``A, B`` (None for a discrete model), ``Ts``, ``Ad, Bd`` (the discrete model: the ZOH (5.2)
             of ``A, B``, or as given), ``Q, R`` (None when ``Qd, Rd`` were given: then ``Qd, Rd``),
-            ``D_p, d1, d2, x0``, ``W`` (``G``,
+            ``D_p, d1, d2`` (None unless the areas are the concentric shorthand), ``x0``, ``W`` (``G``,
             ``g``, ``vertices`` and ``box`` = ``{lower, upper}`` or None), ``Ns_max``, ``inner_steps``,
-            ``controllability_index``, ``horizons`` (candidate horizons), ``n, m, p`` and
-            ``psts_vertices`` (position vertices of ``W^i``).
+            ``controllability_index``, ``horizons`` (candidate horizons), ``n, m, p``,
+            ``psts_vertices`` (position vertices of ``W^i``), ``position`` (the indices of ``y = C x``) and
+            ``area``, ``target`` (``{shape, radius, center}``).
         """
         G, g = self.W.H
         box = self.W.box_bounds
@@ -534,9 +661,9 @@ class DeniedAreaProblem:
             "Bd": self.Bd.tolist(),
             "Q": None if self.Q is None else np.asarray(self.Q).tolist(),
             "R": None if self.R is None else np.asarray(self.R).tolist(),
-            "D_p": np.asarray(self.D_p).tolist(),
-            "d1": float(self.d1),
-            "d2": float(self.d2),
+            "D_p": np.asarray(self.D_p).tolist() if self.concentric else None,
+            "d1": float(self.d1) if self.concentric else None,
+            "d2": float(self.d2) if self.concentric else None,
             "x0": np.asarray(self.x0).tolist(),
             "W": W,
             "Ns_max": int(self.Ns_max),
@@ -547,6 +674,9 @@ class DeniedAreaProblem:
             "m": int(self.m),
             "p": int(self.p),
             "psts_vertices": np.asarray(self.inner_vertices).tolist(),
+            "position": list(self.position),
+            "area": self.area.to_dict(),
+            "target": self.target.to_dict(),
         }
         if self.discrete_weights:                 # the weights as given (Q, R are None)
             d["Qd"], d["Rd"] = self.QD.tolist(), self.RD.tolist()
@@ -554,20 +684,46 @@ class DeniedAreaProblem:
 
     # ------------------------------------------------------------------ small helpers
     def _min_enclosing_radius(self, V: np.ndarray) -> float:
-        """``min_c max_k |c + v_k|_{D_p}`` (convex; Nelder-Mead on a convex function, then polished)."""
-        Lc = np.linalg.cholesky(self.D_p)
+        """``min_c max_k |c + v_k|_{S_2}`` (target shape; convex; Nelder-Mead on a convex function)."""
+        Lc = np.linalg.cholesky(self.target.shape)
         f = lambda c: float(np.max(np.linalg.norm((c + V) @ Lc, axis=1)))
         best = minimize(f, -V.mean(axis=0), method="Nelder-Mead",
                         options=dict(xatol=1e-12, fatol=1e-14, maxiter=20000))
         return float(best.fun)
 
     def d_norm(self, x) -> float:
-        """``|x_p|_{D_p}`` (equals ``sqrt(x^T D x)``)."""
-        xp = np.asarray(x, dtype=float)[: self.p]
-        return float(np.sqrt(xp @ self.D_p @ xp))
+        """``|C x - c_1|_{S_1}``, the denied area's norm of the position (``|x_p|_{D_p}`` for the thesis);
+        the state lies outside the area iff it exceeds ``d1`` (the area's radius)."""
+        d = self.positions(x) - self.area.center
+        return float(np.sqrt(d @ self.area.shape @ d))
 
-    def position(self, x) -> np.ndarray:
-        return np.asarray(x, dtype=float)[..., : self.p]
+    def target_norm(self, x) -> float:
+        """``|C x - c_2|_{S_2}``, the target's norm of the position; inside the target iff ``<= d2``."""
+        d = self.positions(x) - self.target.center
+        return float(np.sqrt(d @ self.target.shape @ d))
+
+    def positions(self, x) -> np.ndarray:
+        """``C x``: the position coordinates of one state (n,) or of rows (k, n)."""
+        return np.asarray(x, dtype=float)[..., list(self.position)]
+
+    @property
+    def selector(self) -> np.ndarray:
+        """(p, n) ``C`` with ``y = C x``."""
+        return self.C
+
+    @property
+    def p4_structure(self) -> bool:
+        """Whether (EP5) has the (P4) form (Section 4.3.2): area and target centred at the origin (their
+        shapes may differ); otherwise it is a general QC2QP (:func:`twostage.qc2qp.solve_qc2qp_boundary`)."""
+        return bool(self.area.is_centered and self.target.is_centered)
+
+    def switching_oracle(self, h: int, x_j, **kw):
+        """:func:`twostage.denied.oracle.feasibility_oracle` of (5.41)-(5.44) for horizon ``h`` from ``x_j``,
+        with the area's own shape and centre (``rho = |C x_j - c_1|``; the witness in absolute positions)."""
+        from twostage.denied.oracle import feasibility_oracle
+        rho = float(np.linalg.norm(self.positions(x_j) - self.area.center))
+        return feasibility_oracle(self.outer_vertices(h), rho, self.area.shape, self.area.radius,
+                                  center=self.area.center, **kw)
 
     def outer_vertices(self, h: int) -> np.ndarray:
         """Exact vertices (k, p) of the position projection of ``W^o`` for horizon ``h = Ns - j``."""
@@ -653,8 +809,25 @@ class DeniedAreaProblem:
         q = np.concatenate([oc.Xi2.T @ self.x0, np.zeros(n)])
         Z = np.zeros((n, n))
         G1 = np.block([[self.D, Z], [Z, Z]])
-        G2 = np.block([[Z, Z], [Z, self.D]])
+        G2 = np.block([[Z, Z], [Z, self.D_target]])
         return M, q, G1, G2
+
+    def ep5_qc2qp(self, Ns: int) -> tuple:
+        """(EP5) as a general QC2QP in ``y = [r_Ns; r_N]`` (the areas with their own centres and shapes).
+
+        ``q0(y) = y^T M y + 2 q^T y`` (:meth:`ep5_data`), ``q1(y) = (C r_Ns - c1)^T S1 (C r_Ns - c1) - r1^2 = 0``,
+        ``q2(y) = (C r_N - c2)^T S2 (C r_N - c2) - r2^2 <= 0``.
+
+        Returns
+        -------
+        tuple
+            ``(M, q, Q1, b1, c1, Q2, b2, c2)``, the arguments of :func:`twostage.qc2qp.solve_qc2qp_boundary`.
+        """
+        M, q, _, _ = self.ep5_data(Ns)
+        Z = np.zeros_like(self.C)
+        Q1, b1, c1 = self.area.quadratic(np.hstack([self.C, Z]))
+        Q2, b2, c2 = self.target.quadratic(np.hstack([Z, self.C]))
+        return M, q, Q1, b1, c1, Q2, b2, c2
 
     def nominal_plan(self, Ns: int) -> NominalPlan:
         """The nominal plan: (EP5) by Algorithm 1 for switching time ``Ns`` and the controls (5.5).
@@ -675,8 +848,13 @@ class DeniedAreaProblem:
             raise ConfigError(f"Ns: must be <= Ns_max = {self.Ns_max}, got {Ns}")
         if Ns in self._nominal_cache:
             return self._nominal_cache[Ns]
-        M, q, G1, G2 = self.ep5_data(Ns)
-        res = solve_p4(M, q, G1, G2, self.d1, self.d2)
+        if self.p4_structure:
+            M, q, G1, G2 = self.ep5_data(Ns)
+            res = solve_p4(M, q, G1, G2, self.d1, self.d2)
+            path = "p4"
+        else:
+            res = solve_qc2qp_boundary(*self.ep5_qc2qp(Ns), scales=(self.d1 ** 2, self.d2 ** 2))
+            path = "fallback" if res.method == "nlp_fallback" else "qc2qp"
         n = self.n
         r_Ns, r_N = res.y[:n].copy(), res.y[n:].copy()
         uo, xo = self.lq.outer_controls(self.x0, Ns, r_Ns)
@@ -685,7 +863,7 @@ class DeniedAreaProblem:
         inner = self.inner_cost_value(r_Ns, r_N)
         plan = NominalPlan(Ns, Ns + self.inner_steps, r_Ns, r_N, float(self.x0 @ self.lq.outer_cost(Ns).Xi1 @ self.x0
                                                                         + res.value),
-                           outer, inner, np.vstack([uo, ui]), np.vstack([xo, xi[1:]]), res)
+                           outer, inner, np.vstack([uo, ui]), np.vstack([xo, xi[1:]]), res, path)
         self._nominal_cache[Ns] = plan
         return plan
 
@@ -708,10 +886,12 @@ class DeniedAreaProblem:
             a = ca.SX.sym("a", n)
             e = a - rN
             f = 0.5 * ca.mtimes([e.T, ca.DM(self.Delta_inv), e])
-            Dp = ca.DM(self.D_p)
+            Dp = ca.DM(self.target.shape)
+            pos = rN[list(self.position)] if self.position != tuple(range(p)) else rN[:p]
+            shift = -self.target.center if not self.target.is_centered else None
             g = []
             for vk in self.inner_vertices:
-                y = rN[:p] + ca.DM(vk)
+                y = pos + ca.DM(vk if shift is None else vk + shift)
                 g.append(self.d2 ** 2 - ca.mtimes([y.T, Dp, y]))
             S = ca.nlpsol("p7", "ipopt", {"x": rN, "p": a, "f": f, "g": ca.vertcat(*g)},
                           {"ipopt": dict(IPOPT_DEFAULTS), "print_time": False})
@@ -741,7 +921,7 @@ class DeniedAreaProblem:
         a = self.A_inner @ x0i
         # start at the target centre with the velocity of the unconstrained optimum
         z0 = a.copy()
-        z0[: self.p] = -self.inner_vertices.mean(axis=0)
+        z0[list(self.position)] = self.target.center - self.inner_vertices.mean(axis=0)
         out = S(x0=z0, p=a, lbg=BACKOFF * self.d2 ** 2, ubg=np.inf)
         st = S.stats()
         r_N = np.array(out["x"]).ravel()
@@ -754,26 +934,29 @@ class DeniedAreaProblem:
 
     # ------------------------------------------------------------------ residuals (own checks)
     def psts_residuals(self, r_N) -> np.ndarray:
-        """(5.24) in distance units: ``d2 - |r_N + v_k|_{D_p}`` over the PSTS vertices (>= 0 feasible)."""
-        Lc = np.linalg.cholesky(self.D_p)
-        P = np.asarray(r_N, float)[: self.p] + self.inner_vertices
+        """(5.24) in distance units: ``d2 - |C r_N + v_k - c_2|_{S_2}`` over the PSTS vertices (>= 0 feasible)."""
+        Lc = np.linalg.cholesky(self.target.shape)
+        P = self.positions(r_N) + self.inner_vertices - self.target.center
         return self.d2 - np.linalg.norm(P @ Lc, axis=1)
 
     def psss_residuals(self, h: int, x_j, r_Ns, r_s, *, ball: bool = True) -> dict[str, np.ndarray]:
         """(5.41), (5.42), (5.44) in distance units (>= 0 / == 0 feasible) over the exact vertices.
 
-        ``sep``: ``(r_Ns + v_k - r_s)^T D r_s / |D_p r_s|``; ``sphere``: ``|r_s|_{D_p} - d1``;
-        ``ball``: ``|x_j|_p - |r_Ns + v_k|_p``.
+        With the area ``(y - c_1)^T S_1 (y - c_1) <= d1^2`` (``c_1 = 0``, ``S_1 = D_p`` for the thesis) and the
+        boundary point ``r_s`` (a position): ``sep``: ``(C r_Ns + v_k - r_s)^T S_1 (r_s - c_1) / |S_1 (r_s - c_1)|``;
+        ``sphere``: ``|r_s - c_1|_{S_1} - d1``; ``ball``: ``|C x_j - c_1| - |C r_Ns + v_k - c_1|``.
         """
         V = self.outer_vertices(h)
-        c = np.asarray(r_Ns, float)[: self.p]
+        c1 = self.area.center
+        c = self.positions(r_Ns)
         s = np.asarray(r_s, float)[: self.p]
-        nvec = self.D_p @ s
+        e = s - c1
+        nvec = self.D_p @ e
         nn = max(float(np.linalg.norm(nvec)), 1e-300)
         out = {"sep": ((c + V - s) @ nvec) / nn,
-               "sphere": np.array([float(np.sqrt(max(s @ self.D_p @ s, 0.0))) - self.d1])}
+               "sphere": np.array([float(np.sqrt(max(e @ self.D_p @ e, 0.0))) - self.d1])}
         if ball:
-            rho = float(np.linalg.norm(np.asarray(x_j, float)[: self.p]))
-            out["ball"] = rho - np.linalg.norm(c + V, axis=1)
+            rho = float(np.linalg.norm(self.positions(x_j) - c1))
+            out["ball"] = rho - np.linalg.norm(c + V - c1, axis=1)
         return out
 

@@ -176,7 +176,7 @@ def nominal_plan_dict(plan: NominalPlan) -> dict:
             "terminal_state": plan.r_N.tolist(), "cost": float(plan.value), "outer_cost": float(plan.outer_cost),
             "inner_cost": float(plan.inner_cost), "states": plan.x.tolist(), "controls": plan.u.tolist(),
             "certificate": {"strong_duality": bool(plan.p4.strong_duality), "gap": float(plan.p4.gap),
-                            "method": plan.p4.method, "branch": plan.p4.branch,
+                            "method": plan.p4.method, "branch": plan.p4.branch, "path": plan.path,
                             "verification": plan.p4.verification}}
 
 
@@ -268,8 +268,16 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
     if data.get("partial"):
         w("PARTIAL RESULT (interrupted): only the trials finished before the interruption\n\n")
     w("Denied area (thesis Chapter 5): robust target reaching under perturbations\n")
-    w(f"  n = {pd['n']}, p = {pd['p']}, Ts = {pd['Ts']:g}, d1 = {pd['d1']:g}, d2 = {pd['d2']:g}, "
+    concentric = pd.get("d1") is not None
+    radii = (f"d1 = {pd['d1']:g}, d2 = {pd['d2']:g}" if concentric else
+             f"area radius {pd['area']['radius']:g}, target radius {pd['target']['radius']:g}")
+    w(f"  n = {pd['n']}, p = {pd['p']}, Ts = {pd['Ts']:g}, {radii}, "
       f"Ns_max = {pd['Ns_max']}, inner_steps = {pd['inner_steps']}, x0 = {_fmt_vec(pd['x0'], 3)}\n")
+    if not concentric or list(pd.get("position", range(pd["p"]))) != list(range(pd["p"])):
+        a, t = pd["area"], pd["target"]
+        w(f"  positions y = x{list(pd['position'])}; denied area (y - c)^T S (y - c) <= r^2 with c = "
+          f"{_fmt_vec(a['center'], 3)}, r = {a['radius']:g}; target c = {_fmt_vec(t['center'], 3)}, "
+          f"r = {t['radius']:g}\n")
     w(f"  W: {wdesc}, {len(W['vertices'])} vertices\n")
     w(f"  Monte Carlo: {sim['trials']} trials per run, seed {sim['seed']}, {sim['workers']} worker(s), "
       f"near boundary: d1 <= |x_s,p| <= d1 + {sim['switch_margin']:g}\n")
@@ -284,7 +292,8 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
         w(f"  switching step    {hist}\n")
         sd, tn, c = s["switch_distance"], s["terminal_norm"], s["cost"]
         w(f"  switch distance   |x_s,p| - d1: median {_num(sd['median'], '.3f')}, min {_num(sd['min'], '.3f')}, "
-          f"max {_num(sd['max'], '.3f')}; terminal |x_N,p|: max {_num(tn['max'], '.3f')} (d2 = {pd['d2']:g})\n")
+          f"max {_num(sd['max'], '.3f')}; terminal |x_N,p|: max {_num(tn['max'], '.3f')} "
+          f"({'d2' if concentric else 'target radius'} = {pd['target']['radius'] if pd.get('area') else pd['d2']:g})\n")
         w(f"  cost              median {_num(c['median'], '.2f')} (min {_num(c['min'], '.2f')}, "
           f"max {_num(c['max'], '.2f')})\n")
         w(f"  step time         median {_num(tm['step_ms_median'], '.2f')} ms, max {_num(tm['step_ms_max'], '.2f')} ms"

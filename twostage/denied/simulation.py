@@ -23,8 +23,10 @@ on the worker count.  :func:`summarize` gives the rates and statistics.
 Success criteria (per trial):
 
 * ``switched_outside``: the switching position (the state at ``switch_step``, where the inner stage
-  starts) is outside the denied area, ``|x_s,p|_{D_p} >= d1``;
-* ``target_reached``: ``|x_N,p|_{D_p} <= d2``;
+  starts) is outside the denied area, ``|x_s,p|_{D_p} >= d1``; in general ``|C x_s - c_1|_{S_1} >= d1``
+  with the area's own shape ``S_1``, centre ``c_1`` and radius ``d1`` (:meth:`DeniedAreaProblem.d_norm`);
+* ``target_reached``: ``|x_N,p|_{D_p} <= d2``; in general ``|C x_N - c_2|_{S_2} <= d2``
+  (:meth:`DeniedAreaProblem.target_norm`);
 * ``success``: both (switched outside the denied area and reached the target);
 * ``proper_switch``: outside and within ``switch_margin`` of the boundary,
   ``d1 <= |x_s,p|_{D_p} <= d1 + switch_margin`` - the thesis's "sufficiently close to the boundary";
@@ -254,7 +256,7 @@ class TrialRecord:
     ``perturbations`` (N, n) with ``x_{k+1} = A^D x_k + B^D u_k + w_k``).
 
     ``switch_distance = |x_s,p|_{D_p} - d1`` at the switching position ``x_s = states[switch_step]``;
-    ``terminal_norm = |x_N,p|_{D_p}``; ``cost`` is the (P5) cost of the realised trajectory;
+    ``terminal_norm = |x_N,p|_{D_p}`` (in general ``|C x_s - c_1|_{S_1} - d1`` and ``|C x_N - c_2|_{S_2}``); ``cost`` is the (P5) cost of the realised trajectory;
     ``step_times`` (s) and ``step_iterations`` (IPOPT iterations) per control call;
     ``Ns_star``/``plan_costs`` per outer step; ``solve_kinds``/``solve_iterations`` the kind of start
     (``cold``/``warm-Ns``/``warm-shift``) and IPOPT iterations of the first call of every sub-problem;
@@ -425,8 +427,8 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
         s = n_end = k
     else:
         s, n_end = int(controller.switch_step), int(controller.N)
-    dist = problem.d_norm(X[s]) - problem.d1
-    term = problem.d_norm(X[-1])
+    dist = problem.d_norm(X[s]) - problem.d1          # |C x_s - c_1|_{S_1} - d1 (the area's own metric)
+    term = problem.target_norm(X[-1])                  # |C x_N - c_2|_{S_2} (the target's)
     proper = bool(0.0 <= dist <= switch_margin) and not error
     target = bool(term <= problem.d2) and not error
     outside = bool(dist >= 0)
