@@ -37,6 +37,7 @@ extensions = [
     "sphinx_gallery.gen_gallery",
     "config_reference",
     "api_coverage",
+    "benchmarks_page",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

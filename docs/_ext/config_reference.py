@@ -30,7 +30,7 @@ def _problems():
 
 
 def _table(header: list[str], rows: list[list[nodes.Node]], widths: list[int]) -> nodes.table:
-    table = nodes.table(classes=["twostage-config-table"])
+    table = nodes.table(classes=["twostage-config-table", "colwidths-given"])
     group = nodes.tgroup(cols=len(header))
     table += group
     for w in widths:
@@ -76,7 +76,7 @@ class ConfigReference(Directive):
                 doc += f" ({spec.when.text()})"
             rows.append([_literal_par(path), nodes.paragraph(text=spec.type_text()),
                          nodes.paragraph(text=spec.default_text()), nodes.paragraph(text=doc)])
-        return [_table(["key", "type and bounds", "default", "meaning"], rows, [22, 22, 10, 46])]
+        return [_table(["key", "type and bounds", "default", "meaning"], rows, [25, 17, 13, 45])]
 
 
 def _example_of(problem: str) -> tuple[str, str] | None:
