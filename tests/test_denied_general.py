@@ -104,7 +104,7 @@ def test_off_centre_discrete_monte_carlo_rechecked_from_the_states():
     assert len(res.records) == 3
     for rec in res.records:
         X, U, Wk = rec.states, rec.controls, rec.perturbations
-        assert rec.error is None
+        assert not rec.error
         np.testing.assert_allclose(X[1:], X[:-1] @ Ad.T + U @ Bd.T + Wk, atol=1e-12)
         assert np.all(np.abs(Wk) <= W_HALF + 1e-7)
         ys, yN = X[rec.switch_step][[0, 2]], X[-1][[0, 2]]

@@ -57,6 +57,7 @@ from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, RELA
 from twostage.denied import DeniedAreaProblem
 from twostage.denied.problem import discrete_position_indices
 from twostage.errors import ConfigError
+from twostage.linear import is_reachable
 from twostage.sets import Polytope
 from twostage.values import as_list, kind_of
 
@@ -139,7 +140,9 @@ def _position_spec():
     def absent_any(key: str, ctx: dict):
         if ctx.get("discrete_model") is None:
             return absent(key, ctx)
-        discrete(None, key, ctx, False)
+        Ad, Bd, _ = ctx["discrete_model"]
+        if is_reachable(Ad, Bd):               # else the problem reports the unreachable pair first
+            discrete(None, key, ctx, False)
         return MISSING
 
     spec.parser, spec.absent = parse_any, absent_any
