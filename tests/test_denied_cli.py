@@ -17,7 +17,7 @@ import scipy.linalg as sla
 import yaml
 
 from twostage import ConfigError
-from twostage.cli.app import _Progress, main
+from twostage.cli.app import main
 from twostage.config.loader import load_config
 from twostage.config.registry import build
 from twostage.examples import example_path
@@ -216,26 +216,6 @@ def test_overrides_are_only_for_denied_area(tmp_path):
     code, _, err = run(["solve", "--example", "thesis-ch4", "--trials", "3", "--out", str(tmp_path)])
     assert code == 2
     assert err.strip() == "twostage: error: --trials: only for denied_area configurations (this one is time_costly)"
-
-
-def test_progress_line_on_a_terminal():
-    class Tty(io.StringIO):
-        def isatty(self):
-            return True
-    s = Tty()
-    p = _Progress(s)
-    p.start("robust_mpc / uniform")
-    for i in range(1, 4):
-        p(i, 3)
-    p.finish()
-    text = s.getvalue()
-    assert "\n" not in text and text.count("\r") == 5 and "3/3 trials" in text and text.endswith("\r")
-    quiet = io.StringIO()
-    q = _Progress(quiet)
-    q.start("x")
-    q(1, 2)
-    q.finish()
-    assert quiet.getvalue() == ""
 
 
 # ----------------------------------------------------------------------------- bad configurations

@@ -20,7 +20,7 @@ import time
 import pytest
 
 import reliability_cases as rc
-from twostage.cli import app as cli
+from twostage.progress import ProgressBar
 from twostage.jsonio import VOLATILE_KEYS, dumps as _dumps, strip_volatile
 
 
@@ -91,7 +91,7 @@ def test_interrupt_keeps_exactly_the_finished_trials(tmp_path, monkeypatch, k):
     def progress(self, done, total, record=None):
         if done == k:
             raise KeyboardInterrupt
-    monkeypatch.setattr(cli._Progress, "__call__", progress)
+    monkeypatch.setattr(ProgressBar, "__call__", progress)
     code, out, err, path = run(tmp_path, da_cfg(trials=4), "int")
     assert code == 130
     line = rc.one_line(err)

@@ -25,6 +25,7 @@ from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
 from twostage.examples import example_description, example_path
 from twostage.examples import list_examples as _names
+from twostage.progress import as_progress
 from twostage.results import PartialResult, Result
 
 __all__ = ["example", "list_examples", "load_config", "prepare", "Prepared", "solve", "sweep", "analyze_bat",
@@ -131,11 +132,15 @@ class Prepared:
     warnings: list = field(default_factory=list)
 
     def solve(self, *, progress: Any = None) -> Result:
-        """Solve the problem; the result records the configuration and every warning raised."""
+        """Solve the problem; the result records the configuration and every warning raised.
+
+        ``progress`` as in :func:`solve`.
+        """
         try:
             with _warnings.catch_warnings(record=True) as records:
                 _warnings.simplefilter("always")
-                result = self.kind.solve(self.problem, progress=progress, **self.options)
+                unit = "flight" if self.name.startswith("quadrotor") else "trial"
+                result = self.kind.solve(self.problem, progress=as_progress(progress, unit=unit), **self.options)
         except PartialResult as intr:
             intr.result.with_provenance(config=self.config, source=self.source, warnings=self.warnings,
                                         version=__version__)
@@ -179,8 +184,10 @@ def solve(config: Any, *, trials: int | None = None, seed: int | None = None, wo
         types only, as the command-line options ``--trials/--seed/--workers``).
     scheduler : str or distributed.Client, optional
         Run the Monte Carlo trials on Dask (``"local"`` or a scheduler address).
-    progress : object, optional
-        ``start(label)``, ``__call__(done, total, record)``, ``finish()``: told about each finished trial.
+    progress : bool or object, optional
+        ``True``: a progress bar (:class:`twostage.progress.ProgressBar`, a widget in a notebook) for the
+        Monte Carlo trials or the flights; or an object with ``__call__(done, total, record)`` and
+        optionally ``start(label)``, ``finish()``, told about each finished trial.
 
     Returns
     -------

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 import traceback
 from pathlib import Path
 from typing import Any, Callable, Sequence, TextIO
@@ -35,6 +34,7 @@ from twostage.config import registry
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError, SolverError
 from twostage.examples import example_description, example_path, list_examples
+from twostage.progress import ProgressBar
 from twostage.results import PartialResult
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_SOLVER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -43,37 +43,6 @@ PROG = "twostage"
 
 class _Interrupted(KeyboardInterrupt):
     """Ctrl-C after a partial result.json was written: ``str()`` is the one-line message."""
-
-
-class _Progress:
-    """One-line ``\\r`` progress of the Monte Carlo on ``stream``, only when it is a terminal."""
-
-    def __init__(self, stream: TextIO):
-        self.stream = stream
-        try:
-            self.tty = bool(stream.isatty())
-        except (AttributeError, ValueError):
-            self.tty = False
-        self.label, self.t0, self.width = "", 0.0, 0
-
-    def start(self, label: str) -> None:
-        self.label, self.t0 = label, time.perf_counter()
-
-    def __call__(self, done: int, total: int, record: Any = None) -> None:
-        if not self.tty:
-            return
-        el = time.perf_counter() - self.t0
-        eta = f", ~{el / done * (total - done):.0f} s left" if 0 < done < total else ""
-        line = f"  {self.label}: {done}/{total} trials ({el:.0f} s{eta})"
-        self.width = max(self.width, len(line))
-        self.stream.write("\r" + line.ljust(self.width))
-        self.stream.flush()
-
-    def finish(self) -> None:
-        if self.tty and self.width:
-            self.stream.write("\r" + " " * self.width + "\r")
-            self.stream.flush()
-        self.width = 0
 
 
 class _UsageError(Exception):
@@ -165,7 +134,7 @@ def cmd_solve(args: argparse.Namespace, out: TextIO) -> int:
     out_dir = _prepare_out(args.out)
     out.write(f"{PROG} {__version__}: solving {source}\n\n")
     out.flush()
-    progress = _Progress(sys.stderr)
+    progress = ProgressBar(sys.stderr, unit="flight" if cfg["problem"].startswith("quadrotor") else "trial")
     try:
         result = prepared.solve(progress=progress)
     except PartialResult as intr:  # Ctrl-C: save what has finished, marked partial, then exit 130
