@@ -27,6 +27,7 @@ from twostage.config.denied_area import build_denied_area
 from twostage.denied import (DeniedAreaProblem, NominalController, PMPCSolver, RobustMPCController, run_monte_carlo,
                              simulate_trial, trial_rngs)
 from twostage.denied.fast_pmpc import FastPMPCSolver
+from twostage.denied.oracle import problem_oracle
 
 TS = 0.1
 A_DI = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 4))]])
@@ -187,7 +188,7 @@ def test_oracle_on_an_off_centre_area_against_brute_force():
     for dist in (3.5, 4.2, 6.5):                 # |C x_j - c1|: the ball (5.44) from too tight to loose
         x = np.zeros(4)
         x[[0, 2]] = c1 + dist * np.array([0.8, 0.6])
-        cert = pr.switching_oracle(h, x)
+        cert = problem_oracle(pr, h, x)
         brute = _brute_margin(V, dist, S, r, c1)
         assert cert.method == "exact-2d"
         assert cert.margin == pytest.approx(brute, abs=2e-3 * r)      # the grid's resolution

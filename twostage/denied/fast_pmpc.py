@@ -43,7 +43,9 @@ lifted form (every ``w`` block, the dropped ones at zero) and its value is :meth
 A horizon whose run does not converge or whose point fails the check is handed to
 :meth:`PMPCSolver.solve` (IPOPT, with the confirmation of every claimed infeasibility through the exact
 oracle), lazily, when the controller asks for it: this solver never reports an infeasibility itself.
-The robust plan (P8) (``ball=False``) is delegated to :class:`PMPCSolver`.
+The robust plan (P8) (``ball=False``) is delegated to :class:`PMPCSolver`, and so is every call for a
+layout the batch does not cover (``supported`` False): a position selector other than ``C = [I 0]``, or
+areas other than the thesis's concentric ones (an off-centre area or target, a target shape of its own).
 """
 from __future__ import annotations
 
@@ -55,7 +57,7 @@ from typing import Sequence
 import numpy as np
 
 from twostage.denied import fast_ipm
-from twostage.denied.oracle import FeasibilityResult
+from twostage.denied.oracle import FeasibilityResult, problem_oracle
 from twostage.denied.pmpc import PMPCSolver, SubproblemResult
 from twostage.denied.problem import BACKOFF, DeniedAreaProblem
 from twostage.errors import ConfigError
@@ -540,7 +542,7 @@ class FastPMPCSolver(PMPCSolver):
             key = self._horizon(h).Vex.tobytes()
             cert = self._oracle.get(key)
             if cert is None:
-                cert = self.pr.switching_oracle(h, x)
+                cert = problem_oracle(self.pr, h, x)
                 self._oracle[key] = cert
             if not cert.feasible:
                 self.n_confirmed_infeasible += 1

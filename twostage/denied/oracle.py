@@ -40,7 +40,8 @@ from scipy.optimize import minimize_scalar
 from twostage.denied.problem import IPOPT_DEFAULTS
 from twostage.errors import ConfigError
 
-__all__ = ["FeasibilityResult", "FeasibilityCertificate", "feasibility_oracle", "switching_feasibility"]
+__all__ = ["FeasibilityResult", "FeasibilityCertificate", "feasibility_oracle", "switching_feasibility",
+           "problem_oracle"]
 
 
 @dataclass
@@ -294,3 +295,27 @@ def feasibility_oracle(vertices, rho: float, D_p, d1: float, *, method: str = "a
         raise ConfigError(f"method: must be 'auto', 'exact-2d' or 'scan-nlp', got {method!r}")
     return _scan_nlp_feasibility(V, float(rho), D_p, float(d1), n_grid or (72 if p == 2 else 160))
 
+
+def problem_oracle(problem, h: int, x_j, **kw) -> FeasibilityResult:
+    """:func:`feasibility_oracle` of (5.41)-(5.44) for one horizon of a :class:`DeniedAreaProblem`.
+
+    The area's own shape, radius and centre are used: ``rho = |C x_j - c_1|`` (``y = C x`` the positions) and
+    the witness ``(c, r_s)`` is in absolute positions.
+
+    Parameters
+    ----------
+    problem : DeniedAreaProblem
+    h : int
+        The horizon ``Ns - j``.
+    x_j : array_like
+        The current state (n,).
+    **kw
+        Passed to :func:`feasibility_oracle` (``method``, ``n_grid``).
+
+    Returns
+    -------
+    FeasibilityResult
+    """
+    area = problem.area
+    rho = float(np.linalg.norm(problem.positions(x_j) - area.center))
+    return feasibility_oracle(problem.outer_vertices(h), rho, area.shape, area.radius, center=area.center, **kw)

@@ -61,7 +61,7 @@ from typing import Sequence
 
 import numpy as np
 
-from twostage.denied.oracle import FeasibilityResult, feasibility_oracle  # noqa: F401 (re-exported)
+from twostage.denied.oracle import FeasibilityResult, feasibility_oracle, problem_oracle  # noqa: F401
 from twostage.denied.problem import BACKOFF, IPOPT_DEFAULTS, IPOPT_WARM, SQP_DEFAULTS, DeniedAreaProblem
 from twostage.errors import ConfigError, SolverError
 
@@ -530,7 +530,7 @@ class PMPCSolver:
                         note=f"IPOPT {info0['status']} but its point is feasible (violation {viol:.2g})")
         # 3. the solver-independent test of (5.41)-(5.44)
         if ball:
-            cert = witness_hint or pr.switching_oracle(h, x_j)
+            cert = witness_hint or problem_oracle(pr, h, x_j)
         else:   # (P8): (5.41)-(5.42) alone are always feasible - a far-away PSSS
             cert = FeasibilityResult(True, math.inf, None, None, "trivial")
         if not cert.feasible:

@@ -3,9 +3,11 @@
 Problem
 -------
 Discrete dynamics (5.1)/(5.6) ``x_{k+1} = A^D x_k + B^D u_k + w_k`` (ZOH (5.2), ``Q^D = Ts Q``,
-``R^D = Ts R``), state ``x = [x_p; x_v]`` with the ``p``-dimensional position first (``p = 2`` or ``3``),
-``D = blkdiag(D_p, 0)``.  The denied area is ``|x_p|_{D_p} <= d1``, the target ``|x_p|_{D_p} <= d2``
-(``d1 > d2 > 0``); no measurement is available once the agent has switched to the inner stage.
+``R^D = Ts R``, or a discrete model as given), positions ``y = C x`` (``p = 2`` or ``3``; the thesis's
+``x = [x_p; x_v]`` has ``C = [I 0]``), ``D = C^T D_p C``.  The denied area is ``|y|_{D_p} <= d1``, the target
+``|y|_{D_p} <= d2`` (``d1 > d2 > 0``), or two ellipsoids with their own shape and centre
+(``(y - c)^T S (y - c) <= r^2``, the target inside the area); no measurement is available once the agent
+has switched to the inner stage.
 ``w_k`` lies in a polytope ``W`` (5.7) containing the origin.
 
 What is here
@@ -48,6 +50,7 @@ from scipy.optimize import minimize
 
 from twostage import _validate as v
 from twostage.defaults import DENIED_CONTROLLER, LIMITS
+from twostage.denied.layout import _fmt, _selected, discrete_position_indices
 from twostage.errors import ConfigError, SolverError
 from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable, position_indices
 from twostage.qc2qp import P4Result, solve_p4, solve_qc2qp_boundary
@@ -176,71 +179,6 @@ def _describe_W(W: Polytope) -> str:
             return f"box {float(hi[0]):g}"
         return f"box {np.round(lo, 6).tolist()}..{np.round(hi, 6).tolist()}"
     return f"polytope with {len(W.vertices)} vertices"
-
-
-def _selected(S: np.ndarray, position: tuple[int, ...], n: int) -> np.ndarray:
-    """``C^T S C`` for the position selector ``C`` (``blkdiag(S, 0)`` for the positions first)."""
-    D = np.zeros((n, n))
-    D[np.ix_(list(position), list(position))] = S
-    return D
-
-
-def _fmt(y: Any) -> str:
-    return "[" + ", ".join(f"{float(t):.4g}" for t in np.asarray(y).ravel()) + "]"
-
-
-def discrete_position_indices(Ad, Bd, Ts: float, position=None) -> tuple[int, ...]:
-    """The position indices of a discrete model ``x_{k+1} = Ad x_k + Bd u_k`` (given or inferred).
-
-    Given, they are checked as for a continuous model (:func:`twostage.linear.position_indices`).  Omitted,
-    they are inferred (``0, .., p - 1``) only when ``(Ad, Bd)`` is the zero-order hold (5.2) with ``Ts`` of a
-    model in the thesis's kinematic form: the principal matrix logarithm of ``[[Ad, Bd], [0, I]]`` divided
-    by ``Ts`` is ``[[A, B], [0, 0]]`` with ``A[:p, :p] = 0``, ``A[:p, p:] = I``, ``B[:p] = 0`` (to 1e-8
-    relative; the exact ZOH of the double integrator passes).
-
-    Parameters
-    ----------
-    Ad : (n, n) array; Bd : (n, m) array; Ts : float, the sampling time.
-    position : sequence of distinct integers in ``[0, n)``, or None to infer.
-
-    Returns
-    -------
-    tuple of int
-
-    Raises
-    ------
-    ConfigError
-        One line starting with ``position`` (as :func:`twostage.linear.position_indices`), or asking for
-        ``position`` when the model is not the ZOH of the kinematic form.
-    """
-    Ad, Bd = np.asarray(Ad, float), np.asarray(Bd, float)
-    if position is not None:
-        return position_indices(Ad, Bd, position)
-    n, m = Bd.shape
-    ok = False
-    if n % 2 == 0 and np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd)):
-        import warnings
-        from scipy.linalg import logm
-        E = np.block([[Ad, Bd], [np.zeros((m, n)), np.eye(m)]])
-        try:
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                L = np.asarray(logm(E), dtype=complex) / float(Ts)
-        except (ValueError, np.linalg.LinAlgError):      # pragma: no cover - logm of a singular matrix
-            L = None
-        if L is not None and np.all(np.isfinite(L)) and float(np.max(np.abs(L.imag))) <= 1e-9:
-            L = L.real
-            p = n // 2
-            tol = 1e-8 * max(1.0, float(np.max(np.abs(L))))
-            ok = bool(np.max(np.abs(L[:p, :p]), initial=0.0) <= tol
-                      and np.max(np.abs(L[:p, p:n] - np.eye(p)), initial=0.0) <= tol
-                      and np.max(np.abs(L[:p, n:]), initial=0.0) <= tol)
-    if not ok:
-        raise ConfigError(
-            f"position: missing: the discrete model (n = {n} states) is not the zero-order hold of the kinematic "
-            "form x = [positions; velocities] (n = 2p, x_p' = x_v), so which states are positions is unknown; "
-            "give their indices in x, e.g. position: [0, 1]")
-    return tuple(range(n // 2))
 
 
 # ============================================================================ set data
@@ -407,19 +345,20 @@ class DeniedAreaProblem:
     Parameters
     ----------
     A, B : array_like or None
-        Continuous ``(n, n)``, ``(n, m)`` with ``n = 2p``, ``p in {2, 3}`` (position block first),
-        discretised by the zero-order hold (5.2); None (both) when the discrete ``Ad, Bd`` are given.
+        Continuous ``(n, n)``, ``(n, m)``, discretised by the zero-order hold (5.2); None (both) when the
+        discrete ``Ad, Bd`` are given.  The positions are ``y = C x`` (see ``position``).
     Ts : float
         Sampling time (of the zero-order hold, or of the given discrete model).
     Q, R : matrix or None
         ``Q`` (n, n) PSD, ``R`` (m, m) PD: ``Q^D = Ts Q``, ``R^D = Ts R``; None (both) when ``Qd, Rd``
         are given.
-    D_p : matrix
-        (p, p) PD shape of the areas; ``D = blkdiag(D_p, 0)``.
-    d1, d2 : float
-        Radii of the denied area and of the target, ``d1 > d2 > 0``.
+    D_p : matrix or None
+        (p, p) PD shape of both areas of the concentric shorthand; ``D = C^T D_p C`` (``blkdiag(D_p, 0)``).
+    d1, d2 : float or None
+        Radii of the shorthand's denied area and target, ``d1 > d2 > 0``.  None (all three) when ``area``
+        and ``target`` are given.
     x0 : array_like
-        (n,) initial state, outside the denied area (``|x0_p|_{D_p} > d1``).
+        (n,) initial state, outside the denied area (``|C x0 - c_1|_{S_1} > d1``).
     W : Polytope, number, list, (G, g) or mapping
         The perturbation polytope (5.7), containing the origin: a
         :class:`twostage.sets.Polytope`; a box half-width (one number, or ``n`` numbers); a
@@ -438,6 +377,22 @@ class DeniedAreaProblem:
     Qd, Rd : matrix, optional
         The discrete weights ``Q^D`` (n, n) PSD and ``R^D`` (m, m) PD used as given, instead of ``Q, R``
         (which are then None).
+    position : sequence of int, optional
+        Indices of the ``p in {2, 3}`` position coordinates in ``x`` (``y = C x``).  Omitted, they are inferred
+        only for the thesis's kinematic form (``n = 2p``, ``x_p' = x_v``: :func:`twostage.linear.position_indices`;
+        a discrete model: its exact ZOH, :func:`discrete_position_indices`), otherwise a ConfigError asks for them.
+    area, target : Ellipsoid or mapping ``{shape, radius, center}``, optional
+        The denied area ``{y : (y - c_1)^T S_1 (y - c_1) <= r_1^2}`` and the target (inside the area, checked
+        exactly by :meth:`twostage.sets.Ellipsoid.containment`), instead of ``D_p, d1, d2``.  The outer
+        stage's cost ``x^T Q x`` stays measured from the origin of the state.
+
+    Attributes
+    ----------
+    position, C : the position indices and the (p, n) selector.
+    area, target : the two :class:`~twostage.sets.Ellipsoid` (also for the shorthand).
+    D_p, d1, d2 : the area's shape and radius and the target's radius (always set; :meth:`to_dict` reports
+        them only for the concentric shorthand).
+    concentric : both centred at the origin with one shape (the thesis's layout).
 
     Notes
     -----
@@ -716,14 +671,6 @@ class DeniedAreaProblem:
         """Whether (EP5) has the (P4) form (Section 4.3.2): area and target centred at the origin (their
         shapes may differ); otherwise it is a general QC2QP (:func:`twostage.qc2qp.solve_qc2qp_boundary`)."""
         return bool(self.area.is_centered and self.target.is_centered)
-
-    def switching_oracle(self, h: int, x_j, **kw):
-        """:func:`twostage.denied.oracle.feasibility_oracle` of (5.41)-(5.44) for horizon ``h`` from ``x_j``,
-        with the area's own shape and centre (``rho = |C x_j - c_1|``; the witness in absolute positions)."""
-        from twostage.denied.oracle import feasibility_oracle
-        rho = float(np.linalg.norm(self.positions(x_j) - self.area.center))
-        return feasibility_oracle(self.outer_vertices(h), rho, self.area.shape, self.area.radius,
-                                  center=self.area.center, **kw)
 
     def outer_vertices(self, h: int) -> np.ndarray:
         """Exact vertices (k, p) of the position projection of ``W^o`` for horizon ``h = Ns - j``."""
