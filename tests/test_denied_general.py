@@ -279,3 +279,13 @@ def test_yaml_position_and_ellipsoids_build_the_api_problem():
     # the discrete ZOH of the kinematic form: position inferred (the thesis's layout)
     cfg2 = _cfg(dynamics={"Ad": Ad.tolist(), "Bd": Bd.tolist(), "Ts": TS}, weights={"Qd": TS, "Rd": TS})
     assert build_denied_area(cfg2)[0].position == (0, 1)
+
+
+def test_off_centre_problem_pickles_for_worker_processes():
+    """The problem goes to worker processes by pickle: the ellipsoids (immutable) survive the round trip."""
+    import pickle
+    pr, _, _ = _interleaved_problem()
+    back = pickle.loads(pickle.dumps(pr))
+    assert back.area == pr.area and back.target == pr.target and back.position == pr.position
+    assert back.to_dict() == pr.to_dict()
+    assert back.nominal_plan(19).value == pytest.approx(pr.nominal_plan(19).value, rel=1e-12)

@@ -89,6 +89,10 @@ class Ellipsoid:
     def __setattr__(self, key: str, value: Any) -> None:
         raise AttributeError("Ellipsoid is immutable")
 
+    def __reduce__(self):
+        """Pickled through the constructor (immutable slots; e.g. a problem sent to worker processes)."""
+        return (_rebuild, (np.array(self.shape), self.radius, np.array(self.center), self.name))
+
     @classmethod
     def from_value(cls, value: Any, name: str, dim: int | None = None) -> "Ellipsoid":
         """An :class:`Ellipsoid` or a mapping ``{shape, radius, center}`` (``center`` optional).
@@ -312,3 +316,6 @@ class Ellipsoid:
         c = ", ".join(f"{x:g}" for x in self.center)
         return f"Ellipsoid(p={self.dim}, radius={self.radius:g}, center=[{c}])"
 
+
+def _rebuild(shape, radius, center, name) -> Ellipsoid:
+    return Ellipsoid(shape, radius, center, name=name)
