@@ -74,6 +74,7 @@ class Suite:
     agree: Callable[[Any, Any], bool]
     rounds: int = 5
     instance_labels: list[str] | None = None
+    instance_name: str = "benchmark instance"  # what an instance is (the x label of the suite's figure)
     describe: Callable[[Any], dict] | None = None  # per-instance facts of an answer (sizes, iterations)
     keep_samples: bool = False  # write every timed call (e.g. per MPC step) into the records
 
@@ -203,7 +204,8 @@ def _qc2qp_suite(quick: bool) -> Suite:
         return bool(a.strong_duality) and abs(a.value - ref.value) <= 1e-6 * max(1.0, abs(ref.value))
 
     return Suite("qc2qp", "(P4) by Algorithm 1 (SDP + Property I+) vs the certified dual-Newton path",
-                 instances, contenders, agree, rounds=3 if quick else 10, instance_labels=labels)
+                 instances, contenders, agree, rounds=3 if quick else 10, instance_labels=labels,
+                 instance_name="(P4) instance: system and inner-stage length tf - t0")
 
 
 def _sets_suite(quick: bool) -> Suite:
@@ -242,7 +244,8 @@ def _sets_suite(quick: bool) -> Suite:
         return {k: (int(len(v)) if k == "polygon" else v) for k, v in a.items()}
 
     return Suite("sets", "W^i propagated over h steps (W a rotated 0.1-box in R^4, Ts = 0.1)", horizons, contenders, agree,
-                 rounds=2 if quick else 3, instance_labels=[f"h={h}" for h in horizons], describe=describe)
+                 rounds=2 if quick else 3, instance_labels=[f"h={h}" for h in horizons], describe=describe,
+                 instance_name="horizon h (steps) of the propagated set")
 
 
 def _p9_batched(p9, k: int):
@@ -355,7 +358,8 @@ def _p9_suite(quick: bool) -> Suite:
 
     return Suite("p9", f"(P9) inner-stage QP, 16 facets, N - Ns = 50 (thesis: CVXGEN 7.1 ms); backend {p9.backend}",
                  states, contenders, agree, rounds=20 if quick else 200,
-                 instance_labels=[f"s{i}" for i in range(len(states))])
+                 instance_labels=[f"({s[0]:.2f}, {s[1]:.2f})" for s in states],
+                 instance_name="switching position (px, py) of the (P9) instance, velocity perturbed too")
 
 
 def _pmpc_suite(quick: bool) -> Suite:
@@ -400,6 +404,7 @@ def _pmpc_suite(quick: bool) -> Suite:
                   Contender("batched interior point (FastPMPCSolver)", contender("fast"))]
     return Suite("pmpc", "robust variable-horizon MPC step (thesis-ch5, Ns_max = 30); times per outer step",
                  seeds, contenders, _same_decisions, rounds=1, instance_labels=[f"trial seed {s}" for s in seeds],
+                 instance_name="Monte Carlo trial of thesis-ch5 (median over its outer steps)",
                  describe=lambda a: a, keep_samples=True)
 
 
@@ -512,7 +517,8 @@ def _montecarlo_suite(quick: bool) -> Suite:
                                   "errors")}
 
     return Suite("montecarlo", f"thesis-ch5 robust MPC, {n} trials per run; time per trial (run / trials) per executor",
-                 [n], contenders, agree, rounds=1, instance_labels=[f"{n} trials"], describe=describe)
+                 [n], contenders, agree, rounds=1, instance_labels=[f"{n} trials"], describe=describe,
+                 instance_name="Monte Carlo size")
 
 
 def _simulate_suite(quick: bool) -> Suite:
@@ -565,7 +571,8 @@ def _simulate_suite(quick: bool) -> Suite:
         return bool(np.max(np.abs(a - ref)) <= 1e-9 * max(1.0, float(np.max(np.abs(ref)))))
 
     return Suite("simulate", "Hummingbird (6.7), RK4, 1000 steps of 1 ms per call", inputs, contenders, agree,
-                 rounds=3 if quick else 20, instance_labels=[f"U{i}" for i in range(len(inputs))])
+                 rounds=3 if quick else 20, instance_labels=[f"#{i + 1}" for i in range(len(inputs))],
+                 instance_name="rotor-speed sequence: hover speed x (1 + 1% white noise), draw")
 
 
 SUITES: dict[str, Callable[[bool], Suite]] = {
@@ -621,7 +628,8 @@ def _plot_suite(suite: Suite, records: list[Record], path: Path) -> Path:
     from twostage.plotting import bench as plots  # matplotlib is heavy: loaded only when plotting
 
     labels = suite.instance_labels or [str(i) for i in range(len(suite.instances))]
-    fig = plots.figure_suite(suite.name, records, description=suite.description, instance_labels=labels)
+    fig = plots.figure_suite(suite.name, records, description=suite.description, instance_labels=labels,
+                             instance_name=suite.instance_name)
     written, = save_figures({path.name: fig}, path.parent, dpi=plots.DPI)
     return written
 
