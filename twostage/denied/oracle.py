@@ -32,10 +32,10 @@ errs towards "infeasible", i.e. an early switch).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from twostage.denied.problem import IPOPT_DEFAULTS
 from twostage.errors import ConfigError
@@ -104,9 +104,96 @@ def _disk_intersection_support(centers: np.ndarray, rho: float, n: np.ndarray) -
     return float(vals[best]), C[feas][best]
 
 
+def _pair_points(centers: np.ndarray, rho: float) -> np.ndarray:
+    """The pairwise circle intersection points of the disks ``|c - centers_k| <= rho`` that lie in every
+    disk (the direction-independent candidates of :func:`_disk_intersection_support`), (M, 2)."""
+    k = len(centers)
+    if k < 2:
+        return np.zeros((0, 2))
+    i, j = np.triu_indices(k, 1)
+    a, b = centers[i], centers[j]
+    d = np.linalg.norm(b - a, axis=1)
+    ok = (d > 1e-15) & (d <= 2 * rho)
+    a, b, d = a[ok], b[ok], d[ok]
+    if not d.size:
+        return np.zeros((0, 2))
+    mid = 0.5 * (a + b)
+    h = np.sqrt(np.maximum(rho**2 - (0.5 * d) ** 2, 0.0))
+    perp = np.stack([-(b - a)[:, 1], (b - a)[:, 0]], 1) / d[:, None]
+    C = np.vstack([mid + h[:, None] * perp, mid - h[:, None] * perp])
+    dist = np.linalg.norm(C[:, None, :] - centers[None, :, :], axis=2)
+    return C[np.all(dist <= rho * (1 + 1e-12) + 1e-12, axis=1)]
+
+
+class _BoundaryMargin:
+    """The margin ``g(theta)`` of :func:`switching_feasibility` for many boundary angles at once.
+
+    The same candidates as :func:`_disk_intersection_support` (the extreme point of each disk in the
+    direction ``n(theta)``, the pairwise circle intersections, which do not depend on ``theta``) and the
+    same feasibility tolerance, evaluated with numpy over an array of angles.
+    """
+
+    def __init__(self, V: np.ndarray, rho: float, D_p: np.ndarray, d1: float):
+        self.V, self.rho, self.D_p, self.d1 = V, float(rho), D_p, float(d1)
+        self.LinvT = np.linalg.inv(np.linalg.cholesky(D_p)).T   # r_s = d1 L^-T u(theta), |u| = 1
+        self.centers = -V
+        self.pairs = _pair_points(self.centers, self.rho)
+
+    def __call__(self, thetas: np.ndarray):
+        """``(g, c, r_s)`` for the angles ``thetas`` (T,): margins (T,) (``-inf`` where the disks do not
+        intersect), maximisers ``c`` (T, 2) (NaN there) and boundary points ``r_s`` (T, 2)."""
+        th = np.atleast_1d(np.asarray(thetas, float))
+        U = np.stack([np.cos(th), np.sin(th)], 1)
+        r_s = self.d1 * U @ self.LinvT.T                             # (T, 2)
+        n = r_s @ self.D_p.T                                         # (T, 2)
+        nrm = np.linalg.norm(n, axis=1)
+        nn = n / nrm[:, None]
+        ext = self.centers[None, :, :] + self.rho * nn[:, None, :]  # (T, k, 2) extreme point of each disk
+        dist = np.linalg.norm(ext[:, :, None, :] - self.centers[None, None, :, :], axis=3)
+        ok = np.all(dist <= self.rho * (1 + 1e-12) + 1e-12, axis=2)  # (T, k)
+        val_e = np.where(ok, np.einsum("tkp,tp->tk", ext, n), -np.inf)
+        val_p = n @ self.pairs.T if len(self.pairs) else np.full((len(th), 0), -np.inf)
+        vals = np.concatenate([val_e, val_p], axis=1)
+        best = np.argmax(vals, axis=1)
+        h = vals[np.arange(len(th)), best]
+        C = np.concatenate([ext, np.broadcast_to(self.pairs, (len(th),) + self.pairs.shape)], axis=1)
+        c = np.where(np.isfinite(h)[:, None], C[np.arange(len(th)), best], np.nan)
+        rhs = (r_s * n).sum(axis=1) - np.min(n @ self.V.T, axis=1)
+        return (h - rhs) / nrm, c, r_s
+
+
+
+def _zoom(margin: _BoundaryMargin, centres: np.ndarray, step: float, xtol: float,
+          points: int = 51) -> tuple[float, float]:
+    """The best angle within ``step`` of each of ``centres``: a grid of ``points`` angles per bracket, all
+    brackets in one evaluation, re-centred on the best grid angle and shrunk ``(points - 1) / 2``-fold until
+    the grid spacing is below ``xtol``.  Returns ``(theta, g(theta))`` of the best angle seen."""
+    c = np.asarray(centres, float)
+    best_t, best_g = math.nan, -math.inf
+    offsets = np.linspace(-1.0, 1.0, points)
+    half = step
+    while c.size:
+        T = c[:, None] + half * offsets[None, :]                     # (brackets, points)
+        g = margin(T.ravel())[0].reshape(T.shape)
+        k = np.argmax(g, axis=1)
+        c = T[np.arange(len(c)), k]
+        gk = g[np.arange(len(c)), k]
+        i = int(np.argmax(gk))
+        if gk[i] > best_g:
+            best_t, best_g = float(c[i]), float(gk[i])
+        half = 2 * half / (points - 1)
+        if half < xtol:
+            break
+    return best_t, best_g
+
+
 def switching_feasibility(vertices: np.ndarray, rho: float, D_p: np.ndarray, d1: float, *,
                           n_angles: int = 720, xtol: float = 1e-10) -> FeasibilityCertificate:
     """Decide (5.41)-(5.44) for one switching horizon exactly (position dimension 2).
+
+    The margin of every scanned boundary angle is evaluated at once (numpy over the angles, the exact
+    support function of the disk intersection as in :func:`_disk_intersection_support`); the three best
+    angles are refined together by a shrinking grid (:func:`_zoom`) down to ``xtol``.
 
     Parameters
     ----------
@@ -131,34 +218,20 @@ def switching_feasibility(vertices: np.ndarray, rho: float, D_p: np.ndarray, d1:
     V = np.asarray(vertices, dtype=float)
     if V.ndim != 2 or V.shape[1] != 2:
         raise ValueError(f"vertices: expected shape (k, 2), got {V.shape}")
-    L = np.linalg.cholesky(D_p)
-    LinvT = np.linalg.inv(L).T  # boundary point r_s = d1 L^-T u(theta), |u| = 1
-    centers = -V
-
-    def margin(theta: float) -> tuple[float, np.ndarray | None, np.ndarray]:
-        r_s = d1 * LinvT @ np.array([np.cos(theta), np.sin(theta)])
-        n = D_p @ r_s
-        h, c = _disk_intersection_support(centers, rho, n)
-        rhs = r_s @ n - np.min(V @ n)
-        return (h - rhs) / np.linalg.norm(n), c, r_s
-
+    margin = _BoundaryMargin(V, rho, np.asarray(D_p, float), d1)
     thetas = np.linspace(0.0, 2 * np.pi, n_angles, endpoint=False)
-    g = np.array([margin(t)[0] for t in thetas])
+    g = margin(thetas)[0]
     if not np.any(np.isfinite(g)):  # the disks do not even intersect: (5.44) alone is infeasible
         return FeasibilityCertificate(False, -np.inf, None, None)
     best_theta, best_val = thetas[int(np.argmax(g))], float(np.max(g))
-    step = 2 * np.pi / n_angles
-    for i in np.argsort(-g)[:3]:
-        if not np.isfinite(g[i]):
-            continue
-        res = minimize_scalar(lambda t: -margin(t)[0] if np.isfinite(margin(t)[0]) else 1e30,
-                              bounds=(thetas[i] - step, thetas[i] + step), method="bounded",
-                              options={"xatol": xtol})
-        if -res.fun > best_val:
-            best_theta, best_val = float(res.x), float(-res.fun)
-    val, c, r_s = margin(best_theta)
+    top = [i for i in np.argsort(-g)[:3] if np.isfinite(g[i])]
+    theta, val = _zoom(margin, thetas[top], 2 * np.pi / n_angles, xtol)
+    if val > best_val:
+        best_theta = theta
+    gv, cv, sv = margin(np.array([best_theta]))
+    val = float(gv[0])
     feasible = bool(val >= 0)
-    return FeasibilityCertificate(feasible, float(val), c if feasible else None, r_s if feasible else None)
+    return FeasibilityCertificate(feasible, val, cv[0] if feasible else None, sv[0] if feasible else None)
 
 
 # ============================================================================ the oracle (p = 2 and 3)
