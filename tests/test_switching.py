@@ -131,7 +131,8 @@ def test_vectorised_scan_matches_the_loop_on_random_instances():
         assert cert.feasible == feas
         verdicts.add(feas)
         if np.isfinite(val):
-            assert cert.margin == pytest.approx(val, abs=1e-9)
+            # the loop's bounded Brent search can stop short of a kink; the grid refinement never does worse
+            assert val - 1e-12 <= cert.margin <= val + 1e-6
         else:
             assert cert.margin == -np.inf
         if cert.feasible:
@@ -168,7 +169,7 @@ def test_problem_oracle_off_centre_matches_the_loop(rho_scale):
         rho = float(np.linalg.norm(y - centre))
         feas, val, *_ = loop_switching_feasibility(V, rho, S, 4.0)
         assert res.feasible == feas and res.method == "exact-2d"
-        assert res.margin == pytest.approx(val, abs=1e-9)
+        assert val - 1e-12 <= res.margin <= val + 1e-6
         if res.feasible:                                            # the witness is in absolute positions
             c, r_s = res.c - centre, res.r_s - centre
             assert r_s @ S @ r_s == pytest.approx(16.0, rel=1e-9)
