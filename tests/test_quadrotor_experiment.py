@@ -14,7 +14,7 @@ from twostage import ConfigError
 from twostage import codegen
 from twostage.config.loader import load_config
 from twostage.config.quadrotor import build_quadrotor_denied_area, override_quadrotor_denied_area
-from twostage.denied.core import DeniedAreaProblem
+from twostage.denied import DeniedAreaProblem
 from twostage.examples import example_description, example_path, list_examples
 from twostage.jsonio import dumps, strip_volatile
 from twostage.quadrotor import experiment as E

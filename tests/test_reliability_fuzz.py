@@ -299,7 +299,7 @@ def _api(entry, fn):
 
 def _tc_good():
     from twostage.linear.lti import double_integrator
-    from twostage.timecostly.core import TimeCost
+    from twostage.timecostly import TimeCost
 
     return dict(system=double_integrator(2), Q=np.eye(4), R=np.eye(2), D_p=np.eye(2), d1=4.0, d2=1.0,
                 x0=np.array([8.0, -3.0, 0.0, 2.0]), t0=3.0, T=2.0, time_cost=TimeCost.polynomial([0, 200]))
@@ -311,7 +311,7 @@ _TC_SHAPES = dict(Q=(4, 4), R=(2, 2), D_p=(2, 2), x0=(4,))
 @rc.fuzz_settings(400)
 @given(st.fixed_dictionaries({k: rc.api_values(v, _TC_SHAPES.get(k)) for k, v in _tc_good().items()}))
 def test_api_time_costly_problem(kw):
-    from twostage.timecostly.core import TimeCostlyProblem
+    from twostage.timecostly import TimeCostlyProblem
 
     out = _api("API TimeCostlyProblem", lambda: TimeCostlyProblem(**kw))
     assert out is None or isinstance(out, TimeCostlyProblem)
@@ -362,7 +362,7 @@ _DA_SHAPES = dict(A=(4, 4), B=(4, 2), Q=(4, 4), R=(2, 2), D_p=(2, 2), x0=(4,), W
 @rc.fuzz_settings(300)
 @given(st.fixed_dictionaries({k: rc.api_values(v, _DA_SHAPES.get(k)) for k, v in _da_good().items()}))
 def test_api_denied_area_problem(kw):
-    from twostage.denied.core import DeniedAreaProblem
+    from twostage.denied import DeniedAreaProblem
 
     out = _api("API DeniedAreaProblem", lambda: DeniedAreaProblem(**kw))
     assert out is None or isinstance(out, DeniedAreaProblem)
@@ -375,7 +375,7 @@ def test_api_solve_p4(seed, qscale, d1, d2, which, data):
     """Random (P4) instances (p = 1, exact brute force) and bad arguments: a certified answer is the
     global minimum."""
     from test_qc2qp import brute_p4_p1, p4_matrices, random_p4
-    from twostage.qc2qp.solver import solve_p4
+    from twostage.qc2qp import solve_p4
 
     G1, G2 = p4_matrices(1)
     M, q = random_p4(1, seed, qscale)
@@ -394,7 +394,7 @@ def test_api_solve_p4(seed, qscale, d1, d2, which, data):
 def test_api_solve_qc2qp(seed, which, data):
     """Random 2-D QC2QPs (an ellipsoid and a nonconvex constraint) and bad arguments: a certified
     answer is feasible and no feasible grid point is better."""
-    from twostage.qc2qp.solver import solve_qc2qp
+    from twostage.qc2qp import solve_qc2qp
 
     rng = np.random.default_rng(seed)
     A0, Bm, A2 = (rng.standard_normal((2, 2)) for _ in range(3))

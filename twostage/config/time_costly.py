@@ -79,7 +79,7 @@ def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[TimeCostlyProbl
     -------
     problem : TimeCostlyProblem
     options : dict
-        Keyword arguments of :func:`twostage.timecostly.core.solve_time_costly`: only those the
+        Keyword arguments of :func:`twostage.timecostly.solve_time_costly`: only those the
         configuration's ``solver`` section sets (``tolerance``, ``scan_points``, ``qc2qp_solver``).
 
     Raises

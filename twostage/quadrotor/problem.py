@@ -7,7 +7,7 @@ inner steps); denied circle of radius ``1.5 m`` and target circle of radius ``0.
 ``Q = diag(1, 1, 10, 10)``, ``R = I`` (6.43); altitude 1 m (``z = -1``, z points down), yaw 0.  Per flight:
 
 1. **Planner (6.4.2).**  The measured state at ``t = 0`` (hover at rest at the start position) goes into
-   (EP5), cast into (P4) exactly as :meth:`twostage.denied.core.DeniedAreaProblem.ep5_data` does and solved
+   (EP5), cast into (P4) exactly as :meth:`twostage.denied.DeniedAreaProblem.ep5_data` does and solved
    by Algorithm 1 (:func:`twostage.qc2qp.solve_p4` with ``fast=False``: the convex relaxation (P4-1)
    / the rank-one QC2QP path, with a strong-duality certificate).  Only ``r_Ns`` is kept: (5.5a)
    applied to the planner model gives the desired states ``s_bar_0..s_bar_{Ns-1}`` (positions,

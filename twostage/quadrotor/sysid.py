@@ -47,7 +47,7 @@ Perturbation sets (6.33)-(6.37), Fig. 6.10
   0 is already inside, the smallest convex superset otherwise), ``"require"`` raises
   :class:`~twostage.ConfigError` if 0 is outside, ``"ignore"`` returns the plain hull.  The result says
   whether the origin was inside.  :func:`perturbation_box` gives the bounding box (a superset with 16
-  vertices, handy for the lifted constraints of :mod:`twostage.denied.core`).
+  vertices, handy for the lifted constraints of :mod:`twostage.denied`).
 * :func:`approximate_position_set` - the iteration (6.35) as it must read to bound the exact set
   ``W^i = (+)_{h=0}^{H-1} (A^D)^h W`` of (5.15) (``H = N - Ns`` steps): with ``P_1 = pW``, ``V_1 = vW``
   (the position and velocity projections of ``W``) and
