@@ -4,7 +4,7 @@
     python scripts/fuzz_counts.py --scale 10 # ten times as many examples per entry point
 
 The examples are derandomized, so the same scale gives the same cases and counts on every run. Prints
-a Markdown table (entry point, cases, outcomes) for the README's "Reliability" section; the exit
+a Markdown table (entry point, cases, outcomes) for the documentation's "Reliability" page (docs/reliability.md); the exit
 status is pytest's.
 """
 from __future__ import annotations

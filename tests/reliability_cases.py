@@ -166,6 +166,12 @@ DA_DISCRETE: dict = dict(DA_BASE, dynamics=dict(zip(("Ad", "Bd"), zoh_double_int
                          weights={"Qd": 0.1, "Rd": 0.1})
 DA_DISCRETE_TOP = set(DA_DISCRETE)
 
+#: denied_area with the issue-12 keys position and two off-centre ellipsoids (every key of the new forms given)
+DA_ELLIPSOIDS: dict = dict(DA_BASE, position=[0, 1], areas={
+    "area": {"shape": [[1, 0.2], [0.2, 0.8]], "radius": 4, "center": [0.5, 0.2]},
+    "target": {"shape": [[2, 0.3], [0.3, 1]], "radius": 1, "center": [0.9, -0.4]}})
+DA_ELLIPSOIDS_TOP = set(DA_ELLIPSOIDS)
+
 #: Keys whose values are names (strings are legal there).
 STRING_KEYS = {"problem", "dynamics.preset", "solver.qc2qp", "controller.type", "controller.switch_rule",
                "simulation.sampler"}

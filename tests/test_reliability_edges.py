@@ -1,5 +1,5 @@
 """Numerical edge cases (issue "Reliability", part 2) not already in test_edge_cases_timecostly.py:
-each behaviour is asserted (the README's "Reliability" table lists them).
+each behaviour is asserted (the "Reliability" page of the documentation, docs/reliability.md, lists them).
 
 time_costly: T below the resolution of t0, a very long inner horizon, t0 -> 0, overflowing weights.
 denied_area: W not containing the origin, W too large for the target ((P7) infeasible: by how much),

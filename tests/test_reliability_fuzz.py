@@ -91,14 +91,24 @@ def test_time_costly_malformed_ellipsoids_and_position(work, mut):
         "valid", "rejected")
 
 
+@rc.fuzz_settings(200)
+@given(rc.mutations(rc.DA_ELLIPSOIDS))
+def test_denied_area_malformed_ellipsoids_and_position(work, mut):
+    """denied_area's issue-12 keys (position, areas.area/target with shape, radius, center) mutated likewise."""
+    assert _malformed("denied_area malformed (ellipsoids)", rc.DA_ELLIPSOIDS, rc.DA_ELLIPSOIDS_TOP, work, mut) in (
+        "valid", "rejected")
+
+
 @rc.fuzz_settings(300)
-@given(rc.POSITION_VALUES, st.sampled_from(["ellipsoids", "shorthand"]))
-def test_bad_position_is_one_line_naming_position(position, areas):
+@given(rc.POSITION_VALUES, st.sampled_from(["ellipsoids", "shorthand"]),
+       st.sampled_from([rc.TC_ELLIPSOIDS, rc.DA_ELLIPSOIDS]))
+def test_bad_position_is_one_line_naming_position(position, areas, base):
     """Duplicates, out of range, another length than the areas' shape, not integers: ``position: ...``; a valid
-    position builds (or fails on another key: x0 inside the area when the 'positions' are velocities)."""
+    position builds (or fails on another key: x0 inside the area when the 'positions' are velocities), for
+    time_costly and denied_area."""
     from twostage.config.registry import build
 
-    cfg = copy.deepcopy(rc.TC_ELLIPSOIDS)
+    cfg = copy.deepcopy(base)
     if areas == "shorthand":
         cfg["areas"] = {"D_p": [[1, 0.2], [0.2, 2]], "d1": 4, "d2": 1}
     cfg["position"] = position
