@@ -6,6 +6,7 @@ import pytest
 
 from twostage import bench
 from twostage.cli.app import main
+from twostage.defaults import PMPC_SOLVER
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,9 @@ def test_bench_pmpc_default_path_and_latency(quick_run):
     _, out = quick_run
     report = json.loads((out / "bench.json").read_text())
     recs = {r["contender"]: r for r in report["records"] if r["suite"] == "pmpc"}
-    assert [r["contender"] for r in recs.values() if r["default"]] == ["IPOPT warm (primal+dual)"]
+    default = {"fast": "batched interior point (FastPMPCSolver)", "ipopt": "IPOPT warm (primal+dual)"}
+    assert [r["contender"] for r in recs.values() if r["default"]] == [default[PMPC_SOLVER]]
+    assert recs["IPOPT warm (primal+dual)"]["reference"]                 # IPOPT stays the reference
     fast = recs["batched interior point (FastPMPCSolver)"]
     for r in recs.values():
         lat = r["latency"]

@@ -430,9 +430,9 @@ def test_false_infeasibility_from_a_terrible_start_is_corrected(pr, solver):
 
 
 def test_false_infeasibility_in_the_controller_is_detected_and_corrected(pr):
-    good = RobustMPCController(pr)
-    bad = RobustMPCController(pr, ipopt_options={"max_iter": 3})
-    naive = RobustMPCController(pr, ipopt_options={"max_iter": 3}, confirm=False)
+    good = RobustMPCController(pr, solver="ipopt")                       # the IPOPT path's confirmation
+    bad = RobustMPCController(pr, ipopt_options={"max_iter": 3}, solver="ipopt")
+    naive = RobustMPCController(pr, ipopt_options={"max_iter": 3}, confirm=False, solver="ipopt")
     x = pr.x0.copy()
     for k in range(3):
         ug, ub = good.control(k, x), bad.control(k, x)
@@ -457,7 +457,7 @@ def test_confirmed_infeasible_switch_records_reason(pr):
 
 
 def test_warm_starts_cut_iterations(pr):
-    ctrl = RobustMPCController(pr, switch_rule="planned")
+    ctrl = RobustMPCController(pr, switch_rule="planned", solver="ipopt")       # IPOPT's warm starts
     zeros = SequenceSampler(np.zeros((40, pr.n)), pr.W)
     simulate_trial(pr, None, zeros, np.random.default_rng(0), controller=ctrl)
     kinds = {}

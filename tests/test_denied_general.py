@@ -257,6 +257,12 @@ def _cfg(**over):
      r"^position: missing: the model \(n = 4 states\) is not in the kinematic form .* e\.g\. position: \[0, 1\]$"),
     ({"dynamics": {"Ad": (np.eye(4) + A_DI * 0.2).tolist(), "Bd": (B_DI * 0.1).tolist(), "Ts": TS}},
      r"^position: missing: the discrete model \(n = 4 states\) is not the zero-order hold of the kinematic form"),
+    ({"position": [0, 0], "dynamics": {"Ad": (np.eye(4) + A_DI * 0.2).tolist(), "Bd": (B_DI * 0.1).tolist(),
+                                       "Ts": TS}},                   # a discrete model: given indices checked too
+     r"^position: index 0 appears more than once"),
+    ({"position": [0], "dynamics": {"Ad": (np.eye(4) + A_DI * 0.2).tolist(), "Bd": (B_DI * 0.1).tolist(),
+                                    "Ts": TS}},                      # and recorded for the sizes of the areas
+     r"^position: has 1 index but areas\.area\.shape is 2x2"),
 ])
 def test_bad_position_and_areas_are_one_line(over, message):
     with pytest.raises(ConfigError, match=message) as exc:

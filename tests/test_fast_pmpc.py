@@ -22,10 +22,8 @@ def _run(pr, controller, seed):
 
 
 def _fast_controller(pr, rule="planned", **kw):
-    ctrl = denied.RobustMPCController(pr, switch_rule=rule, build=False)
-    ctrl.solver = FastPMPCSolver(pr, **kw)          # injection by attribute (no solver= keyword yet)
-    ctrl.solver.build_all()
-    return ctrl
+    """The fast path with FastPMPCSolver options ``kw`` (a solver object; build=True builds it)."""
+    return denied.RobustMPCController(pr, switch_rule=rule, solver=FastPMPCSolver(pr, **kw))
 
 
 def _assert_same_decisions(ref, fast):
@@ -50,7 +48,7 @@ def thesis():
 
 @pytest.fixture(scope="module")
 def reference(thesis):
-    return denied.RobustMPCController(thesis, switch_rule="planned")
+    return denied.RobustMPCController(thesis, switch_rule="planned", solver="ipopt")
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -122,7 +120,7 @@ def test_fallback_is_ipopt_with_the_same_decisions(thesis, reference):
 
 def test_infeasibility_is_confirmed_by_the_oracle(thesis):
     """Definition 5.2 ends the outer stage at a confirmed infeasible Ns (the exact oracle's margin)."""
-    ref = denied.RobustMPCController(thesis, switch_rule="definition-5.2")
+    ref = denied.RobustMPCController(thesis, switch_rule="definition-5.2", solver="ipopt")
     fast = _fast_controller(thesis, rule="definition-5.2")
     a, b = _run(thesis, ref, 0), _run(thesis, fast, 0)
     _assert_same_decisions(a, b)
@@ -149,7 +147,7 @@ def _other_problems():
 @pytest.mark.parametrize("name", ["3-D", "polytope W", "ellipse D_p"])
 def test_other_problems_same_decisions(name):
     pr = _other_problems()[name]
-    ref = denied.RobustMPCController(pr, switch_rule="planned")
+    ref = denied.RobustMPCController(pr, switch_rule="planned", solver="ipopt")
     fast = _fast_controller(pr)
     _assert_same_decisions(_run(pr, ref, 0), _run(pr, fast, 0))
     assert fast.solver.n_fast > 0
@@ -164,3 +162,82 @@ def test_structure_and_options(thesis):
         FastPMPCSolver(thesis, ipm_options={"nope": 1})
     with pytest.raises(ConfigError, match="^backend:"):
         FastPMPCSolver(thesis, backend="fortran")
+
+
+# ---------------------------------------------------------------- RobustMPCController(solver=...)
+@pytest.fixture(scope="module")
+def thesis_ch5():
+    """The thesis-ch5 example as configured (Ns_max = 30)."""
+    return denied.thesis_example()
+
+
+def test_solver_keyword_same_decisions_on_thesis_ch5(thesis_ch5):
+    """solver="fast" and solver="ipopt": the same switch step, Ns* at every step, plan costs (1e-6 rel)."""
+    pr = thesis_ch5
+    ipopt = denied.RobustMPCController(pr, switch_rule="planned", solver="ipopt")
+    fast = denied.RobustMPCController(pr, switch_rule="planned", solver="fast")
+    assert type(ipopt.solver) is PMPCSolver and type(fast.solver) is FastPMPCSolver
+    assert (ipopt.solver_name, fast.solver_name) == ("ipopt", "fast")
+    assert fast.solver._step0                       # build=True: the first step from x0 is computed
+    for seed in (0, 1, 2):
+        ref, out = _run(pr, ipopt, seed), _run(pr, fast, seed)
+        _assert_same_decisions(ref, out)
+        costs_ref, costs = [p.cost for p in ipopt.plans], [p.cost for p in fast.plans]
+        assert len(costs) == len(costs_ref)
+        for a, b in zip(costs_ref, costs):
+            assert (a is None) == (b is None)
+            if a is not None:
+                assert b == pytest.approx(a, rel=1e-6)
+        assert fast.solver.n_fast > 0 and fast.false_infeasible == ipopt.false_infeasible == 0
+
+
+def test_solver_keyword_errors_and_default(thesis):
+    import inspect
+
+    from twostage.defaults import PMPC_SOLVER, PMPC_SOLVERS
+    from twostage.denied.study import make_controller_factory
+
+    for bad, msg in (("fsat", "^solver: must be one of fast, ipopt, got 'fsat'; did you mean 'fast'\\?$"),
+                     (3, "^solver: must be one of fast, ipopt or a PMPCSolver, got int$"),
+                     (PMPCSolver(denied.thesis_example(Ns_max=8)), "^solver: the solver object is for another")):
+        with pytest.raises(ConfigError, match=msg) as err:
+            denied.RobustMPCController(thesis, solver=bad, build=False)
+        assert "\n" not in str(err.value)
+    assert PMPC_SOLVER in PMPC_SOLVERS
+    sig = inspect.signature(denied.RobustMPCController)
+    assert sig.parameters["solver"].default == PMPC_SOLVER
+    ctrl = denied.RobustMPCController(thesis, build=False)
+    assert ctrl.solver_name == PMPC_SOLVER
+    assert type(ctrl.solver) is {"fast": FastPMPCSolver, "ipopt": PMPCSolver}[PMPC_SOLVER]
+    assert make_controller_factory({"type": "robust_mpc"}).keywords["solver"] == PMPC_SOLVER
+    own = PMPCSolver(thesis)
+    assert denied.RobustMPCController(thesis, solver=own, build=False).solver is own
+    assert denied.RobustMPCController(thesis, solver=own, build=False).solver_name == "PMPCSolver"
+
+
+def test_config_solver_key_and_result_record():
+    from twostage.config.denied_area import SCHEMA, build_denied_area
+    from twostage.config.loader import load_config
+    from twostage.defaults import PMPC_SOLVER
+    from twostage.denied.study import run_study
+    from twostage.examples import example_path
+
+    cfg = load_config(example_path("thesis-ch5"))
+    assert SCHEMA.lookup("controller.solver").default_text() == PMPC_SOLVER
+    for value, msg in (("fsat", "^controller.solver: must be one of fast, ipopt, got 'fsat'"),
+                       (["fast"], "^controller.solver: must be one of fast, ipopt")):
+        with pytest.raises(ConfigError, match=msg) as err:
+            build_denied_area(dict(cfg, controller=dict(cfg["controller"], solver=value)))
+        assert "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match="^controller.solver: only for type robust_mpc, not nominal$"):
+        build_denied_area(dict(cfg, controller={"type": "nominal", "solver": "fast"}))
+    problem, settings = build_denied_area(dict(cfg, controller=dict(cfg["controller"], Ns_max=8)))
+    assert "solver" not in settings["controller"]            # not given: the study fills in the default
+    assert run_study(problem, controller=settings["controller"],
+                     simulation={"trials": 1}).to_dict()["runs"][0]["controller"]["solver"] == PMPC_SOLVER
+    cfg["controller"] = dict(cfg["controller"], Ns_max=8, solver="fast")
+    cfg["simulation"] = {"trials": 1, "compare_rules": True}
+    problem, settings = build_denied_area(cfg)
+    res = run_study(problem, **settings).to_dict()
+    assert [r["controller"]["solver"] for r in res["runs"]] == ["fast", "fast"]
+    assert res["controller"]["solver"] == "fast"

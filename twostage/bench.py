@@ -24,8 +24,8 @@ import numpy as np
 
 from twostage import campaign, codegen, denied
 from twostage.config.loader import load_config
+from twostage.defaults import PMPC_SOLVER
 from twostage.denied import fast_ipm
-from twostage.denied.fast_pmpc import FastPMPCSolver
 from twostage.environment import environment
 from twostage.errors import ConfigError
 from twostage.examples import example_path
@@ -363,21 +363,21 @@ def _p9_suite(quick: bool) -> Suite:
 
 
 def _pmpc_suite(quick: bool) -> Suite:
-    """Thesis-ch5 robust MPC trials: the library's default path (IPOPT warm) vs IPOPT cold vs the batched
-    interior point (:class:`twostage.denied.fast_pmpc.FastPMPCSolver`); times per outer step."""
+    """Thesis-ch5 robust MPC trials: the library's default path (``solver="fast"``, the batched interior
+    point :class:`twostage.denied.fast_pmpc.FastPMPCSolver`) vs the reference IPOPT warm vs IPOPT cold;
+    times per outer step."""
     pr = denied.thesis_example()
     seeds = [0] if quick else list(range(6))
     ctrls = {}
 
     def make(name, kw):
         if name == "fast":
-            c = denied.RobustMPCController(pr, switch_rule="planned", build=False)
-            c.solver = FastPMPCSolver(pr)
+            c = denied.RobustMPCController(pr, switch_rule="planned", solver="fast", build=False)
             t0 = time.perf_counter()
             c.solver.build_all()              # kernel, horizon data and the first step from x0
             c.prepare_s = time.perf_counter() - t0
             return c
-        return denied.RobustMPCController(pr, switch_rule="planned", **kw)
+        return denied.RobustMPCController(pr, switch_rule="planned", solver="ipopt", **kw)
 
     def contender(name, **kw):
         def run(seed):
@@ -399,9 +399,11 @@ def _pmpc_suite(quick: bool) -> Suite:
             return Timed(ans, outer)
         return run
 
-    contenders = [Contender("IPOPT warm (primal+dual)", contender("warm"), reference=True, default=True),
+    contenders = [Contender("IPOPT warm (primal+dual)", contender("warm"), reference=True,
+                            default=PMPC_SOLVER == "ipopt"),
                   Contender("IPOPT cold", contender("cold", warm_start=False, seed_starts=False)),
-                  Contender("batched interior point (FastPMPCSolver)", contender("fast"))]
+                  Contender("batched interior point (FastPMPCSolver)", contender("fast"),
+                            default=PMPC_SOLVER == "fast")]
     return Suite("pmpc", "robust variable-horizon MPC step (thesis-ch5, Ns_max = 30); times per outer step",
                  seeds, contenders, _same_decisions, rounds=1, instance_labels=[f"trial seed {s}" for s in seeds],
                  instance_name="Monte Carlo trial of thesis-ch5 (median over its outer steps)",

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
-__all__ = ["LIMITS", "TIME_COSTLY_SOLVER", "DENIED_CONTROLLER", "DENIED_SIMULATION", "SWITCH_RULES",
+__all__ = ["LIMITS", "TIME_COSTLY_SOLVER", "DENIED_CONTROLLER", "DENIED_SIMULATION", "SWITCH_RULES", "PMPC_SOLVERS",
+           "PMPC_SOLVER",
            "SWITCH_MARGIN", "RELATIVE_SWITCH_MARGIN", "CONFIG_MAX_BYTES", "CONFIG_MAX_DEPTH"]
 
 #: Upper limits of the counts (a larger value is an error naming the key, not a hang or a crash).
@@ -25,6 +26,17 @@ TIME_COSTLY_SOLVER = MappingProxyType({"tolerance": 1e-4, "scan_points": 200, "q
 #: Switching rules of the robust MPC: ``planned`` (the default, a safeguard beyond the thesis) and the
 #: thesis's ``definition-5.2``.
 SWITCH_RULES = ("planned", "definition-5.2")
+
+#: Solvers of the robust MPC sub-problems (P-MPC(Ns)): ``fast`` (the batched interior point,
+#: :class:`twostage.denied.fast_pmpc.FastPMPCSolver`, with the IPOPT/oracle fallback) and ``ipopt``
+#: (:class:`twostage.denied.pmpc.PMPCSolver`).
+PMPC_SOLVERS = ("fast", "ipopt")
+
+#: The default ``controller.solver`` of ``robust_mpc`` (``RobustMPCController(solver=...)``).  It stays
+#: ``ipopt``: ``fast`` makes the same decisions (``twostage bench pmpc``, benchmarks/README.md; on the embedded
+#: examples the same switch steps and Ns*, plan costs within 7e-7 relative) but reports another, equally valid,
+#: boundary point r_s of the same plans, so switching changes the saved example results beyond rounding.
+PMPC_SOLVER = "ipopt"
 
 #: ``controller`` section of ``denied_area`` (and the controllers' keywords).
 DENIED_CONTROLLER = MappingProxyType({"Ns_max": 30, "inner_steps": 5, "switch_rule": "planned", "feedback": True})

@@ -17,7 +17,7 @@ import numpy as np
 
 from twostage.config.schema import MISSING, Choice, Forms, Indices, Integer, Matrix, Number, Section, Vector, reprefix
 from twostage.errors import ConfigError
-from twostage.linear import position_indices
+from twostage.linear import is_reachable, position_indices
 from twostage.linear.lti import LTISystem, double_integrator
 from twostage.sets import Ellipsoid
 from twostage.values import as_list, is_number, kind_of
@@ -70,7 +70,7 @@ API_PATHS = {
 
 
 def _record_sizes(system: LTISystem, ctx: dict) -> None:
-    ctx.update(n=system.n, m=system.m, p=system.p, system=system)
+    ctx.update(n=system.n, m=system.m, p=system.p, system=system, discrete_model=None)
 
 
 def _b_rows(ctx: dict) -> int | None:
@@ -101,7 +101,8 @@ def _build_matrices(values: dict, key: str, ctx: dict) -> Any:
 
 def _build_discrete(values: dict, key: str, ctx: dict) -> Any:
     Bd = values["Bd"]
-    ctx.update(n=Bd.shape[0], m=Bd.shape[1], p=Bd.shape[0] // 2, system=None)
+    ctx.update(n=Bd.shape[0], m=Bd.shape[1], p=Bd.shape[0] // 2, system=None,
+               discrete_model=(values["Ad"], Bd, values.get("Ts")))
     return dict(values)
 
 
@@ -179,28 +180,39 @@ def _rekey(err: ConfigError, key: str) -> ConfigError:
     return ConfigError(key + msg[len("position"):]) if msg.startswith("position") and key != "position" else err
 
 
-def _parse_position(value: Any, key: str, ctx: dict) -> tuple | None:
-    system = ctx.get("system")
-    if system is None:          # checked on its own (a sweep value): the generic checks
-        return None
-    raw = as_list(value)
-    if not isinstance(raw, (list, tuple)):
-        raise ConfigError(f"{key}: must be a list of state indices (e.g. [0, 1]), got {kind_of(value)}")
+def _indices(raw: Any, key: str, ctx: dict) -> tuple:
+    """The position indices (``raw`` given, or None to infer) of the continuous ``system`` or of the discrete
+    model ``(Ad, Bd, Ts)`` in the walk's context, recorded for the sizes of the areas."""
     try:
-        idx = position_indices(system.A, system.B, raw)
+        model = ctx.get("discrete_model")
+        if model is not None:
+            # only the denied_area schema has the discrete form; imported here so that the other problem
+            # types do not load the denied-area package
+            from twostage.denied.layout import discrete_position_indices
+            idx = discrete_position_indices(*model, raw)
+        else:
+            system = ctx["system"]
+            idx = position_indices(system.A, system.B, raw)
     except ConfigError as err:
         raise _rekey(err, key) from None
-    _record_position(idx, ctx, explicit=True)
+    _record_position(idx, ctx, explicit=raw is not None)
     return idx
 
 
+def _parse_position(value: Any, key: str, ctx: dict) -> tuple | None:
+    if ctx.get("system") is None and ctx.get("discrete_model") is None:
+        return None             # checked on its own (a sweep value): the generic checks
+    raw = as_list(value)
+    if not isinstance(raw, (list, tuple)):
+        raise ConfigError(f"{key}: must be a list of state indices (e.g. [0, 1]), got {kind_of(value)}")
+    return _indices(raw, key, ctx)
+
+
 def _infer_position(key: str, ctx: dict) -> Any:
-    system = ctx["system"]
-    try:
-        idx = position_indices(system.A, system.B, None)
-    except ConfigError as err:
-        raise _rekey(err, key) from None
-    _record_position(idx, ctx, explicit=False)
+    model = ctx.get("discrete_model")
+    if model is not None and not is_reachable(model[0], model[1]):
+        return MISSING               # the problem reports the unreachable pair first
+    _indices(None, key, ctx)
     return MISSING                   # the problem infers the same indices
 
 
@@ -208,7 +220,9 @@ def position_spec() -> Indices:
     """Top-level ``position``: the state indices of the position coordinates ``y = C x``.
 
     Omitted, the indices are inferred only for a model in the thesis's kinematic form (``n = 2p``,
-    ``x_p' = x_v``); otherwise the walk stops with ``position: missing: ...`` (asking for them).
+    ``x_p' = x_v``; a discrete model ``{Ad, Bd, Ts}``: its exact zero-order hold,
+    :func:`twostage.denied.layout.discrete_position_indices`); otherwise the walk stops with
+    ``position: missing: ...`` (asking for them).
     """
     return Indices("indices in x of the position coordinates y = C x (the areas are sets of y); omitted: inferred "
                    "only for the kinematic form x = [x_p; x_v] (n = 2p, x_p' = x_v), else required",

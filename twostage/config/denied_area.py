@@ -23,6 +23,7 @@
       inner_steps: 5             # N - Ns (default 5)
       Ns: 19                     # nominal / robust_plan only: fixed switching time (default: best plan)
       switch_rule: planned       # robust_mpc only: planned (default) | definition-5.2
+      solver: ipopt              # robust_mpc only: ipopt (default) | fast (batched interior point)
       feedback: true             # nominal only: (5.5a) with the measured state (default) or open loop
     simulation:                  # optional
       trials: 100                # Monte Carlo trials per run (default 100)
@@ -48,18 +49,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from twostage.config.common import (API_PATHS, _record_position, _rekey, areas_spec, dynamics_spec, position_spec,
-                                    weights_spec, x0_spec)
+from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, position_spec, weights_spec, x0_spec
 from twostage.config.loader import load_config
-from twostage.config.schema import (MISSING, Choice, Const, Either, Flag, Integer, Matrix, Number, Opaque, Schema,
+from twostage.config.schema import (Choice, Const, Either, Flag, Integer, Matrix, Number, Opaque, Schema,
                                     Section, Vector, When, check_problem, reprefix)
-from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, RELATIVE_SWITCH_MARGIN, SWITCH_RULES
+from twostage.defaults import (DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, PMPC_SOLVER, PMPC_SOLVERS,
+                               RELATIVE_SWITCH_MARGIN, SWITCH_RULES)
 from twostage.denied import DeniedAreaProblem
-from twostage.denied.problem import discrete_position_indices
 from twostage.errors import ConfigError
-from twostage.linear import is_reachable
 from twostage.sets import Polytope
-from twostage.values import as_list, kind_of
 
 __all__ = ["NAME", "SCHEMA", "CONTROLLERS", "SAMPLERS", "build_denied_area"]
 
@@ -106,47 +104,11 @@ def _build_W(values: dict, key: str, ctx: dict) -> Polytope:
 
 
 def _check_n(dyn: dict, key: str, ctx: dict) -> None:
-    """At least 4 states (p = 2 or 3 positions and more); a discrete model is recorded for ``position``."""
+    """At least 4 states (p = 2 or 3 positions and more)."""
     n = ctx["n"]
     if n < 4:
         where = "dynamics.dim" if "preset" in dyn else "dynamics.Ad" if "Ad" in dyn else "dynamics.A"
         raise ConfigError(f"{where}: the state dimension must be 2p with p = 2 or 3 (n = 4 or 6), got n = {n}")
-    ctx["discrete_model"] = (dyn["Ad"], dyn["Bd"], dyn["Ts"]) if "Ad" in dyn else None
-
-
-def _position_spec():
-    """:func:`~twostage.config.common.position_spec` that also knows a discrete model ``{Ad, Bd, Ts}``
-    (inferred only for the exact ZOH of the kinematic form: :func:`twostage.denied.problem.discrete_position_indices`)."""
-    spec = position_spec()
-    parse, absent = spec.parser, spec.absent
-
-    def discrete(value, key: str, ctx: dict, explicit: bool):
-        Ad, Bd, Ts = ctx["discrete_model"]
-        try:
-            idx = discrete_position_indices(Ad, Bd, Ts, value)
-        except ConfigError as err:
-            raise _rekey(err, key) from None
-        _record_position(idx, ctx, explicit=explicit)
-        return idx
-
-    def parse_any(value, key: str, ctx: dict):
-        if ctx.get("discrete_model") is None:
-            return parse(value, key, ctx)
-        raw = as_list(value)
-        if not isinstance(raw, (list, tuple)):
-            raise ConfigError(f"{key}: must be a list of state indices (e.g. [0, 1]), got {kind_of(value)}")
-        return discrete(raw, key, ctx, True)
-
-    def absent_any(key: str, ctx: dict):
-        if ctx.get("discrete_model") is None:
-            return absent(key, ctx)
-        Ad, Bd, _ = ctx["discrete_model"]
-        if is_reachable(Ad, Bd):               # else the problem reports the unreachable pair first
-            discrete(None, key, ctx, False)
-        return MISSING
-
-    spec.parser, spec.absent = parse_any, absent_any
-    return spec
 
 
 def _steps(doc: str, default: int) -> Integer:
@@ -161,7 +123,7 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
     "a denied_area configuration", {
         "problem": Const(NAME, "the problem type", required=True),
         "dynamics": _dynamics,
-        "position": _position_spec(),
+        "position": position_spec(),
         "weights": weights_spec(sampled=True, discrete=True),
         "areas": areas_spec(area=_AREA),
         "x0": x0_spec(area=_AREA),
@@ -189,6 +151,10 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
                                   "beyond the thesis) | definition-5.2 (no Ns feasible any more)",
                                   choices=SWITCH_RULES, default=DENIED_CONTROLLER["switch_rule"],
                                   when=When("type", ("robust_mpc",), "only for type robust_mpc, not {value}")),
+            "solver": Choice("the (P-MPC(Ns)) solver: ipopt (IPOPT throughout) | fast (batched interior point, "
+                             "IPOPT with the confirmation as fallback; the same decisions)", choices=PMPC_SOLVERS,
+                             shown=PMPC_SOLVER,     # not filled in: the study records the default it uses
+                             when=When("type", ("robust_mpc",), "only for type robust_mpc, not {value}")),
             "feedback": Flag("(5.5a) with the measured state (true) or open loop (false)",
                              default=DENIED_CONTROLLER["feedback"],
                              when=When("type", ("nominal",), "only for type nominal, not {value}")),
@@ -239,10 +205,11 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
     -------
     problem : DeniedAreaProblem
     settings : dict
-        ``{"controller": {type, Ns_max, inner_steps, [Ns], [switch_rule], [feedback]}, "simulation":
+        ``{"controller": {type, Ns_max, inner_steps, [Ns], [switch_rule], [solver], [feedback]}, "simulation":
         {trials, seed, sampler, switch_margin, workers, compare_nominal, [nominal_Ns], compare_rules}}``
-        with every default filled in; ``switch_margin`` is None when not given (the study then takes
-        0.375 x the area radius, :func:`twostage.denied.simulation.default_switch_margin`).
+        with every default filled in except ``solver`` (present only when given; the study takes
+        :data:`twostage.defaults.PMPC_SOLVER` and records it); ``switch_margin`` is None when not given (the
+        study then takes 0.375 x the area radius, :func:`twostage.denied.simulation.default_switch_margin`).
 
     Raises
     ------

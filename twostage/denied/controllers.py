@@ -36,7 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twostage.defaults import DENIED_CONTROLLER, SWITCH_RULES
+from twostage.defaults import DENIED_CONTROLLER, PMPC_SOLVER, PMPC_SOLVERS, SWITCH_RULES
+from twostage.denied.fast_pmpc import FastPMPCSolver
 from twostage.denied.pmpc import PMPCSolver, SubproblemResult
 from twostage.denied.problem import DeniedAreaProblem, P7Result
 from twostage.errors import ConfigError
@@ -309,6 +310,15 @@ class RobustMPCController(Controller):
     however expensive: near the boundary the only feasible plan is often a one-step (``h = 1``)
     dead-beat manoeuvre costing far more than the whole approach (see the module docstring).
 
+    ``solver="fast"`` solves the candidate horizons of a step in one batched interior-point run
+    (:class:`~twostage.denied.fast_pmpc.FastPMPCSolver`); a horizon it does not solve to the own check
+    goes to the IPOPT path with its confirmation (oracle, re-solves), so no infeasibility is reported
+    without confirmation, and layouts the batch does not cover are solved by IPOPT alone.
+    ``solver="ipopt"`` (the default, :data:`twostage.defaults.PMPC_SOLVER`) is
+    :class:`~twostage.denied.pmpc.PMPCSolver` throughout.  ``twostage bench pmpc`` measured the same
+    decisions (benchmarks/README.md); the plans' boundary points ``r_s`` may differ (any point of the
+    boundary arc that separates the PSSS is a valid one; the cost does not depend on it).
+
     ``nlp_solver="sqpmethod"`` solves the primary sub-problems with CasADi's SQP method instead of
     IPOPT (re-solves after a failure still use IPOPT).
 
@@ -332,9 +342,20 @@ class RobustMPCController(Controller):
     early_stop : bool
         Stop the ``Ns`` scan at the first confirmed infeasible one (Proposition 5.1).
     build : bool
-        Build every IPOPT instance now (else on first use).
+        ``solver.build_all()`` now: every IPOPT instance and, for ``"fast"``, the kernel, the horizon data
+        and the first step from the problem's ``x0`` (else on first use).
     nlp_solver : {"ipopt", "sqpmethod"}
-        The NLP solver of the primary solves.
+        The NLP solver of the primary IPOPT-path solves.
+    solver : {"fast", "ipopt"} or PMPCSolver
+        The sub-problem solver: a name of :data:`twostage.defaults.PMPC_SOLVERS` (default
+        :data:`twostage.defaults.PMPC_SOLVER`), built with ``ipopt_options``, ``warm_start``, ``confirm`` and
+        ``nlp_solver``, or a :class:`~twostage.denied.pmpc.PMPCSolver` (or subclass) of this problem,
+        used as it is.
+
+    Attributes
+    ----------
+    solver_name : str
+        ``"fast"``, ``"ipopt"`` or, for a solver object, its class name (what ``result.json`` records).
     """
 
     name = "robust-mpc"
@@ -342,10 +363,21 @@ class RobustMPCController(Controller):
     def __init__(self, problem: DeniedAreaProblem, *, switch_rule: str = DENIED_CONTROLLER["switch_rule"],
                  ipopt_options: dict | None = None, warm_start: bool = True, confirm: bool = True,
                  n_starts: int = 6, early_stop: bool = True, build: bool = True, seed_starts: bool = True,
-                 nlp_solver: str = "ipopt"):
+                 nlp_solver: str = "ipopt", solver: str | PMPCSolver = PMPC_SOLVER):
         switch_rule = choice(switch_rule, "switch_rule", SWITCH_RULES)
-        self.solver = PMPCSolver(problem, ipopt_options=ipopt_options, warm_start=warm_start, confirm=confirm,
-                                 nlp_solver=nlp_solver)
+        if isinstance(solver, PMPCSolver):
+            if solver.pr is not problem:
+                raise ConfigError("solver: the solver object is for another problem")
+            self.solver, self.solver_name = solver, type(solver).__name__
+        else:
+            if not isinstance(solver, str):
+                raise ConfigError(f"solver: must be one of {', '.join(PMPC_SOLVERS)} or a PMPCSolver, "
+                                  f"got {type(solver).__name__}")
+            name = choice(solver, "solver", PMPC_SOLVERS)
+            cls = FastPMPCSolver if name == "fast" else PMPCSolver
+            self.solver = cls(problem, ipopt_options=ipopt_options, warm_start=warm_start, confirm=confirm,
+                              nlp_solver=nlp_solver)
+            self.solver_name = name
         self.n_starts = int(n_starts)
         self.early_stop = bool(early_stop)
         self.switch_rule = switch_rule

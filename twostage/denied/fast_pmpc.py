@@ -3,8 +3,8 @@ batched interior-point run, with :class:`~twostage.denied.pmpc.PMPCSolver`'s che
 
 :class:`FastPMPCSolver` has the interface of :class:`~twostage.denied.pmpc.PMPCSolver` (``solve``,
 ``solve_multistart``, ``convert_start``, ``violation``, the counters and ``log``; results are
-:class:`~twostage.denied.pmpc.SubproblemResult`) and can replace it in
-:class:`~twostage.denied.controllers.RobustMPCController` (``ctrl.solver = FastPMPCSolver(problem)``).
+:class:`~twostage.denied.pmpc.SubproblemResult`) and replaces it in
+:class:`~twostage.denied.controllers.RobustMPCController` with ``solver="fast"`` (``controller.solver: fast``).
 
 The sub-problem
 ---------------
@@ -535,7 +535,7 @@ class FastPMPCSolver(PMPCSolver):
         self.n_fallback += 1
         if witness_hint is None and state is not None:
             witness_hint = self._sibling_witness(h, x)
-        if witness_hint is None and self.pr.p == 2 and state is not None:
+        if witness_hint is None and self.pr.p == 2 and state is not None and self.confirm:
             # no sibling: the exact 2-D oracle (once per vertex set and step): a confirmed infeasibility
             # needs no IPOPT run; a feasible verdict goes to IPOPT with its witness
             tic = time.perf_counter()

@@ -16,7 +16,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, SWITCH_RULES
+from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, PMPC_SOLVER, PMPC_SOLVERS, SWITCH_RULES
 from twostage.denied import simulation as _simulation
 from twostage.denied.controllers import NominalController, RobustMPCController, RobustPlanController
 from twostage.denied.problem import DeniedAreaProblem
@@ -44,9 +44,10 @@ def make_controller_factory(spec: Mapping) -> Callable[[DeniedAreaProblem], Any]
     ----------
     spec : mapping
         ``{"type": "robust_mpc" | "robust_plan" | "nominal", "Ns_max", "inner_steps", "Ns",
-        "switch_rule", "feedback"}`` (the ``controller`` settings of a configuration; ``Ns_max`` and
+        "switch_rule", "solver", "feedback"}`` (the ``controller`` settings of a configuration; ``Ns_max`` and
         ``inner_steps`` belong to the problem and are not used here).  Missing keys take the
-        :data:`twostage.defaults.DENIED_CONTROLLER` defaults; ``Ns`` None means the controller's own
+        :data:`twostage.defaults.DENIED_CONTROLLER` defaults (``solver``: :data:`twostage.defaults.PMPC_SOLVER`);
+        ``Ns`` None means the controller's own
         choice (best (EP5) / (P8) plan).
 
     Returns
@@ -57,7 +58,8 @@ def make_controller_factory(spec: Mapping) -> Callable[[DeniedAreaProblem], Any]
     ctype = choice(spec.get("type"), "type", CONTROLLER_TYPES)
     if ctype == "robust_mpc":
         return functools.partial(RobustMPCController,
-                                 switch_rule=spec.get("switch_rule", DENIED_CONTROLLER["switch_rule"]))
+                                 switch_rule=spec.get("switch_rule", DENIED_CONTROLLER["switch_rule"]),
+                                 solver=spec.get("solver", PMPC_SOLVER))
     if ctype == "robust_plan":
         return functools.partial(RobustPlanController, Ns=spec.get("Ns"))
     return functools.partial(NominalController, Ns=spec.get("Ns"),
@@ -97,6 +99,7 @@ def _controller_spec(controller: Mapping, problem: DeniedAreaProblem) -> dict:
     if ctype == "robust_mpc":
         spec["switch_rule"] = choice(spec.get("switch_rule", DENIED_CONTROLLER["switch_rule"]),
                                      "controller.switch_rule", SWITCH_RULES)
+        spec["solver"] = choice(spec.get("solver", PMPC_SOLVER), "controller.solver", PMPC_SOLVERS)
     if ctype == "nominal":
         spec.setdefault("feedback", DENIED_CONTROLLER["feedback"])
     return spec
