@@ -128,7 +128,7 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
     problem : DeniedAreaProblem
         The problem (its ``Ns_max`` and ``inner_steps`` are the controller's).
     controller : mapping
-        The controller spec ``{type, Ns_max, inner_steps, [Ns], [switch_rule], [feedback]}``
+        The controller spec ``{type, Ns_max, inner_steps, [Ns], [switch_rule], [solver], [feedback]}``
         (:func:`make_controller_factory`).
     simulation : mapping
         ``{trials, seed, sampler ("uniform", "vertex" or "both"), switch_margin, workers,
