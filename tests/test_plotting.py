@@ -239,8 +239,7 @@ def test_denied_area_figures(ch5):
 
 
 def test_denied_area_ellipse_follows_D_p(ch5):
-    data = copy.deepcopy(ch5)
-    data["problem_data"]["D_p"] = SKEWED
+    data = with_shape(ch5, SKEWED)
     ax, = pden.figure_trial(data).axes
     pts, D, d2 = xy(line(ax, "target area")), np.asarray(SKEWED), data["problem_data"]["d2"]
     assert on_ellipse(pts, D, d2)
@@ -614,8 +613,8 @@ def lift_3d(data: dict) -> dict:
     walk(out["featured_trial"])
     walk(out["rule_comparison"])
     pd = out["problem_data"]
-    pd.update(p=3, n=6, m=3, D_p=np.diag([1.0, 1.0, 1.5]).tolist(),
-              x0=_lift_state(np.asarray(pd["x0"]), np.zeros(1))[0].tolist())
+    pd.update(p=3, n=6, m=3, x0=_lift_state(np.asarray(pd["x0"]), np.zeros(1))[0].tolist())
+    out = with_shape(out, np.diag([1.0, 1.0, 1.5]), p=3)
     return out
 
 
