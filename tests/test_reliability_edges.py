@@ -98,6 +98,7 @@ def test_d2_close_to_d1(tmp_path):
 
 
 def test_unstable_model_overflowing_the_recursions_names_dynamics(tmp_path):
-    code, line, _ = solve(tmp_path, rc.DA_BASE, {("dynamics", "A", 0, 0): 922.0})
+    # A[0, 0] != 0 leaves the kinematic form, so the position is stated (else that is the first error)
+    code, line, _ = solve(tmp_path, rc.DA_BASE, {("dynamics", "A", 0, 0): 922.0, ("position",): [0, 1]})
     assert code == 2 and line.startswith("twostage: error: dynamics: the discrete LQ recursions (5.4) fail "
                                          "numerically over Ns_max = 8 steps")

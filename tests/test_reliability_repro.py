@@ -57,7 +57,8 @@ def test_time_costly_repeated_runs_are_byte_identical(tmp_path):
         texts.append(canonical(path))
     assert texts[0] == texts[1]
     raw = [strict_json(tmp_path / f"run{i}" / "result.json") for i in range(2)]
-    assert set(raw[0]) - set(strip_volatile(raw[0])) == {"timing"}   # only the timing fields differ
+    # only the timing fields and the environment record (versions, platform) are volatile
+    assert set(raw[0]) - set(strip_volatile(raw[0])) == {"timing", "environment"}
 
 
 def test_denied_area_identical_for_repeats_and_worker_counts(tmp_path):
