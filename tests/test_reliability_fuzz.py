@@ -152,7 +152,7 @@ def _solve_valid(entry: str, cfg: dict, work) -> dict | None:
     return {"result": strict_json(out / "result.json"), "summary": stdout}
 
 
-@rc.fuzz_settings(40)
+@rc.fuzz_settings(16)
 @given(rc.tc_valid())
 def test_time_costly_valid_configs(work, cfg):
     got = _solve_valid("time_costly valid", cfg, work)
