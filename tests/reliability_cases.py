@@ -130,7 +130,7 @@ TC_BASE: dict = {
     "time_cost": [0, 200],
     "solver": {"tolerance": 1.0e-3, "scan_points": 6, "qc2qp": "CLARABEL"},
 }
-TC_TOP = set(TC_BASE)
+TC_TOP = set(TC_BASE) | {"position"}   # a mutated model may leave the kinematic form: "position: missing"
 
 #: time_costly with the issue-12 keys: position and two ellipsoids (every key of the new forms given)
 TC_ELLIPSOIDS: dict = dict(TC_BASE, position=[0, 1], areas={
@@ -149,7 +149,7 @@ DA_BASE: dict = {
     "controller": {"type": "robust_mpc", "Ns_max": 8, "inner_steps": 5, "switch_rule": "planned"},
     "simulation": {"trials": 1, "seed": 0, "sampler": "uniform", "switch_margin": 1.5, "workers": 1},
 }
-DA_TOP = set(DA_BASE)
+DA_TOP = set(DA_BASE) | {"position"}
 
 
 def zoh_double_integrator(Ts: float, dim: int = 2) -> tuple[list, list]:
@@ -164,7 +164,7 @@ def zoh_double_integrator(Ts: float, dim: int = 2) -> tuple[list, list]:
 #: denied_area with the issue-12 keys: a discrete model {Ad, Bd, Ts} and the discrete weights {Qd, Rd}
 DA_DISCRETE: dict = dict(DA_BASE, dynamics=dict(zip(("Ad", "Bd"), zoh_double_integrator(0.1)), Ts=0.1),
                          weights={"Qd": 0.1, "Rd": 0.1})
-DA_DISCRETE_TOP = set(DA_DISCRETE)
+DA_DISCRETE_TOP = set(DA_DISCRETE) | {"position"}
 
 #: denied_area with the issue-12 keys position and two off-centre ellipsoids (every key of the new forms given)
 DA_ELLIPSOIDS: dict = dict(DA_BASE, position=[0, 1], areas={

@@ -210,8 +210,13 @@ def _parse_position(value: Any, key: str, ctx: dict) -> tuple | None:
 
 def _infer_position(key: str, ctx: dict) -> Any:
     model = ctx.get("discrete_model")
-    if model is not None and not is_reachable(model[0], model[1]):
-        return MISSING               # the problem reports the unreachable pair first
+    if model is not None:
+        try:
+            reachable = is_reachable(model[0], model[1])
+        except ConfigError:          # overflowing entries: the problem reports them, naming Ad, Bd
+            reachable = False
+        if not reachable:
+            return MISSING           # the problem reports the unreachable pair first
     _indices(None, key, ctx)
     return MISSING                   # the problem infers the same indices
 
