@@ -32,11 +32,12 @@ SWITCH_RULES = ("planned", "definition-5.2")
 #: (:class:`twostage.denied.pmpc.PMPCSolver`).
 PMPC_SOLVERS = ("fast", "ipopt")
 
-#: The default ``controller.solver`` of ``robust_mpc`` (``RobustMPCController(solver=...)``).  It stays
-#: ``ipopt``: ``fast`` makes the same decisions (``twostage bench pmpc``, benchmarks/README.md; on the embedded
-#: examples the same switch steps and Ns*, plan costs within 7e-7 relative) but reports another, equally valid,
-#: boundary point r_s of the same plans, so switching changes the saved example results beyond rounding.
-PMPC_SOLVER = "ipopt"
+#: The default ``controller.solver`` of ``robust_mpc`` (``RobustMPCController(solver=...)``): ``fast``, because it
+#: makes the same decisions as IPOPT (``twostage bench pmpc``, benchmarks/README.md: the same switch steps and
+#: Ns* at every step; plan costs within 7e-7 relative on the embedded examples) at a fraction of the time.  The
+#: boundary point r_s of a plan is not unique (the plan's cost does not depend on it), so the two solvers may
+#: report different, equally valid, r_s; ``solver: ipopt`` gives the earlier path.
+PMPC_SOLVER = "fast"
 
 #: ``controller`` section of ``denied_area`` (and the controllers' keywords).
 DENIED_CONTROLLER = MappingProxyType({"Ns_max": 30, "inner_steps": 5, "switch_rule": "planned", "feedback": True})
