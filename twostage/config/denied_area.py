@@ -85,7 +85,7 @@ _g_size.text = "one per row of G"  # type: ignore[attr-defined]
 
 
 def _build_W(values: dict, key: str, ctx: dict) -> Polytope:
-    """``perturbation`` -> :class:`~twostage.sets.core.Polytope` (origin/target checks come with the problem)."""
+    """``perturbation`` -> :class:`~twostage.sets.Polytope` (origin/target checks come with the problem)."""
     n = ctx["n"]
     try:
         if "box" in values:

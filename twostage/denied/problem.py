@@ -17,7 +17,7 @@ What is here
   discrete LQ recursions, the propagated sets ``W^o`` / ``W^i`` (position projections), the
   candidate horizons, the residuals of (5.24), (5.41), (5.42), (5.44);
 * :meth:`DeniedAreaProblem.nominal_plan` - the nominal plan (EP5) cast into (P4) exactly as (EP2) in
-  :mod:`twostage.timecostly.core` (``M``, ``q`` of (4.36)-(4.37) with ``Xi^D``, ``(A^D)^{N-Ns}``,
+  :mod:`twostage.timecostly` (``M``, ``q`` of (4.36)-(4.37) with ``Xi^D``, ``(A^D)^{N-Ns}``,
   ``Delta^D``) and solved by Algorithm 1 (:func:`twostage.qc2qp.solve_p4`, with certificate);
   the controls (5.5a)-(5.5b);
 * :meth:`DeniedAreaProblem.solve_p7` - the inner-stage plan (P7), convex (IPOPT on a convex QCQP);
