@@ -80,7 +80,7 @@ def test_volatile_keys_are_only_timings_and_worker_counts():
         # the software environment (package versions, Python, platform)
         "environment",
         # quadrotor flights (per-flight times, the (P9) build) and campaign rows
-        "flight_s", "us", "ms", "seconds", "compile_s", "cached", "build_s",
+        "flight_s", "us", "ms", "seconds", "compile_s", "cached", "build_s", "library",
         "pid", "solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total"}
     rec = {"a": 1, "timing": {"x": 1}, "trials": [{"step_ms": [1.0], "cost": 2.0}], "simulation": {"workers": 2}}
     assert strip_volatile(rec) == {"a": 1, "trials": [{"cost": 2.0}], "simulation": {}}
@@ -127,6 +127,9 @@ def test_real_sigint_with_two_workers(tmp_path):
     """SIGINT to 'twostage solve --workers 2' mid-run: exit 130, one line, a valid partial result.json
     whose trials are the finished ones (worker processes ignore the signal and are stopped)."""
     cfg = da_cfg(trials=80)  # more than can finish before the signal, even on a fast machine
+    # IPOPT's path: no per-problem preparation before the pool starts, and trials slow enough that the
+    # signal lands inside the Monte Carlo (the fast default can finish all 80 within the 6 s)
+    cfg["controller"]["solver"] = "ipopt"
     path = tmp_path / "cfg.yaml"
     path.write_text(rc.dump_yaml(cfg), encoding="utf-8")
     out = tmp_path / "sig"

@@ -56,6 +56,8 @@ VOLATILE_KEYS = frozenset({"timing", "wall_s", "total_wall_s", "step_ms", "step_
                            "environment",
                            # quadrotor flights: per-flight times, the (P9) build (compiled now or cached)
                            "flight_s", "us", "ms", "seconds", "compile_s", "cached", "build_s",
+                           # the compiled (P9) library file (its name hashes the compiler, flags, paths)
+                           "library",
                            # campaign rows
                            "pid", "solve_ms_median", "solve_ms_mean", "solve_ms_max", "solve_ms_total"})
 

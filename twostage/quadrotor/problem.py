@@ -375,7 +375,7 @@ class QuadrotorDeniedAreaProblem:
     psts, set_sizes : ndarray, list of dict
         PSTS polygon (counter-clockwise vertices) and the sizes of the other propagated sets.
     p9_margin, p9_build, build_seconds : float, dict or None, float
-        (P9)'s feasibility margin, its compiled library (path, cached, compile time), build wall time.
+        (P9)'s feasibility margin, its compiled library (``library``: the file, ``cached``, ``compile_s``; machine-dependent, volatile), build wall time.
     """
 
     def __init__(self, settings: ExperimentSettings | None = None) -> None:
@@ -435,7 +435,7 @@ class QuadrotorDeniedAreaProblem:
                               f"in the target polygon (margin {p9.margin:.3g} m); (P9) is infeasible")
         self.p9_margin = float(p9.margin)
         self.p9_build = None if p9.build_info is None else {
-            "path": str(p9.build_info.path), "cached": bool(p9.build_info.cached),
+            "library": str(p9.build_info.path), "cached": bool(p9.build_info.cached),
             "compile_s": float(p9.build_info.seconds)}
         self.build_seconds = time.perf_counter() - t0
 
