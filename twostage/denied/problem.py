@@ -51,6 +51,7 @@ from scipy.optimize import minimize
 from twostage import _validate as v
 from twostage.defaults import DENIED_CONTROLLER, LIMITS
 from twostage.denied.layout import _fmt, _selected, discrete_position_indices
+from twostage.sets.areas import check_shorthand_size, ellipsoid_areas
 from twostage.errors import ConfigError, SolverError
 from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable, position_indices
 from twostage.qc2qp import P4Result, solve_p4, solve_qc2qp_boundary
@@ -541,33 +542,14 @@ class DeniedAreaProblem:
 
     def _areas(self, p: int, explicit: bool) -> tuple[Ellipsoid, Ellipsoid, bool]:
         """``(area, target, shorthand)`` from the ellipsoids or from the concentric ``D_p, d1, d2``."""
-        from twostage.timecostly.problem import _area_arg, _stated_size
         shorthand = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is not None]
         if self.area is not None or self.target is not None:
-            if shorthand:
-                raise ConfigError(f"{shorthand[0]}: give either area and target or the shorthand D_p, d1, d2, "
-                                  "not both")
-            missing = [k for k in ("area", "target") if getattr(self, k) is None]
-            if missing:
-                raise ConfigError(f"{missing[0]}: missing (area and target go together; or use the shorthand "
-                                  "D_p, d1, d2)")
-            area = _area_arg(self.area, "area", p, explicit)
-            target = _area_arg(self.target, "target", p, explicit)
-            ratio, point = target.containment(area)
-            if not ratio < 1.0:                       # NaN-safe
-                raise ConfigError(
-                    f"target: must lie inside the area, but it reaches |y - area.center|_S = {ratio:.6g} area.radius "
-                    f"at y = {_fmt(point)} ({100 * (ratio - 1):.3g} % of the area's radius beyond its boundary; "
-                    f"containment margin {1 - ratio:.3g})")
+            area, target = ellipsoid_areas(self.area, self.target, shorthand, p, explicit)
             return area, target, False
         missing = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is None]
         if missing:
             raise ConfigError(f"{missing[0]}: missing (give D_p, d1, d2, or area and target)")
-        if explicit:
-            k = _stated_size(self.D_p)
-            if k is not None and k != p:
-                raise ConfigError(f"position: has {p} indices but D_p is {k}x{k}; give one index per position "
-                                  "coordinate")
+        check_shorthand_size(self.D_p, p, explicit)
         D_p = v.positive_definite(parse_matrix(self.D_p, "D_p", (p, p), what=f" (p = {p} position coordinates)"),
                                   "D_p")
         d1 = _positive(self.d1, "d1")

@@ -16,13 +16,14 @@ mappings ``{shape, radius, center}``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
 from twostage.linear.lti import LTISystem, is_reachable, position_indices
+from twostage.sets.areas import check_shorthand_size, ellipsoid_areas, format_point
 from twostage.sets.ellipsoid import Ellipsoid
 from twostage.values import kind_of, parse_matrix, parse_vector
 
@@ -135,31 +136,6 @@ def _time_cost_arg(value: Any) -> TimeCost:
 
 
 # ----------------------------------------------------------------------------- problem
-def _area_arg(value: Any, name: str, p: int, explicit_position: bool) -> Ellipsoid:
-    """``area`` / ``target``: an :class:`Ellipsoid` or a mapping ``{shape, radius, center}`` of dimension p.
-
-    When ``position`` was given and the shape states another size, the error names ``position`` (the two
-    disagree on p); otherwise the shape is checked against p.
-    """
-    if explicit_position:
-        shape = value.shape if isinstance(value, Ellipsoid) else (value.get("shape") if isinstance(value, Mapping)
-                                                                  else None)
-        k = _stated_size(shape)
-        if k is not None and k != p:
-            raise ConfigError(f"position: has {p} indices but {name}.shape is {k}x{k}; give one index per "
-                              "position coordinate")
-    return Ellipsoid.from_value(value, name, p)
-
-
-def _stated_size(shape: Any) -> int | None:
-    """The size a shape value states by itself (rows or a flat diagonal), None for a number."""
-    if isinstance(shape, np.ndarray):
-        return int(shape.shape[0]) if shape.ndim >= 1 else None
-    if isinstance(shape, (list, tuple)):
-        return len(shape)
-    return None
-
-
 @dataclass(frozen=True, kw_only=True)
 class TimeCostlyProblem:
     """Problem (P) of Section 4.2 for any linear vehicle, with elliptic areas of the positions ``y = C x``.
@@ -245,7 +221,7 @@ class TimeCostlyProblem:
             if self.D_p is not None and area.is_centered:
                 raise ConfigError(f"x0: must start outside the time-costly area (|x0_p|_D_p = {np.sqrt(xDx):.4g} "
                                   f"<= d1 = {self.d1})")
-            raise ConfigError(f"x0: must start outside the time-costly area (its position {_fmt(xp)} has "
+            raise ConfigError(f"x0: must start outside the time-costly area (its position {format_point(xp)} has "
                               f"|y - area.center|_S = {np.sqrt(xDx):.4g} <= area.radius = {area.radius:g})")
         set_("time_cost", _time_cost_arg(self.time_cost))
         self.time_cost.check_increasing(self.T)
@@ -256,21 +232,7 @@ class TimeCostlyProblem:
         general = self.area is not None or self.target is not None
         shorthand = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is not None]
         if general:
-            if shorthand:
-                raise ConfigError(f"{shorthand[0]}: give either area and target or the shorthand D_p, d1, d2, "
-                                  "not both")
-            missing = [k for k in ("area", "target") if getattr(self, k) is None]
-            if missing:
-                raise ConfigError(f"{missing[0]}: missing (area and target go together; or use the shorthand "
-                                  "D_p, d1, d2)")
-            area = _area_arg(self.area, "area", p, explicit_position)
-            target = _area_arg(self.target, "target", p, explicit_position)
-            ratio, point = target.containment(area)
-            if not ratio < 1.0:
-                raise ConfigError(
-                    f"target: must lie inside the area, but it reaches |y - area.center|_S = {ratio:.6g} "
-                    f"area.radius at y = {_fmt(point)} ({100 * (ratio - 1):.3g} % of the area's radius beyond "
-                    f"its boundary; containment margin {1 - ratio:.3g})")
+            area, target = ellipsoid_areas(self.area, self.target, shorthand, p, explicit_position)
             set_("area", area)
             set_("target", target)
             same = area.is_centered and target.is_centered and np.array_equal(area.shape, target.shape)
@@ -281,11 +243,7 @@ class TimeCostlyProblem:
         missing = [k for k in ("D_p", "d1", "d2") if getattr(self, k) is None]
         if missing:
             raise ConfigError(f"{missing[0]}: missing (give D_p, d1, d2, or area and target)")
-        if explicit_position:
-            k = _stated_size(self.D_p)
-            if k is not None and k != p:
-                raise ConfigError(f"position: has {p} indices but D_p is {k}x{k}; give one index per position "
-                                  "coordinate")
+        check_shorthand_size(self.D_p, p, explicit_position)
         set_("D_p", v.positive_definite(_matrix_arg(self.D_p, "D_p", (p, p)), "D_p"))
         set_("d1", v.positive_scalar(self.d1, "d1"))
         set_("d2", v.positive_scalar(self.d2, "d2"))
@@ -361,7 +319,3 @@ class TimeCostlyProblem:
             "area": self.area.to_dict(),
             "target": self.target.to_dict(),
         }
-
-
-def _fmt(y: Any) -> str:
-    return "[" + ", ".join(f"{float(t):.4g}" for t in np.asarray(y).ravel()) + "]"
