@@ -77,14 +77,12 @@ def png_size(path: Path) -> tuple[int, int]:
     return struct.unpack(">II", head[16:24])
 
 
-def check_written(figs: dict, paths: list, out: Path, dpi: int) -> None:
-    """``paths`` are exactly the figures' names, in order, the only files of ``out``, at ``dpi``."""
-    sizes = {name: tuple(int(round(v * dpi)) for v in fig.get_size_inches()) for name, fig in figs.items()}
-    assert [p.name for p in paths] == list(figs)
-    assert all(p.parent == out for p in paths)
-    assert sorted(p.name for p in out.iterdir()) == sorted(figs)
-    for p in paths:
-        assert png_size(p) == sizes[p.name], p.name
+def written(figs: dict, out: Path, dpi: int) -> tuple[list, list, list]:
+    """What ``out`` should hold for ``figs`` and what it holds: ``(names, files in out, (name, expected px,
+    written px) per file)``."""
+    sizes = [(p.name, tuple(int(round(v * dpi)) for v in figs[p.name].get_size_inches()), png_size(p))
+             for p in sorted(out.iterdir()) if p.name in figs]
+    return list(figs), sorted(p.name for p in out.iterdir()), sizes
 
 
 def on_ellipse(points: np.ndarray, D: np.ndarray, d: float) -> bool:
@@ -194,7 +192,10 @@ def test_time_costly_needs_problem_data(ch4):
 def test_plot_time_costly_writes_the_figures(ch4, tmp_path):
     out = tmp_path / "new" / "dir"
     paths = ptc.plot_time_costly(ch4, out)
-    check_written(ptc.figures_time_costly(ch4), paths, out, dpi=150)
+    names, files, sizes = written(ptc.figures_time_costly(ch4), out, dpi=150)
+    assert [p.name for p in paths] == names and all(p.parent == out for p in paths)   # in order, in out
+    assert files == sorted(names)                                                # and nothing else
+    assert all(want == got for _, want, got in sizes) and len(sizes) == len(names), sizes
 
 
 # ----------------------------------------------------------------------------- Chapter 5
@@ -261,7 +262,10 @@ def test_denied_area_figures_that_apply(ch5):
 
 def test_plot_denied_area_writes_the_figures(ch5, tmp_path):
     paths = pden.plot_denied_area(ch5, tmp_path)
-    check_written(pden.figures_denied_area(ch5), paths, tmp_path, dpi=150)
+    names, files, sizes = written(pden.figures_denied_area(ch5), tmp_path, dpi=150)
+    assert [p.name for p in paths] == names and all(p.parent == tmp_path for p in paths)   # in order, in tmp_path
+    assert files == sorted(names)                                                # and nothing else
+    assert all(want == got for _, want, got in sizes) and len(sizes) == len(names), sizes
 
 
 # ----------------------------------------------------------------------------- Chapter 6
@@ -320,7 +324,10 @@ def test_quadrotor_no_flights(ch6):
 
 def test_plot_quadrotor_writes_the_figures(ch6, tmp_path):
     paths = pquad.plot_quadrotor_denied_area(ch6, tmp_path)
-    check_written(pquad.figures_quadrotor_denied_area(ch6), paths, tmp_path, dpi=150)
+    names, files, sizes = written(pquad.figures_quadrotor_denied_area(ch6), tmp_path, dpi=150)
+    assert [p.name for p in paths] == names and all(p.parent == tmp_path for p in paths)   # in order, in tmp_path
+    assert files == sorted(names)                                                # and nothing else
+    assert all(want == got for _, want, got in sizes) and len(sizes) == len(names), sizes
 
 
 # ----------------------------------------------------------------------------- Chapter 2
@@ -375,7 +382,10 @@ def test_bat_figures_need_the_analysis(bat_analysis):
 
 def test_plot_bat_writes_the_figures(bat_analysis, tmp_path):
     paths = pbat.plot_bat(bat_analysis, tmp_path)
-    check_written(pbat.figures_bat(bat_analysis), paths, tmp_path, dpi=130)
+    names, files, sizes = written(pbat.figures_bat(bat_analysis), tmp_path, dpi=130)
+    assert [p.name for p in paths] == names and all(p.parent == tmp_path for p in paths)   # in order, in tmp_path
+    assert files == sorted(names)                                                # and nothing else
+    assert all(want == got for _, want, got in sizes) and len(sizes) == len(names), sizes
 
 
 # ----------------------------------------------------------------------------- campaign heat map
@@ -654,13 +664,13 @@ def test_denied_area_3d(ch5_3d):
     assert {tuple(np.round(p, 12)) for f in faces for p in f} == {tuple(np.round(p, 12)) for p in V}
 
 
-def label_inside_canvas(fig: Figure, labels) -> None:
+def labels_outside_canvas(fig: Figure, labels) -> list:
+    """The labels (text, window box) that are empty or not wholly inside the drawn figure."""
     renderer = FigureCanvasAgg(fig).get_renderer()
     fig.draw(renderer)
     W, H = fig.bbox.width, fig.bbox.height
-    for lab in labels:
-        box = lab.get_window_extent(renderer)
-        assert lab.get_text() and 0 <= box.x0 and box.x1 <= W and 0 <= box.y0 and box.y1 <= H, (lab.get_text(), box)
+    boxes = [(lab.get_text(), lab.get_window_extent(renderer)) for lab in labels]
+    return [(t, b) for t, b in boxes if not (t and 0 <= b.x0 and b.x1 <= W and 0 <= b.y0 and b.y1 <= H)]
 
 
 def test_3d_axis_labels_inside_the_canvas(ch4, ch5_3d):
@@ -672,10 +682,10 @@ def test_3d_axis_labels_inside_the_canvas(ch4, ch5_3d):
     data = with_shape(data, np.eye(3), p=3)
     fig = ptc.figure_trajectory_3d(data)
     ax, = fig.axes
-    label_inside_canvas(fig, [ax.xaxis.label, ax.yaxis.label, ax.zaxis.label])
+    assert labels_outside_canvas(fig, [ax.xaxis.label, ax.yaxis.label, ax.zaxis.label]) == []
     fig = pden.figure_trial(ch5_3d)
     ax, = fig.axes
-    label_inside_canvas(fig, [ax.xaxis.label, ax.yaxis.label, ax.zaxis.label])
+    assert labels_outside_canvas(fig, [ax.xaxis.label, ax.yaxis.label, ax.zaxis.label]) == []
 
 
 # ----------------------------------------------------------------------------- x(t), u(t)
