@@ -96,6 +96,16 @@ def time_solves(p9: P9Problem, n: int = 2000, *, backends=None, states=None, see
     k = len(states)
     flush = None
 
+    def in_place(s_in, call):
+        """Time ``call()`` on each state written into its input buffer ``s_in`` (the copy is not timed)."""
+        t = []
+        for i in range(n):
+            s_in[:] = states[i % k]
+            t0 = clock()
+            call()
+            t.append(clock() - t0)
+        return _stats_us(t)
+
     def loop(fn, count, cold=False):
         nonlocal flush
         fn(states[0])                                  # warm-up (builds reference solvers, caches)
@@ -133,28 +143,14 @@ def time_solves(p9: P9Problem, n: int = 2000, *, backends=None, states=None, see
             if which == "compiled" and p9._ext is None:
                 continue
             fb, ev, ins, _ = p9._buffer(which)
-            s_in = ins[0]
             ev()
-            t = []
-            for i in range(n):
-                s_in[:] = states[i % k]
-                t0 = clock()
-                ev()
-                t.append(clock() - t0)
-            out[name] = _stats_us(t)
+            out[name] = in_place(ins[0], ev)
         elif name == "compiled_ctypes":
             if p9.build_info is None:
                 continue
             raw = p9.raw_ctypes()
-            s_in = raw._keep[("in", 0)]
-            t = []
-            for i in range(n):
-                s_in[:] = states[i % k]
-                t0 = clock()
-                raw()
-                t.append(clock() - t0)
+            out[name] = in_place(raw._keep[("in", 0)], raw)
             raw.close()
-            out[name] = _stats_us(t)
         elif name == "compiled_solve":
             if p9._ext is None:
                 continue
