@@ -580,8 +580,19 @@ def test_perturbed_solver_output_is_rejected(monkeypatch):
 
     monkeypatch.setattr(qmod, "_solve_sp", wrong_multipliers)
     bad = solve_qc2qp(*inst, psd_tol=10.0)  # let the perturbed dual through the PSD screen
-    assert not bad.strong_duality
-    assert bad.gap > 1e-3  # the exact dual function at the wrong multipliers is a loose bound
+    # the verifier never uses the wrong multipliers: it either rejects, or proves the bound with the KKT
+    # multipliers of the point it checks (then the point is the brute-force-checked optimum of `good`)
+    from twostage.qc2qp.frame import normal_frame
+    from twostage.qc2qp.verify import verify_certificate
+
+    f = normal_frame([inst[0], inst[2], inst[5]], [inst[1], inst[3], inst[6]], [0.0, inst[4], inst[7]])
+    wrong = bad.property_details["sd_multipliers"]  # in the normal frame
+    assert bad.property_details["dual_function_bound"] < good.value - 1e-3  # a loose bound at the wrong ones
+    if bad.strong_duality:
+        assert bad.value == pytest.approx(good.value, rel=1e-9, abs=1e-9)
+        assert bad.multipliers == pytest.approx(good.multipliers, rel=1e-5, abs=1e-7)
+        assert np.max(np.abs(np.subtract(bad.multipliers, f.multipliers(wrong)))) > 0.1
+    assert not verify_certificate(f.Q, f.b, f.c, f.to_normal(good.x), [wrong]).certified
 
     def inflated_value(*a, **k):
         Xh, (y0, y1, y2), status, spval, Zs = orig(*a, **k)

@@ -11,8 +11,18 @@ import numpy as np
 from twostage.errors import ConfigError
 
 
+def _is_complex(value) -> bool:
+    if np.iscomplexobj(value):
+        return True
+    if isinstance(value, (list, tuple)):
+        return any(_is_complex(v) for v in value)
+    return isinstance(value, complex)
+
+
 def finite_array(value, name: str, *, ndim: int | None = None) -> np.ndarray:
-    """Return ``value`` as a float array, rejecting NaN/inf and ragged input."""
+    """Return ``value`` as a float array, rejecting complex, NaN/inf and ragged input."""
+    if _is_complex(value):
+        raise ConfigError(f"{name}: must be real (complex entries given)")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -43,6 +53,8 @@ def vector(value, name: str, size: int | None = None) -> np.ndarray:
 def symmetric(M: np.ndarray, name: str, *, rtol: float = 1e-9) -> np.ndarray:
     if M.shape[0] != M.shape[1]:
         raise ConfigError(f"{name}: must be square, got shape {M.shape}")
+    if M.size == 0:
+        raise ConfigError(f"{name}: must be at least 1x1, got shape {M.shape}")
     scale = max(1.0, float(np.max(np.abs(M))))
     if np.max(np.abs(M - M.T)) > rtol * scale:
         raise ConfigError(f"{name}: must be symmetric")

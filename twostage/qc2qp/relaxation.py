@@ -25,7 +25,10 @@ from twostage.jsonio import to_jsonable as _plain
 from twostage.qc2qp.fallback import _nlp_multistart, _randomised_starts
 from twostage.qc2qp.problem import (_LOCK, _SOLVER_OPTIONS, DEFAULT_TOLERANCES, QC2QPData, _check_solver, _dual,
                                     _eig_desc, _validate_qc2qp, dual_function)
+from twostage.qc2qp.frame import normal_frame
 from twostage.qc2qp.rank_one import rank_one_decomposition, recover_rank_one
+from twostage.qc2qp.sd_barrier import SDP_BARRIER_MIN_N, check_work, solve_sd_large
+from twostage.qc2qp.verify import verify_certificate
 
 __all__ = ["QC2QPResult", "solve_qc2qp"]
 
@@ -197,15 +200,29 @@ def solve_qc2qp(
     if int(n_starts) < 0:
         raise ConfigError("n_starts: must be >= 0")
     with np.errstate(over="ignore", invalid="ignore"):
-        data = QC2QPData(*_validate_qc2qp(Q0, b0, Q1, b1, c1, Q2, b2, c2))
+        orig = QC2QPData(*_validate_qc2qp(Q0, b0, Q1, b1, c1, Q2, b2, c2))
     for i, names in enumerate(("Q0, b0", "Q1, b1, c1", "Q2, b2, c2")):
-        if not (math.isfinite(data.sig[i]) and np.all(np.isfinite(data.Mn[i]))):
+        if not (math.isfinite(orig.sig[i]) and np.all(np.isfinite(orig.Mn[i]))):
             raise ConfigError(f"{names}: entries too large (the norm of the homogenised matrix overflows)")
+    check_work(orig.n)
+    # solve and verify in the normal frame (frame.py): the same problem at unit size, its feasible set in the
+    # unit ball; everything is mapped back exactly at the end
+    with np.errstate(over="ignore", invalid="ignore"):
+        frame = normal_frame(orig.Q, orig.b, orig.c)
+    if not all(np.all(np.isfinite(M)) for M in frame.Q + frame.b) or not np.all(np.isfinite(frame.c)):
+        raise ConfigError("Q0, b0, Q1, b1, c1, Q2, b2, c2: the data overflow in the normal frame")
+    data = QC2QPData(frame.Q[0], frame.b[0], frame.Q[1], frame.b[1], frame.c[1], frame.Q[2], frame.b[2],
+                     frame.c[2])
     n = data.n
     M0n, M1n, M2n = data.Mn
     s0 = data.sig[0]
 
-    Xh, (y0n, y1n, y2n), status, spval, Zsolver = _solve_sp(M0n, M1n, M2n, solver)
+    if n > SDP_BARRIER_MIN_N:
+        Xh, (y0n, y1n, y2n), status, spval, Zsolver = solve_sd_large(M0n, M1n, M2n)
+        solver_used = "dual_newton/barrier"
+    else:
+        Xh, (y0n, y1n, y2n), status, spval, Zsolver = _solve_sp(M0n, M1n, M2n, solver)
+        solver_used = solver
     # (SD): multipliers must be >= 0, Z^ PSD
     if min(y1n, y2n) < -max(tol["psd_tol"], 1e-6):
         raise SolverError(f"dual (SD) solution has a negative multiplier ({y1n:.3g}, {y2n:.3g})")
@@ -218,12 +235,7 @@ def solve_qc2qp(
     if wZ[-1] < -tol["psd_tol"] * max(1.0, float(wZ[0])):
         raise SolverError(f"dual slack Z of (SD) is not PSD (min eigenvalue {wZ[-1]:.3g})")
 
-    y0 = s0 * y0n
     mult = (s0 * y1n / data.sig[1], s0 * y2n / data.sig[2])
-    sdp_value = s0 * spval
-    X = Xh
-    Z = s0 * Zn
-
     x_h, case, det = recover_rank_one(
         Xh, Zn, (y1n, y2n), M1n, M2n,
         rank_tol=tol["rank_tol"], mult_tol=tol["mult_tol"], sign_tol=tol["sign_tol"],
@@ -234,22 +246,18 @@ def solve_qc2qp(
     # sign-convention check: Z^ built from (y0, y1, y2) equals the solver's PSD-cone dual
     det["dual_slack_mismatch"] = None if Zsolver is None else float(np.linalg.norm(Zn - Zsolver))
     det["sdp_dual_value_difference"] = float(spval - y0n)
+    det["frame"] = frame.to_dict()
+    det["sd_multipliers"] = mult
+    det["sdp_solver"] = solver_used
     ranks = (int(det["rank_X"]), int(det["rank_Z"]))
     active = tuple(bool(a) for a in det["active"])
+    det["dual_function_bound"] = frame.value(dual_function(data, mult))
+    det["solver_dual_value"] = frame.value(s0 * y0n)
 
-    # Re-verify, don't trust: the lower bound used by every certificate is the Lagrange dual function
-    # evaluated exactly at the solver's multipliers (y1, y2 >= 0), not the solver's y0.
-    bound = dual_function(data, mult)
-    det["dual_function_bound"] = float(bound)
-    det["solver_dual_value"] = float(y0)
-
-    def certified(z: np.ndarray) -> bool:
-        if not data.feasible(z, tol["feas_tol"]):
-            return False
-        gap_ok = data.q(0, z) - bound <= tol["gap_tol"] * data.scale(0, z)
-        # complementary slackness y_i q_i(z) = 0 (implied by a zero gap; checked explicitly)
-        comp = max(abs(mult[i - 1] * data.q(i, z)) for i in (1, 2))
-        return bool(gap_ok and comp <= tol["gap_tol"] * data.scale(0, z))
+    def verify(z: np.ndarray):
+        """The independent verifier (verify.py) with the (SD) multipliers and those of the KKT system at z."""
+        return verify_certificate(data.Q, data.b, data.c, z, [mult, *_kkt_multipliers(data, z)],
+                                  bounded=frame.bounded, eps=tol["gap_tol"], feas_tol=tol["feas_tol"])
 
     message = ""
     cands = det.pop("candidates", [])
@@ -258,12 +266,13 @@ def solve_qc2qp(
         for xc in cands or [x_h / x_h[0]]:
             z = data.polish(xc[1:], active)
             z = data.kkt_polish(z, mult, active, tol["feas_tol"])
-            if certified(z) and (best is None or data.q(0, z) < data.q(0, best)):
-                best = z
+            cert = verify(z)
+            if cert.certified and (best is None or cert.value < best[1].value):
+                best = (z, cert)
         det["n_candidates"] = len(cands)
         if best is not None:
-            return _make_result(data, best, sdp_value, y0, True, pip, "rank_one", case, ranks, mult, X, Z, tol,
-                                det, wX, s0 * wZ, solver, status, "")
+            return _make_result(frame, data, best[0], best[1], spval, y0n, pip, "rank_one", case, ranks, Xh, Zn,
+                                tol, det, wX, wZ, solver, status, "")
         message = f"case {case} recovery failed verification; "
     elif not pip:
         message = f"no rank-one recovery (case {case}); "
@@ -290,33 +299,57 @@ def solve_qc2qp(
     z_best, _ = _nlp_multistart(data, starts, tol["feas_tol"])
     if z_best is None:
         raise SolverError("QC2QP: IPOPT found no feasible point from any start")
-    cert = certified(z_best)
-    case_out = 0
+    cert = verify(z_best)
     message += "Property I+ holds (positive duality gap); " if pip else ""
-    message += "IPOPT multi-start result " + ("certified by the dual bound" if cert else "not certified (local)")
-    return _make_result(data, z_best, sdp_value, y0, cert, pip, "nlp_fallback", case_out, ranks, mult, X, Z, tol,
-                        det, wX, s0 * wZ, solver, status, message)
+    message += "IPOPT multi-start result " + ("certified by the verifier" if cert.certified
+                                              else f"not certified (local): {cert.reason}")
+    return _make_result(frame, data, z_best, cert, spval, y0n, pip, "nlp_fallback", 0, ranks, Xh, Zn, tol,
+                        det, wX, wZ, solver, status, message)
 
 
-def _make_result(data, z, sdp_value, y0, strong, pip, method, case, ranks, mult, X, Z, tol, det, wX, wZ,
+def _kkt_multipliers(data: QC2QPData, z: np.ndarray) -> list[tuple[float, float]]:
+    """Nonnegative least-squares multipliers of ``grad q0 + y1 grad q1 + y2 grad q2 = 0`` at ``z``, over the
+    constraints that are (nearly) active there; an extra candidate for the verifier (it checks any)."""
+    act = [i for i in (1, 2) if data.q(i, z) >= -1e-6 * (1.0 + float(z @ z))]
+    if not act:
+        return [(0.0, 0.0)]
+    from scipy.optimize import nnls
+
+    G = np.column_stack([data.grad(i, z) for i in act])
+    try:
+        y, _ = nnls(G, -data.grad(0, z))
+    except (ValueError, RuntimeError):  # pragma: no cover
+        return []
+    out = [0.0, 0.0]
+    for k, i in enumerate(act):
+        out[i - 1] = float(y[k])
+    return [tuple(out)]
+
+
+def _make_result(frame, data, z, cert, spval, y0n, pip, method, case, ranks, X, Z, tol, det, wX, wZ,
                  solver, status, message) -> QC2QPResult:
-    value = data.q(0, z)
+    """The result in the original units: the point ``centre + L w``, values ``offset + scale v``."""
+    det["verification"] = cert.to_dict()
+    tol = dict(tol, verify_eps=cert.tolerances.get("eps"), verify_feas_tol=cert.tolerances.get("feas_tol"))
+    res_n = (data.q(1, z), data.q(2, z))
+    mult = frame.multipliers(cert.multipliers if cert.certified else det["sd_multipliers"])
     return QC2QPResult(
-        x=np.asarray(z, dtype=float),
-        value=float(value),
-        sdp_value=float(sdp_value),
-        dual_value=float(y0),
-        strong_duality=bool(strong),
+        x=frame.to_original(z),
+        value=frame.value(data.q(0, z)),
+        sdp_value=frame.value(data.sig[0] * spval),
+        dual_value=frame.value(data.sig[0] * y0n),
+        strong_duality=bool(cert.certified),
         property_i_plus=bool(pip),
         method=method,
         case=int(case),
         ranks=(int(ranks[0]), int(ranks[1])),
-        multipliers=(float(mult[0]), float(mult[1])),
-        residuals=(data.q(1, z), data.q(2, z)),
-        gap=float(value - det.get("dual_function_bound", y0)),
+        multipliers=mult,
+        residuals=(frame.con_scales[0] * res_n[0], frame.con_scales[1] * res_n[1]),
+        gap=float(frame.scale * cert.gap) if cert.certified else
+        float(frame.value(data.q(0, z)) - det["dual_function_bound"]),
         X=np.asarray(X),
         Z=np.asarray(Z),
-        tolerances=dict(tol),
+        tolerances=tol,
         property_details=det,
         eig_X=np.asarray(wX),
         eig_Z=np.asarray(wZ),
