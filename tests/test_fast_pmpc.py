@@ -90,8 +90,10 @@ def test_check_and_value_are_pmpcsolvers(thesis):
 
 
 def test_backends_agree(thesis):
-    if not fast_ipm.compiled_available():
+    from twostage import codegen
+    if codegen.find_compiler() is None:
         pytest.skip("no C compiler: only the numpy backend runs")
+    assert fast_ipm.compiled_available(), f"a compiler exists but the kernel did not build: {fast_ipm.kernel_status()}"
     out = {}
     for backend in ("c", "numpy"):
         S = FastPMPCSolver(thesis, backend=backend)

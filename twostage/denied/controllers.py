@@ -310,12 +310,13 @@ class RobustMPCController(Controller):
     however expensive: near the boundary the only feasible plan is often a one-step (``h = 1``)
     dead-beat manoeuvre costing far more than the whole approach (see the module docstring).
 
-    ``solver="fast"`` solves the candidate horizons of a step in one batched interior-point run
-    (:class:`~twostage.denied.fast_pmpc.FastPMPCSolver`); a horizon it does not solve to the own check
-    goes to the IPOPT path with its confirmation (oracle, re-solves), so no infeasibility is reported
-    without confirmation, and layouts the batch does not cover are solved by IPOPT alone.
-    ``solver="ipopt"`` (the default, :data:`twostage.defaults.PMPC_SOLVER`) is
-    :class:`~twostage.denied.pmpc.PMPCSolver` throughout.  ``twostage bench pmpc`` measured the same
+    ``solver="fast"`` (the default, :data:`twostage.defaults.PMPC_SOLVER`) solves the candidate horizons
+    of a step in one batched interior-point run (:class:`~twostage.denied.fast_pmpc.FastPMPCSolver`); a
+    horizon it does not solve to the own check goes to the IPOPT path with its confirmation (oracle,
+    re-solves), so no infeasibility is reported without confirmation, and layouts the batch does not
+    cover are solved by IPOPT alone (counted in :attr:`fallbacks`; :attr:`solver_backend` says
+    ``"ipopt"``).  ``n_starts``, ``early_stop``, ``seed_starts`` and ``warm_start`` act on both paths.
+    ``solver="ipopt"`` is :class:`~twostage.denied.pmpc.PMPCSolver` throughout.  ``twostage bench pmpc`` measured the same
     decisions (benchmarks/README.md); the plans' boundary points ``r_s`` may differ (any point of the
     boundary arc that separates the PSSS is a valid one; the cost does not depend on it).
 
@@ -356,6 +357,10 @@ class RobustMPCController(Controller):
     ----------
     solver_name : str
         ``"fast"``, ``"ipopt"`` or, for a solver object, its class name (what ``result.json`` records).
+    fallbacks : int
+        Sub-problems of the current run that the fast path did not answer (handed to IPOPT, or the whole
+        step for a layout it does not cover); the first step, computed by IPOPT by design and cached per
+        initial state, is not counted.  Always 0 for ``solver="ipopt"``.
     """
 
     name = "robust-mpc"
@@ -374,10 +379,19 @@ class RobustMPCController(Controller):
                 raise ConfigError(f"solver: must be one of {', '.join(PMPC_SOLVERS)} or a PMPCSolver, "
                                   f"got {type(solver).__name__}")
             name = choice(solver, "solver", PMPC_SOLVERS)
-            cls = FastPMPCSolver if name == "fast" else PMPCSolver
-            self.solver = cls(problem, ipopt_options=ipopt_options, warm_start=warm_start, confirm=confirm,
-                              nlp_solver=nlp_solver)
+            kw = dict(ipopt_options=ipopt_options, warm_start=warm_start, confirm=confirm, nlp_solver=nlp_solver)
+            if name == "fast":
+                self.solver = FastPMPCSolver(problem, n_starts=n_starts, early_stop=early_stop,
+                                             seed_starts=seed_starts, **kw)
+            else:
+                self.solver = PMPCSolver(problem, **kw)
             self.solver_name = name
+        if isinstance(self.solver, FastPMPCSolver):
+            S = self.solver
+            if (S.n_starts, S.early_stop, S.seed_starts) != (int(n_starts), bool(early_stop), bool(seed_starts)):
+                raise ConfigError(f"solver: the FastPMPCSolver object was built with n_starts={S.n_starts}, "
+                                  f"early_stop={S.early_stop}, seed_starts={S.seed_starts}; give the controller "
+                                  "the same (they act on its first step and batches)")
         self.n_starts = int(n_starts)
         self.early_stop = bool(early_stop)
         self.switch_rule = switch_rule
@@ -390,7 +404,14 @@ class RobustMPCController(Controller):
         super().reset(x0)
         self.solves: list[list[dict]] = []
         self._prev: dict[int, SubproblemResult] = {}     # Ns -> result at the previous step
+        self.fallbacks = 0
         self.solver.reset_counters()
+
+    @property
+    def solver_backend(self) -> str:
+        """What answered the sub-problems of the current run: ``"c"`` or ``"numpy"`` (the fast path's
+        backend), ``"ipopt"`` (``solver="ipopt"``, or a layout the fast path does not cover)."""
+        return self.solver.backend_name if isinstance(self.solver, FastPMPCSolver) else "ipopt"
 
     def candidates(self, j: int) -> list[int]:
         """Switching times ``Ns > j`` with ``Ns - j`` a candidate horizon and ``Ns <= Ns_max``, ascending."""
@@ -445,6 +466,9 @@ class RobustMPCController(Controller):
                 fi0 = self.solver.n_false_infeasible
                 results, infeasible_at, note = self._step(k, x)
                 self.false_infeasible += self.solver.n_false_infeasible - fi0
+                S = self.solver
+                if isinstance(S, FastPMPCSolver) and not (k == 0 and S.supported and np.array_equal(x, self.x0)):
+                    self.fallbacks += sum(1 for r in results.values() if r.outcome != "fast")
             self.solves.append([r.summary() for r in results.values()])
             it = sum(r.iterations for r in results.values())
             feas = {Ns: r for Ns, r in results.items() if r.feasible}

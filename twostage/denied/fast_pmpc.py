@@ -106,6 +106,9 @@ class FastPMPCSolver(PMPCSolver):
         Overrides of :data:`twostage.denied.fast_ipm.IPM_DEFAULTS`.
     backend : {"auto", "c", "numpy"}
         The interior-point backend (:func:`twostage.denied.fast_ipm.solve_batch`).
+    n_starts, early_stop, seed_starts
+        As for :class:`~twostage.denied.controllers.RobustMPCController` (they act on this path too: the
+        first step's multistart, its scan past a confirmed infeasible horizon, cold batches).
     **kwargs
         Keywords of :class:`PMPCSolver` (the first step and the fallback).
 
@@ -118,11 +121,16 @@ class FastPMPCSolver(PMPCSolver):
         Seconds and interior-point iterations of every batch (one per step after the first).
     prepare_time : float
         Seconds spent computing first steps (:meth:`prepare`).
+    backends_used : set of str
+        The backends of the batches since :meth:`reset_counters` (``"c"``, ``"numpy"``).
     """
 
     def __init__(self, problem: DeniedAreaProblem, *, ipm_options: dict | None = None, backend: str = "auto",
-                 **kwargs):
+                 n_starts: int = 6, early_stop: bool = True, seed_starts: bool = True, **kwargs):
         super().__init__(problem, **kwargs)
+        #: the controller's options, acting on this path as on the IPOPT one (cold starts of the first
+        #: step; scan the first step's horizons past a confirmed infeasible one; start every batch cold)
+        self.n_starts, self.early_stop, self.seed_starts = int(n_starts), bool(early_stop), bool(seed_starts)
         self.ipm = fast_ipm.options(ipm_options)
         if backend not in ("auto", "c", "numpy"):
             raise ConfigError(f"backend: must be 'auto', 'c' or 'numpy', got {backend!r}")
@@ -160,6 +168,7 @@ class FastPMPCSolver(PMPCSolver):
         self.batch_times: list[float] = []
         self.batch_iterations: list[int] = []
         self.prepare_time = 0.0
+        self.backends_used: set[str] = set()
         self._delegate = False
 
     # ------------------------------------------------------------------ bookkeeping
@@ -173,6 +182,18 @@ class FastPMPCSolver(PMPCSolver):
         self.n_fast = self.n_fallback = 0
         self.batch_times = []
         self.batch_iterations = []
+        self.backends_used = set()
+
+    @property
+    def backend_name(self) -> str:
+        """What answers this solver's batches: ``"c"`` or ``"numpy"`` (the backends used since
+        :meth:`reset_counters`, else the one that would be used), ``"ipopt"`` for a layout the batch does
+        not cover (``supported`` False)."""
+        if not self.supported:
+            return "ipopt"
+        if self.backends_used:
+            return "+".join(sorted(self.backends_used))
+        return "c" if self.backend != "numpy" and fast_ipm.compiled_available() else "numpy"
 
     def build_all(self, ball: bool = True) -> None:
         """Precompute the horizon data, build the C kernel (once per machine, cached) and, for (P-MPC),
@@ -186,7 +207,7 @@ class FastPMPCSolver(PMPCSolver):
         if ball:
             self.prepare(self.pr.x0)
 
-    def prepare(self, x0, *, n_starts: int = 6) -> None:
+    def prepare(self, x0, *, n_starts: int | None = None) -> None:
         """Compute the first step from ``x0`` now; every run from ``x0`` reuses it.
 
         The first step is the one of :class:`PMPCSolver` in :class:`RobustMPCController`: a multistart
@@ -197,11 +218,11 @@ class FastPMPCSolver(PMPCSolver):
         ----------
         x0 : array_like
             The initial state.
-        n_starts : int
-            Cold starts of the multistart.
+        n_starts : int, optional
+            Cold starts of the multistart (default :attr:`n_starts`).
         """
         if self.supported:                       # else every call goes to PMPCSolver (nothing to cache)
-            self._first_step(np.asarray(x0, float), n_starts)
+            self._first_step(np.asarray(x0, float), self.n_starts if n_starts is None else int(n_starts))
 
     def _kept_blocks(self, h: int) -> list[int]:
         n = self.pr.n
@@ -298,15 +319,21 @@ class FastPMPCSolver(PMPCSolver):
         prev = None
         self._delegate = True             # PMPCSolver.solve_multistart calls self.solve
         try:
-            for h in pr.horizons:
-                if prev is None:
+            for h in pr.horizons:            # RobustMPCController._step at j = 0 with this solver's options
+                start = None
+                if prev is not None and prev.feasible and prev.z is not None:
+                    start = PMPCSolver.convert_start(self, prev, h, kind="warm-Ns")
+                    if not self.warm_start:
+                        start = {"z": start["z"], "kind": "cold"}
+                if not self.seed_starts:
+                    start = {"z": self.heuristic_start(h, x), "kind": "cold"}
+                if start is None:
                     r = PMPCSolver.solve_multistart(self, h, x, n_starts=n_starts, Ns=h)
                 else:
-                    r = PMPCSolver.solve(self, h, x, start=PMPCSolver.convert_start(self, prev, h, kind="warm-Ns"),
-                                         Ns=h)
+                    r = PMPCSolver.solve(self, h, x, start=start, Ns=h)
                 results[h] = r
                 prev = r
-                if not r.feasible:
+                if not r.feasible and self.early_stop:
                     break
         finally:
             self._delegate = False
@@ -337,13 +364,16 @@ class FastPMPCSolver(PMPCSolver):
             src, kind = mem.get(Ns), "warm-shift"
             if src is None and mem:
                 src, kind = mem[min(mem, key=lambda q: abs(q - Ns))], "warm-Ns"
-            if src is None or not self.warm_start:
+            if src is None or not self.seed_starts:   # seed_starts False: every start heuristic (as IPOPT's)
                 z0[i] = self._reduce(H, x, self.heuristic_start(H.h, x))
                 kinds.append("cold")
                 continue
             h_old, z_old, lam_old, t_old = src
             Ho = self._horizon(h_old)
             z0[i] = self._shift(Ho, H, z_old, x)
+            if not self.warm_start:                    # the primal seed only (cold multipliers), as IPOPT's
+                kinds.append("cold")
+                continue
             if lam_old is not None:                    # the constraint layout is the same for every horizon
                 lam0[i], t0[i] = lam_old, t_old
                 nb = len(H.blocks)
@@ -354,6 +384,7 @@ class FastPMPCSolver(PMPCSolver):
         out = fast_ipm.solve_batch(self._batch(hs, x), z0, lam0, t0, self.ipm, backend=self.backend)
         z, lam, t, conv, iters, err = out.z, out.lam, out.t, out.converged, out.iterations, out.error
         dt = time.perf_counter() - tic
+        self.backends_used.add(out.backend)
         self.batch_times.append(dt)
         self.batch_iterations.append(int(iters.max(initial=0)))
         sols, viol, values = self._check(hs, x, z)
@@ -581,7 +612,7 @@ class FastPMPCSolver(PMPCSolver):
         return None
 
     def _use_first_step(self, x: np.ndarray) -> None:
-        entry = self._first_step(x, 6)
+        entry = self._first_step(x, self.n_starts)
         dfi, dci, dwr = entry["counters"]
         self.n_false_infeasible += dfi
         self.n_confirmed_infeasible += dci

@@ -55,8 +55,8 @@ from twostage.sets.areas import check_shorthand_size, ellipsoid_areas
 from twostage.errors import ConfigError, SolverError
 from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable, position_indices
 from twostage.qc2qp import P4Result, solve_p4, solve_qc2qp_boundary
-from twostage.sets import (Ellipsoid, Polytope, PropagatedSets, closed_loop_steps_to_go, inner_transition_maps,
-                           outer_transition_maps)
+from twostage.sets import (Ellipsoid, Polytope, PropagatedSets, closed_loop_steps_to_go, image_shadow,
+                           inner_transition_maps, outer_transition_maps)
 from twostage.values import as_list, is_number, kind_of, parse_int, parse_matrix, parse_number, parse_vector
 
 __all__ = ["DeniedAreaProblem", "NominalPlan", "P7Result", "OuterTerms", "BACKOFF", "IPOPT_DEFAULTS",
@@ -182,10 +182,14 @@ def _describe_W(W: Polytope) -> str:
     return f"polytope with {len(W.vertices)} vertices"
 
 
+#: ``to_dict()["W"]["vertices"]`` lists the vertices of ``W`` up to ``2^W_VERTICES_LISTED_DIM`` of them
+#: (else ``None`` and ``num_vertices``).
+W_VERTICES_LISTED_DIM = 10
+
+
 # ============================================================================ set data
 def _hull_vertices(points: np.ndarray, scale: float) -> np.ndarray:
-    """Vertices of the hull of ``points`` (k, p), p = 2 or 3, robust to lower dimension."""
-    return np.asarray(Polytope(points, rtol=1e-10).vertices, dtype=float)
+    return np.asarray(Polytope(points, rtol=1e-10).vertices, dtype=float)     # p = 2 or 3, any rank
 
 
 def _projected_sum(maps: np.ndarray, W: Polytope, C: np.ndarray) -> list[np.ndarray]:
@@ -194,16 +198,16 @@ def _projected_sum(maps: np.ndarray, W: Polytope, C: np.ndarray) -> list[np.ndar
     Terms whose projected image is below 1e-13 of the running size are skipped (the dead-beat
     terms of the outer loop, ~1e-15): their contribution is below round-off.
     """
-    Vw = W.vertices
+    lo, hi = W.interval_hull()
+    wmax = float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
     p = C.shape[0]
     out = [np.zeros((1, p))]
     cur = out[0]
     for Mk in maps:
-        img = Vw @ (C @ Mk).T
-        size = float(np.max(np.abs(img))) if img.size else 0.0
-        ref = max(float(np.max(np.abs(cur))), float(np.max(np.abs(Vw))), 1e-300)
+        term = image_shadow(W, C @ Mk)          # a box / zonotope W: no 2^n vertex list
+        size = float(np.max(np.abs(term))) if term.size else 0.0
+        ref = max(float(np.max(np.abs(cur))), wmax, 1e-300)
         if size > 1e-13 * ref:
-            term = _hull_vertices(img, ref)
             pts = (cur[:, None, :] + term[None, :, :]).reshape(-1, p)
             cur = _hull_vertices(pts, ref)
         out.append(cur)
@@ -527,7 +531,7 @@ class DeniedAreaProblem:
         if not (np.all(np.isfinite(self.sets.inner_vertices))
                 and all(np.all(np.isfinite(V)) for V in self.sets.outer_vertices)):
             raise ConfigError(f"W: too large: the propagated sets W^o, W^i overflow (max |w_i| = "
-                              f"{float(np.max(np.abs(W.vertices))):.3g})")
+                              f"{float(np.max(np.abs(np.concatenate(W.interval_hull())))):.3g})")
         self.C = self.sets.C
         self.horizons = [h for h in range(1, Ns_max + 1) if h >= self.c or self.outer_terms(h).positions_reachable]
         # (5.24) must be satisfiable: the PSTS position set fits in the target
@@ -588,8 +592,13 @@ class DeniedAreaProblem:
         """
         G, g = self.W.H
         box = self.W.box_bounds
-        W = {"G": np.asarray(G).tolist(), "g": np.asarray(g).tolist(), "vertices": np.asarray(self.W.vertices).tolist(),
+        # the vertex list of a box has 2^n rows: above 2^W_VERTICES_LISTED_DIM only their number is recorded
+        few = self.W.num_vertices <= 2 ** W_VERTICES_LISTED_DIM
+        W = {"G": np.asarray(G).tolist(), "g": np.asarray(g).tolist(),
+             "vertices": np.asarray(self.W.vertices).tolist() if few else None,
              "box": None if box is None else {"lower": box[0].tolist(), "upper": box[1].tolist()}}
+        if not few:
+            W["num_vertices"] = int(self.W.num_vertices)
         d = {
             "A": None if self.A is None else self.A.tolist(),
             "B": None if self.B is None else self.B.tolist(),

@@ -230,7 +230,11 @@ def _run_dict(run: DeniedRun) -> dict:
     walls = sorted(r.wall_time for r in run.mc.records)
     timing = {"step_ms_median": s["step_ms_median"], "step_ms_max": s["step_ms_max"], "wall_s": run.mc.wall_time,
               "trial_s_median": walls[len(walls) // 2], "workers": int(run.mc.workers)}
-    d = {"controller": dict(run.spec), "sampler": run.sampler, "sampler_detail": run.sampler_detail,
+    spec = dict(run.spec)
+    backends = sorted({r.solver_backend for r in run.mc.records if r.solver_backend})
+    if backends:                    # what answered the sub-problems (c / numpy: the fast path; ipopt)
+        spec["backend"] = backends[0] if len(backends) == 1 else "+".join(backends)
+    d = {"controller": spec, "sampler": run.sampler, "sampler_detail": run.sampler_detail,
          "seed": int(run.mc.seed), "summary": summary, "timing": timing, "partial": bool(run.mc.partial),
          "trials": [_trial_dict(r) for r in run.mc.records]}
     if run.plan is not None:
@@ -278,7 +282,8 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
         w(f"  positions y = x{list(pd['position'])}; denied area (y - c)^T S (y - c) <= r^2 with c = "
           f"{_fmt_vec(a['center'], 3)}, r = {a['radius']:g}; target c = {_fmt_vec(t['center'], 3)}, "
           f"r = {t['radius']:g}\n")
-    w(f"  W: {wdesc}, {len(W['vertices'])} vertices\n")
+    nv = len(W["vertices"]) if W.get("vertices") is not None else W.get("num_vertices")
+    w(f"  W: {wdesc}, {nv} vertices\n")
     w(f"  Monte Carlo: {sim['trials']} trials per run, seed {sim['seed']}, {sim['workers']} worker(s), "
       f"near boundary: d1 <= |x_s,p| <= d1 + {sim['switch_margin']:g}\n")
     for run in data["runs"]:
@@ -301,6 +306,12 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
         outc = ", ".join(f"{k} {v}" for k, v in s.get("solve_outcomes", {}).items())
         w(f"  false infeasible  {s['false_infeasible']} detected (and corrected)"
           + (f"; sub-problem outcomes: {outc}" if outc else "") + "\n")
+        backend = run["controller"].get("backend")
+        if backend is not None and run["controller"].get("solver") == "fast":
+            total = sum(s.get("solve_outcomes", {}).values())
+            fb = int(s.get("fallbacks", 0))
+            w(f"  fast path         backend {backend}; {fb} of {total} sub-problems fell back to IPOPT "
+              f"({_pct(fb / total if total else 0.0).strip()})\n")
         reasons = "; ".join(f"{k}: {v}" for k, v in s["switch_reason_groups"].items())
         w(f"  switch reasons    {reasons}\n")
         if s.get("solver_failures"):

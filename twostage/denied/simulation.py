@@ -139,8 +139,7 @@ class UniformSampler:
         self.burn_in = int(burn_in)
         G, g = self.W.H
         self.G, self.g = np.asarray(G), np.asarray(g)
-        lo = self.W.vertices.min(axis=0)
-        hi = self.W.vertices.max(axis=0)
+        lo, hi = self.W.interval_hull()
         self.lo, self.hi = lo, hi
         if method == "auto":
             if self.W.is_box:
@@ -205,13 +204,14 @@ class VertexSampler:
 
     def __init__(self, W: Polytope):
         self.W = _polytope(W)
-        self.V = np.array(self.W.vertices)
+        self.count = int(self.W.num_vertices)
 
     def __call__(self, rng: np.random.Generator, k: int) -> np.ndarray:
-        return self.V[rng.integers(len(self.V))].copy()
+        # a box draws its sign pattern (the bits of the index): no list of its 2^n vertices
+        return self.W.vertex_rows([rng.integers(self.count)])[0]
 
     def describe(self) -> str:
-        return f"vertex ({len(self.V)} vertices)"
+        return f"vertex ({self.count} vertices)"
 
 
 class SequenceSampler:
@@ -261,7 +261,10 @@ class TrialRecord:
     ``Ns_star``/``plan_costs`` per outer step; ``solve_kinds``/``solve_iterations`` the kind of start
     (``cold``/``warm-Ns``/``warm-shift``) and IPOPT iterations of the first call of every sub-problem;
     ``solve_outcomes`` counts the sub-problem outcomes (``ipopt``, ``warm-retry``, ``corrected``,
-    ``infeasible``, see :class:`twostage.denied.pmpc.SubproblemResult`).  ``success``: switched outside
+    ``infeasible``, ``fast``, see :class:`twostage.denied.pmpc.SubproblemResult`); ``fallbacks`` the
+    sub-problems the fast path handed to IPOPT and ``solver_backend`` what answered them
+    (:attr:`twostage.denied.controllers.RobustMPCController.fallbacks`, ``solver_backend``; 0 and ``""``
+    for the other controllers).  ``success``: switched outside
     the denied area and reached the target; ``proper_switch``: switched within the margin of the boundary;
     ``near_boundary``: ``proper_switch`` and target (the thesis's criterion).  ``error``: empty, or the one-line
     :class:`twostage.SolverError` that stopped the trial (then it is a failure: ``success``,
@@ -296,6 +299,8 @@ class TrialRecord:
     wall_time: float = 0.0
     error: str = ""
     near_boundary: bool = False
+    fallbacks: int = 0
+    solver_backend: str = ""
 
     def comparable(self) -> dict:
         """Everything except the timings (for reproducibility checks)."""
@@ -453,7 +458,8 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
         false_infeasible=int(getattr(controller, "false_infeasible", 0)),
         Ns_star=[pl.Ns_star for pl in controller.plans], plan_costs=[pl.cost for pl in controller.plans],
         solve_kinds=kinds, solve_iterations=iters, solve_outcomes=outcomes, wall_time=time.perf_counter() - t_start,
-        error=error)
+        error=error, fallbacks=int(getattr(controller, "fallbacks", 0)),
+        solver_backend=str(getattr(controller, "solver_backend", "")))
 
 
 # ============================================================================ Monte Carlo
@@ -609,7 +615,8 @@ def summarize(records: Sequence[TrialRecord]) -> dict:
         ``cost`` (mean, std, min, median, max); ``step_ms_median``/``step_ms_max`` over the outer-stage
         control calls (steps ``0..switch_step``, the ones that solve something); ``iterations`` (the
         first-call IPOPT iterations of the sub-problems by kind of start); ``false_infeasible``;
-        ``solver_failures`` and the first ``solver_errors``; ``solve_outcomes``; ``switch_reasons``.
+        ``solver_failures`` and the first ``solver_errors``; ``solve_outcomes``; ``fallbacks`` (sub-problems
+        the fast path handed to IPOPT); ``switch_reasons``.
     """
     n = len(records)
     if n == 0:
@@ -648,5 +655,6 @@ def summarize(records: Sequence[TrialRecord]) -> dict:
         solver_errors=[f"trial {r.index}: {r.error}" for r in records if r.error][:5],
         solve_outcomes={k: sum(r.solve_outcomes.get(k, 0) for r in records)
                         for k in sorted({k for r in records for k in r.solve_outcomes})},
+        fallbacks=int(sum(r.fallbacks for r in records)),
         switch_reasons=reasons,
     )

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import math
 import time
+import warnings
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -195,6 +196,7 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
             finally:
                 progress.finish()
             runs.append(DeniedRun(dict(spec), name, sampler.describe(), mc, plan))
+            _warn_fallbacks(spec, name, mc.summary)
     notes: list[str] = []
     # the featured trial (Figs. 5.5-5.7): the first trial of the primary run that meets the thesis's
     # criterion (near the boundary and target), else the first successful one
@@ -229,6 +231,23 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
             break
     recheck = _recheck(problem, runs)
     return DeniedAreaResult(problem, settings, runs, featured, rule_cmp, recheck, time.perf_counter() - t_all, notes)
+
+
+#: A run whose fast path handed more than this share of its sub-problems to IPOPT is warned about.
+FALLBACK_WARN_SHARE = 0.05
+
+
+class FallbackWarning(RuntimeWarning):
+    """More than :data:`FALLBACK_WARN_SHARE` of a run's sub-problems fell back from the fast path to IPOPT."""
+
+
+def _warn_fallbacks(spec: Mapping, sampler: str, summary: Mapping) -> None:
+    total = sum(summary.get("solve_outcomes", {}).values())
+    fb = int(summary.get("fallbacks", 0))
+    if spec.get("solver") == "fast" and total and fb > FALLBACK_WARN_SHARE * total:
+        warnings.warn(f"{spec.get('label', 'robust_mpc')} / {sampler}: {fb} of {total} sub-problems "
+                      f"({100 * fb / total:.1f} %) fell back from the fast path to IPOPT", FallbackWarning,
+                      stacklevel=3)
 
 
 class _NoProgress:

@@ -44,12 +44,13 @@ from twostage.sets.propagation import (
     psss,
     psts,
 )
-from twostage.sets.sums import LiftedMembership, MinkowskiSumOfMaps, Zonotope
+from twostage.sets.sums import LiftedMembership, MinkowskiSumOfMaps, Zonotope, image_shadow
 
 __all__ = [
     "Ellipsoid",
     "Polytope",
     "Zonotope",
+    "image_shadow",
     "MinkowskiSumOfMaps",
     "LiftedMembership",
     "PropagationTable",

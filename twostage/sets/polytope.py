@@ -16,6 +16,12 @@ from twostage.sets.geometry import _hull_2d, _linprog, _points, _projector, _ro,
 __all__ = ["Polytope"]
 
 
+#: Boxes up to this many non-degenerate coordinates list their vertices when built (as always).
+_EAGER_BOX_DIM = 10
+#: :attr:`Polytope.vertices` of a box with more non-degenerate coordinates is refused (2^20 rows).
+MAX_LISTED_BOX_DIM = 20
+
+
 class Polytope:
     """Immutable convex polytope in ``R^d`` with V- and H-representations.
 
@@ -49,7 +55,7 @@ class Polytope:
     end points in 1-D) and mapped back.
     """
 
-    __slots__ = ("_V", "_G", "_g", "_dim", "_adim", "_box", "_volume")
+    __slots__ = ("_V", "_G", "_g", "_dim", "_adim", "_box", "_volume", "_Z")
 
     def __init__(self, vertices, *, rtol: float = 1e-10) -> None:
         V = v.finite_array(vertices, "vertices")
@@ -60,11 +66,18 @@ class Polytope:
         self._init_from_points(V, rtol)
 
     # ------------------------------------------------------------------ construction
-    def _set(self, V, G, g, adim, box=None) -> None:
-        self._V, self._G, self._g = _ro(V), _ro(np.asarray(G) + 0.0), _ro(np.asarray(g) + 0.0)
-        self._dim = int(self._V.shape[1])
+    def _set(self, V, G, g, adim, box=None, zonotope=None) -> None:
+        """``V`` None: the vertices of a box are listed only when asked for (:attr:`vertices`)."""
+        self._V = None if V is None else _ro(V)
+        self._G, self._g = _ro(np.asarray(G) + 0.0), _ro(np.asarray(g) + 0.0)
+        self._dim = int(self._G.shape[1])
         self._adim = int(adim)
         self._box = None if box is None else (_ro(box[0]), _ro(box[1]))
+        if zonotope is None and self._box is not None:
+            lo, hi = self._box
+            live = hi - lo > 0
+            zonotope = (0.5 * (lo + hi), np.diag(0.5 * (hi - lo))[:, live])
+        self._Z = None if zonotope is None else (_ro(zonotope[0]), _ro(zonotope[1]))
         self._volume = None
 
     def _init_from_points(self, V: np.ndarray, rtol: float) -> None:
@@ -151,15 +164,52 @@ class Polytope:
         c = np.zeros_like(h) if center is None else v.vector(center, "center", h.size)
         d = h.size
         live = np.nonzero(h > 0)[0]
-        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=live.size))).reshape(-1, live.size)
-        V = np.tile(c, (corners.shape[0], 1))
-        V[:, live] += corners * h[live]
-        if d == 2 and live.size == 2:
-            V = V[[0, 2, 3, 1]]                 # CCW, like every 2-D polygon
         obj = cls.__new__(cls)
-        obj._set(V, np.vstack([np.eye(d), -np.eye(d)]), np.concatenate([c + h, h - c]), live.size,
-                 (c - h, c + h))
+        obj._set(None, np.vstack([np.eye(d), -np.eye(d)]), np.concatenate([c + h, h - c]), live.size,
+                 (c - h, c + h), (c, np.diag(h)[:, live]))
+        if live.size <= _EAGER_BOX_DIM:
+            obj._V = _ro(obj._box_vertices(np.arange(2 ** live.size)))
         return obj
+
+    def _box_vertices(self, index) -> np.ndarray:
+        """Rows ``index`` of the box's vertex list (the sign patterns of ``itertools.product((-1, 1),
+        repeat=k)`` over its ``k`` non-degenerate coordinates, CCW for a 2-D box), computed from the
+        indices' bits without listing the ``2^k`` vertices."""
+        c, Gz = self._Z                       # the box's own centre and half-widths (exact: V = c +- h)
+        h = np.abs(Gz).sum(axis=1)
+        live = np.nonzero(h > 0)[0]
+        k = live.size
+        idx = np.asarray(index, dtype=np.int64).reshape(-1)
+        if self._dim == 2 and k == 2:
+            idx = np.array([0, 2, 3, 1])[idx]
+        bits = (idx[:, None] >> np.arange(k - 1, -1, -1, dtype=np.int64)[None, :]) & 1
+        V = np.tile(c, (idx.size, 1))
+        V[:, live] += (2.0 * bits - 1.0) * h[live]
+        return V
+
+    def vertex_rows(self, index) -> np.ndarray:
+        """``vertices[index]`` (an array of row indices), for a box without listing its ``2^k`` vertices.
+
+        Parameters
+        ----------
+        index : int array
+            Row indices in ``[0, num_vertices)``.
+
+        Returns
+        -------
+        (len(index), d) array
+        """
+        if self._V is not None:
+            return np.array(self._V[np.asarray(index, dtype=np.int64)])
+        return self._box_vertices(index)
+
+    @property
+    def zonotope_form(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(c, G)`` with ``P = {c + G xi : |xi|_inf <= 1}`` when the polytope is known to be a zonotope
+        (a box, or :meth:`twostage.sets.Zonotope.to_polytope`), else None.  Linear images and Minkowski
+        sums of zonotopes stay zonotopes, whose 2-D (3-D) shadows have O(generators) (O(generators^2))
+        vertices: :class:`twostage.sets.PropagationTable` uses this instead of the vertices."""
+        return self._Z
 
     @classmethod
     def from_halfspaces(cls, G, g, *, tol: float = 1e-9) -> "Polytope":
@@ -217,7 +267,17 @@ class Polytope:
     # ------------------------------------------------------------------ properties
     @property
     def vertices(self) -> np.ndarray:
-        """(nv, d) irredundant vertices (CCW for 2-D polygons)."""
+        """(nv, d) irredundant vertices (CCW for 2-D polygons).
+
+        A box lists its ``2^k`` vertices only here (on first use); more than ``2^MAX_LISTED_BOX_DIM`` is a
+        ConfigError (use :meth:`vertex_rows`, :attr:`zonotope_form`, :meth:`support`).
+        """
+        if self._V is None:
+            k = int(np.count_nonzero(self._box[1] > self._box[0]))
+            if k > MAX_LISTED_BOX_DIM:
+                raise ConfigError(f"W: a box with {k} non-degenerate coordinates has 2^{k} vertices; they are not "
+                                  f"listed above 2^{MAX_LISTED_BOX_DIM} (use its zonotope form)")
+            self._V = _ro(self._box_vertices(np.arange(2 ** k)))
         return self._V
 
     @property
@@ -248,6 +308,8 @@ class Polytope:
     @property
     def num_vertices(self) -> int:
         """The number of (irredundant) vertices."""
+        if self._V is None:
+            return 2 ** int(np.count_nonzero(self._box[1] > self._box[0]))
         return int(self._V.shape[0])
 
     def __repr__(self) -> str:
@@ -287,7 +349,11 @@ class Polytope:
         float or (N,) array
         """
         D, single = _points(direction, self._dim, "direction")
-        h = np.max(D @ self._V.T, axis=1)
+        if self._Z is not None:
+            c, Gz = self._Z
+            h = D @ c + np.abs(D @ Gz).sum(axis=1)
+        else:
+            h = np.max(D @ self._V.T, axis=1)
         return float(h[0]) if single else h
 
     @property
@@ -296,6 +362,8 @@ class Polytope:
         if self._volume is None:
             if self._adim < self._dim:
                 vol = 0.0
+            elif self._box is not None:
+                vol = float(np.prod(self._box[1] - self._box[0]))
             elif self._dim == 1:
                 vol = float(self._V.max() - self._V.min())
             elif self._dim == 2:
@@ -308,7 +376,9 @@ class Polytope:
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
         """``(lo, hi)`` per coordinate, each (d,)."""
-        return self._V.min(axis=0), self._V.max(axis=0)
+        if self._box is not None:
+            return self._box[0].copy(), self._box[1].copy()
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
     # ------------------------------------------------------------------ operations
     def linear_map(self, M) -> "Polytope":
@@ -325,14 +395,15 @@ class Polytope:
         M = v.matrix(M, "M")
         if M.shape[1] != self._dim:
             raise ConfigError(f"M: expected {self._dim} columns, got shape {M.shape}")
-        return Polytope(self._V @ M.T)
+        return Polytope(self.vertices @ M.T)
 
     def translate(self, t) -> "Polytope":
         """``P + t`` for ``t`` (d,) (exact: no re-hull)."""
         t = v.vector(t, "t", self._dim)
         obj = Polytope.__new__(Polytope)
         box = None if self._box is None else (self._box[0] + t, self._box[1] + t)
-        obj._set(self._V + t, self._G, self._g + self._G @ t, self._adim, box)
+        Z = None if self._Z is None else (self._Z[0] + t, self._Z[1])
+        obj._set(None if self._V is None else self._V + t, self._G, self._g + self._G @ t, self._adim, box, Z)
         return obj
 
     def minkowski_sum(self, other: "Polytope") -> "Polytope":
@@ -354,8 +425,8 @@ class Polytope:
             lo, hi = self._box[0] + other._box[0], self._box[1] + other._box[1]
             return Polytope.box(0.5 * (hi - lo), 0.5 * (hi + lo))
         if self._dim == 2 and self._adim == 2 and other._adim == 2:
-            return Polytope(polygon_minkowski_sum([self._V, other._V]))
-        S = (self._V[:, None, :] + other._V[None, :, :]).reshape(-1, self._dim)
+            return Polytope(polygon_minkowski_sum([self.vertices, other.vertices]))
+        S = (self.vertices[:, None, :] + other.vertices[None, :, :]).reshape(-1, self._dim)
         return Polytope(S)
 
     def project(self, dims) -> "Polytope":

@@ -54,7 +54,9 @@ How the optimisation uses them (exactly, with sets of the size of the problem)
   (5.24) are convex in ``v``, so each holds for all of ``W^o`` (resp. ``W^i``) iff it holds at the
   vertices of the 2-D polygon ``C W^o`` (resp. ``C W^i``).  These polygons have few vertices
   (at most ``2 * 4 * n`` for a box ``W``) and are computed exactly
-  (:class:`PSSSConstraints`, :class:`PSTSConstraints`).
+  (:class:`PSSSConstraints`, :class:`PSTSConstraints`).  A box (or zonotope) ``W`` stays a zonotope
+  through the propagation (:func:`twostage.sets.sums.image_shadow`): its vertices are never listed, so
+  the cost is polynomial in ``n``; a general polytope maps its vertices.
 
 Everything for ``N_s^max`` horizons is precomputed by :class:`PropagatedSets`.
 """
@@ -66,9 +68,9 @@ import numpy as np
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
-from twostage.sets.geometry import _hull_2d, _int, _projector, _ro, polygon_minkowski_sum
+from twostage.sets.geometry import _int, _projector, _ro, polygon_minkowski_sum
 from twostage.sets.polytope import Polytope
-from twostage.sets.sums import LiftedMembership, MinkowskiSumOfMaps, Zonotope
+from twostage.sets.sums import LiftedMembership, MinkowskiSumOfMaps, Zonotope, image_shadow
 
 __all__ = [
     "PropagationTable",
@@ -361,16 +363,16 @@ class PropagationTable:
         maps = outer_transition_maps(closed_loop, N_max)                # (N_max, n, n)
         self.maps = _ro(maps)
         self._M_all = _ro(np.transpose(maps, (1, 0, 2)).reshape(n, N_max * self.dw))
-        Vw = W.vertices
         polys = [np.zeros((1, 2))]
         lo = [np.zeros(n)]
         hi = [np.zeros(n)]
+        E = np.eye(n)
         for h in range(N_max):
-            term = _hull_2d(Vw @ (self.C @ maps[h]).T)
+            # a box / zonotope W stays a zonotope (O(n) shadow vertices, no 2^n vertex list)
+            term = image_shadow(W, self.C @ maps[h])
             polys.append(_ro(polygon_minkowski_sum([polys[-1], term])))
-            img = Vw @ maps[h].T
-            lo.append(lo[-1] + img.min(axis=0))
-            hi.append(hi[-1] + img.max(axis=0))
+            lo.append(lo[-1] - W.support(-E @ maps[h]))
+            hi.append(hi[-1] + W.support(E @ maps[h]))
         self._polys = polys
         self._lo, self._hi = _ro(lo), _ro(hi)
 

@@ -19,7 +19,73 @@ from twostage.errors import ConfigError
 from twostage.sets.geometry import _hull_2d, _lifted_distance_inf, _points, _projector, _ro, polygon_minkowski_sum
 from twostage.sets.polytope import Polytope
 
-__all__ = ["Zonotope", "LiftedMembership", "MinkowskiSumOfMaps"]
+__all__ = ["Zonotope", "LiftedMembership", "MinkowskiSumOfMaps", "image_shadow"]
+
+
+def _zonotope_points_3d(c: np.ndarray, G: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
+    """A set of points of the 3-D zonotope ``{c + G xi : |xi|_inf <= 1}`` that contains its vertices.
+
+    Every vertex lies on a facet spanned by (at least) two generators ``g_i, g_j``: with the normal
+    ``d = g_i x g_j`` the facet is ``c + sum_{l out} sign(g_l^T d) g_l + Z_in`` where ``Z_in`` is the
+    2-D zonotope of the generators in the facet's plane (``|g_l^T d|`` at round-off); its vertices are
+    taken exactly (:meth:`Zonotope.polygon_vertices` in the plane).  ``O(k^3)`` for ``k`` generators,
+    no ``2^k`` sign enumeration.
+    """
+    if G.shape[1]:
+        scale = float(np.max(np.abs(G)))
+        G = G[:, np.max(np.abs(G), axis=0) > rtol * scale] if scale > 0 else G[:, :0]
+    k = G.shape[1]
+    if k == 0:
+        return c[None, :]
+    if k == 1 or np.linalg.matrix_rank(G, tol=1e-9 * float(np.max(np.abs(G)))) < 3:
+        # flat: the zonotope lies in a plane (or on a line); its 2-D shadow in that plane is exact
+        U = np.linalg.svd(G, full_matrices=True)[0][:, :2]
+        poly = Zonotope(np.zeros(2), U.T @ G).polygon_vertices((0, 1))
+        return c + poly @ U.T
+    norms = np.linalg.norm(G, axis=0)
+    pts = []
+    for i in range(k):
+        for j in range(i + 1, k):
+            d = np.cross(G[:, i], G[:, j])
+            nd = float(np.linalg.norm(d))
+            if nd <= 1e-9 * norms[i] * norms[j]:
+                continue                                   # parallel: not a facet pair
+            d /= nd
+            proj = d @ G
+            inplane = np.abs(proj) <= 1e-9 * norms
+            out = ~inplane
+            U = np.linalg.svd(G[:, inplane], full_matrices=True)[0][:, :2]
+            poly = Zonotope(np.zeros(2), U.T @ G[:, inplane]).polygon_vertices((0, 1)) @ U.T
+            for sgn in (1.0, -1.0):
+                base = c + G[:, out] @ (sgn * np.sign(proj[out]))
+                pts.append(base + poly)
+    return np.vstack(pts)
+
+
+def image_shadow(W: Polytope, M) -> np.ndarray:
+    """The vertices of ``M W`` for a (p, n) map ``M``, p = 2 (CCW) or 3, exactly.
+
+    A zonotope ``W`` (:attr:`Polytope.zonotope_form`: a box, or a zonotope's polytope) stays a zonotope:
+    its image is ``{M c + M G xi}``, whose 2-D shadow has at most ``2 k`` vertices (``k`` generators) and
+    3-D shadow ``O(k^2)``; no vertex of ``W`` is listed.  A general polytope maps its vertices.
+
+    Parameters
+    ----------
+    W : Polytope
+    M : (p, n) array, p in {2, 3}
+
+    Returns
+    -------
+    (m, p) array
+    """
+    M = np.asarray(M, dtype=float)
+    Z = W.zonotope_form
+    if M.shape[0] == 2:
+        if Z is not None:
+            return Zonotope(M @ Z[0], M @ Z[1]).polygon_vertices((0, 1))
+        return _hull_2d(W.vertices @ M.T)
+    pts = _zonotope_points_3d(M @ Z[0], M @ Z[1]) if Z is not None else W.vertices @ M.T
+    return np.asarray(Polytope(pts, rtol=1e-10).vertices, dtype=float)
 
 
 class Zonotope:
@@ -158,7 +224,9 @@ class Zonotope:
         if k == 0:
             return Polytope(self._c[None, :])
         S = np.array(list(itertools.product((-1.0, 1.0), repeat=k)))
-        return Polytope(self._c + S @ self._Gen.T)
+        P = Polytope(self._c + S @ self._Gen.T)
+        P._Z = (self._c, self._Gen)            # it is known to be this zonotope (Polytope.zonotope_form)
+        return P
 
     def as_sum_of_maps(self) -> "MinkowskiSumOfMaps":
         """``c (+) (+)_i g_i [-1, 1]`` as a :class:`MinkowskiSumOfMaps` over the segment ``[-1, 1]``."""
@@ -328,7 +396,11 @@ class MinkowskiSumOfMaps:
         h = D @ self._offset
         if self.num_terms:
             T = np.einsum("kij,ni->nkj", self._maps, D)                 # (N, K, dw) = M_k^T d
-            h = h + np.max(T @ self._W.vertices.T, axis=2).sum(axis=1)
+            Z = self._W.zonotope_form
+            if Z is not None:                                            # closed form: no vertex list
+                h = h + (T @ Z[0]).sum(axis=1) + np.abs(T @ Z[1]).sum(axis=(1, 2))
+            else:
+                h = h + np.max(T @ self._W.vertices.T, axis=2).sum(axis=1)
         return float(h[0]) if single else h
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
@@ -353,8 +425,7 @@ class MinkowskiSumOfMaps:
         C = _projector(dims, self.dim)
         if C.shape[0] != 2:
             raise ConfigError(f"dims: need a 2-D projection, got {C.shape[0]} rows")
-        Vw = self._W.vertices
-        return [_hull_2d(Vw @ (C @ Mk).T) for Mk in self._maps]
+        return [image_shadow(self._W, C @ Mk) for Mk in self._maps]
 
     def polygon_vertices(self, dims=(0, 1)) -> np.ndarray:
         """Exact CCW vertices (m, 2) of the 2-D projection ``C S`` (``dims`` indices or (2, d) matrix)."""
