@@ -362,22 +362,40 @@ def _p9_suite(quick: bool) -> Suite:
                  instance_name="switching position (px, py) of the (P9) instance, velocity perturbed too")
 
 
-def _pmpc_suite(quick: bool) -> Suite:
-    """Thesis-ch5 robust MPC trials: the library's default path (``solver="fast"``, the batched interior
-    point :class:`twostage.denied.fast_pmpc.FastPMPCSolver`) vs the reference IPOPT warm vs IPOPT cold;
-    times per outer step."""
-    pr = denied.thesis_example()
+def _pmpc_problem(config: str | Path | None):
+    """``(problem, switch_rule, label)``: thesis-ch5, or the ``denied_area`` configuration ``config``."""
+    if config is None:
+        return denied.thesis_example(), "planned", "thesis-ch5, Ns_max = 30"
+    from twostage.config.denied_area import build_denied_area
+
+    cfg = load_config(config)
+    if not isinstance(cfg, dict) or cfg.get("problem") != "denied_area":
+        raise ConfigError(f"--config: {config} is not a denied_area configuration (problem: denied_area)")
+    problem, settings = build_denied_area(cfg)
+    ctrl = settings["controller"]
+    if ctrl.get("type", "robust_mpc") != "robust_mpc":
+        raise ConfigError(f"--config: controller.type must be robust_mpc for the pmpc suite, got {ctrl.get('type')!r}")
+    rule = ctrl.get("switch_rule", "planned")
+    return problem, rule, f"{Path(config).name}, n = {problem.n}, p = {problem.p}, Ns_max = {problem.Ns_max}"
+
+
+def _pmpc_suite(quick: bool, config: str | Path | None = None) -> Suite:
+    """Robust MPC trials of thesis-ch5 (or of the ``denied_area`` configuration ``config``): the library's
+    default path (``solver="fast"``, the batched interior point
+    :class:`twostage.denied.fast_pmpc.FastPMPCSolver`) vs the reference IPOPT warm vs IPOPT cold; times per
+    outer step."""
+    pr, rule, label = _pmpc_problem(config)
     seeds = [0] if quick else list(range(6))
     ctrls = {}
 
     def make(name, kw):
         if name == "fast":
-            c = denied.RobustMPCController(pr, switch_rule="planned", solver="fast", build=False)
+            c = denied.RobustMPCController(pr, switch_rule=rule, solver="fast", build=False)
             t0 = time.perf_counter()
             c.solver.build_all()              # kernel, horizon data and the first step from x0
             c.prepare_s = time.perf_counter() - t0
             return c
-        return denied.RobustMPCController(pr, switch_rule="planned", solver="ipopt", **kw)
+        return denied.RobustMPCController(pr, switch_rule=rule, solver="ipopt", **kw)
 
     def contender(name, **kw):
         def run(seed):
@@ -396,6 +414,8 @@ def _pmpc_suite(quick: bool) -> Suite:
             if name == "fast":
                 ans["prepare_s"] = float(c.prepare_s)
                 ans["kernel"] = "c" if fast_ipm.compiled_available() else "numpy"
+                ans["backend"] = c.solver_backend          # what answered: c / numpy, or ipopt (layout not covered)
+                ans["fallbacks"] = int(c.fallbacks)
             return Timed(ans, outer)
         return run
 
@@ -404,9 +424,9 @@ def _pmpc_suite(quick: bool) -> Suite:
                   Contender("IPOPT cold", contender("cold", warm_start=False, seed_starts=False)),
                   Contender("batched interior point (FastPMPCSolver)", contender("fast"),
                             default=PMPC_SOLVER == "fast")]
-    return Suite("pmpc", "robust variable-horizon MPC step (thesis-ch5, Ns_max = 30); times per outer step",
+    return Suite("pmpc", f"robust variable-horizon MPC step ({label}); times per outer step",
                  seeds, contenders, _same_decisions, rounds=1, instance_labels=[f"trial seed {s}" for s in seeds],
-                 instance_name="Monte Carlo trial of thesis-ch5 (median over its outer steps)",
+                 instance_name=f"Monte Carlo trial of {label.split(',')[0]} (median over its outer steps)",
                  describe=lambda a: a, keep_samples=True)
 
 
@@ -722,12 +742,18 @@ def _plot_latency(suite: Suite, records: list[Record], path: Path) -> Path:
 
 
 def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | Path | None = None,
-        plots: bool = True, log: Callable[[str], Any] = print) -> dict:
-    """Run suites (all when ``None``), print the table, write ``bench.json``, ``bench.csv`` and PNGs."""
+        plots: bool = True, log: Callable[[str], Any] = print, config: str | Path | None = None) -> dict:
+    """Run suites (all when ``None``), print the table, write ``bench.json``, ``bench.csv`` and PNGs.
+
+    ``config``: a ``denied_area`` configuration file for the ``pmpc`` suite (default thesis-ch5); it needs
+    ``suites == ["pmpc"]``.
+    """
     names = list(SUITES) if not suites else list(suites)
     unknown = [n for n in names if n not in SUITES]
     if unknown:
         raise ConfigError(f"suite: unknown benchmark suite(s) {', '.join(unknown)}; available: {', '.join(SUITES)}")
+    if config is not None and names != ["pmpc"]:
+        raise ConfigError("--config: only for the pmpc suite (twostage bench pmpc --config FILE)")
     records: list[Record] = []
     figures = []
     outdir = Path(out) if out is not None else None
@@ -736,7 +762,7 @@ def run(suites: Sequence[str] | None = None, *, quick: bool = False, out: str | 
     t_start = time.perf_counter()
     for name in names:
         t0 = time.perf_counter()
-        suite = SUITES[name](quick)
+        suite = SUITES[name](quick, config) if config is not None else SUITES[name](quick)
         recs = run_suite(suite)
         records += recs
         log(f"[{name}] {suite.description} ({len(suite.instances)} instances, {time.perf_counter() - t0:.1f} s)")

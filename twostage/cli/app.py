@@ -87,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="small instances and few rounds (under 2 minutes)")
     bench.add_argument("--out", metavar="DIR", default="bench-out", help="output directory (default: bench-out/)")
     bench.add_argument("--no-plots", action="store_true", help="do not write PNG figures")
+    bench.add_argument("--config", metavar="FILE", default=None,
+                       help="pmpc suite: time this denied_area configuration instead of thesis-ch5")
 
     cli_schema.add_parser(sub)
     cli_bat.add_parser(sub)
@@ -174,7 +176,7 @@ def cmd_bench(args: argparse.Namespace, out: TextIO) -> int:
 
     outdir = _prepare_out(args.out)
     report = bench.run(args.suites or None, quick=args.quick, out=outdir, plots=not args.no_plots,
-                       log=lambda line: out.write(line + "\n"))
+                       log=lambda line: out.write(line + "\n"), config=args.config)
     out.write(f"\nWrote {outdir / 'bench.json'} and {outdir / 'bench.csv'} ({report['wall_s']:.1f} s)\n")
     bad = [r for r in report["records"] if not r["agrees"]]
     for r in bad:
