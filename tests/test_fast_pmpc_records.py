@@ -195,3 +195,23 @@ def test_docstring_names_the_default_solver():
     from twostage.defaults import PMPC_SOLVER
     doc = denied.RobustMPCController.__doc__
     assert f'``solver="{PMPC_SOLVER}"`` (the default' in doc
+
+
+# ---------------------------------------------------------------- long horizons
+def test_horizons_of_the_same_structure_share_one_ipopt_instance():
+    """Blocks of vanishing maps are fixed at w = 0 (one definition, pmpc.kept_blocks, for both paths), so
+    every h >= c of the dead-beat loop is the same CasADi instance; the own check uses the full lifted map."""
+    from twostage.denied.pmpc import PMPCSolver, kept_blocks
+    pr = denied.thesis_example(Ns_max=60)
+    S = PMPCSolver(pr)
+    S.build_all()
+    assert len(S._nlps) == 2 * len(pr.horizons)
+    assert len(S._solvers) <= 2 * 2                     # cold + warm, for h < c and for h >= c
+    assert all(kept_blocks(pr.sets.lifted(h), pr.n) == [0, 1] for h in pr.horizons[1:])
+    F = FastPMPCSolver(pr)
+    assert all(F._kept_blocks(h) == kept_blocks(pr.sets.lifted(h), pr.n) for h in pr.horizons)
+    r = S.solve_multistart(45, pr.x0, Ns=45)
+    assert r.feasible and r.w.shape == (45, pr.n) and np.all(r.w[2:] == 0.0)
+    assert S.violation(45, pr.x0, {"r": r.r_Ns, "s": r.r_s, "r0": r.r0i, "rN": r.r_N, "w": r.w}) <= pr.feas_tol
+    # the membership with the full lifted map (every block), recomputed here
+    np.testing.assert_allclose(r.r0i, r.r_Ns + pr.sets.lifted(45) @ r.w.ravel(), atol=1e-9)

@@ -58,15 +58,12 @@ import numpy as np
 
 from twostage.denied import fast_ipm
 from twostage.denied.oracle import FeasibilityResult, problem_oracle
-from twostage.denied.pmpc import PMPCSolver, SubproblemResult
+from twostage.denied.pmpc import DROP_TOL, PMPCSolver, SubproblemResult, kept_blocks  # noqa: F401
 from twostage.denied.problem import BACKOFF, DeniedAreaProblem
 from twostage.errors import ConfigError
 
 __all__ = ["FastPMPCSolver", "DROP_TOL"]
 
-#: Blocks ``M_m`` of the lifted map whose entries are below this fraction of the largest block's are
-#: dropped (``w_m = 0``).
-DROP_TOL = 1e-12
 #: First steps kept per solver (one per initial state, oldest dropped first).
 _FIRST_STEPS_KEPT = 16
 
@@ -225,11 +222,7 @@ class FastPMPCSolver(PMPCSolver):
             self._first_step(np.asarray(x0, float), self.n_starts if n_starts is None else int(n_starts))
 
     def _kept_blocks(self, h: int) -> list[int]:
-        n = self.pr.n
-        M = self.pr.sets.lifted(h)
-        norms = [float(np.max(np.abs(M[:, b * n:(b + 1) * n]))) for b in range(h)]
-        top = max(norms)
-        return [b for b in range(h) if norms[b] > DROP_TOL * top]
+        return kept_blocks(self.pr.sets.lifted(h), self.pr.n)
 
     def _horizon(self, h: int) -> _Horizon:
         if h in self._h:

@@ -26,7 +26,8 @@ Deviations from the text (all deliberate)
 * Short horizons (``h < c``) get the reachability equalities of :class:`twostage.denied.problem.OuterTerms`.
 * Dead-beat saturation (see :mod:`twostage.denied.problem`): ``W^o`` is the same set for every
   horizon ``h >= c``, so Proposition 5.1's early stop triggers at ``Ns = j + 1``, at ``Ns = j + 2`` or
-  never.  The lifted variables of the (numerically ~1e-15) terms are kept, as the formulation requires.
+  never.  The lifted variables of the (numerically ~1e-15) terms are fixed at ``w_m = 0`` (in ``W``),
+  as in the fast path (:func:`kept_blocks`); the own check still uses the full lifted map.
 * The vertex inequalities (5.41), (5.44), (5.24) are imposed with a relative back-off
   :data:`twostage.denied.problem.BACKOFF` (1e-7) so that IPOPT's tolerances cannot leave a PSSS
   vertex a hair inside the denied area (a vertex perturbation would land exactly there).
@@ -65,7 +66,7 @@ from twostage.denied.oracle import FeasibilityResult, feasibility_oracle, proble
 from twostage.denied.problem import BACKOFF, IPOPT_DEFAULTS, IPOPT_WARM, SQP_DEFAULTS, DeniedAreaProblem
 from twostage.errors import ConfigError, SolverError
 
-__all__ = ["PMPCSolver", "SubproblemResult"]
+__all__ = ["PMPCSolver", "SubproblemResult", "kept_blocks", "DROP_TOL"]
 
 #: IPOPT return statuses taken as a solve (the point is checked anyway).
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -114,33 +115,78 @@ class SubproblemResult:
                     violation=self.violation)
 
 
+#: Blocks ``M_m`` of the lifted map whose entries are below this fraction of the largest block's are
+#: dropped (``w_m = 0``, which is in ``W``): the dead-beat blocks ``m >= c`` of the thesis's controller
+#: (round-off of exact zeros).
+DROP_TOL = 1e-12
+
+
+def kept_blocks(M: np.ndarray, n: int) -> list[int]:
+    """The blocks ``m`` of the lifted map ``M = [M_0 .. M_{h-1}]`` (n, h n) that are kept (largest entry
+    above :data:`DROP_TOL` of the largest block's); the others are fixed at ``w_m = 0``.
+
+    Parameters
+    ----------
+    M : (n, h n) array
+    n : int
+
+    Returns
+    -------
+    list of int
+    """
+    h = M.shape[1] // n
+    norms = [float(np.max(np.abs(M[:, b * n:(b + 1) * n]))) for b in range(h)]
+    top = max(norms, default=0.0)
+    return [b for b in range(h) if norms[b] > DROP_TOL * top]
+
+
 # ============================================================================ the NLP
 class _NLP:
     """One CasADi/IPOPT instance of (P-MPC(Ns)) (``ball=True``) or (P8) (``ball=False``) for horizon h.
 
     ``z = [r (n), s (p), r_0^i (n), r_N (n), w (h n)]``; parameters ``x_j, Xi1, Xi2, Xi3, V^o, V^i``
     (and ``s`` when ``fixed_s``); the lifted maps ``M = [M_0 .. M_{h-1}]`` are constants of the
-    instance (fixed per horizon).  ``g = [(5.41) m_o, (5.42) 1, (5.44) m_o (ball), (5.24) m_i,
+    instance.  Blocks whose map vanishes (:func:`kept_blocks`: the dead-beat blocks, ~1e-15) are fixed
+    at ``w_m = 0`` and are not variables of the CasADi instance (``xsel``, ``gsel`` select its variables
+    and rows from the full layout, in which everything else is written), so horizons with the same kept
+    maps share one instance: the build no longer grows with ``Ns_max``.  ``g = [(5.41) m_o, (5.42) 1, (5.44) m_o (ball), (5.24) m_i,
     r_0^i - r - M w = 0 (n), (G_W w_m <= g_W) h mW (non-box W)]``; the ``h``-dependent rows come
     last, so the constraint layout (and the duals) carry over between horizons.  Keeping ``r_0^i``
     as a variable keeps the Hessian sparse (``w`` enters linearly through the equality only).
     """
 
     def __init__(self, pr: DeniedAreaProblem, h: int, *, ball: bool, warm: bool, fixed_s: bool,
-                 ipopt_options: dict, nlp_solver: str = "ipopt"):
+                 ipopt_options: dict, nlp_solver: str = "ipopt", shared: dict | None = None):
         import casadi as ca
         n, p = pr.n, pr.p
         mo, mi = pr.sets.m_outer, pr.sets.m_inner
         self.h, self.ball, self.fixed_s = h, ball, fixed_s
         self.n, self.p = n, p
+        Mfull = pr.sets.lifted(h)
+        self.kept = kept_blocks(Mfull, n)     # w blocks of vanishing maps are fixed at 0 (in W: 0 in W)
+        q = len(self.kept)
+        terms = pr.outer_terms(h)
+        self.n_reach = terms.N.shape[1]
+        self.box = pr.W.box_bounds
+        Gw, gw = pr.W.H
+        self.mW = 0 if self.box is not None else Gw.shape[0]
+        self._layout(pr, h, n, p, mo, mi, ball, fixed_s)
+        Mk = np.hstack([Mfull[:, b * n:(b + 1) * n] for b in self.kept]) if q else np.zeros((n, 0))
+        # the instance depends on h only through the kept maps and the reachability rows: horizons with the
+        # same ones share one (every h >= c for a dead-beat loop)
+        key = (Mk.tobytes(), terms.N.tobytes(), terms.Vt.tobytes() if self.n_reach else b"", ball, warm, fixed_s,
+               tuple(sorted(ipopt_options.items())), nlp_solver)
+        if shared is not None and key in shared:
+            self.solver = shared[key]
+            return
         r = ca.SX.sym("r", n)
         s = ca.SX.sym("s", p)
         r0 = ca.SX.sym("r0", n)
         rN = ca.SX.sym("rN", n)
-        w = ca.SX.sym("w", h * n)
+        w = ca.SX.sym("w", q * n)
         x = ca.SX.sym("x", n)
         Xi1, Xi2, Xi3 = ca.SX.sym("Xi1", n, n), ca.SX.sym("Xi2", n, n), ca.SX.sym("Xi3", n, n)
-        M = ca.DM(pr.sets.lifted(h))         # constant of this horizon's instance (see class doc)
+        M = ca.DM(Mk)                           # the kept lifted maps: constants of the instance
         Vo = ca.SX.sym("Vo", mo, p)
         Vi = ca.SX.sym("Vi", mi, p)
         Dp = ca.DM(pr.D_p)                      # the area's shape S_1
@@ -165,19 +211,13 @@ class _NLP:
         for k in range(mi):                                                  # (5.24)
             y = sel(rN) + Vi[k, :].T if c2 is None else sel(rN) + Vi[k, :].T - c2
             g.append(pr.d2 ** 2 - ca.mtimes([y.T, Dt, y]))
-        g += list(ca.vertsplit(r0 - r - ca.mtimes(M, w)))                    # lifted W^o membership
-        self.box = pr.W.box_bounds
-        Gw, gw = pr.W.H
+        g += list(ca.vertsplit(r0 - r - (ca.mtimes(M, w) if q else 0)))   # lifted W^o membership
         if self.box is None:
-            for b in range(h):
+            for b in range(q):
                 wb = w[b * n:(b + 1) * n]
                 g += list(ca.vertsplit(ca.mtimes(ca.DM(Gw), wb) - ca.DM(gw)))
-        terms = pr.outer_terms(h)
-        self.n_reach = terms.N.shape[1]
         if self.n_reach:                                                     # h < c: reachable r only
             g += list(ca.vertsplit(ca.mtimes(ca.DM(terms.N.T), r - ca.mtimes(ca.DM(terms.Vt), x))))
-        self.n_g_fixed = mo + (0 if fixed_s else 1) + (mo if ball else 0) + mi + n
-        self.mW = 0 if self.box is not None else Gw.shape[0]
         par = [x, ca.vec(Xi1), ca.vec(Xi2), ca.vec(Xi3), ca.vec(Vo), ca.vec(Vi)]
         if fixed_s:
             zvars = ca.vertcat(r, r0, rN, w)
@@ -193,6 +233,13 @@ class _NLP:
             if warm:
                 opts.update(IPOPT_WARM)
             self.solver = ca.nlpsol(f"pmpc_h{h}", "ipopt", nlp, {"ipopt": opts, "print_time": False})
+        if shared is not None:
+            shared[key] = self.solver
+
+    def _layout(self, pr, h, n, p, mo, mi, ball, fixed_s):
+        """Bounds in the full layout (every ``w`` block) and the indices of the instance's own variables
+        and rows (``xsel``, ``gsel``: the kept blocks)."""
+        self.n_g_fixed = mo + (0 if fixed_s else 1) + (mo if ball else 0) + mi + n
         ng = self.n_g_fixed + h * self.mW + self.n_reach
         self.lbg = np.zeros(ng)
         self.ubg = np.full(ng, np.inf)
@@ -220,6 +267,10 @@ class _NLP:
             self.lbx[nz - h * n:] = np.tile(lo, h)
             self.ubx[nz - h * n:] = np.tile(hi, h)
         self.nz, self.ng = nz, ng
+        head, nf = nz - h * n, self.n_g_fixed
+        self.xsel = np.r_[np.arange(head), [head + b * n + i for b in self.kept for i in range(n)]].astype(int)
+        self.gsel = np.r_[np.arange(nf), [nf + b * self.mW + i for b in self.kept for i in range(self.mW)],
+                          np.arange(ng - self.n_reach, ng)].astype(int)
 
 
 class PMPCSolver:
@@ -248,6 +299,7 @@ class PMPCSolver:
         self.warm_start = bool(warm_start)
         self.confirm = bool(confirm)
         self._nlps: dict = {}
+        self._solvers: dict = {}             # CasADi instances shared by horizons of the same structure
         self._params: dict = {}
         self.n_false_infeasible = 0
         self.n_confirmed_infeasible = 0
@@ -265,7 +317,7 @@ class PMPCSolver:
         key = (h, ball, warm, fixed_s, primary and bool(opts))
         if key not in self._nlps:
             self._nlps[key] = _NLP(self.pr, h, ball=ball, warm=warm, fixed_s=fixed_s, ipopt_options=opts,
-                                   nlp_solver=self.nlp_solver if primary else "ipopt")
+                                   nlp_solver=self.nlp_solver if primary else "ipopt", shared=self._solvers)
         return self._nlps[key]
 
     def build_all(self, ball: bool = True) -> None:
@@ -417,14 +469,16 @@ class PMPCSolver:
             par = np.concatenate([par, s_fixed])
             z0 = np.concatenate([z0[:n], z0[n + p:]])
         z0 = np.clip(z0, nl.lbx, nl.ubx)
-        args = dict(x0=z0, p=par, lbx=nl.lbx, ubx=nl.ubx, lbg=nl.lbg, ubg=nl.ubg)
+        xs, gs = nl.xsel, nl.gsel                 # the instance's variables and rows (kept w blocks)
+        args = dict(x0=z0[xs], p=par, lbx=nl.lbx[xs], ubx=nl.ubx[xs], lbg=nl.lbg[gs], ubg=nl.ubg[gs])
         if warm:
-            args.update(lam_x0=lam_x, lam_g0=lam_g)
+            args.update(lam_x0=np.asarray(lam_x, float)[xs], lam_g0=np.asarray(lam_g, float)[gs])
         t0 = time.perf_counter()
         out = nl.solver(**args)
         dt = time.perf_counter() - t0
         st = nl.solver.stats()
-        z = np.array(out["x"]).ravel()
+        z = np.zeros(nl.nz)                       # the full layout: dropped blocks at w = 0
+        z[xs] = np.array(out["x"]).ravel()
         sol = self.unpack(h, z, s_fixed=s_fixed)
         info = dict(status=str(st.get("return_status", "")), iter=int(st.get("iter_count", 0)), time=dt,
                     kind="warm" if warm else "cold")
@@ -433,8 +487,9 @@ class PMPCSolver:
             lam_x_out = None
             lam_g_out = None
         else:
-            lam_x_out = np.array(out["lam_x"]).ravel()
-            lam_g_out = np.array(out["lam_g"]).ravel()
+            lam_x_out, lam_g_out = np.zeros(nl.nz), np.zeros(nl.ng)
+            lam_x_out[xs] = np.array(out["lam_x"]).ravel()
+            lam_g_out[gs] = np.array(out["lam_g"]).ravel()
         return sol, info, z, lam_x_out, lam_g_out, st
 
     # ------------------------------------------------------------------ confirmed solve
