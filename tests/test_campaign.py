@@ -227,20 +227,20 @@ def test_resume_after_sigkill(runs, tmp_path):
 
 def test_resume_checks(small, tmp_path):
     cp.run_campaign(small, tmp_path, max_trials=1)
-    with pytest.raises(ConfigError, match=r"^--out: .* already holds a campaign \(1 trial row in trials.jsonl\); "
-                                          r"add --resume"):
+    with pytest.raises(ConfigError, match=r"^out_dir: .* already holds a campaign \(1 trial row in trials.jsonl\); "
+                                          r"pass resume=True"):
         cp.run_campaign(small, tmp_path)
     changed = base_config(grid={"x0": [X_FAR, X_NEAR], "box": [0.1, 0.15]}, replicates=2)
-    with pytest.raises(ConfigError, match=r"^--resume: cell 0 of .* was x0=\[10,0,2,-5\] box=0.05, is now "
+    with pytest.raises(ConfigError, match=r"^resume: cell 0 of .* was x0=\[10,0,2,-5\] box=0.05, is now "
                                           r"x0=\[10,0,2,-5\] box=0.1; the grid changed"):
         cp.run_campaign(cp.load_campaign(changed), tmp_path, resume=True)
     other = base_config()
     other["weights"]["Q"] = 2
-    with pytest.raises(ConfigError, match=r"^--resume: .* another base configuration"):
+    with pytest.raises(ConfigError, match=r"^resume: .* another base configuration"):
         cp.run_campaign(cp.load_campaign(other), tmp_path, resume=True)
     reseeded = base_config()
     reseeded["sweep"]["seed"] = 4
-    with pytest.raises(ConfigError, match=r"^--resume: .* campaign seed 3"):
+    with pytest.raises(ConfigError, match=r"^resume: .* campaign seed 3"):
         cp.run_campaign(cp.load_campaign(reseeded), tmp_path, resume=True)
     # executor-only and per-run keys of the base may change; replicates may be added
     more = base_config(grid={"x0": [X_FAR, X_NEAR], "box": [0.05, 0.15]}, replicates=3, workers=2)
@@ -615,29 +615,22 @@ def test_map_unordered(kind):
         assert got == [2.0, 3.0, "ValueError"]
         with pytest.raises(ValueError):
             list(e.map_unordered(math.sqrt, [-1.0]))
-        consumed = []
-
-        def items():
-            for i in range(100):
-                consumed.append(i)
-                yield i
-
-        it = e.map_unordered(abs, items(), window=3)
+        it = e.map_unordered(abs, range(100))
         next(it)
-        assert len(consumed) <= 5                                    # lazily: window + refill
-        it.close()
+        it.close()                                                   # the queued ones are cancelled
+        assert sorted(e.map_unordered(abs, [-7, 7])) == [7, 7]        # and the executor still works
     with pytest.raises(ex.ExecutorError, match="closed"):
         list(e.map_unordered(abs, [1]))
     assert _no_children()
 
 
 def test_make_executor_errors():
-    for kwargs, msg in [({"workers": 0}, r"^--workers: must be at least 1, got 0$"),
+    for kwargs, msg in [({"workers": 0}, r"^workers: must be at least 1, got 0$"),
                         ({"kind": "mpi"}, r"^executor: must be one of inprocess, pool, dask, got 'mpi'$"),
-                        ({"kind": "pool", "scheduler": "local"}, r"^--scheduler: only for the Dask executor"),
-                        ({"kind": "inprocess", "workers": 2}, r"^--workers: the in-process executor has 1"),
-                        ({"scheduler": "not an address"}, r"^--scheduler: must be 'local' or a scheduler address"),
-                        ({"scheduler": "tcp://h:1", "workers": 2}, r"^--workers: not with --scheduler tcp://h:1")]:
+                        ({"kind": "pool", "scheduler": "local"}, r"^scheduler: only for the Dask executor"),
+                        ({"kind": "inprocess", "workers": 2}, r"^workers: the in-process executor has 1"),
+                        ({"scheduler": "not an address"}, r"^scheduler: must be 'local' or a scheduler address"),
+                        ({"scheduler": "tcp://h:1", "workers": 2}, r"^workers: not with scheduler=tcp://h:1")]:
         with pytest.raises(ConfigError, match=msg):
             ex.make_executor(**kwargs)
     assert isinstance(ex.make_executor(workers=1), ex.InProcessExecutor)
@@ -742,7 +735,7 @@ def test_run_sweep_interrupt_and_resume(tmp_path):
     res = info.value.result
     assert isinstance(res, cp.CampaignResult) and res.run.interrupted and res.run.ran == 2
     assert res.to_dict()["run"]["interrupted"] is True and res.table.total["finished"] == 2
-    assert info.value.what == "2 trial(s) of this run saved, 1 left"
+    assert info.value.what == "2 trial(s) of this run saved, 1 left (continue with resume=True)"
     again = cp.run_sweep(cfg, tmp_path, workers=1, resume=True)
     assert again.run.finished_before == 2 and again.run.ran == 1 and again.table.total["finished"] == 3
     nothing = cp.run_sweep(cfg, tmp_path, workers=1, resume=True)

@@ -38,11 +38,17 @@ use one evaluating thread per library (CPython callers are serialised anyway).
 Cache
 -----
 Directory: argument ``cache_dir``, else ``$TWOSTAGE_CACHE``, else ``~/.cache/twostage/codegen``.
+A directory that cannot be created or written falls back to a private temporary directory of this
+process (removed at exit) after one :class:`CodegenWarning`.
 Files: ``<name>-<key16>.so`` and the ``.c`` it was built from.  Builds happen in a private temporary
-directory inside the cache and are moved into place with ``os.replace`` (atomic), under an advisory
+directory inside the cache (``.build-*``; ones older than :data:`STALE_BUILD_S`, left by a killed
+build, are removed) and are moved into place with ``os.replace`` (atomic), under an advisory
 ``flock`` per key, so concurrent processes never see a half-written library and compile at most
 once.  A library that is already mapped by another process stays valid when it is replaced (new
-inode).  :data:`stats` counts compilations and cache hits in this process.
+inode).  A cached library is used only if the current user owns it and neither group nor others
+may write it (:func:`trusted`); otherwise it is rebuilt in the private directory (one warning).
+:data:`stats` counts compilations and cache hits in this process; :func:`cache_info` and
+:func:`clear_cache` are ``twostage cache info`` / ``twostage cache clear``.
 
 Compiler
 --------
@@ -51,10 +57,12 @@ otherwise the first of ``cc``, ``gcc``, ``clang`` found by :func:`shutil.which`.
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import hashlib
 import os
+import stat
 import shutil
 import subprocess
 import tempfile
@@ -82,6 +90,10 @@ __all__ = [
     "DEFAULT_FLAGS",
     "stats",
     "resolve_cache_dir",
+    "default_cache_dir",
+    "trusted",
+    "cache_info",
+    "clear_cache",
     "find_compiler",
     "casadi_dir",
     "casadi_include_dir",
@@ -89,6 +101,7 @@ __all__ = [
     "generate_source",
     "build_shared_library",
     "compile_function",
+    "compile_error_line",
     "extension_include_dirs",
     "extension_tag",
     "load_extension",
@@ -109,8 +122,13 @@ _STATIC_NAMES: dict[str, tuple[str, ...]] = {
     "osqp": ("libosqpstatic.a", "libosqp.a"),
 }
 
-#: process-wide counters: ``compiled`` (compiler runs that succeeded), ``cache_hits``, ``failed``
-stats: dict[str, int] = {"compiled": 0, "cache_hits": 0, "failed": 0}
+#: process-wide counters: ``compiled`` (compiler runs that succeeded), ``cache_hits``, ``failed``,
+#: ``untrusted`` (cached libraries not used: another owner or writable by others)
+stats: dict[str, int] = {"compiled": 0, "cache_hits": 0, "failed": 0, "untrusted": 0}
+#: Seconds after which a ``.build-*`` directory is a leftover of a killed build (compiles time out
+#: after :data:`COMPILE_TIMEOUT_S`).
+COMPILE_TIMEOUT_S = 600
+STALE_BUILD_S = 2 * COMPILE_TIMEOUT_S
 
 _warned: set[str] = set()
 _lock = threading.Lock()
@@ -134,6 +152,25 @@ def _warn_once(tag: str, message: str) -> None:
 
 
 # ============================================================================ locations
+_private: list[Path] = []
+
+
+def _private_dir() -> Path:
+    """This process's own cache directory (mode 0700, removed at exit)."""
+    with _lock:
+        if not _private:
+            d = Path(tempfile.mkdtemp(prefix="twostage-codegen-"))
+            atexit.register(shutil.rmtree, d, True)
+            _private.append(d)
+        return _private[0]
+
+
+def default_cache_dir() -> Path:
+    """``$TWOSTAGE_CACHE``, else ``~/.cache/twostage/codegen`` (not created)."""
+    env = os.environ.get(ENV_CACHE)
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "twostage" / "codegen"
+
+
 def resolve_cache_dir(path: str | os.PathLike | None = None) -> Path:
     """The cache directory of the compiled libraries (created).
 
@@ -145,13 +182,122 @@ def resolve_cache_dir(path: str | os.PathLike | None = None) -> Path:
     Returns
     -------
     Path
+        That directory; when it cannot be created or written, this process's private temporary
+        directory (after one :class:`CodegenWarning` naming the reason).
     """
-    if path is None:
-        env = os.environ.get(ENV_CACHE)
-        path = Path(env) if env else Path.home() / ".cache" / "twostage" / "codegen"
-    p = Path(path).expanduser()
-    p.mkdir(parents=True, exist_ok=True)
+    p = default_cache_dir() if path is None else Path(path).expanduser()
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise PermissionError(f"not writable by user {os.getuid() if hasattr(os, 'getuid') else '?'}")
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        fallback = _private_dir()
+        _warn_once(f"cache-dir:{p}", f"cache directory {p} is not usable ({why}); compiled code is cached in "
+                   f"{fallback} for this process only (set ${ENV_CACHE} to a writable directory)")
+        return fallback
     return p
+
+
+def trusted(path: str | os.PathLike) -> bool:
+    """Whether a cached file may be loaded: a regular file owned by the current user that neither
+    group nor others may write (always True where there are no user ids)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    if not stat.S_ISREG(st.st_mode):
+        return False
+    if not hasattr(os, "getuid"):  # pragma: no cover - Windows
+        return True
+    return st.st_uid == os.getuid() and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+
+
+def _remove_stale_builds(root: Path, now: float | None = None) -> int:
+    """Remove ``.build-*`` directories older than :data:`STALE_BUILD_S` (killed builds); their count."""
+    now = time.time() if now is None else now
+    removed = 0
+    for d in root.glob(".build-*"):
+        try:
+            if d.is_dir() and now - d.stat().st_mtime > STALE_BUILD_S:
+                shutil.rmtree(d)
+                removed += 1
+        except OSError:
+            pass
+    return removed
+
+
+def _cache_files(root: Path) -> dict[str, list[Path]]:
+    pick = {"libraries": sorted(root.glob("*.so")), "sources": sorted(root.glob("*.c")),
+            "builds": sorted(d for d in root.glob(".build-*") if d.is_dir()), "locks": sorted(root.glob(".*.lock"))}
+    return pick
+
+
+def _size(p: Path) -> int:
+    if p.is_dir():
+        return sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
+    return p.stat().st_size
+
+
+def cache_info(path: str | os.PathLike | None = None) -> dict:
+    """What the cache holds (``twostage cache info``).
+
+    Parameters
+    ----------
+    path : path, optional
+        Default: :func:`default_cache_dir` (not created, not replaced by a fallback).
+
+    Returns
+    -------
+    dict
+        ``directory``, ``exists``, ``libraries`` (a list of ``name``, ``bytes``, ``trusted``),
+        ``bytes`` (total of the cache's files), ``builds`` (``.build-*`` directories) and
+        ``stale_builds`` (those older than :data:`STALE_BUILD_S`).
+    """
+    root = default_cache_dir() if path is None else Path(path).expanduser()
+    info = {"directory": str(root), "exists": root.is_dir(), "libraries": [], "bytes": 0, "builds": 0,
+            "stale_builds": 0}
+    if not info["exists"]:
+        return info
+    files = _cache_files(root)
+    now = time.time()
+    info["libraries"] = [{"name": p.name, "bytes": p.stat().st_size, "trusted": trusted(p)}
+                         for p in files["libraries"]]
+    info["bytes"] = sum(_size(p) for group in files.values() for p in group)
+    info["builds"] = len(files["builds"])
+    info["stale_builds"] = sum(now - d.stat().st_mtime > STALE_BUILD_S for d in files["builds"])
+    return info
+
+
+def clear_cache(path: str | os.PathLike | None = None) -> dict:
+    """Remove the cache's libraries, their sources, build directories and lock files
+    (``twostage cache clear``); other files are left alone.
+
+    A library that a running process has loaded stays valid for it (the file's inode lives on).
+
+    Parameters
+    ----------
+    path : path, optional
+        Default: :func:`default_cache_dir`.
+
+    Returns
+    -------
+    dict
+        ``directory``, ``removed`` (files and directories) and ``bytes`` freed.
+    """
+    root = default_cache_dir() if path is None else Path(path).expanduser()
+    removed = freed = 0
+    if root.is_dir():
+        for group in _cache_files(root).values():
+            for p in group:
+                try:
+                    size = _size(p)
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+                except OSError:
+                    continue
+                removed += 1
+                freed += size
+    return {"directory": str(root), "removed": removed, "bytes": freed}
 
 
 def find_compiler() -> str | None:
@@ -338,16 +484,55 @@ def build_shared_library(source: str, name: str, *, libraries: Sequence[str] = (
         h.update(part.encode())
         h.update(b"\0")
     key = h.hexdigest()
-    root = resolve_cache_dir(cache_dir)
     stem = f"{name}-{key[:16]}"
-    final, final_c = root / f"{stem}.so", root / f"{stem}.c"
-    if final.is_file():
+    root = resolve_cache_dir(cache_dir)
+    final = root / f"{stem}.so"
+    if final.exists() and not trusted(final):
+        stats["untrusted"] += 1
+        private = _private_dir()
+        _warn_once(f"untrusted:{final}", f"not loading {final}: {_distrust(final)}; building {name!r} in "
+                   f"{private} instead")
+        root, final = private, private / f"{stem}.so"
+    final_c = root / f"{stem}.c"
+    if final.is_file() and trusted(final):
         stats["cache_hits"] += 1
         return BuildInfo(final, final_c, key, True, 0.0, ())
+    try:
+        return _build(source, name, key, root, stem, cc, cflags, link, warn)
+    except OSError as exc:                    # e.g. the directory became unwritable, the disk is full
+        stats["failed"] += 1
+        if warn:
+            _warn_once(f"build-io:{name}", f"building {name!r} in {root} failed ({exc.strerror or exc}); "
+                       "using the interpreted CasADi solver")
+        return None
+
+
+def _distrust(path: Path) -> str:
+    st = os.stat(path)
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"owned by user {st.st_uid}, not by the current user {os.getuid()}"
+    if not stat.S_ISREG(st.st_mode):
+        return "not a regular file"
+    return f"writable by group or others (mode {stat.filemode(st.st_mode)})"
+
+
+def compile_error_line(stderr: str) -> str:
+    """The compiler's first error line (``file.c:3:1: error: ...``), else its first non-empty line."""
+    lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
+    for ln in lines:
+        if "error" in ln.lower():
+            return ln
+    return lines[0] if lines else "no message"
+
+
+def _build(source: str, name: str, key: str, root: Path, stem: str, cc: str, cflags: list, link: list,
+           warn: bool) -> BuildInfo | None:
+    final, final_c = root / f"{stem}.so", root / f"{stem}.c"
     with _flock(root / f".{stem}.lock"):
-        if final.is_file():                     # built by another process while we waited
+        if final.is_file() and trusted(final):  # built by another process while we waited
             stats["cache_hits"] += 1
             return BuildInfo(final, final_c, key, True, 0.0, ())
+        _remove_stale_builds(root)
         tmp = Path(tempfile.mkdtemp(prefix=f".build-{stem}-", dir=root))
         try:
             src, lib = tmp / f"{name}.c", tmp / f"{name}.so"
@@ -355,18 +540,19 @@ def build_shared_library(source: str, name: str, *, libraries: Sequence[str] = (
             cmd = [cc] + cflags + [str(src), "-o", str(lib)] + link
             t0 = time.perf_counter()
             try:
-                proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-                ok, err = proc.returncode == 0 and lib.is_file(), proc.stderr
+                proc = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
+                ok, err = proc.returncode == 0 and lib.is_file(), proc.stderr.replace(f"{tmp}{os.sep}", "")
             except (OSError, subprocess.SubprocessError) as exc:
                 ok, err = False, str(exc)
             seconds = time.perf_counter() - t0
             if not ok:
                 stats["failed"] += 1
                 if warn:
-                    tail = " | ".join(err.strip().splitlines()[-3:])
-                    _warn_once(f"compile-failed:{name}", f"compiling generated code {name!r} failed "
-                               f"({tail}); using the interpreted CasADi solver")
+                    _warn_once(f"compile-failed:{name}", f"compiling generated code {name!r} with {cc} failed: "
+                               f"{compile_error_line(err)}; using the interpreted CasADi solver")
                 return None
+            os.chmod(src, 0o644)
+            os.chmod(lib, 0o755)                # whatever the umask: trusted() accepts it later
             os.replace(src, final_c)
             os.replace(lib, final)              # atomic: readers see the old file or the new one
             stats["compiled"] += 1

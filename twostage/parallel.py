@@ -3,38 +3,37 @@
 One interface (:class:`Executor`) for every parallel run (denied-area Monte Carlo, quadrotor flights, campaigns):
 
 * :class:`InProcessExecutor` - the calling process, one task after the other;
-* :class:`PoolExecutor` - a local ``concurrent.futures.ProcessPoolExecutor`` (``spawn`` start method,
-  one BLAS/OpenMP thread per worker, Ctrl-C handled by the parent only);
+* :class:`PoolExecutor` - a local pool of worker processes on ``loky`` (joblib's executor: fresh
+  interpreters that never re-run the caller's ``__main__``, cloudpickle, a dead worker reported as a
+  broken pool; one BLAS/OpenMP thread per worker, Ctrl-C handled by the parent only);
 * :class:`DaskExecutor` - ``distributed``: a scheduler address (``tcp://HOST:PORT``, the workers must
   have the same ``twostage`` installed) or ``"local"`` to start a ``LocalCluster`` of ``N`` worker
   processes with one thread each.  Dask is optional (``pip install 'twostage[dask]'``).
 
 ``Executor.map_unordered(fn, items)`` yields ``fn(item)`` for every item *as the results arrive*
-(completion order).  ``fn`` must be a module-level (picklable) function and the items picklable.  At
-most ``window`` tasks are in flight (default: twice the number of parallel slots), so a long item
-iterator is consumed lazily and stopping early (``break``, Ctrl-C) cancels the queued ones.  When an
+(completion order).  ``fn`` and the items must be picklable (cloudpickle: a function of the caller's
+``__main__`` is sent by value).  Stopping early (``break``, Ctrl-C) cancels the queued tasks.  When an
 item fails (``fn`` raised, or a Dask worker died running it), ``on_error(item, exc)`` gives the value
-to yield instead; without ``on_error`` the exception propagates.  A dead process-pool worker
-(``BrokenProcessPool``) cannot be attributed to an item and always raises :class:`ExecutorError`.
+to yield instead; without ``on_error`` the exception propagates.  A dead process-pool worker cannot be
+attributed to an item and always raises :class:`ExecutorError` (one line with the exit codes).
 
-Executors are context managers; :meth:`Executor.close` shuts the pool / client / cluster down and
-is idempotent.  Per-process state (e.g. solvers built once per worker) is the task function's
-business: a module-level cache in the task's module lives as long as the worker process does
-(:mod:`twostage.campaign.run` does that).
+Executors are context managers; :meth:`Executor.close` waits for the running tasks and shuts the pool /
+client / cluster down, :meth:`Executor.terminate` stops at once (Ctrl-C); both are idempotent.
 
-:func:`make_executor` picks one from command-line style settings (``--workers N``,
-``--scheduler local|ADDRESS``).
+:func:`run_tasks` runs ``fn(state, item)`` with per-worker state (:class:`Setup`): the state is
+pickled once in this process and travels with the tasks (bytes, never a start-up pipe), and each
+worker builds it on its first task; an exception of the build is the task's exception, raised here
+as it would be in-process.  :func:`make_executor` picks an executor from ``workers`` / ``scheduler``.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
-import multiprocessing as mp
 import os
+import re
 import signal
+import sys
 import threading
-import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Iterable, Iterator
 
 from twostage.errors import ConfigError
@@ -44,7 +43,7 @@ __all__ = ["Executor", "ExecutorError", "InProcessExecutor", "PoolExecutor", "Da
 
 #: Executor kinds accepted by :func:`make_executor`.
 KINDS = ("inprocess", "pool", "dask")
-#: Environment variables set to 1 for pool workers (one BLAS/OpenMP thread per process; the Dask
+#: Environment variables set to 1 in pool workers only (one BLAS/OpenMP thread per process; the Dask
 #: nanny does the same by default).
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -52,7 +51,11 @@ _END = object()
 
 
 class ExecutorError(RuntimeError):
-    """The execution machinery failed (a worker process died, the scheduler went away)."""
+    """The execution machinery failed (a worker process died, the scheduler went away).
+
+    From :func:`run_tasks`: ``results`` (``{index: result}``) holds the tasks finished before."""
+
+    results: dict = {}
 
 
 class Executor:
@@ -70,7 +73,12 @@ class Executor:
         raise NotImplementedError  # pragma: no cover
 
     def close(self) -> None:
+        """Wait for the running tasks, then release the workers."""
         self._closed = True
+
+    def terminate(self) -> None:
+        """Stop now (Ctrl-C): drop the queued and running tasks."""
+        self.close()
 
     def describe(self) -> str:
         return self.label
@@ -130,108 +138,139 @@ class InProcessExecutor(Executor):
 
 
 # ============================================================================ process pool
-def _pool_worker_init(parent: int, setup: "Setup | None" = None) -> None:
-    """Pool workers ignore Ctrl-C (the parent catches it, cancels the queue and shuts the pool down)
-    and exit when the parent dies without shutting them down (SIGKILL, OOM killer): they would
-    otherwise wait for work forever. ``setup`` (a :class:`Setup`) builds the per-worker state once."""
+def _worker_init() -> None:
+    """Start of a pool worker (no arguments: nothing large crosses a pipe at start-up).
+
+    Ctrl-C belongs to the parent (it kills the workers); a worker also dies with its parent
+    (Linux ``PR_SET_PDEATHSIG``; elsewhere the pool's idle timeout ends it)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if setup is not None:
-        _STATE[setup.token] = setup.build()
+    _die_with_parent()
 
-    def watch() -> None:
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(1)
 
-    threading.Thread(target=watch, name="twostage-parent-watch", daemon=True).start()
+def _die_with_parent() -> None:
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)          # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # pragma: no cover - no prctl
+        pass
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while worker processes are started: they inherit the disposition from birth (a
+    Ctrl-C in their start-up then prints no traceback); only the main thread may change it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _death_message(label: str, exc: BaseException) -> str:
+    """One line for a pool whose worker died (loky's message carries the exit codes)."""
+    found = re.search(r"exit codes of the workers are (\{[^}]*\})", str(exc))
+    codes = f" (exit codes {found.group(1)})" if found else ""
+    return (f"{label}: a worker process died{codes}: killed (e.g. by the out-of-memory killer) or crashed; "
+            "the tasks in flight are lost")
 
 
 class PoolExecutor(Executor):
-    """A local process pool of ``workers`` processes (``spawn``: no state is inherited)."""
+    """A local process pool of ``workers`` processes on :class:`loky.ProcessPoolExecutor`.
+
+    loky starts each worker as a fresh interpreter (no state inherited, the caller's ``__main__`` is
+    never re-run: an unguarded script, ``python -``, ``python -c`` and notebooks work), pickles with
+    cloudpickle, reports a dead worker as a broken pool (:class:`ExecutorError` here, never a hang)
+    and kills its workers on :meth:`terminate`.  The workers get one BLAS/OpenMP thread each
+    (:data:`THREAD_ENV`, set in the workers only) and ignore Ctrl-C.  ``mp_context``: only
+    ``"loky"`` (``fork`` is unsafe with threads; ``spawn``/``forkserver`` lose the guarantees above).
+    """
 
     kind = "pool"
+    #: Seconds an idle worker waits for work before it exits (a backstop for a vanished parent).
+    IDLE_TIMEOUT = 300
 
-    def __init__(self, workers: int | None = None, *, mp_context: str = "spawn", setup: Any = None):
+    def __init__(self, workers: int | None = None, *, mp_context: str = "loky"):
         super().__init__()
+        import loky
+
         workers = (os.cpu_count() or 1) if workers is None else int(workers)
         if workers < 1:
-            raise ConfigError(f"--workers: must be at least 1, got {workers}")
-        if mp_context not in ("spawn", "fork", "forkserver"):
-            raise ConfigError(f"mp_context: must be 'spawn', 'fork' or 'forkserver', got {mp_context!r}")
+            raise ConfigError(f"workers: must be at least 1, got {workers}")
+        if mp_context != "loky":
+            raise ConfigError(f"mp_context: only 'loky' is supported (fresh interpreters that never re-run the "
+                              f"caller's __main__), got {mp_context!r}")
         self.workers = workers
         self.mp_context = mp_context
-        # workers are started on demand by submit(), so the variables stay set until close()
-        self._saved_env = {k: os.environ.get(k) for k in THREAD_ENV}
-        for k in THREAD_ENV:
-            os.environ[k] = "1"
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(mp_context),
-                                         initializer=_pool_worker_init, initargs=(os.getpid(), setup))
+        self._pool = loky.ProcessPoolExecutor(max_workers=workers, context=loky.backend.get_context("loky"),
+                                              initializer=_worker_init, timeout=self.IDLE_TIMEOUT,
+                                              env={k: "1" for k in THREAD_ENV})
+        self._started = False
 
     def describe(self) -> str:
-        return f"process pool ({self.workers} worker process{'es' if self.workers != 1 else ''}, {self.mp_context})"
+        return f"process pool ({self.workers} worker process{'es' if self.workers != 1 else ''}, loky)"
 
-    def map_unordered(self, fn, items, *, window=None, on_error=None):
-        self._check_open()
-        it = iter(items)
-        pending: dict = {}
-
-        def submit() -> bool:
-            item = next(it, _END)
-            if item is _END:
-                return False
-            try:
-                pending[self._pool.submit(fn, item)] = item
-            except BrokenProcessPool as exc:
-                raise ExecutorError(f"{self.label}: a worker process died ({exc})") from None
-            return True
+    def _submit(self, fn, item):
+        from concurrent.futures.process import BrokenProcessPool
 
         try:
-            for _ in range(self._window(window)):
-                if not submit():
-                    break
-            while pending:
-                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                for fut in done:
-                    item = pending.pop(fut)
-                    try:
-                        res = fut.result()
-                    except BrokenProcessPool as exc:
-                        raise ExecutorError(f"{self.label}: a worker process died ({exc or 'killed'}); "
-                                            "the tasks in flight are lost") from None
-                    except Exception as exc:
-                        if on_error is None:
-                            raise
-                        res = on_error(item, exc)
-                    submit()                    # refill before handing the result over
-                    yield res
+            if self._started:
+                return self._pool.submit(fn, item)
+            with _sigint_ignored():                   # the first submit starts the workers
+                fut = self._pool.submit(fn, item)
+            self._started = True
+            return fut
+        except BrokenProcessPool as exc:
+            raise ExecutorError(_death_message(self.label, exc)) from None
+
+    def map_unordered(self, fn, items, *, window=None, on_error=None):
+        """Every item is submitted at once; loky keeps all but a few in this process and reports a
+        dead worker as a broken pool.  When the consumer stops early the queued tasks are cancelled;
+        a Ctrl-C while waiting terminates the pool (:meth:`terminate`)."""
+        from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        self._check_open()
+        pending = {self._submit(fn, item): item for item in items}
+        try:
+            for fut in as_completed(list(pending)):
+                item = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except BrokenProcessPool as exc:
+                    raise ExecutorError(_death_message(self.label, exc)) from None
+                except Exception as exc:
+                    if on_error is None:
+                        raise
+                    res = on_error(item, exc)
+                yield res
+        except KeyboardInterrupt:
+            self.terminate()
+            raise
         finally:
-            for fut in pending:
-                fut.cancel()
+            if not self._closed:
+                # (not before terminate(): loky's kill_workers shutdown fails on a cancelled future)
+                for fut in pending:
+                    fut.cancel()
 
     def terminate(self) -> None:
-        """Stop now: cancel the queue and kill the worker processes (the running tasks are dropped)."""
-        procs = list((getattr(self._pool, "_processes", None) or {}).values())
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            try:
-                proc.terminate()
-            except Exception:  # noqa: BLE001 - already gone
-                pass
-        self.close()
+        """Stop now: the queued tasks are cancelled and the workers killed (loky), running tasks dropped."""
+        if self._closed:
+            return
+        self._closed = True
+        self._pool.shutdown(wait=True, kill_workers=True)
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
-        try:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-        finally:
-            for k, val in self._saved_env.items():
-                if val is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = val
+        self._pool.shutdown(wait=True)
 
 
 # ============================================================================ Dask
@@ -239,7 +278,7 @@ def _import_distributed():
     try:
         import distributed
     except ImportError:
-        raise ConfigError("--scheduler: Dask is not installed (pip install 'twostage[dask]', i.e. "
+        raise ConfigError("scheduler: Dask is not installed (pip install 'twostage[dask]', i.e. "
                           "dask[distributed])") from None
     return distributed
 
@@ -267,14 +306,14 @@ class DaskExecutor(Executor):
         self.scheduler = scheduler
         if isinstance(scheduler, distributed.Client):
             if workers is not None:
-                raise ConfigError("--workers: not with an existing Dask client (its workers are used)")
+                raise ConfigError("workers: not with an existing Dask client (its workers are used)")
             self._client = scheduler
             self._own_client = False
             self.address = str(scheduler.scheduler.address)
         elif scheduler == "local":
             n = (os.cpu_count() or 1) if workers is None else int(workers)
             if n < 1:
-                raise ConfigError(f"--workers: must be at least 1, got {n}")
+                raise ConfigError(f"workers: must be at least 1, got {n}")
             self._cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                                      host="127.0.0.1", dashboard_address=None,
                                                      silence_logs=logging.ERROR)
@@ -283,15 +322,15 @@ class DaskExecutor(Executor):
             self.address = "local"
         else:
             if not isinstance(scheduler, str) or not scheduler.strip() or any(c.isspace() for c in scheduler):
-                raise ConfigError(f"--scheduler: must be 'local' or a scheduler address such as tcp://HOST:8786, "
+                raise ConfigError(f"scheduler: must be 'local' or a scheduler address such as tcp://HOST:8786, "
                                   f"got {scheduler!r}")
             if workers is not None:
-                raise ConfigError(f"--workers: not with --scheduler {scheduler} (the cluster's workers are used; "
-                                  "--workers N applies to --scheduler local)")
+                raise ConfigError(f"workers: not with scheduler={scheduler} (the cluster's workers are used; "
+                                  "workers=N applies to scheduler=local)")
             try:
                 self._client = distributed.Client(scheduler, timeout=connect_timeout or self.CONNECT_TIMEOUT)
             except (OSError, TimeoutError, ValueError) as exc:
-                raise ConfigError(f"--scheduler: cannot connect to {scheduler}: {' '.join(str(exc).split())}") \
+                raise ConfigError(f"scheduler: cannot connect to {scheduler}: {' '.join(str(exc).split())}") \
                     from None
             self.address = scheduler
         self.workers = self._count_threads()
@@ -368,9 +407,9 @@ class DaskExecutor(Executor):
 
 
 # ============================================================================ factory
-def make_executor(kind: str | None = None, workers: int | None = None, scheduler: Any = None, *,
-                  setup: "Setup | None" = None) -> Executor:
-    """An executor from command-line style settings.
+def make_executor(kind: str | None = None, workers: int | None = None, scheduler: Any = None) -> Executor:
+    """An executor from ``workers`` / ``scheduler`` settings (the command line's ``--workers`` /
+    ``--scheduler``).
 
     Parameters
     ----------
@@ -381,8 +420,6 @@ def make_executor(kind: str | None = None, workers: int | None = None, scheduler
         Processes of the pool / the LocalCluster (default ``os.cpu_count()``).
     scheduler : str or distributed.Client, optional
         Dask: ``"local"`` (default for ``kind="dask"``), an address ``tcp://HOST:PORT`` or a client.
-    setup : Setup, optional
-        State a process pool builds once in every worker when it starts (:func:`run_tasks`).
 
     Returns
     -------
@@ -391,35 +428,36 @@ def make_executor(kind: str | None = None, workers: int | None = None, scheduler
     """
     if workers is not None:
         if isinstance(workers, bool) or int(workers) != workers:
-            raise ConfigError(f"--workers: must be an integer, got {workers!r}")
+            raise ConfigError(f"workers: must be an integer, got {workers!r}")
         workers = int(workers)
         if workers < 1:
-            raise ConfigError(f"--workers: must be at least 1, got {workers}")
+            raise ConfigError(f"workers: must be at least 1, got {workers}")
     if kind is None:
         kind = "dask" if scheduler is not None else "inprocess" if workers == 1 else "pool"
     if kind not in KINDS:
         raise ConfigError(f"executor: must be one of {', '.join(KINDS)}, got {kind!r}")
     if kind != "dask" and scheduler is not None:
-        raise ConfigError(f"--scheduler: only for the Dask executor, not {kind}")
+        raise ConfigError(f"scheduler: only for the Dask executor, not {kind}")
     if kind == "inprocess":
         if workers not in (None, 1):
-            raise ConfigError(f"--workers: the in-process executor has 1 worker, got {workers}")
+            raise ConfigError(f"workers: the in-process executor has 1 worker, got {workers}")
         return InProcessExecutor()
     if kind == "pool":
-        return PoolExecutor(workers, setup=setup)
+        return PoolExecutor(workers)
     return DaskExecutor("local" if scheduler is None else scheduler, workers)
-
 
 
 # ============================================================================ tasks with per-worker state
 _STATE: dict[str, Any] = {}
 _TOKENS = iter(range(1 << 62))
+#: States kept per worker process (a long-lived worker serves several runs).
+STATES_KEPT = 4
 
 
 class Setup:
     """Per-worker state built once per process: ``build()`` calls ``fn(*args)``.
 
-    ``fn`` and ``args`` must be picklable (a module-level function, a class, a ``functools.partial``).
+    ``fn`` and ``args`` must be picklable (cloudpickle: also a function of the caller's ``__main__``).
     The state (e.g. a problem with its solvers built) is what :func:`run_tasks` passes to the task
     function as its first argument. ``token`` identifies it in a worker's cache.
     """
@@ -432,23 +470,43 @@ class Setup:
         return self.fn(*self.args)
 
 
-class _Built:
-    """Stands for a :class:`Setup` that the pool's initializer has already built in every worker."""
+class _Packed:
+    """A :class:`Setup` pickled once in the caller: every task carries these bytes, a worker unpickles
+    and builds them on its first task of the run."""
 
-    def __init__(self, token: str):
-        self.token = token
+    def __init__(self, setup: Setup):
+        import cloudpickle
+
+        self.token = setup.token
+        self.blob = cloudpickle.dumps(setup)
+
+    def build(self) -> Any:
+        import pickle
+
+        return pickle.loads(self.blob).build()
 
 
-def _state(setup: "Setup | _Built | None") -> Any:
+class _Failed:
+    """A state whose build raised: its later tasks raise the same exception."""
+
+    def __init__(self, exc: BaseException):
+        self.exc = exc
+
+
+def _state(setup: "Setup | _Packed | None") -> Any:
     if setup is None:
         return None
-    if isinstance(setup, _Built):
-        return _STATE[setup.token]
     if setup.token not in _STATE:
-        if len(_STATE) >= 4:                # a long-lived worker (Dask) serves several runs: keep a few
+        while len(_STATE) >= STATES_KEPT:
             _STATE.pop(next(iter(_STATE)))
-        _STATE[setup.token] = setup.build()
-    return _STATE[setup.token]
+        try:
+            _STATE[setup.token] = setup.build()
+        except Exception as exc:
+            _STATE[setup.token] = _Failed(exc)
+    state = _STATE[setup.token]
+    if isinstance(state, _Failed):
+        raise state.exc
+    return state
 
 
 def _call(payload: tuple) -> tuple:
@@ -459,7 +517,7 @@ def _call(payload: tuple) -> tuple:
 
 class Interrupted(KeyboardInterrupt):
     """Ctrl-C during :func:`run_tasks`. ``results``: ``{index: result}`` of the tasks finished before it
-    (worker processes ignore SIGINT and are stopped; queued and running tasks are dropped)."""
+    (worker processes ignore SIGINT and are killed; queued and running tasks are dropped)."""
 
     def __init__(self, results: dict, total: int):
         super().__init__(f"interrupted after {len(results)} of {total} tasks")
@@ -474,11 +532,12 @@ def run_tasks(fn: Callable[[Any, Any], Any], items: Iterable[Any], *, setup: Set
     Parameters
     ----------
     fn : callable
-        Module-level (picklable) ``fn(state, item) -> result``; ``state`` is None without ``setup``.
+        Picklable ``fn(state, item) -> result``; ``state`` is None without ``setup``.
     items : iterable
         The tasks' inputs (picklable); their order is the order of the returned list.
     setup : Setup, optional
-        Per-worker state, built once in each worker process (in this process when in-process).
+        Per-worker state, built once in each worker process on its first task (in this process when
+        in-process). An exception of the build is raised here, as the task's.
     executor : Executor, optional
         Use this executor (not closed here). Default: one from ``workers``/``scheduler`` through
         :func:`make_executor`, closed at the end (``workers=1``: in this process).
@@ -495,7 +554,10 @@ def run_tasks(fn: Callable[[Any, Any], Any], items: Iterable[Any], *, setup: Set
     Raises
     ------
     Interrupted
-        On Ctrl-C (also one raised by ``progress``), with the results finished so far.
+        On Ctrl-C (also one raised by ``progress``), with the results finished so far; an executor
+        made here is terminated (its workers killed).
+    ExecutorError
+        A worker process died (one line); ``results`` holds the tasks finished before.
     """
     items = list(items)
     total = len(items)
@@ -503,9 +565,8 @@ def run_tasks(fn: Callable[[Any, Any], Any], items: Iterable[Any], *, setup: Set
     if own:
         if workers is not None and scheduler is None and int(workers) > 1:
             workers = min(int(workers), max(1, total))
-        executor = make_executor(workers=workers, scheduler=scheduler, setup=setup)
-    # a pool made here has built the state in each worker: the tasks carry only its token
-    sent = _Built(setup.token) if own and setup is not None and isinstance(executor, PoolExecutor) else setup
+        executor = make_executor(workers=workers, scheduler=scheduler)
+    sent = setup if setup is None or isinstance(executor, InProcessExecutor) else _Packed(setup)
     done: dict[int, Any] = {}
     try:
         payloads = ((fn, sent, i, item) for i, item in enumerate(items))
@@ -514,9 +575,12 @@ def run_tasks(fn: Callable[[Any, Any], Any], items: Iterable[Any], *, setup: Set
             if progress is not None:
                 progress(len(done), total, result)
     except KeyboardInterrupt:
-        if own and isinstance(executor, PoolExecutor):
+        if own:
             executor.terminate()
         raise Interrupted(dict(sorted(done.items())), total) from None
+    except ExecutorError as exc:
+        exc.results = dict(sorted(done.items()))
+        raise
     finally:
         if own:
             executor.close()

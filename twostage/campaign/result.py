@@ -20,6 +20,7 @@ from twostage.campaign.summary import CampaignSummary, format_summary, summarize
 from twostage.errors import ConfigError
 from twostage.examples import example_path, list_examples
 from twostage.parallel import Executor, _import_distributed, make_executor
+from twostage.progress import as_progress
 from twostage.results import PartialResult, Result, save_figures
 
 __all__ = ["CampaignResult", "run_sweep", "resolve_campaign", "executor_factory"]
@@ -78,14 +79,17 @@ def executor_factory(campaign: Campaign, workers: int | None = None,
         Invalid settings, or a scheduler without Dask installed (before anything runs).
     """
     if workers is not None and workers < 1:
-        raise ConfigError(f"--workers: must be at least 1, got {workers}")
+        raise ConfigError(f"workers: must be at least 1, got {workers}")
     if workers is not None or scheduler is not None:
-        origin = "--"
+        origin = ""
     else:
         workers, scheduler, origin = campaign.workers, campaign.scheduler, "sweep."
     if scheduler is not None and scheduler != "local" and workers is not None:
-        raise ConfigError(f"{origin}workers: not with {origin}scheduler {scheduler} (the cluster's workers are used; "
-                          "workers applies to the local pool or --scheduler local)")
+        if origin:
+            raise ConfigError(f"sweep.workers: not with sweep.scheduler {scheduler} (the cluster's workers are used; "
+                              "sweep.workers applies to the local pool or sweep.scheduler local)")
+        raise ConfigError(f"workers: not with scheduler={scheduler} (the cluster's workers are used; workers=N "
+                          "applies to the local pool or scheduler=local)")
     if scheduler is not None:
         _import_distributed()          # a missing Dask is an input error before anything runs
     return lambda: make_executor(None, workers=workers, scheduler=scheduler)
@@ -113,11 +117,13 @@ def run_sweep(config: Any, out_dir: str | os.PathLike, *, workers: int | None = 
         Run at most this many trials now.
     retry_errors : bool
         With ``resume``: also rerun the trials whose row has an error.
-    progress : callable, optional
-        ``progress(done, to_run, row)`` after every finished trial. Optional methods:
-        ``progress.begin(campaign)`` once the configuration and options are checked, and
-        ``progress.start(info)`` once the plan is known (``info``: ``planned``, ``finished_before``,
-        ``to_run``, ``dropped_partial``, ``executor``: the Executor or None when nothing runs).
+    progress : bool or callable, optional
+        As for :func:`twostage.solve`: ``True`` draws a progress bar (:class:`twostage.progress.ProgressBar`),
+        ``False``/None nothing; a callable ``progress(done, to_run, row)`` is called after every
+        finished trial.  Its optional methods: ``start(label)`` / ``finish()`` around the trials (the
+        progress protocol), ``begin(campaign)`` once the configuration and options are checked, and
+        ``plan(info)`` once the plan is known (``info``: ``planned``, ``finished_before``, ``to_run``,
+        ``dropped_partial``, ``executor``: the Executor or None when nothing runs).
 
     Returns
     -------
@@ -135,21 +141,35 @@ def run_sweep(config: Any, out_dir: str | os.PathLike, *, workers: int | None = 
         A worker process died or the scheduler went away (the finished rows are kept).
     """
     if max_trials is not None and max_trials < 1:
-        raise ConfigError(f"--max-trials: must be at least 1, got {max_trials}")
+        raise ConfigError(f"max_trials: must be at least 1, got {max_trials}")
     if retry_errors and not resume:
-        raise ConfigError("--retry-errors: only with --resume")
+        raise ConfigError("retry_errors: only with resume=True")
     campaign = resolve_campaign(config)
     factory = executor_factory(campaign, workers, scheduler)
     directory = Path(out_dir)
     if directory.exists() and not directory.is_dir():
-        raise ConfigError(f"--out: {out_dir} exists and is not a directory")
-    if getattr(progress, "begin", None) is not None:
-        progress.begin(campaign)
-    run = run_campaign(campaign, directory, factory, resume=resume, max_trials=max_trials,
-                       retry_errors=retry_errors, progress=progress, on_start=getattr(progress, "start", None))
+        raise ConfigError(f"out_dir: {out_dir} exists and is not a directory")
+    bar = as_progress(progress, unit="trial")
+    begin, plan = getattr(progress, "begin", None), getattr(progress, "plan", None)
+    if begin is not None:
+        begin(campaign)
+
+    def on_start(info: dict) -> None:
+        if plan is not None:
+            plan(info)
+        if bar is not None and info["to_run"]:
+            bar.start(f"sweep {campaign.source}")
+
+    try:
+        run = run_campaign(campaign, directory, factory, resume=resume, max_trials=max_trials,
+                           retry_errors=retry_errors, progress=bar, on_start=on_start)
+    finally:
+        if bar is not None:
+            bar.finish()
     result = CampaignResult(summarize_campaign(directory), run=run, campaign=campaign)
     if run.interrupted:
-        raise PartialResult(result, f"{run.ran} trial(s) of this run saved, {run.remaining} left")
+        raise PartialResult(result, f"{run.ran} trial(s) of this run saved, {run.remaining} left (continue "
+                                    "with resume=True)")
     return result
 
 
@@ -202,12 +222,12 @@ class CampaignResult(Result):
         if x is not None or y is not None:
             s0 = summarize_campaign(directory, bins=bins)
             names = s0.available
-            for opt, val in (("--x", x), ("--y", y)):
+            for opt, val in (("x", x), ("y", y)):
                 if val is not None and val not in names:
                     raise ConfigError(f"{opt}: {val!r} is not a parameter of this campaign (axes: "
                                       f"{', '.join(names) or 'none'})")
             if x is not None and x == y:
-                raise ConfigError("--y: must differ from --x")
+                raise ConfigError("y: must differ from x")
             chosen = [a for a in (x, y) if a is not None]
             rest = [a.name for a in s0.axes if a.name not in chosen]
             axes = chosen + rest if s0.manifest.get("grid") else chosen + rest[: max(0, 2 - len(chosen))]

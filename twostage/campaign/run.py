@@ -296,12 +296,12 @@ def run_campaign(campaign: Campaign, directory: str | os.PathLike, executor=None
     from twostage import __version__  # the package's __init__ (which imports this package lazily)
 
     if max_trials is not None and int(max_trials) < 1:
-        raise ConfigError(f"--max-trials: must be at least 1, got {max_trials}")
+        raise ConfigError(f"max_trials: must be at least 1, got {max_trials}")
     store = TrialStore(directory)
     if store.exists() and not resume:
         n = len(store.read_rows())
-        raise ConfigError(f"--out: {store.dir} already holds a campaign ({n} trial row{'s' if n != 1 else ''} in "
-                          f"{ROWS_FILE}); add --resume to continue it, or choose another --out")
+        raise ConfigError(f"out_dir: {store.dir} already holds a campaign ({n} trial row{'s' if n != 1 else ''} in "
+                          f"{ROWS_FILE}); pass resume=True to continue it, or choose another out_dir")
     manifest = store.read_manifest() if resume else None
     rows = store.read_rows() if resume else []
     dropped = store.dropped_partial
@@ -338,14 +338,22 @@ def run_campaign(campaign: Campaign, directory: str | os.PathLike, executor=None
         t0 = time.perf_counter()
         if ex is not None:
             store.open()
-            for row in iter_rows(campaign, ex, todo):
-                store.append(row)
-                ran += 1
-                errors += row.get("error") is not None
-                if keep_rows:
-                    kept.append(row)
-                if progress is not None:
-                    progress(ran, len(todo), row)
+            rows_in = iter_rows(campaign, ex, todo)     # held: closed only after a terminate()
+            try:
+                for row in rows_in:
+                    store.append(row)
+                    ran += 1
+                    errors += row.get("error") is not None
+                    if keep_rows:
+                        kept.append(row)
+                    if progress is not None:
+                        progress(ran, len(todo), row)
+            except KeyboardInterrupt:
+                if own:
+                    ex.terminate()                  # kill the running trials now
+                raise
+            finally:
+                rows_in.close()
     except KeyboardInterrupt:
         interrupted = True
     finally:

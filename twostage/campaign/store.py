@@ -175,20 +175,20 @@ def check_resume(campaign: Campaign, store: TrialStore, manifest: Mapping | None
     Raises
     ------
     ConfigError
-        ``--resume: ...`` when the base configuration, the campaign seed (or common random numbers) or
+        ``resume: ...`` when the base configuration, the campaign seed (or common random numbers) or
         the parameters of a stored cell differ.
     """
     where = str(store.dir)
     if manifest is None:
         if rows:
-            raise ConfigError(f"--resume: {store.rows_path} has rows but no {MANIFEST_FILE}; not a campaign directory")
+            raise ConfigError(f"resume: {store.rows_path} has rows but no {MANIFEST_FILE}; not a campaign directory")
         return
     if manifest.get("base_hash") != campaign.base_hash:
-        raise ConfigError(f"--resume: {where} holds a campaign of another base configuration (the configuration "
-                          "outside sweep changed); use a new --out")
+        raise ConfigError(f"resume: {where} holds a campaign of another base configuration (the configuration "
+                          "outside sweep changed); use a new out_dir")
     if manifest.get("seed") != campaign.seed or \
             bool(manifest.get("common_random_numbers")) != campaign.common_random_numbers:
-        raise ConfigError(f"--resume: {where} was run with campaign seed {manifest.get('seed')} "
+        raise ConfigError(f"resume: {where} was run with campaign seed {manifest.get('seed')} "
                           f"(common_random_numbers {str(bool(manifest.get('common_random_numbers'))).lower()}); "
                           "the seeds must not change within a campaign")
     old = {int(c["cell"]): c["params"] for c in manifest.get("cells", [])}
@@ -198,5 +198,5 @@ def check_resume(campaign: Campaign, store: TrialStore, manifest: Mapping | None
         if i >= len(campaign.cells) or canonical(campaign.cells[i].params) != canonical(params):
             now = campaign.cells[i].label if i < len(campaign.cells) else "not in the spec"
             was = Cell(i, params or {}, {}).label
-            raise ConfigError(f"--resume: cell {i} of {where} was {was}, is now {now}; the grid changed "
-                              "(only replicates and random samples may be added); use a new --out")
+            raise ConfigError(f"resume: cell {i} of {where} was {was}, is now {now}; the grid changed "
+                              "(only replicates and random samples may be added); use a new out_dir")

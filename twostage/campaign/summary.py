@@ -154,7 +154,7 @@ def summarize_campaign(directory: str | os.PathLike, *, axes: Sequence[str] | No
         notes.append(f"ignored a truncated last line in {ROWS_FILE}")
     bins = int(bins)
     if bins < 1:
-        raise ConfigError(f"--bins: must be at least 1, got {bins}")
+        raise ConfigError(f"bins: must be at least 1, got {bins}")
     all_axes: dict[str, Axis] = {k: _grid_axis(k, v) for k, v in (manifest.get("grid") or {}).items()}
     if not all_axes:
         for k, d in (manifest.get("random") or {}).items():

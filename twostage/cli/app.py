@@ -1,4 +1,4 @@
-"""The command line: ``twostage solve | examples | schema | bench | bat | sweep | sweep-summary``.
+"""The command line: ``twostage solve | examples | schema | bench | bat | sweep | sweep-summary | cache``.
 
 The command line parses arguments, calls the public API (:mod:`twostage.api`) and prints; it holds no
 mathematics and no problem-specific logic. ``twostage solve CONFIG|--example NAME [--out DIR]
@@ -7,8 +7,8 @@ mathematics and no problem-specific logic. ``twostage solve CONFIG|--example NAM
 (``result.json`` is ``result.to_dict()``). The last three options override ``simulation.*`` of a
 Monte Carlo problem type (an error for the others).
 
-Exit status: 0 success, 2 bad input (configuration or command line), 3 solver failure, 130
-interrupted, 1 internal error. Errors are one line on stderr, never a traceback unless the environment
+Exit status: 0 success, 2 bad input (configuration or command line), 3 solver failure or a dead
+worker process, 130 interrupted, 1 internal error. Errors are one line on stderr, never a traceback unless the environment
 variable ``TWOSTAGE_DEBUG=1`` is set.
 
 Ctrl-C during a Monte Carlo still writes ``result.json``: the trials finished so far, with
@@ -28,12 +28,14 @@ from typing import Any, Callable, Sequence, TextIO
 
 from twostage import __version__, api
 from twostage.cli import bat as cli_bat
+from twostage.cli import cache as cli_cache
 from twostage.cli import schema as cli_schema
 from twostage.cli import sweep as cli_sweep
 from twostage.config import registry
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError, SolverError
 from twostage.examples import example_description, example_path, list_examples
+from twostage.parallel import ExecutorError
 from twostage.progress import ProgressBar
 from twostage.results import PartialResult
 
@@ -92,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     cli_schema.add_parser(sub)
     cli_bat.add_parser(sub)
+    cli_cache.add_parser(sub)
     cli_sweep.add_parsers(sub)
     return parser
 
@@ -194,6 +197,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace, TextIO], int]] = {
     "bench": cmd_bench,
     "bat": cmd_bat,
     "schema": lambda args, out: cli_schema.run(args, out),
+    "cache": lambda args, out: cli_cache.run(args, out),
     "sweep": lambda args, out: cli_sweep.run_sweep(args, out),
     "sweep-summary": lambda args, out: cli_sweep.run_summary(args, out),
 }
@@ -238,6 +242,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail("error", str(err), EXIT_USAGE)
     except SolverError as err:
         return _fail("solver error", str(err), EXIT_SOLVER)
+    except ExecutorError as err:        # a worker process died, the scheduler went away
+        return _fail("error", str(err), EXIT_SOLVER)
     except KeyboardInterrupt as err:
         msg = str(err) if isinstance(err, _Interrupted) else "stopped by the user"
         return _fail("interrupted", msg, EXIT_INTERRUPTED)

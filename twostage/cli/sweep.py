@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -88,8 +89,29 @@ def _one_line(text: Any) -> str:
     return " ".join(str(text).split())
 
 
+#: The Python keywords of :func:`twostage.campaign.run_sweep` / ``CampaignResult.from_directory`` and
+#: the options that set them (the library's errors name keywords, the command line's name options).
+FLAGS = {"out_dir": "--out", "workers": "--workers", "scheduler": "--scheduler", "resume": "--resume",
+         "max_trials": "--max-trials", "retry_errors": "--retry-errors", "x": "--x", "y": "--y", "bins": "--bins",
+         "metric": "--metric", "directory": "DIR"}
+_NAMES = "|".join(sorted(FLAGS, key=len, reverse=True))
+_ASSIGNED = re.compile(r"(?<![\w.-])(" + _NAMES + r")=(\S+?)(?=[\s;,)]|$)")      # workers=N, resume=True
+_LEADING = re.compile(r"^(" + _NAMES + r"):")                                        # max_trials: ...
+_COMPOUND = re.compile(r"(?<![\w.-])(" + "|".join(k for k in FLAGS if "_" in k) + r")\b")  # out_dir anywhere
+
+
+def as_flags(message: Any) -> str:
+    """A library message with its keywords as options: a leading ``max_trials:`` is ``--max-trials:``,
+    ``resume=True`` is ``--resume``, ``scheduler=tcp://H:P`` is ``--scheduler tcp://H:P``, ``out_dir``
+    is ``--out``; "pass resume=True" reads "add --resume"."""
+    text = _one_line(message).replace("pass resume=True", "add --resume").replace("differ from x", "differ from --x")
+    text = _ASSIGNED.sub(lambda m: FLAGS[m.group(1)] + ("" if m.group(2) == "True" else f" {m.group(2)}"), text)
+    text = _LEADING.sub(lambda m: FLAGS[m.group(1)] + ":", text)
+    return _COMPOUND.sub(lambda m: FLAGS[m.group(1)], text)
+
+
 def _fail(prog: str, message: Any, err: TextIO, code: int = EXIT_USAGE) -> int:
-    err.write(f"{prog}: error: {_one_line(message)}\n")
+    err.write(f"{prog}: error: {as_flags(message)}\n")
     err.flush()
     return code
 
@@ -130,7 +152,7 @@ class _Printer:
         self.out.write(f"  campaign: {camp.describe()}\n")
         self.out.flush()
 
-    def start(self, info: dict) -> None:
+    def plan(self, info: dict) -> None:
         rows = Path(self.args.out) / campaign.ROWS_FILE
         if self.args.resume and info["finished_before"]:
             what = f"resuming: {info['finished_before']} finished, {info['to_run']} to run"
@@ -177,7 +199,7 @@ def _sweep(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     run = result.run
     out.write(result.summary())
     out.write(f"\nWrote {run.directory / campaign.ROWS_FILE}\n")
-    for path in result.save(plots=not args.no_plots):
+    for path in result.save(plots=not (args.no_plots or interrupted)):   # Ctrl-C: no figures, exit now
         out.write(f"Wrote {path}\n")
     if interrupted:
         return _fail("twostage sweep", f"interrupted: {run.ran} trial(s) of this run saved, {run.remaining} left; "
