@@ -160,17 +160,18 @@ def _die_with_parent() -> None:
 
 
 @contextlib.contextmanager
-def _sigint_ignored():
-    """SIGINT ignored while worker processes are started: they inherit the disposition from birth (a
-    Ctrl-C in their start-up then prints no traceback); only the main thread may change it."""
-    if threading.current_thread() is not threading.main_thread():
+def _sigint_blocked():
+    """SIGINT blocked in this thread while worker processes are started: they inherit the blocked
+    signal from birth (a Ctrl-C in their start-up prints no traceback; the initializer then ignores
+    it), and a Ctrl-C meanwhile is delivered here when the block ends, not lost."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - Windows
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _death_message(label: str, exc: BaseException) -> str:
@@ -222,7 +223,7 @@ class PoolExecutor(Executor):
         try:
             if self._started:
                 return self._pool.submit(fn, item)
-            with _sigint_ignored():                   # the first submit starts the workers
+            with _sigint_blocked():                   # the first submit starts the workers
                 fut = self._pool.submit(fn, item)
             self._started = True
             return fut

@@ -12,6 +12,11 @@ __all__ = ["main"]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
-    from twostage.cli.app import main as run   # the entry point loads the commands
+    try:
+        from twostage.cli.app import main as run   # the entry point loads the commands
+    except KeyboardInterrupt:                      # Ctrl-C while the libraries load: one line, no traceback
+        import sys
 
+        sys.stderr.write("twostage: interrupted: stopped by the user\n")
+        return 130
     return run(argv)
