@@ -235,13 +235,14 @@ def sweep(config: Any, out_dir: str | os.PathLike, *, workers: int | None = None
     config : str, path or mapping
         The campaign configuration, or an example name (``sweep-ch5``).
     out_dir : path
-        The campaign directory (``--resume`` continues it).
+        The campaign directory (``resume=True`` continues it).
     workers, scheduler : optional
         Worker processes / a Dask scheduler (``"local"`` or an address).
     resume, max_trials, retry_errors : optional
-        As the command-line options of the same names.
-    progress : callable, optional
-        Called as trials finish.
+        As the command-line options ``--resume``, ``--max-trials``, ``--retry-errors``.
+    progress : bool or callable, optional
+        As for :func:`solve`: ``True`` a progress bar, ``False``/None nothing, or a callable
+        ``progress(done, to_run, row)`` called as trials finish.
 
     Returns
     -------
