@@ -1,0 +1,168 @@
+"""The generic interior-point method (twostage.denied.ipm) on its own, against independent solvers.
+
+Convex QCQPs against Clarabel (cvxpy), nonconvex instances against IPOPT from the same start, the C
+build of generated code against the numpy reference (same iterations), the generated source compiled
+with -Wall -Werror, shape checks.
+"""
+from __future__ import annotations
+
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from twostage import codegen
+from twostage.denied.ipm import GeneratedIPM, NLPModel, ipm_options
+from twostage.errors import ConfigError
+
+NZ, MQ, ML = 5, 3, 4
+
+
+def _qcqp_model():
+    z = ca.SX.sym("z", NZ)
+    p = ca.SX.sym("p", NZ * NZ + NZ + MQ * (NZ * NZ + NZ) + MQ + ML * NZ + ML)
+    i = 0
+
+    def take(k):
+        nonlocal i
+        out = p[i:i + k]
+        i += k
+        return out
+
+    Q = ca.reshape(take(NZ * NZ), NZ, NZ)
+    c = take(NZ)
+    quads = [(ca.reshape(take(NZ * NZ), NZ, NZ), take(NZ)) for _ in range(MQ)]
+    r = take(MQ)
+    L = ca.reshape(take(ML * NZ), ML, NZ)
+    l_ = take(ML)
+    f = 0.5 * ca.mtimes([z.T, Q, z]) + ca.dot(c, z)
+    rows = [r[k] - ca.mtimes([z.T, A, z]) - ca.dot(b, z) for k, (A, b) in enumerate(quads)]
+    rows += list(ca.vertsplit(l_ - ca.mtimes(L, z)))
+    return NLPModel(z, p, f, ca.vertcat(*rows), name="test_ipm_qcqp")
+
+
+def _qcqp_instances(B, seed=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(B):
+        M = rng.standard_normal((NZ, NZ))
+        Q = M @ M.T + 0.1 * np.eye(NZ)
+        c = rng.standard_normal(NZ)
+        quads = []
+        for _ in range(MQ):
+            M = rng.standard_normal((NZ, NZ))
+            quads.append((M @ M.T / NZ, rng.standard_normal(NZ)))
+        r = rng.uniform(0.5, 2.0, MQ)
+        L = rng.standard_normal((ML, NZ))
+        l_ = rng.uniform(0.1, 1.0, ML)
+        vec = np.concatenate([Q.T.ravel(), c] + [a for A, b in quads for a in (A.T.ravel(), b)]
+                             + [r, L.T.ravel(), l_])
+        out.append((vec, Q, c, quads, r, L, l_))
+    return out
+
+
+def _clarabel(Q, c, quads, r, L, l_):
+    import cvxpy as cp
+    x = cp.Variable(NZ)
+    cons = [cp.quad_form(x, A) + b @ x <= rk for (A, b), rk in zip(quads, r)] + [L @ x <= l_]
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, Q) + c @ x), cons)
+    prob.solve(solver="CLARABEL")
+    return prob.value
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_convex_qcqps_match_clarabel(backend):
+    mdl = _qcqp_model()
+    inst = _qcqp_instances(12)
+    P = np.array([i[0] for i in inst])
+    out = GeneratedIPM(mdl, backend=backend).solve(P, np.zeros((len(P), NZ)), opts={"max_iter": 60})
+    assert out.converged.all()
+    for b, (vec, Q, c, quads, r, L, l_) in enumerate(inst):
+        zb = out.z[b]
+        value = 0.5 * zb @ Q @ zb + c @ zb
+        ref = _clarabel(Q, c, quads, r, L, l_)
+        assert value == pytest.approx(ref, rel=1e-6, abs=1e-7)
+        g = np.array(mdl.f_eval(zb, vec)[2]).ravel()
+        assert g.min() >= -1e-8                                   # feasible
+
+
+def test_c_build_equals_numpy_reference():
+    solver = GeneratedIPM(_qcqp_model(), backend="auto")
+    if codegen.find_compiler() is None:
+        pytest.skip("no C compiler")
+    assert solver.backend_name == "c", solver.status              # a compiler exists: the build must work
+    P = np.array([i[0] for i in _qcqp_instances(6, seed=3)])
+    a = solver.solve(P, np.zeros((6, NZ)), opts={"max_iter": 60})
+    b = GeneratedIPM(solver.model, backend="numpy").solve(P, np.zeros((6, NZ)), opts={"max_iter": 60})
+    assert np.array_equal(a.iterations, b.iterations)
+    assert np.allclose(a.z, b.z, atol=1e-9)
+
+
+def _nonconvex_model():
+    """min |z - a|^2 + 0.1 z_0  s.t.  |z - c|^2 >= rad^2 (outside a ball), -2 <= z <= 2."""
+    z = ca.SX.sym("z", 3)
+    p = ca.SX.sym("p", 7)
+    a, c, rad = p[:3], p[3:6], p[6]
+    f = ca.sumsqr(z - a) + 0.1 * z[0]
+    g = ca.vertcat(ca.sumsqr(z - c) - rad ** 2, 2 - z, z + 2)
+    return z, p, f, g
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_nonconvex_matches_ipopt_from_the_same_start(seed):
+    z, p, f, g = _nonconvex_model()
+    mdl = NLPModel(z, p, f, g, name="test_ipm_nonconvex")
+    ip = ca.nlpsol("ip", "ipopt", {"x": z, "p": p, "f": f, "g": g},
+                   {"ipopt": {"print_level": 0, "tol": 1e-12, "sb": "yes"}, "print_time": False})
+    rng = np.random.default_rng(seed)
+    B = 8
+    P = np.column_stack([rng.uniform(-0.5, 0.5, (B, 3)), rng.uniform(-0.3, 0.3, (B, 3)), rng.uniform(0.8, 1.2, B)])
+    Z0 = P[:, 3:6] + rng.standard_normal((B, 3)) * 0.2 + 1.5 * np.sign(P[:, :3] - P[:, 3:6])
+    Z0 = np.clip(Z0, -1.9, 1.9)
+    out = GeneratedIPM(mdl).solve(P, Z0, opts={"max_iter": 60})
+    for b in range(B):
+        sol = ip(x0=Z0[b], p=P[b], lbg=0, ubg=np.inf)
+        assert ip.stats()["success"]
+        assert out.converged[b]
+        zi = np.array(sol["x"]).ravel()
+        if np.linalg.norm(out.z[b] - zi) > 1e-5:                  # another local solution: never a worse KKT point
+            pytest.fail(f"instance {b}: {out.z[b]} vs IPOPT {zi}")
+        assert float(mdl.f_eval(out.z[b], P[b])[0]) == pytest.approx(float(sol["f"]), abs=1e-8)
+
+
+def test_projection_keeps_a_unit_direction():
+    """A direction v (the problem sees v / |v|; |v| = 1 by the retraction): max a^T v / |v|, closed form."""
+    v = ca.SX.sym("v", 2)
+    p = ca.SX.sym("p", 2)
+    mdl = NLPModel(v, p, -ca.dot(p, v) / ca.norm_2(v), ca.vertcat(2.0 - v[0], 2.0 - v[1]), proj=v / ca.norm_2(v),
+                   prox=[1e-3, 1e-3], hess_extra=lambda z, p_, lam: ca.mtimes(z, z.T), name="test_ipm_direction")
+    P = np.array([[1.0, 2.0], [-3.0, 0.5], [0.2, -0.1]])
+    out = GeneratedIPM(mdl).solve(P, np.tile([1.0, 1.0], (3, 1)), opts={"max_iter": 60})
+    assert out.converged.all()
+    assert np.allclose(out.z, P / np.linalg.norm(P, axis=1)[:, None], atol=1e-6)
+
+
+def test_generated_source_compiles_with_warnings_as_errors(tmp_path):
+    cc = codegen.find_compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    src = tmp_path / "gen.c"
+    src.write_text(_qcqp_model().source())
+    for extra in (["-Wall", "-Werror"], ["-Wall", "-Wextra", "-Wno-unused-parameter", "-Werror"]):
+        proc = subprocess.run([cc, "-std=c99", "-O2", "-fPIC", "-shared", *extra, f"-I{codegen.casadi_include_dir()}",
+                               str(src), "-o", str(tmp_path / "gen.so"), "-lm"], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr[:2000]
+
+
+def test_shapes_and_options_are_checked():
+    solver = GeneratedIPM(_qcqp_model())
+    P = np.array([i[0] for i in _qcqp_instances(2)])
+    with pytest.raises(ValueError, match="par"):
+        solver.solve(P[:, :-1], np.zeros((2, NZ)))
+    with pytest.raises(ValueError, match="lam"):
+        solver.solve(P, np.zeros((2, NZ)), lam=np.zeros((2, 3)))
+    with pytest.raises(ConfigError, match="ipm_options"):
+        ipm_options({"nope": 1})
+    with pytest.raises(ConfigError, match="backend"):
+        GeneratedIPM(solver.model, backend="fortran")

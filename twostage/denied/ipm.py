@@ -1,0 +1,667 @@
+"""A generic batched primal-dual interior-point method for NLPs described symbolically in CasADi.
+
+The problem (one per row of a batch, all with the same structure, each with its own parameters ``p``)::
+
+    min_z  f(z, p)   s.t.  g(z, p) >= 0          (z in R^nz, g in R^m, p in R^np)
+
+is given as CasADi ``SX`` expressions (:class:`NLPModel`); everything the method needs is generated
+from them by CasADi (automatic differentiation and code generation, the acados pattern): the cost, its
+gradient, the rows and their Jacobian (``eval``), the Hessian of the Lagrangian ``f - lam^T g``
+(``hess``) and an optional retraction ``z -> proj(z, p)`` applied after every step (e.g. a direction
+variable normalised to unit length).  No derivative is written by hand, and the method below knows
+nothing about any particular problem.
+
+The method: slacks ``t`` and multipliers ``lam``; Newton on the perturbed KKT conditions condensed to
+``(W + diag(prox) + J^T diag(lam/t) J) dz = rhs`` (``W`` the Hessian of the Lagrangian, ``prox``
+per-variable proximal weights of the model); the condensed matrix is Jacobi-scaled and factorised by
+Cholesky, shifted when the factorisation fails; Mehrotra predictor-corrector with the complementarity
+target falling at most superlinearly (``mu^1.5``) and not below ``tol / 10``; fraction to the boundary
+``tau``; backtracking on the exact-penalty barrier merit ``f - mu sum log t + nu |g - t|_1``, a step
+also being taken when it reduces the KKT error by 10 % (the Maratos effect).  Converged: the dual
+residual relative to ``1 + |grad f|`` below ``dual_tol``, the primal residual and the mean
+complementarity below ``tol``; after ``max_iter`` a point within ``acceptable`` times these is taken.
+
+Backends: ``"c"`` - the generated functions and the method (:data:`DRIVER_SOURCE`, written once, in C)
+compiled together with the system compiler once per problem structure
+(:func:`twostage.codegen.build_shared_library`: cached by a hash of the generated source), called
+through ``ctypes`` with every array shape-checked; ``"numpy"`` - the same method in Python on the
+interpreted CasADi functions (the reference, and the fallback without a compiler).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import threading
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from twostage import codegen
+from twostage.errors import ConfigError
+
+__all__ = ["NLPModel", "GeneratedIPM", "IPMResult", "IPM_OPTIONS", "ipm_options", "DRIVER_SOURCE",
+           "DRIVER_FLAGS", "IPMBuildWarning"]
+
+#: Options of the method (and their defaults).
+IPM_OPTIONS = {
+    "max_iter": 30,          # iterations before a problem is given up
+    "tol": 1e-9,             # primal residual and mean complementarity
+    "dual_tol": 1e-8,        # dual residual relative to 1 + |grad f|
+    "acceptable": 100.0,     # after max_iter a point within this factor of every tolerance is taken
+    "tau": 0.995,            # fraction to the boundary
+    "warm_push": 1e-6,       # slack and multiplier push of a warm start
+    "primal_push": 1e-6,     # slack push of a start with a primal point only ...
+    "primal_lam": 1.0,       # ... and its multipliers
+    "backtracks": 8,         # halvings of the step on the merit function
+}
+_ORDER = ("tol", "dual_tol", "acceptable", "tau", "warm_push", "primal_push", "primal_lam", "backtracks",
+          "max_iter")
+#: Flags of the C build.
+DRIVER_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
+
+
+class IPMBuildWarning(codegen.CodegenWarning):
+    """The generated solver did not build or refused a batch: the numpy backend answers."""
+
+
+def ipm_options(overrides: dict | None) -> dict:
+    """:data:`IPM_OPTIONS` with ``overrides`` (a ConfigError naming ``ipm_options`` for an unknown key).
+
+    Parameters
+    ----------
+    overrides : dict or None
+
+    Returns
+    -------
+    dict
+    """
+    unknown = set(overrides or {}) - set(IPM_OPTIONS)
+    if unknown:
+        raise ConfigError(f"ipm_options: unknown option(s) {', '.join(sorted(unknown))}")
+    return dict(IPM_OPTIONS, **(overrides or {}))
+
+
+@dataclass
+class IPMResult:
+    """``z, lam, t`` (B, ..) after the run, the normalised KKT ``error`` (<= 1: converged), the
+    ``iterations`` per problem, ``converged`` (``error <= acceptable`` and finite) and the backend."""
+
+    z: np.ndarray
+    lam: np.ndarray
+    t: np.ndarray
+    error: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    backend: str
+
+
+class NLPModel:
+    """``min f(z, p) s.t. g(z, p) >= 0`` as CasADi SX expressions.
+
+    Parameters
+    ----------
+    z, p : casadi.SX
+        Column vectors of the variables and parameters.
+    f : casadi.SX
+        The cost (scalar).
+    g : casadi.SX
+        The rows (``g >= 0``), at least one.
+    proj : casadi.SX, optional
+        A retraction (an expression in ``z, p`` of the size of ``z``), applied after every step.
+    prox : array_like, optional
+        Proximal weights added to the Hessian's diagonal (per variable; default 0).
+    hess_extra : callable, optional
+        ``hess_extra(z, p, lam) -> SX (nz, nz)`` added to the Hessian of the Lagrangian (e.g. curvature
+        along a direction the problem does not see).
+    name : str
+        A C identifier (the stem of the generated functions).
+    """
+
+    def __init__(self, z, p, f, g, *, proj=None, prox=None, hess_extra=None, name: str = "ipm_nlp"):
+        import casadi as ca
+        if not name.isidentifier():
+            raise ValueError(f"name: must be a C identifier, got {name!r}")
+        self.nz, self.np_, self.m = int(z.numel()), int(p.numel()), int(g.numel())
+        if self.m < 1:
+            raise ValueError("g: at least one row is needed")
+        self.name = name
+        lam = ca.SX.sym("lam", self.m)
+        J = ca.jacobian(g, z)
+        Wl = ca.hessian(f - ca.dot(lam, g), z)[0]
+        if hess_extra is not None:
+            Wl = Wl + hess_extra(z, p, lam)
+        pz = z if proj is None else proj
+        # J is output as J^T (nz x m, column-major) = J row-major
+        self.f_eval = ca.Function(f"{name}_eval", [z, p], [f, ca.densify(ca.gradient(f, z)), ca.densify(g),
+                                                           ca.densify(J.T)])
+        self.f_hess = ca.Function(f"{name}_hess", [z, p, lam], [ca.densify(Wl)])
+        self.f_proj = ca.Function(f"{name}_proj", [z, p], [ca.densify(pz)])
+        sp = J.sparsity()
+        rows, cols = sp.get_triplet()
+        order = np.lexsort((cols, rows))
+        rows, cols = np.asarray(rows)[order], np.asarray(cols)[order]
+        self.jac_rowptr = np.searchsorted(rows, np.arange(self.m + 1)).astype(np.intc)
+        self.jac_cols = cols.astype(np.intc)
+        self.prox = np.zeros(self.nz) if prox is None else np.asarray(prox, float).reshape(self.nz)
+
+    def source(self) -> str:
+        """The generated C source: the three functions and the driver."""
+        import casadi as ca
+        cg = ca.CodeGenerator(f"{self.name}.c", {"with_header": False})
+        for f in (self.f_eval, self.f_hess, self.f_proj):
+            cg.add(f)
+        macros = "".join(f"#define IPM_{k.upper()} {self.name}_{k}\n#define IPM_{k.upper()}_WORK {self.name}_{k}_work\n"
+                         for k in ("eval", "hess", "proj"))
+        return cg.dump() + "\n" + macros + DRIVER_SOURCE
+
+
+#: The method, once, in C: consumes ``IPM_EVAL`` (z, p -> f, grad, g, J row-major), ``IPM_HESS``
+#: (z, p, lam -> W) and ``IPM_PROJ`` (z, p -> z), the CasADi-generated functions of one problem structure.
+DRIVER_SOURCE = r"""
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+  double tol, dual_tol, acceptable, tau, warm_push, primal_push, primal_lam;
+  int backtracks, max_iter;
+} ipm_opts_t;
+
+typedef struct {
+  int nz, m;
+  const double *p, *prox;
+  const int *rp, *ci;                   /* structure of J: row j has the columns ci[rp[j] .. rp[j+1]) */
+  const casadi_real **arg;
+  casadi_real **res;
+  casadi_int *iw;
+  casadi_real *w;
+} ipm_prob_t;
+
+static int ipm_eval(ipm_prob_t *P, const double *z, double *f, double *grad, double *G, double *J) {
+  P->arg[0] = z; P->arg[1] = P->p;
+  P->res[0] = f; P->res[1] = grad; P->res[2] = G; P->res[3] = J;
+  return IPM_EVAL(P->arg, P->res, P->iw, P->w, 0);
+}
+
+static int ipm_hess(ipm_prob_t *P, const double *z, const double *lam, double *W) {
+  int i, nz = P->nz;
+  P->arg[0] = z; P->arg[1] = P->p; P->arg[2] = lam;
+  P->res[0] = W;
+  if (IPM_HESS(P->arg, P->res, P->iw, P->w, 0)) return 1;
+  for (i = 0; i < nz; ++i) W[i * nz + i] += P->prox[i];
+  return 0;
+}
+
+static int ipm_proj(ipm_prob_t *P, double *z, double *tmp) {
+  P->arg[0] = z; P->arg[1] = P->p;
+  P->res[0] = tmp;
+  if (IPM_PROJ(P->arg, P->res, P->iw, P->w, 0)) return 1;
+  memcpy(z, tmp, sizeof(double) * (size_t)P->nz);
+  return 0;
+}
+
+static int ipm_finite(const double *x, int k) {
+  for (int i = 0; i < k; ++i) if (!isfinite(x[i])) return 0;
+  return 1;
+}
+
+static double ipm_error(const ipm_prob_t *P, const ipm_opts_t *o, const double *grad, const double *G,
+                        const double *J, const double *t, const double *lam, double *rd) {
+  int nz = P->nz, m = P->m, i, j, k;
+  double ed = 0.0, eg = 0.0, ep = 0.0, mu = 0.0;
+  for (i = 0; i < nz; ++i) rd[i] = grad[i];
+  for (j = 0; j < m; ++j)
+    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rd[P->ci[k]] -= J[(size_t)j * nz + P->ci[k]] * lam[j];
+  for (i = 0; i < nz; ++i) {
+    if (fabs(rd[i]) > ed) ed = fabs(rd[i]);
+    if (fabs(grad[i]) > eg) eg = fabs(grad[i]);
+  }
+  for (j = 0; j < m; ++j) {
+    double r = fabs(G[j] - t[j]);
+    if (r > ep) ep = r;
+    mu += t[j] * lam[j];
+  }
+  mu /= m;
+  ed = ed / (1.0 + eg) / o->dual_tol;
+  ep = (ep > mu ? ep : mu) / o->tol;
+  if (!(ed == ed) || !(ep == ep)) return INFINITY;
+  return ed > ep ? ed : ep;
+}
+
+static double ipm_merit(int m, double f, const double *t, const double *G, double mu, double nu) {
+  double bar = 0.0, pen = 0.0;
+  for (int j = 0; j < m; ++j) { bar += log(t[j]); pen += fabs(G[j] - t[j]); }
+  return f - mu * bar + nu * pen;
+}
+
+static double ipm_to_boundary(const double *x, const double *dx, int m, double tau) {
+  double a = 1.0;
+  for (int j = 0; j < m; ++j)
+    if (dx[j] < 0) { double r = -tau * x[j] / dx[j]; if (r < a) a = r; }
+  return a;
+}
+
+static int ipm_cholesky(double *R, int nz) {
+  for (int j = 0; j < nz; ++j) {
+    double s = R[j * nz + j];
+    for (int k = 0; k < j; ++k) s -= R[j * nz + k] * R[j * nz + k];
+    if (!(s > 0.0)) return -1;
+    s = sqrt(s);
+    R[j * nz + j] = s;
+    for (int i = j + 1; i < nz; ++i) {
+      double a = R[i * nz + j];
+      for (int k = 0; k < j; ++k) a -= R[i * nz + k] * R[j * nz + k];
+      R[i * nz + j] = a / s;
+    }
+  }
+  return 0;
+}
+
+static void ipm_chol_solve(const double *R, const double *d, int nz, const double *rhs, double *x, double *y) {
+  for (int i = 0; i < nz; ++i) {
+    double s = rhs[i] * d[i];
+    for (int k = 0; k < i; ++k) s -= R[i * nz + k] * y[k];
+    y[i] = s / R[i * nz + i];
+  }
+  for (int i = nz - 1; i >= 0; --i) {
+    double s = y[i];
+    for (int k = i + 1; k < nz; ++k) s -= R[k * nz + i] * x[k];
+    x[i] = s / R[i * nz + i];
+  }
+  for (int i = 0; i < nz; ++i) x[i] *= d[i];
+}
+
+static void ipm_direction(const ipm_prob_t *P, const double *J, const double *K, const double *d,
+                          const double *base, const double *t, const double *Sig, const double *rp,
+                          const double *rc, double *rhs, double *y, double *dz, double *dt, double *dl) {
+  int nz = P->nz, m = P->m, i, j, k;
+  for (i = 0; i < nz; ++i) rhs[i] = base[i];
+  for (j = 0; j < m; ++j) {
+    double a = rc[j] / t[j];
+    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rhs[P->ci[k]] -= J[(size_t)j * nz + P->ci[k]] * a;
+  }
+  ipm_chol_solve(K, d, nz, rhs, dz, y);
+  for (j = 0; j < m; ++j) {
+    double s = rp[j];
+    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) s += J[(size_t)j * nz + P->ci[k]] * dz[P->ci[k]];
+    dt[j] = s;
+    dl[j] = -rc[j] / t[j] - Sig[j] * s;
+  }
+}
+
+/* one problem: z (nz), lam, t (m) in/out; returns the iterations (< 0: a generated function failed) */
+static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, double *t, double *err_out,
+                   double *wk) {
+  int nz = P->nz, m = P->m;
+  size_t mz = (size_t)m * nz, zz = (size_t)nz * nz;
+  double *G = wk, *J = G + m, *grad = J + mz, *Gn = grad + nz, *Jn = Gn + m, *gradn = Jn + mz;
+  double *rd = gradn + nz, *rp = rd + nz, *K = rp + m, *Ks = K + zz, *d = Ks + zz;
+  double *base = d + nz, *rhs = base + nz, *dz = rhs + nz, *dt = dz + nz, *dl = dt + m, *y = dl + m;
+  double *zn = y + nz, *tn = zn + nz, *ln = tn + m, *rdn = ln + m, *Sig = rdn + nz, *rc = Sig + m;
+  double *tmp = rc + m;
+  double f, fn, err = INFINITY;
+  int i, j, k, a, it, iters = 0, cold = !(ipm_finite(lam, m) && ipm_finite(t, m));
+  if (ipm_proj(P, z, tmp) || ipm_eval(P, z, &f, grad, G, J)) return -1;
+  for (j = 0; j < m; ++j) {
+    if (cold) { t[j] = G[j] > o->primal_push ? G[j] : o->primal_push; lam[j] = o->primal_lam; }
+    else { t[j] = G[j] > o->warm_push ? G[j] : o->warm_push; if (lam[j] < o->warm_push) lam[j] = o->warm_push; }
+  }
+  for (it = 0; it <= o->max_iter; ++it) {
+    err = (ipm_finite(z, nz) && ipm_finite(lam, m)) ? ipm_error(P, o, grad, G, J, t, lam, rd) : INFINITY;
+    if (err <= 1.0 || !isfinite(err) || it == o->max_iter) break;
+    ++iters;
+    double mu = 0.0;
+    for (j = 0; j < m; ++j) { rp[j] = G[j] - t[j]; Sig[j] = lam[j] / t[j]; mu += t[j] * lam[j]; }
+    mu /= m;
+    /* condensed matrix, Jacobi scaling, Cholesky (shifted on failure) */
+    if (ipm_hess(P, z, lam, K)) return -1;
+    for (j = 0; j < m; ++j) {
+      const double *Jj = J + (size_t)j * nz;
+      for (a = P->rp[j]; a < P->rp[j + 1]; ++a) {
+        int ia = P->ci[a];
+        double s = Sig[j] * Jj[ia];
+        if (s == 0.0) continue;
+        for (k = P->rp[j]; k < P->rp[j + 1]; ++k) K[ia * nz + P->ci[k]] += s * Jj[P->ci[k]];
+      }
+    }
+    for (i = 0; i < nz; ++i) { double s = fabs(K[i * nz + i]); d[i] = 1.0 / sqrt(s > 1e-300 ? s : 1e-300); }
+    for (i = 0; i < nz; ++i)
+      for (k = 0; k < nz; ++k) K[i * nz + k] *= d[i] * d[k];
+    {
+      double shift = 0.0;
+      for (int tries = 0; tries < 40; ++tries) {
+        memcpy(Ks, K, sizeof(double) * zz);
+        for (i = 0; i < nz; ++i) Ks[i * nz + i] += shift;
+        if (ipm_cholesky(Ks, nz) == 0) break;
+        shift = shift == 0.0 ? 1e-10 : 10.0 * shift;
+      }
+    }
+    for (i = 0; i < nz; ++i) base[i] = -rd[i];
+    for (j = 0; j < m; ++j) {
+      double s = Sig[j] * rp[j];
+      for (k = P->rp[j]; k < P->rp[j + 1]; ++k) base[P->ci[k]] -= J[(size_t)j * nz + P->ci[k]] * s;
+    }
+    /* predictor */
+    for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j];
+    ipm_direction(P, J, Ks, d, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
+    double ap = ipm_to_boundary(t, dt, m, 1.0), ad = ipm_to_boundary(lam, dl, m, 1.0), mu_aff = 0.0;
+    for (j = 0; j < m; ++j) mu_aff += (t[j] + ap * dt[j]) * (lam[j] + ad * dl[j]);
+    mu_aff /= m;
+    double ratio = mu_aff / (mu > 1e-300 ? mu : 1e-300);
+    double sigma = ratio * ratio * ratio;
+    if (sigma > 1.0) sigma = 1.0;
+    if (!(sigma >= 0.0)) sigma = 0.0;
+    double lo = 0.2 * mu < pow(mu, 1.5) ? 0.2 * mu : pow(mu, 1.5);
+    double mu_t = sigma * mu > lo ? sigma * mu : lo;
+    if (mu_t < 0.1 * o->tol) mu_t = 0.1 * o->tol;
+    /* corrector */
+    for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j] + dt[j] * dl[j] - mu_t;
+    ipm_direction(P, J, Ks, d, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
+    ap = ipm_to_boundary(t, dt, m, o->tau);
+    ad = ipm_to_boundary(lam, dl, m, o->tau);
+    double nu = 1.0;
+    for (j = 0; j < m; ++j) { double s = fabs(lam[j] + ad * dl[j]); if (s > nu) nu = s; }
+    nu *= 2.0;
+    double phi0 = ipm_merit(m, f, t, G, mu_t, nu), dphi = 0.0;
+    for (i = 0; i < nz; ++i) dphi += grad[i] * dz[i];
+    for (j = 0; j < m; ++j) dphi -= mu_t * dt[j] / t[j] + nu * fabs(rp[j]);
+    double alpha = ap;
+    for (k = 0; k <= o->backtracks; ++k) {
+      double scale = ad * alpha / (ap > 1e-300 ? ap : 1e-300);
+      for (i = 0; i < nz; ++i) zn[i] = z[i] + alpha * dz[i];
+      if (ipm_proj(P, zn, tmp)) return -1;
+      for (j = 0; j < m; ++j) { tn[j] = t[j] + alpha * dt[j]; ln[j] = lam[j] + scale * dl[j]; }
+      if (ipm_eval(P, zn, &fn, gradn, Gn, Jn)) return -1;
+      double phin = ipm_merit(m, fn, tn, Gn, mu_t, nu);
+      int ok = phin <= phi0 + 1e-4 * alpha * (dphi < 0.0 ? dphi : 0.0) + 1e-13 * (1.0 + fabs(phi0));
+      ok = ok || !isfinite(phi0);
+      ok = ok || ipm_error(P, o, gradn, Gn, Jn, tn, ln, rdn) <= 0.9 * err;
+      ok = ok && ipm_finite(zn, nz);
+      if (ok || k == o->backtracks) break;
+      alpha *= 0.5;
+    }
+    memcpy(z, zn, sizeof(double) * nz);
+    memcpy(t, tn, sizeof(double) * m);
+    memcpy(lam, ln, sizeof(double) * m);
+    memcpy(G, Gn, sizeof(double) * m);
+    memcpy(J, Jn, sizeof(double) * mz);
+    memcpy(grad, gradn, sizeof(double) * nz);
+    f = fn;
+  }
+  *err_out = err;
+  return iters;
+}
+
+static void ipm_work_max(casadi_int *sz, casadi_int a, casadi_int r, casadi_int i, casadi_int w) {
+  if (a > sz[0]) sz[0] = a;
+  if (r > sz[1]) sz[1] = r;
+  if (i > sz[2]) sz[2] = i;
+  if (w > sz[3]) sz[3] = w;
+}
+
+/* dims = nz, m, np, B; opt in the order of ipm._ORDER; par (B x np); z (B x nz); lam, t (B x m) */
+int ipm_solve(const int *dims, const double *opt, const double *prox, const int *rp, const int *ci,
+              const double *par, double *z, double *lam, double *t, int *iters, double *err) {
+  ipm_prob_t P;
+  ipm_opts_t o;
+  int nz = dims[0], m = dims[1], np = dims[2], B = dims[3], b, code = 0;
+  casadi_int sz[4] = {0, 0, 0, 0}, a, r, i, w;
+  if (nz < 1 || m < 1 || np < 0 || B < 0) return -2;
+  IPM_EVAL_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
+  IPM_HESS_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
+  IPM_PROJ_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
+  o.tol = opt[0]; o.dual_tol = opt[1]; o.acceptable = opt[2]; o.tau = opt[3]; o.warm_push = opt[4];
+  o.primal_push = opt[5]; o.primal_lam = opt[6]; o.backtracks = (int)opt[7]; o.max_iter = (int)opt[8];
+  size_t mz = (size_t)m * nz, zz = (size_t)nz * nz;
+  double *wk = (double *)malloc(sizeof(double) * (4 * mz + 2 * zz + 14 * (size_t)nz + 12 * (size_t)m + 16));
+  const casadi_real **arg = (const casadi_real **)malloc(sizeof(casadi_real *) * (size_t)(sz[0] + 1));
+  casadi_real **res = (casadi_real **)malloc(sizeof(casadi_real *) * (size_t)(sz[1] + 1));
+  casadi_int *iw = (casadi_int *)malloc(sizeof(casadi_int) * (size_t)(sz[2] + 1));
+  casadi_real *cw = (casadi_real *)malloc(sizeof(casadi_real) * (size_t)(sz[3] + 1));
+  if (!wk || !arg || !res || !iw || !cw) code = -1;
+  P.nz = nz; P.m = m; P.prox = prox; P.rp = rp; P.ci = ci;
+  P.arg = arg; P.res = res; P.iw = iw; P.w = cw;
+  for (b = 0; b < B && code == 0; ++b) {
+    P.p = par + (size_t)b * np;
+    iters[b] = ipm_one(&P, &o, z + (size_t)b * nz, lam + (size_t)b * m, t + (size_t)b * m, err + b, wk);
+    if (iters[b] < 0) code = -3;
+  }
+  free(wk); free(arg); free(res); free(iw); free(cw);
+  return code;
+}
+"""
+
+_LOCK = threading.Lock()
+_LIBS: dict[str, tuple] = {}
+
+
+class GeneratedIPM:
+    """The interior-point method on the functions generated from one :class:`NLPModel`.
+
+    Parameters
+    ----------
+    model : NLPModel
+    backend : {"auto", "c", "numpy"}
+        ``"auto"``/``"c"``: the compiled solver when it builds (else numpy, after an
+        :class:`IPMBuildWarning` for a compile error); ``"numpy"``: always the Python reference.
+
+    Attributes
+    ----------
+    status : str
+        ``"c"``, ``"numpy"`` (requested), ``"no C compiler"`` or ``"compile error: <first line>"``.
+    """
+
+    def __init__(self, model: NLPModel, *, backend: str = "auto"):
+        if backend not in ("auto", "c", "numpy"):
+            raise ConfigError(f"backend: must be 'auto', 'c' or 'numpy', got {backend!r}")
+        self.model = model
+        self.backend = backend
+        self._lib = None
+        self.status = "numpy"
+        if backend != "numpy":
+            self._lib, self.status = _load(model)
+
+    @property
+    def backend_name(self) -> str:
+        """``"c"`` or ``"numpy"``: what answers :meth:`solve`."""
+        return "c" if self._lib is not None else "numpy"
+
+    def solve(self, par, z, lam=None, t=None, opts: dict | None = None) -> IPMResult:
+        """Run the method on every row.
+
+        Parameters
+        ----------
+        par : (B, np) array
+            Parameters.
+        z : (B, nz) array
+            Primal starts.
+        lam, t : (B, m) arrays, optional
+            Multipliers and slacks of a warm start; a row with a non-finite entry (or None) starts cold.
+        opts : dict, optional
+            Overrides of :data:`IPM_OPTIONS`.
+
+        Returns
+        -------
+        IPMResult
+        """
+        mdl = self.model
+        o = ipm_options(opts)
+        z = _c(z, (-1, mdl.nz), "z")
+        B = z.shape[0]
+        par = _c(par, (B, mdl.np_), "par")
+        lam = np.full((B, mdl.m), np.nan) if lam is None else _c(lam, (B, mdl.m), "lam")
+        t = np.full((B, mdl.m), np.nan) if t is None else _c(t, (B, mdl.m), "t")
+        if self._lib is not None:
+            out = self._solve_c(par, z, lam, t, o)
+            if out is not None:
+                return out
+        return self._solve_numpy(par, z, lam, t, o)
+
+    # ------------------------------------------------------------------ C
+    def _solve_c(self, par, z, lam, t, o) -> IPMResult | None:
+        mdl = self.model
+        B = z.shape[0]
+        z, lam, t = z.copy(), lam.copy(), t.copy()
+        iters = np.zeros(B, np.intc)
+        err = np.zeros(B)
+        dims = np.array([mdl.nz, mdl.m, mdl.np_, B], np.intc)
+        opt = np.array([float(o[k]) for k in _ORDER])
+        arrays = [dims, opt, _c(mdl.prox, (mdl.nz,), "prox"), _c(mdl.jac_rowptr, (mdl.m + 1,), "rowptr", np.intc),
+                  _c(mdl.jac_cols, (len(mdl.jac_cols),), "cols", np.intc), par, z, lam, t, iters, err]
+        code = self._lib.ipm_solve(*[a.ctypes.data for a in arrays])
+        if code != 0:
+            warnings.warn(f"generated interior point {mdl.name}: returned {code}; using the numpy backend",
+                          IPMBuildWarning, stacklevel=3)
+            return None
+        conv = (err <= o["acceptable"]) & np.all(np.isfinite(z), axis=1)
+        return IPMResult(z, lam, t, err, iters.astype(int), conv, "c")
+
+    # ------------------------------------------------------------------ numpy (the reference)
+    def _solve_numpy(self, par, z, lam, t, o) -> IPMResult:
+        B = z.shape[0]
+        z, lam, t = z.copy(), lam.copy(), t.copy()
+        err = np.zeros(B)
+        iters = np.zeros(B, int)
+        for b in range(B):
+            z[b], lam[b], t[b], iters[b], err[b] = self._one(par[b], z[b], lam[b], t[b], o)
+        conv = (err <= o["acceptable"]) & np.all(np.isfinite(z), axis=1)
+        return IPMResult(z, lam, t, err, iters, conv, "numpy")
+
+    def _ev(self, z, p):
+        f, g, G, JT = self.model.f_eval(z, p)
+        return float(f), np.array(g).ravel(), np.array(G).ravel(), np.array(JT).T
+
+    def _one(self, p, z, lam, t, o):
+        mdl = self.model
+        nz, m, tol, tau = mdl.nz, mdl.m, o["tol"], o["tau"]
+        proj = lambda v: np.array(mdl.f_proj(v, p)).ravel()       # noqa: E731
+        z = proj(z)
+        f, grad, G, J = self._ev(z, p)
+        if not (np.all(np.isfinite(lam)) and np.all(np.isfinite(t))):
+            t, lam = np.maximum(G, o["primal_push"]), np.full(m, float(o["primal_lam"]))
+        else:
+            t, lam = np.maximum(G, o["warm_push"]), np.maximum(lam, o["warm_push"])
+
+        def error(grad, G, J, t, lam):
+            rd = grad - J.T @ lam
+            ed = np.max(np.abs(rd)) / (1.0 + np.max(np.abs(grad))) / o["dual_tol"]
+            ep = max(np.max(np.abs(G - t)), float(t @ lam) / m) / tol
+            return (math.inf if not (np.isfinite(ed) and np.isfinite(ep)) else max(ed, ep)), rd
+
+        err, iters = math.inf, 0
+        for it in range(int(o["max_iter"]) + 1):
+            err, rd = error(grad, G, J, t, lam) if (np.all(np.isfinite(z)) and np.all(np.isfinite(lam))) \
+                else (math.inf, None)
+            if err <= 1.0 or not np.isfinite(err) or it == o["max_iter"]:
+                break
+            iters += 1
+            rp, Sig, mu = G - t, lam / t, float(t @ lam) / m
+            K = np.array(mdl.f_hess(z, p, lam)) + np.diag(mdl.prox) + J.T @ (Sig[:, None] * J)
+            d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(K)), 1e-300))
+            Ks = K * d[:, None] * d[None, :]
+            shift = 0.0
+            for _ in range(40):
+                try:
+                    R = np.linalg.cholesky(Ks + shift * np.eye(nz))
+                    break
+                except np.linalg.LinAlgError:
+                    shift = 1e-10 if shift == 0.0 else 10.0 * shift
+            base = -rd - J.T @ (Sig * rp)
+
+            def direction(rc):
+                y = np.linalg.solve(R, (base - J.T @ (rc / t)) * d)
+                dz = np.linalg.solve(R.T, y) * d
+                dt = J @ dz + rp
+                return dz, dt, -rc / t - Sig * dt
+
+            dz, dt, dl = direction(t * lam)
+            ap, ad = _to_boundary(t, dt, 1.0), _to_boundary(lam, dl, 1.0)
+            mu_aff = float((t + ap * dt) @ (lam + ad * dl)) / m
+            sigma = min(max((mu_aff / max(mu, 1e-300)) ** 3, 0.0), 1.0)
+            mu_t = max(sigma * mu, min(0.2 * mu, mu ** 1.5), 0.1 * tol)
+            dz, dt, dl = direction(t * lam + dt * dl - mu_t)
+            ap, ad = _to_boundary(t, dt, tau), _to_boundary(lam, dl, tau)
+            nu = 2.0 * max(1.0, float(np.max(np.abs(lam + ad * dl))))
+            phi0 = f - mu_t * np.log(t).sum() + nu * np.abs(G - t).sum()
+            dphi = float(grad @ dz) - mu_t * float((dt / t).sum()) - nu * float(np.abs(rp).sum())
+            alpha = ap
+            for k in range(int(o["backtracks"]) + 1):
+                scale = ad * alpha / max(ap, 1e-300)
+                zn = proj(z + alpha * dz)
+                tn, ln = t + alpha * dt, lam + scale * dl
+                fn, gradn, Gn, Jn = self._ev(zn, p)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    phin = fn - mu_t * np.log(tn).sum() + nu * np.abs(Gn - tn).sum()
+                ok = phin <= phi0 + 1e-4 * alpha * min(dphi, 0.0) + 1e-13 * (1.0 + abs(phi0))
+                ok = ok or not np.isfinite(phi0) or error(gradn, Gn, Jn, tn, ln)[0] <= 0.9 * err
+                ok = ok and bool(np.all(np.isfinite(zn)))
+                if ok or k == o["backtracks"]:
+                    break
+                alpha *= 0.5
+            z, t, lam, f, grad, G, J = zn, tn, ln, fn, gradn, Gn, Jn
+        return z, lam, t, iters, err
+
+
+
+def _to_boundary(x, dx, tau) -> float:
+    neg = dx < 0
+    return float(min(1.0, np.min(-tau * x[neg] / dx[neg]))) if np.any(neg) else 1.0
+
+
+def _c(a, shape, name, dtype=np.float64):
+    """``a`` as a C-contiguous array of exactly ``shape`` (-1: any; else a ValueError naming ``name``)."""
+    out = np.ascontiguousarray(a, dtype=dtype)
+    if out.ndim == 1 and len(shape) == 2:
+        out = out.reshape(1, -1) if shape[0] in (-1, 1) else out
+    if out.ndim != len(shape) or any(s != -1 and s != o for s, o in zip(shape, out.shape)):
+        raise ValueError(f"generated interior point: {name} has shape {out.shape}, expected "
+                         f"{tuple('any' if s == -1 else s for s in shape)}")
+    return out
+
+
+def _load(model: NLPModel):
+    """The compiled library of ``model`` (built once per generated source: the cache key hashes it)."""
+    src = model.source()
+    key = hashlib.sha256(src.encode()).hexdigest()
+    with _LOCK:
+        if key in _LIBS:
+            return _LIBS[key]
+        lib, status = None, "c"
+        cc = codegen.find_compiler()
+        info = codegen.build_shared_library(src, model.name, flags=DRIVER_FLAGS, warn=False)
+        if info is None:
+            if cc is None:
+                status = "no C compiler"
+            else:
+                status = f"compile error: {_first_error_line(cc, src)}"
+                warnings.warn(f"generated interior point {model.name}: {status}; using the numpy backend (slower)",
+                              IPMBuildWarning, stacklevel=4)
+        else:
+            try:
+                lib = ctypes.CDLL(str(info.path))
+                lib.ipm_solve.restype = ctypes.c_int
+                lib.ipm_solve.argtypes = [ctypes.c_void_p] * 11
+            except (OSError, AttributeError) as exc:          # pragma: no cover
+                lib, status = None, f"load error: {exc}"
+                warnings.warn(f"generated interior point {model.name}: {status}; using the numpy backend",
+                              IPMBuildWarning, stacklevel=4)
+        _LIBS[key] = (lib, status)
+        return lib, status
+
+
+def _first_error_line(cc: str, src: str) -> str:
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "gen.c"
+        path.write_text(src)
+        try:
+            proc = subprocess.run([cc, *DRIVER_FLAGS, f"-I{codegen.casadi_include_dir()}", str(path), "-o",
+                                   str(Path(tmp) / "g.so"), "-lm"], capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.SubprocessError) as exc:
+            return str(exc)
+    return codegen.compile_error_line(proc.stderr or f"exit status {proc.returncode}").replace(tmp, "")
