@@ -55,7 +55,7 @@ def symmetric(M: np.ndarray, name: str, *, rtol: float = 1e-9) -> np.ndarray:
         raise ConfigError(f"{name}: must be square, got shape {M.shape}")
     if M.size == 0:
         raise ConfigError(f"{name}: must be at least 1x1, got shape {M.shape}")
-    scale = max(1.0, float(np.max(np.abs(M))))
+    scale = float(np.max(np.abs(M)))  # relative: the data's own size, no absolute 1 (scale-free checks)
     if np.max(np.abs(M - M.T)) > rtol * scale:
         raise ConfigError(f"{name}: must be symmetric")
     return 0.5 * (M + M.T)
@@ -75,7 +75,7 @@ def _eigvalsh(M: np.ndarray, name: str) -> np.ndarray:
 def positive_definite(M: np.ndarray, name: str) -> np.ndarray:
     M = symmetric(M, name)
     eig = _eigvalsh(M, name)
-    if eig[0] <= 1e-12 * max(1.0, abs(eig[-1])):
+    if eig[0] <= 1e-12 * abs(eig[-1]):
         raise ConfigError(f"{name}: must be positive definite (smallest eigenvalue {eig[0]:.3g})")
     return M
 
@@ -83,7 +83,7 @@ def positive_definite(M: np.ndarray, name: str) -> np.ndarray:
 def positive_semidefinite(M: np.ndarray, name: str) -> np.ndarray:
     M = symmetric(M, name)
     eig = _eigvalsh(M, name)
-    if eig[0] < -1e-10 * max(1.0, abs(eig[-1])):
+    if eig[0] < -1e-10 * abs(eig[-1]):
         raise ConfigError(f"{name}: must be positive semidefinite (smallest eigenvalue {eig[0]:.3g})")
     return M
 

@@ -24,6 +24,7 @@ Whatever the path, the point is re-verified from the multipliers alone by
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -31,9 +32,10 @@ from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs
 
 from twostage._validate import matrix, positive_definite, positive_scalar, positive_semidefinite, vector
 from twostage.errors import ConfigError
-from twostage.qc2qp.p4 import P4_CHECK_TOLERANCES, P4Result
+from twostage.qc2qp.p4 import P4_CHECK_TOLERANCES, P4Result, objective_unit, rescale_p4_result
 from twostage.qc2qp.problem import _check_solver, _scalar
 from twostage.qc2qp.relaxation import solve_qc2qp
+from twostage.qc2qp.verify import lagrangian_bound_holds, term_size
 
 __all__ = ["solve_qc2qp_boundary", "verify_boundary_certificate"]
 
@@ -51,6 +53,26 @@ class _Data:
         """The data in the variables ``y = sc * ys``."""
         S = np.outer(sc, sc)
         return _Data([Q * S for Q in self.Q], [sc * b for b in self.b], list(self.c), self.scales)
+
+
+def _translate(d: _Data) -> tuple[_Data, np.ndarray, float]:
+    """The data in ``u = y - centre``, ``centre = -[Q1; Q2]^+ [b1; b2]`` (the centres of the area and the target
+    in their coordinates), the objective's value at
+    the centre taken out (``offset``); the shifted terms are evaluated in extended precision, so an area far
+    from the origin costs no more accuracy than the data's own rounding (issue 17: a vehicle in a far frame)."""
+    # least squares over both constraints: the area's centre in its coordinates, the target's in its own
+    centre = -np.linalg.lstsq(np.vstack([d.Q[1], d.Q[2]]), np.concatenate([d.b[1], d.b[2]]), rcond=None)[0]
+    if not np.all(np.isfinite(centre)):
+        centre = np.zeros_like(d.b[1])
+    ce = centre.astype(np.longdouble)
+    b, c = [], []
+    for i in range(3):
+        Qi, bi = d.Q[i].astype(np.longdouble), d.b[i].astype(np.longdouble)
+        b.append(np.asarray(Qi @ ce + bi, dtype=float))
+        c.append(float(ce @ Qi @ ce + 2 * bi @ ce + d.c[i]))
+    offset = c[0]
+    c[0] = 0.0
+    return _Data(list(d.Q), b, c, d.scales), centre, offset
 
 
 def _validate(Q0, b0, Q1, b1, c1, Q2, b2, c2, scales) -> _Data:
@@ -114,7 +136,13 @@ def verify_boundary_certificate(Q0, b0, Q1, b1, c1, Q2, b2, c2, y, multipliers: 
         ``primal_feasible``, ``dual_feasible``, ``complementary``, ``gap_ok``, ``value``, ``dual_bound``,
         ``gap``, ``residuals``, ``multipliers``, ``complementarity``, ``tolerances``.
     """
-    return _verify(_validate(Q0, b0, Q1, b1, c1, Q2, b2, c2, scales), y, multipliers)
+    td, centre, offset = _translate(_validate(Q0, b0, Q1, b1, c1, Q2, b2, c2, scales))
+    return _shift_back(_verify(td, np.asarray(y, dtype=float) - centre, multipliers), offset)
+
+
+def _shift_back(ver: dict[str, Any], offset: float) -> dict[str, Any]:
+    """A verification of the translated problem in the original units (the gap and residuals are the same)."""
+    return dict(ver, value=ver["value"] + offset, dual_bound=ver["dual_bound"] + offset, frame_offset=offset)
 
 
 def _verify(d: _Data, y, multipliers) -> dict[str, Any]:
@@ -136,17 +164,21 @@ def _verify(d: _Data, y, multipliers) -> dict[str, Any]:
         bound = _dual(d, m1, m2)
         if bound > best:
             best, mu = bound, (m1, m2)
-    scale = max(1.0, abs(val))
+    scale = term_size(d.Q[0], d.b[0], d.c[0], y) or 1e-300  # relative to the objective's terms at y
     gap = val - best
     comp = abs(mu[1] * r2) if math.isfinite(best) else math.inf
+    rigorous = math.isfinite(best) and lagrangian_bound_holds(
+        [(1.0, d.Q[0], d.b[0], d.c[0]), (-mu[0], d.Q[1], d.b[1], d.c[1]), (mu[1], d.Q[2], d.b[2], d.c[2])],
+        val - tol["gap"] * scale)
     out.update(value=val, dual_bound=float(best), gap=float(gap), residuals=[r1, r2], multipliers=list(mu),
                complementarity=float(comp),
                primal_feasible=bool(abs(r1) <= tol["feasibility"] * s1 and r2 <= tol["feasibility"] * s2),
                dual_feasible=bool(math.isfinite(best)),
                complementary=bool(comp <= tol["complementarity"] * scale),
-               gap_ok=bool(-tol["gap_below"] * scale <= gap <= tol["gap"] * scale))
+               gap_ok=bool(-tol["gap_below"] * scale <= gap <= tol["gap"] * scale),
+               bound_proven=bool(rigorous))
     out["certified"] = bool(out["primal_feasible"] and out["dual_feasible"] and out["complementary"]
-                            and out["gap_ok"])
+                            and out["gap_ok"] and out["bound_proven"])
     return out
 
 
@@ -253,7 +285,21 @@ def solve_qc2qp_boundary(Q0, b0, Q1, b1, c1, Q2, b2, c2, *, scales: tuple[float,
     """
     solver = _check_solver(solver)
     active_tol = positive_scalar(active_tol, "active_tol")
-    data = _validate(Q0, b0, Q1, b1, c1, Q2, b2, c2, scales)
+    data, centre, offset = _translate(_validate(Q0, b0, Q1, b1, c1, Q2, b2, c2, scales))
+    s0 = objective_unit(data.Q[0])  # the objective at unit size by a power of two (exact)
+    data = _Data([data.Q[0] / s0, data.Q[1], data.Q[2]], [data.b[0] / s0, data.b[1], data.b[2]], data.c,
+                 data.scales)
+    if warm_start is not None:
+        warm_start = (warm_start[0] / s0, warm_start[1] / s0)
+    res = rescale_p4_result(_solve_translated(data, solver, active_tol, fast, warm_start, qc2qp_options), s0)
+    return replace(res, y=centre + res.y, value=res.value + offset, dual_bound=res.dual_bound + offset,
+                   p41_value=res.p41_value + offset, p41_dual_bound=res.p41_dual_bound + offset,
+                   verification=_shift_back(res.verification, offset))
+
+
+def _solve_translated(data: _Data, solver: str, active_tol: float, fast: bool, warm_start, qc2qp_options
+                      ) -> P4Result:
+    """The steps 1-3 of the module docstring on the translated data (area centred at the origin)."""
     s1, s2 = data.scales
     sc = 1.0 / np.sqrt(np.diag(data.Q[0]))
     ds = data.scaled(sc)
@@ -300,7 +346,8 @@ def solve_qc2qp_boundary(Q0, b0, Q1, b1, c1, Q2, b2, c2, *, scales: tuple[float,
     elif not on_sphere:
         msg = (msg + "; " if msg else "") + "warning: the solution is not on q1(y) = 0"
     if res.strong_duality and not ver["certified"]:
-        failed = [k for k in ("primal_feasible", "dual_feasible", "complementary", "gap_ok") if not ver[k]]
+        failed = [k for k in ("primal_feasible", "dual_feasible", "complementary", "gap_ok", "bound_proven")
+                  if not ver[k]]
         msg += f"; certificate rejected on re-check ({', '.join(failed)}: gap {ver['gap']:.3g})"
     return P4Result(
         y=y, value=ver["value"], branch=branch, strong_duality=cert, gap=float(ver["gap"]), method=res.method,

@@ -22,6 +22,7 @@ from twostage.errors import ConfigError, SolverError
 from twostage.jsonio import to_jsonable as _plain
 from twostage.qc2qp.problem import _LOCK, _check_solver, _dual
 from twostage.qc2qp.relaxation import QC2QPResult, solve_qc2qp
+from twostage.qc2qp.verify import lagrangian_bound_holds, term_size
 
 __all__ = ["P4Result", "P4_CHECK_TOLERANCES", "solve_p4", "verify_p4_certificate"]
 
@@ -235,17 +236,22 @@ def verify_p4_certificate(M, q, G1, G2, d1: float, d2: float, y, multipliers) ->
         b = _p42_dual(M, q, G1, G2, d1s, d2s, m1, m2)
         if b > best:
             best, mu = b, (m1, m2)
-    scale = max(1.0, abs(val))
+    # tolerances relative to the size of the objective's terms at y (scale free: no absolute 1)
+    scale = term_size(M, q, 0.0, y) or 1e-300
     gap = val - best
     comp = abs(mu[1] * c2) if math.isfinite(best) else math.inf
+    zero = np.zeros_like(q)
+    rigorous = math.isfinite(best) and lagrangian_bound_holds(
+        [(1.0, M, q, 0.0), (-mu[0], G1, zero, -d1s), (mu[1], G2, zero, -d2s)], val - tol["gap"] * scale)
     out.update(value=val, dual_bound=float(best), gap=float(gap), residuals=[c1, c2], multipliers=list(mu),
                complementarity=float(comp),
                primal_feasible=bool(abs(c1) <= tol["feasibility"] * d1s and c2 <= tol["feasibility"] * d2s),
                dual_feasible=bool(math.isfinite(best)),
                complementary=bool(comp <= tol["complementarity"] * scale),
-               gap_ok=bool(-tol["gap_below"] * scale <= gap <= tol["gap"] * scale))
+               gap_ok=bool(-tol["gap_below"] * scale <= gap <= tol["gap"] * scale),
+               bound_proven=bool(rigorous))
     out["certified"] = bool(out["primal_feasible"] and out["dual_feasible"] and out["complementary"]
-                            and out["gap_ok"])
+                            and out["gap_ok"] and out["bound_proven"])
     return out
 
 
@@ -327,7 +333,7 @@ def _fast_p4(M, q, G1, G2, d1, d2, active_tol, mu0=None):
     val = float(y @ M @ y + 2 * q @ y)
     c1, c2 = float(y @ G1 @ y) - d1s, float(y @ G2 @ y) - d2s
     gap = val - g
-    scale = max(1.0, abs(val))
+    scale = term_size(M, q, 0.0, y) or 1e-300
     if not (abs(c1) <= 1e-9 * d1s and c2 <= 1e-9 * d2s and -1e-9 * scale <= gap <= 1e-9 * scale):
         return None
     branch = "P4-2" if mu[0] > 0 else "P4-1"
@@ -338,6 +344,30 @@ def _fast_p4(M, q, G1, G2, d1, d2, active_tol, mu0=None):
         message=f"dual Newton: multipliers ({mu[0]:.6g}, {mu[1]:.6g}) certify global optimality by weak duality",
         dual_multipliers=(float(mu[0]), float(mu[1])),
     )
+
+
+def objective_unit(M: np.ndarray) -> float:
+    """The power of two nearest to the mean diagonal of the objective matrix ``M`` (PD): dividing by it is exact."""
+    return float(2.0 ** round(math.log2(float(np.mean(np.diag(M))))))
+
+
+def rescale_p4_result(res: "P4Result", s0: float) -> "P4Result":
+    """A :class:`P4Result` of the objective ``q0 / s0`` in the units of ``q0`` (values and multipliers times
+    ``s0``, exact for a power of two); the certificate's verdict is scale free (:func:`verify_p4_certificate`)."""
+    ver = dict(res.verification)
+    for k in ("value", "dual_bound", "gap", "complementarity"):
+        if k in ver:
+            ver[k] = ver[k] * s0
+    if "multipliers" in ver:
+        ver["multipliers"] = [v * s0 for v in ver["multipliers"]]
+
+    def pair(p):
+        return (p[0] * s0, p[1] * s0)
+
+    return replace(res, value=res.value * s0, gap=res.gap * s0, dual_bound=res.dual_bound * s0,
+                   p41_value=res.p41_value * s0, p41_dual_bound=res.p41_dual_bound * s0,
+                   p41_multipliers=pair(res.p41_multipliers), dual_multipliers=pair(res.dual_multipliers),
+                   verification=ver)
 
 
 def solve_p4(
@@ -395,6 +425,13 @@ def solve_p4(
     G1 = positive_semidefinite(matrix(Gamma1, "Gamma1", (m, m)), "Gamma1")
     G2 = positive_semidefinite(matrix(Gamma2, "Gamma2", (m, m)), "Gamma2")
     d1, d2 = positive_scalar(d1, "d1"), positive_scalar(d2, "d2")
+    # the objective at unit size by a power of two (exact): the same iterates at any objective scale
+    s0 = objective_unit(M)
+    if s0 != 1.0:
+        res = solve_p4(M / s0, q / s0, G1, G2, d1, d2, solver=solver, active_tol=active_tol, fast=fast,
+                       warm_start=None if warm_start is None else (warm_start[0] / s0, warm_start[1] / s0),
+                       **qc2qp_options)
+        return rescale_p4_result(res, s0)
     sc = 1.0 / np.sqrt(np.diag(M))
     Ms = M * np.outer(sc, sc)
     if fast:
@@ -419,7 +456,8 @@ def solve_p4(
     cert = bool(res.strong_duality and ver["certified"])
     msg = res.message
     if res.strong_duality and not cert:
-        failed = [k for k in ("primal_feasible", "dual_feasible", "complementary", "gap_ok") if not ver[k]]
+        failed = [k for k in ("primal_feasible", "dual_feasible", "complementary", "gap_ok", "bound_proven")
+                  if not ver[k]]
         msg = (msg + "; " if msg else "") + (
             f"certificate rejected on re-check ({', '.join(failed)}: gap {gap:.3g}, residuals {c1:.3g}, {c2:.3g})")
     return P4Result(

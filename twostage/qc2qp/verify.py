@@ -35,7 +35,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.linalg.lapack import dpotrf
 
-__all__ = ["Certificate", "VERIFY_TOLERANCES", "verify_certificate", "psd_with_margin"]
+__all__ = ["Certificate", "VERIFY_TOLERANCES", "verify_certificate", "psd_with_margin", "term_size",
+           "lagrangian_bound_holds"]
 
 #: Default tolerances of :func:`verify_certificate` (relative: see the module docstring).
 VERIFY_TOLERANCES: dict[str, float] = {"eps": 1e-7, "feas_tol": 1e-9, "max_norm": 1e4}
@@ -69,6 +70,22 @@ def psd_with_margin(terms: Sequence[tuple[float, np.ndarray]]) -> bool:
     delta = 2.0 * g / (1.0 - g) * float(np.sum(np.abs(np.diag(A)))) + forming + 1e-300
     _, info = dpotrf(A - delta * np.eye(N), lower=1, clean=0, overwrite_a=1)
     return info == 0
+
+
+def term_size(Q: np.ndarray, b: np.ndarray, c: float, z: np.ndarray) -> float:
+    """``|z|^T |Q| |z| + 2 |b|^T |z| + |c|``: the size of the terms of ``q(z)``, the unit of its rounding error
+    (and of every tolerance on it: it scales with the data, so no absolute threshold is involved)."""
+    az = np.abs(np.asarray(z, dtype=float))
+    return float(az @ np.abs(Q) @ az + 2.0 * np.abs(b) @ az + abs(c))
+
+
+def lagrangian_bound_holds(terms: Sequence[tuple[float, np.ndarray, np.ndarray, float]], bound: float) -> bool:
+    """True only if ``sum_k w_k q_k(z) >= bound`` for every ``z`` (exact arithmetic), where ``terms`` are
+    ``(w_k, Q_k, b_k, c_k)``: the homogenised Lagrangian minus ``bound E00`` passes :func:`psd_with_margin`."""
+    Ms = [(w, _homogenise(np.asarray(Q, float), np.asarray(b, float).reshape(-1), float(c))) for w, Q, b, c in terms]
+    E00 = np.zeros_like(Ms[0][1])
+    E00[0, 0] = 1.0
+    return psd_with_margin(Ms + [(-float(bound), E00)])
 
 
 @dataclass(frozen=True)
