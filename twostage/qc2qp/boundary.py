@@ -32,6 +32,7 @@ from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs
 
 from twostage._validate import matrix, positive_definite, positive_scalar, positive_semidefinite, vector
 from twostage.errors import ConfigError
+from twostage.qc2qp.frame import shifted_terms
 from twostage.qc2qp.p4 import P4_CHECK_TOLERANCES, P4Result, objective_unit, rescale_p4_result
 from twostage.qc2qp.problem import _check_solver, _scalar
 from twostage.qc2qp.relaxation import solve_qc2qp
@@ -58,18 +59,17 @@ class _Data:
 def _translate(d: _Data) -> tuple[_Data, np.ndarray, float]:
     """The data in ``u = y - centre``, ``centre = -[Q1; Q2]^+ [b1; b2]`` (the centres of the area and the target
     in their coordinates), the objective's value at
-    the centre taken out (``offset``); the shifted terms are evaluated in extended precision, so an area far
+    the centre taken out (``offset``); the shifted terms are correctly rounded (:func:`~twostage.qc2qp.frame.shifted_terms`), so an area far
     from the origin costs no more accuracy than the data's own rounding (issue 17: a vehicle in a far frame)."""
     # least squares over both constraints: the area's centre in its coordinates, the target's in its own
     centre = -np.linalg.lstsq(np.vstack([d.Q[1], d.Q[2]]), np.concatenate([d.b[1], d.b[2]]), rcond=None)[0]
     if not np.all(np.isfinite(centre)):
         centre = np.zeros_like(d.b[1])
-    ce = centre.astype(np.longdouble)
     b, c = [], []
     for i in range(3):
-        Qi, bi = d.Q[i].astype(np.longdouble), d.b[i].astype(np.longdouble)
-        b.append(np.asarray(Qi @ ce + bi, dtype=float))
-        c.append(float(ce @ Qi @ ce + 2 * bi @ ce + d.c[i]))
+        g, qc = shifted_terms(d.Q[i], d.b[i], d.c[i], centre)
+        b.append(g)
+        c.append(qc)
     offset = c[0]
     c[0] = 0.0
     return _Data(list(d.Q), b, c, d.scales), centre, offset

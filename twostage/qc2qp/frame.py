@@ -3,25 +3,57 @@
 A change of variable ``z = centre + L w`` and positive scalings of the functions do not change (QP0), but they
 decide whether floating-point tolerances mean anything.  :func:`normal_frame` picks
 
-* an ellipsoid that contains the feasible set: ``q1 <= 0`` if it is one, else ``q2 <= 0``, else a convex
-  combination ``t q1 + (1 - t) q2 <= 0`` (implied by the constraints) whose matrix is positive definite;
+* an ellipsoid that contains the feasible set: ``q1 <= 0`` if it is one, else ``q2 <= 0``, else the convex
+  combination ``t q1 / |Q1| + (1 - t) q2 / |Q2| <= 0`` (implied by the constraints) whose matrix has the largest
+  smallest eigenvalue (a concave function of t), when that is positive;
 * ``centre`` its centre and ``L`` the symmetric square root that maps it onto the unit ball, so the feasible set
   lies in ``||w|| <= 1`` (``bounded``);
 * each constraint divided by the Frobenius norm of its homogenised matrix (3.1), and the objective, with its
   value at the centre ``offset`` taken out, divided by ``scale`` (the same norm).
 
 When no such ellipsoid exists the frame is the identity with the scalings only (``bounded`` False).  The
-translated data are evaluated in extended precision (``numpy.longdouble``), so a far centre costs no more than
-the data's own rounding.  Values map back as ``offset + scale * value``, points as ``centre + L w`` and the
+translated terms ``Q c + b`` and ``q(c)`` are correctly rounded (error-free products, Dekker/Ogita-Rump-Oishi,
+summed by ``math.fsum``): at a centre 1e6 away their terms are ~1e12 and cancel to O(1), which neither double
+nor extended precision survives, so a far centre costs no more than the data's own rounding.  Values map back as ``offset + scale * value``, points as ``centre + L w`` and the
 multipliers as ``y_i * scale / con_scales[i]``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
-__all__ = ["NormalFrame", "normal_frame"]
+__all__ = ["NormalFrame", "normal_frame", "shifted_terms"]
+
+
+def _split(a):
+    c = 134217729.0 * a  # 2^27 + 1 (Dekker)
+    hi = c - (c - a)
+    return hi, a - hi
+
+
+def _two_prod(a, b):
+    """``p + e = a * b`` exactly (elementwise, no overflow assumed)."""
+    p = a * b
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    return p, al * bl - (((p - ah * bh) - al * bh) - ah * bl)
+
+
+def shifted_terms(Q: np.ndarray, b: np.ndarray, c: float, centre: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(Q x + b, x^T Q x + 2 b^T x + c)`` at ``x = centre``, each entry correctly rounded."""
+    with np.errstate(all="ignore"):
+        P, E = _two_prod(Q, centre[None, :])  # Q_ij x_j = P_ij + E_ij exactly
+        g = np.array([math.fsum(chain(P[i], E[i], (b[i],))) for i in range(b.size)])
+        P1, E1 = _two_prod(P, centre[:, None])
+        P2, E2 = _two_prod(E, centre[:, None])
+        Pb, Eb = _two_prod(b, centre)
+        qc = math.fsum(chain(P1.ravel(), E1.ravel(), P2.ravel(), E2.ravel(), 2.0 * Pb, 2.0 * Eb, (c,)))
+    if not (np.all(np.isfinite(g)) and math.isfinite(qc)):  # the splitting overflowed: plain arithmetic
+        g, qc = Q @ centre + b, float(centre @ Q @ centre + 2 * b @ centre + c)
+    return g, float(qc)
 
 
 @dataclass(frozen=True)
@@ -94,26 +126,36 @@ def normal_frame(Q, b, c) -> NormalFrame:
     b = [np.asarray(v, dtype=float).reshape(-1) for v in b]
     c = [float(v) for v in c]
     n = b[0].size
-    sig = [_hnorm(Q[i], b[i], c[i]) or 1.0 for i in (1, 2)]
+    # weights of the quadratic parts only: a translation does not change them, so neither does the choice
+    sig = [float(np.linalg.norm(Q[i])) or 1.0 for i in (1, 2)]
+
+    def combined(t):
+        return (t * Q[1] / sig[0] + (1 - t) * Q[2] / sig[1], t * b[1] / sig[0] + (1 - t) * b[2] / sig[1],
+                t * c[1] / sig[0] + (1 - t) * c[2] / sig[1])
+
+    def lam_min(t):
+        return float(np.linalg.eigvalsh(combined(t)[0])[0])
+
     found, source = None, "identity"
-    for t in (1.0, 0.0, 0.5, 0.25, 0.75, 0.1, 0.9):
-        Qt = t * Q[1] / sig[0] + (1 - t) * Q[2] / sig[1]
-        bt = t * b[1] / sig[0] + (1 - t) * b[2] / sig[1]
-        ct = t * c[1] / sig[0] + (1 - t) * c[2] / sig[1]
-        found = _ellipsoid(Qt, bt, ct)
+    candidates = [1.0, 0.0]
+    if lam_min(1.0) <= 0 and lam_min(0.0) <= 0:  # lambda_min is concave in t: its maximiser, if positive
+        from scipy.optimize import minimize_scalar
+
+        opt = minimize_scalar(lambda t: -lam_min(t), bounds=(0.0, 1.0), method="bounded",
+                              options={"xatol": 1e-10})
+        candidates.append(float(opt.x))
+    for t in candidates:
+        found = _ellipsoid(*combined(t))
         if found is not None:
-            source = {1.0: "q1", 0.0: "q2"}.get(t, f"{t:g} q1 + {1 - t:g} q2")
+            source = {1.0: "q1", 0.0: "q2"}.get(t, f"{t:.6g} q1/|Q1| + {1 - t:.6g} q2/|Q2|")
             break
     centre, L = found if found is not None else (np.zeros(n), np.eye(n))
-    ce = centre.astype(np.longdouble)
     Qn, bn, cn = [], [], []
     for i in range(3):
-        Qi = Q[i].astype(np.longdouble)
-        g = Qi @ ce + b[i].astype(np.longdouble)  # (Q c + b) and q(c) in extended precision
-        qc = ce @ Qi @ ce + 2 * b[i].astype(np.longdouble) @ ce + c[i]
+        g, qc = shifted_terms(Q[i], b[i], c[i], centre)
         Qn.append(L.T @ Q[i] @ L)
-        bn.append(L.T @ np.asarray(g, dtype=float))
-        cn.append(float(qc))
+        bn.append(L.T @ g)
+        cn.append(qc)
     offset = cn[0]
     cn[0] = 0.0
     scales = [_hnorm(Qn[i], bn[i], cn[i]) or 1.0 for i in range(3)]

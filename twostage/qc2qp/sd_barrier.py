@@ -211,5 +211,7 @@ def solve_sd_barrier(M0: np.ndarray, M1: np.ndarray, M2: np.ndarray, *, gap_tol:
         mu *= 0.1
     Zinv = cho_solve((C, True), np.eye(N))
     X = mu * 0.5 * (Zinv + Zinv.T)
+    X = X / X[0, 0]  # off the exact central path X00 = 1 holds only approximately: restore it (X stays PSD and
+    # the inequality rows keep their sign under a positive scaling)
     Z = slack(y)
     return X, (float(y[0]), float(y[1]), float(y[2])), "optimal", float(np.sum(M0 * X)), 0.5 * (Z + Z.T)
