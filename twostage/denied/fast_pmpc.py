@@ -56,7 +56,7 @@ from typing import Sequence
 
 import numpy as np
 
-from twostage.denied import fast_ipm
+from twostage.denied import ipm, pmpc_model
 from twostage.denied.oracle import FeasibilityResult, problem_oracle
 from twostage.denied.pmpc import DROP_TOL, PMPCSolver, SubproblemResult, kept_blocks  # noqa: F401
 from twostage.denied.problem import BACKOFF, DeniedAreaProblem
@@ -78,12 +78,11 @@ class _Horizon:
     blocks: list             # kept w blocks (padded to the solver's q blocks)
     Y: np.ndarray            # (n, n) padded basis
     Ax: np.ndarray           # (n, n): a = Ax x (zero for h >= c)
-    CY: np.ndarray           # (p, n)
     Mq: np.ndarray           # (n, q n) kept lifted columns, padded with zeros
     Vo: np.ndarray           # (mo, p) padded outer vertices (as in the IPOPT problem)
-    Hf: np.ndarray           # (nz, nz) Hessian of the cost (identity on padding)
-    Gx: np.ndarray           # (nz, n): gradient of the cost at z = 0 is Gx @ x
-    F0: np.ndarray           # (n, n): cost at z = 0 is x^T F0 x
+    umask: np.ndarray        # (n,) 1 on the padding of u
+    wmask: np.ndarray        # (q,) 1 on the padding blocks of w
+    NT: np.ndarray           # (n, n) reachability rows N^T padded with zero rows (zero for h >= c)
     X1: np.ndarray           # the outer cost terms (OuterTerms.Xi1..3), for the value
     X2: np.ndarray
     X3: np.ndarray
@@ -128,7 +127,9 @@ class FastPMPCSolver(PMPCSolver):
         #: the controller's options, acting on this path as on the IPOPT one (cold starts of the first
         #: step; scan the first step's horizons past a confirmed infeasible one; start every batch cold)
         self.n_starts, self.early_stop, self.seed_starts = int(n_starts), bool(early_stop), bool(seed_starts)
-        self.ipm = fast_ipm.options(ipm_options)
+        ipm_opts = dict(ipm_options or {})
+        v_prox = float(ipm_opts.pop("v_prox", 1e-3))
+        self.ipm = ipm.ipm_options(ipm_opts)
         if backend not in ("auto", "c", "numpy"):
             raise ConfigError(f"backend: must be 'auto', 'c' or 'numpy', got {backend!r}")
         self.backend = backend
@@ -137,23 +138,19 @@ class FastPMPCSolver(PMPCSolver):
         self.L = np.linalg.cholesky(pr.D_p)
         self.LT = np.ascontiguousarray(self.L.T)
         self.LinvT = np.linalg.inv(self.L).T
-        self.Vi = np.asarray(pr.inner_vertices, float)
-        Gw, gw = pr.W.H
-        self.Gw, self.gw = np.asarray(Gw, float), np.asarray(gw, float)
         self._blocks = {h: self._kept_blocks(h) for h in pr.horizons}
         self.q = max(len(b) for b in self._blocks.values())
-        self.nz = n + p + self.q * n + n
-        self.iu, self.iv = slice(0, n), slice(n, n + p)
-        self.iw = slice(n + p, n + p + self.q * n)
-        self.ir = slice(n + p + self.q * n, self.nz)
-        self.mo, self.mi, self.mw = pr.sets.m_outer, len(self.Vi), len(self.gw)
-        self.m = 2 * self.mo + self.mi + self.q * self.mw
-        self._consts = (pr.d1 * (1 + BACKOFF), BACKOFF * pr.d1 ** 2, pr.d2 ** 2 * (1 - BACKOFF))
-        #: the batch covers (P-MPC) as PMPCSolver poses it with the positions first (C = [I 0]) and the
-        #: thesis's concentric areas (one shape D_p, both centred at the origin); any other layout (another
-        #: selector, an off-centre area or target, a target shape of its own) is solved by PMPCSolver alone
-        self.supported = bool(np.array_equal(pr.C, np.hstack([np.eye(p), np.zeros((p, n - p))]))
-                              and pr.concentric)
+        self.mo = pr.sets.m_outer
+        self.mex = max(len(pr.outer_vertices(k)) for k in pr.horizons)
+        #: (P-MPC) of :mod:`twostage.denied.pmpc_model` in the batch's variables, its generated solver and check
+        self.model = pmpc_model.ReducedModel(pr, q=self.q, mo=self.mo, v_prox=v_prox)
+        self.nz, self.m = self.model.nz, self.model.m
+        self.iu, self.iv, self.iw, self.ir = self.model.iu, self.model.iv, self.model.iw, self.model.ir
+        self.mi, self.mw = self.model.mi, self.model.mw
+        self._ipm: ipm.GeneratedIPM | None = None
+        self._checker: pmpc_model.CheckModel | None = None
+        #: every layout the problem accepts (selector, centres, shapes, W, discrete models) is covered
+        self.supported = True
         self._h: dict[int, _Horizon] = {}
         self._stacks: dict[tuple, dict] = {}
         self._step: tuple | None = None           # (x bytes, j) of the cached step
@@ -190,7 +187,22 @@ class FastPMPCSolver(PMPCSolver):
             return "ipopt"
         if self.backends_used:
             return "+".join(sorted(self.backends_used))
-        return "c" if self.backend != "numpy" and fast_ipm.compiled_available() else "numpy"
+        return self.ipm_solver.backend_name
+
+    @property
+    def ipm_solver(self) -> ipm.GeneratedIPM:
+        """The generic interior point on the functions generated from :attr:`model` (built on first use:
+        compiled once per problem structure, cached by the hash of the generated source)."""
+        if self._ipm is None:
+            self._ipm = ipm.GeneratedIPM(self.model.model, backend=self.backend)
+        return self._ipm
+
+    @property
+    def checker(self) -> pmpc_model.CheckModel:
+        """The batched own check (the rows of :func:`twostage.denied.pmpc_model.definition`)."""
+        if self._checker is None:
+            self._checker = pmpc_model.CheckModel(self.pr, q=self.q, mex=self.mex)
+        return self._checker
 
     def build_all(self, ball: bool = True) -> None:
         """Precompute the horizon data, build the C kernel (once per machine, cached) and, for (P-MPC),
@@ -199,8 +211,7 @@ class FastPMPCSolver(PMPCSolver):
             return super().build_all(ball)
         for h in self.pr.horizons:
             self._horizon(h)
-        if self.backend != "numpy":
-            fast_ipm.compiled_available()
+        self.ipm_solver
         if ball:
             self.prepare(self.pr.x0)
 
@@ -240,26 +251,17 @@ class FastPMPCSolver(PMPCSolver):
         Mq = np.zeros((n, q * n))
         for i, b in enumerate(blocks):
             Mq[:, i * n:(i + 1) * n] = M[:, b * n:(b + 1) * n]
-        nz = self.nz
-        A, Dinv = pr.A_inner, pr.Delta_inv
-        # e = A (r + Mq w) - rN = A a + E z,  E = [A Y, 0, A Mq, -I]
-        E = np.zeros((n, nz))
-        E[:, self.iu] = A @ Y
-        E[:, self.iw] = A @ Mq
-        E[:, self.ir] = -np.eye(n)
-        Hf = E.T @ Dinv @ E
-        Hf[self.iu, self.iu] += 2 * Y.T @ t.Xi3 @ Y
-        pad = np.r_[np.arange(nu, n), [n + p + i for i in range(len(blocks) * n, q * n)]].astype(int)
-        Hf[pad, pad] += 1.0                                   # inert padding
-        # gradient at z = 0: [2 Y^T (Xi2^T x + Xi3 a)]_u + E^T Dinv A a,  a = Ax x
-        Gx = E.T @ Dinv @ A @ Ax
-        Gx[self.iu] += 2 * Y.T @ (t.Xi2.T + t.Xi3 @ Ax)
-        F0 = t.Xi1 + 2 * t.Xi2 @ Ax + Ax.T @ t.Xi3 @ Ax + 0.5 * Ax.T @ A.T @ Dinv @ A @ Ax
+        umask = np.zeros(n)
+        umask[nu:] = 1.0
+        wmask = np.zeros(max(q, 1))
+        wmask[len(blocks):] = 1.0
+        NT = np.zeros((n, n))
+        if t.N.size:
+            NT[:t.N.shape[1]] = t.N.T
         Vex = np.asarray(pr.outer_vertices(h), float)
-        mex = max(len(pr.outer_vertices(k)) for k in pr.horizons)
-        Vex = np.vstack([Vex, np.repeat(Vex[:1], mex - len(Vex), axis=0)])
-        H = _Horizon(h, nu, blocks, Y, Ax, pr.C @ Y, Mq, pr.sets.padded_outer(h), 0.5 * (Hf + Hf.T), Gx,
-                     0.5 * (F0 + F0.T), t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None)
+        Vex = np.vstack([Vex, np.repeat(Vex[:1], self.mex - len(Vex), axis=0)])
+        H = _Horizon(h, nu, blocks, Y, Ax, Mq if q else np.zeros((n, 1)), pr.sets.padded_outer(h), umask, wmask, NT,
+                     t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None)
         self._h[h] = H
         return H
 
@@ -272,9 +274,10 @@ class FastPMPCSolver(PMPCSolver):
         rN = zf[n + p + n:n + p + 2 * n]
         w = zf[n + p + 2 * n:].reshape(-1, n)
         u = H.Y.T @ (r - H.Ax @ x)
-        v = self.LT @ s
+        c1 = self.pr.area.center
+        v = self.LT @ (s - c1)
         if not np.all(np.isfinite(v)) or np.linalg.norm(v) < 1e-12:
-            v = self.LT @ np.asarray(x, float)[:p]
+            v = self.LT @ (self.pr.positions(x) - c1)
         wq = np.zeros(self.q * n)
         for i, b in enumerate(H.blocks):
             if b < len(w):
@@ -374,7 +377,7 @@ class FastPMPCSolver(PMPCSolver):
                     lam0[i, 2 * self.mo + self.mi + nb * self.mw:] = 0.0
             kinds.append(kind)
         tic = time.perf_counter()
-        out = fast_ipm.solve_batch(self._batch(hs, x), z0, lam0, t0, self.ipm, backend=self.backend)
+        out = self.ipm_solver.solve(self._batch_params(hs, x), z0, lam0, t0, self.ipm)
         z, lam, t, conv, iters, err = out.z, out.lam, out.t, out.converged, out.iterations, out.error
         dt = time.perf_counter() - tic
         self.backends_used.add(out.backend)
@@ -398,60 +401,42 @@ class FastPMPCSolver(PMPCSolver):
     def _check(self, hs: list[_Horizon], x: np.ndarray, z: np.ndarray):
         """The solutions of the reduced points ``z`` (B, nz), their own check and their values, batched.
 
-        The check is :meth:`PMPCSolver.violation` evaluated on every row at once (the same residuals
-        over the exact vertex lists, the full lifted membership with the dropped blocks at zero, the
-        reachability rows and ``W``); the value is :meth:`PMPCSolver.objective`.
+        The check evaluates the rows of :func:`twostage.denied.pmpc_model.definition` at the points in the
+        IPOPT layout (:class:`~twostage.denied.pmpc_model.CheckModel`: the exact vertex lists, the
+        membership with the kept maps - the dropped blocks are at zero -, the reachability rows, ``W``,
+        (5.42)) and takes the largest violation in distance units; the value is the definition's cost.
         """
         pr = self.pr
-        n, p = pr.n, pr.p
+        n = pr.n
         st = self._stacked(hs)
         Y, a, Mq = st["Y"], st["Ax"] @ x, st["Mq"]
         u, v, wq, rN = z[:, self.iu], z[:, self.iv], z[:, self.iw], z[:, self.ir].copy()
         r = a + (Y @ u[:, :, None])[:, :, 0]
         us = v / np.sqrt((v * v).sum(axis=1))[:, None]
-        s = pr.d1 * (us @ self.LinvT.T)
-        r0 = r + (Mq @ wq[:, :, None])[:, :, 0]
-        X1, X2, X3 = st["X1"], st["X2"], st["X3"]
-        outer = (x @ X1 @ x) + 2 * ((x @ X2) * r).sum(axis=1) + (r * (X3 @ r[:, :, None])[:, :, 0]).sum(axis=1)
-        e = r0 @ pr.A_inner.T - rN
-        values = outer + 0.5 * (e * (e @ pr.Delta_inv.T)).sum(axis=1)
-        # the own check (PMPCSolver.violation, row by row)
-        c = r[:, :p]
-        V = st["Vex"]
-        nvec = s @ pr.D_p.T
-        nn = np.maximum(np.sqrt((nvec * nvec).sum(axis=1)), 1e-300)
-        sep = ((c[:, None, :] + V - s[:, None, :]) * nvec[:, None, :]).sum(axis=2) / nn[:, None]
-        sphere = np.abs(np.sqrt(np.maximum((s * nvec).sum(axis=1), 0.0)) - pr.d1)
-        rho = float(np.linalg.norm(x[:p]))
-        ball = rho - np.sqrt(((c[:, None, :] + V) ** 2).sum(axis=2))
-        Q = (rN[:, None, :p] + self.Vi) @ self.L
-        psts = pr.d2 - np.sqrt((Q * Q).sum(axis=2))
-        memb = np.abs(r0 - r - (Mq @ wq[:, :, None])[:, :, 0]).max(axis=1)
+        s = pr.area.center + pr.d1 * (us @ self.LinvT.T)
+        r0 = r + (Mq[:, :, :wq.shape[1]] @ wq[:, :, None])[:, :, 0] if wq.shape[1] else r.copy()
         B = z.shape[0]
-        wb = wq.reshape(B, self.q, n)
-        kept = st["kept"]
-        wrow = np.where(kept[:, :, None], wb @ self.Gw.T - self.gw, -np.inf).reshape(B, -1).max(axis=1)
-        viol = np.maximum.reduce([np.maximum(0.0, -sep.min(axis=1)), sphere, np.maximum(0.0, -ball.min(axis=1)),
-                                  np.maximum(0.0, -psts.min(axis=1)), memb, np.maximum(0.0, wrow)])
-        for i, H in enumerate(hs):
-            if H.N is not None:
-                viol[i] = max(viol[i], float(np.max(np.abs(H.N.T @ (r[i] - H.Ax @ x)))))
-        finite = np.all(np.isfinite(z), axis=1)
-        viol = np.where(finite, viol, np.inf)
+        chk = self.checker
+        params = chk.par.pack(B, {"x": np.tile(x, (B, 1)), "M": Mq, "Xi1": st["X1"], "Xi2": st["X2"],
+                                  "Xi3": st["X3"], "Vo": st["Vex"], "NT": st["NT"], "Vt": st["Ax"]})
+        viol, values = chk.evaluate(np.hstack([r, s, r0, rN, wq]), params)
+        del n
         return dict(r=r, s=s, r0=r0, rN=rN, wq=wq), viol, values
 
     def _state_of(self, h: int, x: np.ndarray, res: SubproblemResult) -> tuple:
         """``(z, lam, t)`` of an IPOPT result in the batch's layout: the reduced point and, when IPOPT's
         multipliers are there, the multipliers of the same constraints rescaled to the batch's rows
-        (``t`` is recomputed from the point; ``lam = None`` without multipliers)."""
+        (:class:`~twostage.denied.pmpc_model.ReducedModel`'s scales; ``t`` is recomputed from the point;
+        ``lam = None`` without multipliers)."""
         H = self._horizon(h)
         z = self._reduce(H, x, res.z)
         if res.lam_g is None or res.lam_x is None:
             return z, None, None
         pr = self.pr
-        n, p, mo, mi, mw = pr.n, pr.p, self.mo, self.mi, self.mw
+        n, mo, mi, mw = pr.n, self.mo, self.mi, self.mw
         lg, lx = -np.asarray(res.lam_g, float), np.asarray(res.lam_x, float)
-        rho = float(np.linalg.norm(np.asarray(x, float)[:p]))
+        rho = float(np.linalg.norm(pr.positions(x) - pr.area.center))
+        Gw = pr.W.H[0]
         lam = np.zeros(self.m)
         lam[:mo] = pr.d1 * lg[:mo]                                   # (5.41): g = d1 G1
         lam[mo:2 * mo] = 2 * rho * lg[mo + 1:2 * mo + 1]             # (5.44): g = 2 rho G2
@@ -463,8 +448,8 @@ class FastPMPCSolver(PMPCSolver):
             rows = slice(2 * mo + mi + k * mw, 2 * mo + mi + (k + 1) * mw)
             if box is not None:                                      # W rows are +-e_i: the bound multipliers
                 lxb = lx[w0 + b * n:w0 + (b + 1) * n]
-                i = np.argmax(np.abs(self.Gw), axis=1)
-                sign = np.sign(self.Gw[np.arange(mw), i])
+                i = np.argmax(np.abs(Gw), axis=1)
+                sign = np.sign(Gw[np.arange(mw), i])
                 lam[rows] = np.maximum(sign * lxb[i], 0.0)
             else:
                 lam[rows] = np.maximum(-lg[nf + b * mw:nf + (b + 1) * mw], 0.0)
@@ -479,21 +464,18 @@ class FastPMPCSolver(PMPCSolver):
             return {k: a[:len(key)] for k, a in full.items()}
         st = self._stacks.get(key)
         if st is None:
-            names = ("Hf", "Gx", "F0", "CY", "Ax", "Vo", "Y", "Mq", "X1", "X2", "X3", "Vex")
+            names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "X1", "X2", "X3", "Vex")
             st = {k: np.ascontiguousarray(np.stack([getattr(H, k) for H in hs])) for k in names}
-            st["CAx"] = self.pr.C @ st["Ax"]
-            st["kept"] = np.array([[k < len(H.blocks) for k in range(self.q)] for H in hs])
             self._stacks[key] = st
         return st
 
-    def _batch(self, hs: list[_Horizon], x: np.ndarray) -> fast_ipm.IPMBatch:
-        """The interior-point data of the horizons ``hs`` at the state ``x``."""
-        pr = self.pr
-        c1, c2, c3 = self._consts
+    def _batch_params(self, hs: list[_Horizon], x: np.ndarray) -> np.ndarray:
+        """The parameters of :attr:`model` for the horizons ``hs`` at the state ``x`` (B, np)."""
         st = self._stacked(hs)
-        return fast_ipm.IPMBatch(
-            pr.n, pr.p, self.q, self.L, pr.D_p, self.Vi, self.Gw, self.gw, pr.d2, float(np.linalg.norm(x[:pr.p])),
-            c1, c2, c3, st["Hf"], st["Gx"] @ x, (st["F0"] @ x) @ x, st["CY"], st["CAx"] @ x, st["Vo"])
+        B = len(hs)
+        return self.model.par.pack(B, {"x": np.tile(x, (B, 1)), "a": st["Ax"] @ x, "Y": st["Y"], "M": st["Mq"],
+                                       "Xi1": st["X1"], "Xi2": st["X2"], "Xi3": st["X3"], "Vo": st["Vo"],
+                                       "umask": st["umask"], "wmask": st["wmask"]})
 
     def _shift(self, Ho: _Horizon, Hn: _Horizon, z: np.ndarray, x) -> np.ndarray:
         """A reduced point of ``Ho`` (previous step) as a start for ``Hn`` at ``x``."""

@@ -62,6 +62,7 @@ from typing import Sequence
 
 import numpy as np
 
+from twostage.denied import pmpc_model
 from twostage.denied.oracle import FeasibilityResult, feasibility_oracle, problem_oracle  # noqa: F401
 from twostage.denied.problem import BACKOFF, IPOPT_DEFAULTS, IPOPT_WARM, SQP_DEFAULTS, DeniedAreaProblem
 from twostage.errors import ConfigError, SolverError
@@ -189,35 +190,11 @@ class _NLP:
         M = ca.DM(Mk)                           # the kept lifted maps: constants of the instance
         Vo = ca.SX.sym("Vo", mo, p)
         Vi = ca.SX.sym("Vi", mi, p)
-        Dp = ca.DM(pr.D_p)                      # the area's shape S_1
-        Dt = ca.DM(pr.target.shape)             # the target's shape S_2 (= D_p for the thesis)
-        first = pr.position == tuple(range(p))
-        sel = (lambda z: z[:p]) if first else (lambda z: z[list(pr.position)])   # C z
-        c1 = None if pr.area.is_centered else ca.DM(pr.area.center)
-        c2 = None if pr.target.is_centered else ca.DM(pr.target.center)
-        e = ca.mtimes(ca.DM(pr.A_inner), r0) - rN
-        f = (ca.mtimes([x.T, Xi1, x]) + 2 * ca.mtimes([x.T, Xi2, r]) + ca.mtimes([r.T, Xi3, r])
-             + 0.5 * ca.mtimes([e.T, ca.DM(pr.Delta_inv), e]))
-        # positions about the area's centre c_1 (s is the absolute boundary point r_s)
-        cpos = sel(r) if c1 is None else sel(r) - c1
-        sc = s if c1 is None else s - c1
-        nvec = ca.mtimes(Dp, sc)
-        g = [ca.dot(cpos + Vo[k, :].T - sc, nvec) for k in range(mo)]          # (5.41)
-        if not fixed_s:
-            g.append(ca.mtimes([sc.T, Dp, sc]) - pr.d1 ** 2)                 # (5.42)
-        if ball:
-            rho2 = ca.sumsqr(sel(x) if c1 is None else sel(x) - c1)
-            g += [rho2 - ca.sumsqr(cpos + Vo[k, :].T) for k in range(mo)]  # (5.44)
-        for k in range(mi):                                                  # (5.24)
-            y = sel(rN) + Vi[k, :].T if c2 is None else sel(rN) + Vi[k, :].T - c2
-            g.append(pr.d2 ** 2 - ca.mtimes([y.T, Dt, y]))
-        g += list(ca.vertsplit(r0 - r - (ca.mtimes(M, w) if q else 0)))   # lifted W^o membership
-        if self.box is None:
-            for b in range(q):
-                wb = w[b * n:(b + 1) * n]
-                g += list(ca.vertsplit(ca.mtimes(ca.DM(Gw), wb) - ca.DM(gw)))
-        if self.n_reach:                                                     # h < c: reachable r only
-            g += list(ca.vertsplit(ca.mtimes(ca.DM(terms.N.T), r - ca.mtimes(ca.DM(terms.Vt), x))))
+        rows = pmpc_model.definition(                                        # the one definition of (P-MPC)
+            pr, r=r, s=s, r0=r0, rN=rN, w=w, x=x, Xi1=Xi1, Xi2=Xi2, Xi3=Xi3, Vo=Vo, Vi=Vi, M=M if q else None,
+            q=q, ball=ball, sphere=not fixed_s, W=(ca.DM(Gw), ca.DM(gw)) if self.box is None else None,
+            reach=(ca.DM(terms.N.T), ca.DM(terms.Vt)) if self.n_reach else None)
+        f, g = rows.f, rows.all()
         par = [x, ca.vec(Xi1), ca.vec(Xi2), ca.vec(Xi3), ca.vec(Vo), ca.vec(Vi)]
         if fixed_s:
             zvars = ca.vertcat(r, r0, rN, w)
