@@ -1,19 +1,22 @@
 """Run every embedded example through the CLI and save (or compare) its machine-independent output.
 
 A refactor keeps behaviour: ``python scripts/example_results.py save DIR`` before it, then
-``python scripts/example_results.py compare DIR`` after it. Each case runs the installed ``twostage``
-command in a subprocess; what is compared is ``result.json`` (or the campaign's ``trials.jsonl`` and
-``campaign.json``) with the volatile keys (timings, worker counts) removed, and the printed summary
-with its timing lines removed.
+``python scripts/example_results.py compare DIR`` after it. Each case runs the command line
+(:func:`twostage.cli.app.main`) in this process, its output captured (``run_case(...,
+subprocess=True)``: the installed ``twostage`` command in a subprocess); what is compared is
+``result.json`` (or the campaign's ``trials.jsonl`` and ``campaign.json``) with the volatile keys
+(timings, worker counts) removed, and the printed summary with its timing lines removed.
 
 The reference copies used by ``tests/test_examples_unchanged.py`` live in ``tests/data/examples``.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import re
-import subprocess
+import subprocess as _subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -45,14 +48,27 @@ def strip(record):
     return record
 
 
-def run_case(name: str, workdir: Path) -> dict:
+def _cli(args: list[str]) -> tuple[int, str, str]:
+    """The command line in this process: (exit status, stdout, stderr)."""
+    from twostage.cli.app import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(args)
+    return code, out.getvalue(), err.getvalue()
+
+
+def run_case(name: str, workdir: Path, *, subprocess: bool = False) -> dict:
     """Run one case in ``workdir``; returns {"files": {name: stripped JSON}, "stdout": [lines]}."""
     out = workdir / name
     args = list(CASES[name]) + ["--out", str(out)]
-    proc = subprocess.run([sys.executable, "-m", "twostage", *args],
-                          capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{name}: exit {proc.returncode}: {proc.stderr.strip()}")
+    if subprocess:
+        proc = _subprocess.run([sys.executable, "-m", "twostage", *args], capture_output=True, text=True, check=False)
+        code, stdout, stderr = proc.returncode, proc.stdout, proc.stderr
+    else:
+        code, stdout, stderr = _cli(args)
+    if code != 0:
+        raise RuntimeError(f"{name}: exit {code}: {stderr.strip()}")
     files = {}
     if (out / "result.json").exists():
         files["result.json"] = strip(json.loads((out / "result.json").read_text()))
@@ -63,7 +79,7 @@ def run_case(name: str, workdir: Path) -> dict:
         files["campaign.json"] = strip(json.loads((out / "campaign.json").read_text()))
     # a table row with rates ends in a timing column: drop that last field
     stdout = [" ".join(line.split()[:-1]) if "%" in line else line
-              for line in proc.stdout.replace(str(workdir), "WORKDIR").splitlines() if not _TIMING_LINE.search(line)]
+              for line in stdout.replace(str(workdir), "WORKDIR").splitlines() if not _TIMING_LINE.search(line)]
     return {"files": files, "stdout": stdout}
 
 

@@ -1,6 +1,6 @@
 """Run the fuzzing tests (tests/test_reliability_fuzz.py) and print the cases tried per entry point.
 
-    python scripts/fuzz_counts.py            # the test-suite numbers (about 30 s on 2 cores)
+    python scripts/fuzz_counts.py            # the documented numbers (scale 1; the test suite runs 0.25)
     python scripts/fuzz_counts.py --scale 10 # ten times as many examples per entry point
 
 The examples are derandomized, so the same scale gives the same cases and counts on every run. Prints

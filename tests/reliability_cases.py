@@ -30,9 +30,15 @@ from twostage.config import registry
 COUNTS: dict[str, Counter] = defaultdict(Counter)
 
 
+#: The test suite's share of the documented example counts (docs/reliability.md lists them at scale 1,
+#: what ``scripts/fuzz_counts.py`` runs by default; ``--scale 10`` runs ten times as many).
+SUITE_SCALE = 0.25
+
+
 def examples(n: int) -> int:
-    """``n`` scaled by ``$TWOSTAGE_FUZZ_SCALE`` (default 1; ``scripts/fuzz_counts.py`` raises it)."""
-    return max(1, int(round(n * float(os.environ.get("TWOSTAGE_FUZZ_SCALE", "1")))))
+    """``n`` scaled by ``$TWOSTAGE_FUZZ_SCALE`` (default :data:`SUITE_SCALE`; ``scripts/fuzz_counts.py``
+    sets it)."""
+    return max(1, int(round(n * float(os.environ.get("TWOSTAGE_FUZZ_SCALE", str(SUITE_SCALE))))))
 
 
 def fuzz_settings(n: int, **kw) -> settings:

@@ -214,11 +214,18 @@ solver: {tolerance: 1e-4, scan_points: 40}
 """
 
 
-def test_user_yaml_3d_no_plots(tmp_path):
-    cfg_path = tmp_path / "my3d.yaml"
+@pytest.fixture(scope="module")
+def user_3d(tmp_path_factory):
+    """``twostage solve my3d.yaml --no-plots`` once: (exit code, stdout, stderr, config path, out dir)."""
+    work = tmp_path_factory.mktemp("user3d")
+    cfg_path = work / "my3d.yaml"
     cfg_path.write_text(USER_3D)
-    out_dir = tmp_path / "res"
-    code, out, err = run(["solve", str(cfg_path), "--out", str(out_dir), "--no-plots"])
+    out_dir = work / "res"
+    return (*run(["solve", str(cfg_path), "--out", str(out_dir), "--no-plots"]), cfg_path, out_dir)
+
+
+def test_user_yaml_3d_no_plots(user_3d):
+    code, out, err, cfg_path, out_dir = user_3d
     assert code == 0, err
     assert "Traceback" not in err
     res = _strict_json(out_dir / "result.json")
@@ -234,15 +241,14 @@ def test_user_yaml_3d_no_plots(tmp_path):
     assert "tf = " in out
 
 
-def test_user_yaml_3d_plots(tmp_path):
-    """The plotting functions on a p = 3 result: projection and 3-D axes figures."""
+def test_user_yaml_3d_plots(user_3d, tmp_path):
+    """The plotting functions on a p = 3 result (the one of test_user_yaml_3d_no_plots): projection and
+    3-D axes figures."""
     from twostage.plotting.timecostly import figures_time_costly, plot_time_costly
 
-    cfg_path = tmp_path / "my3d.yaml"
-    cfg_path.write_text(USER_3D.replace("scan_points: 40", "scan_points: 20"))
-    code, _, err = run(["solve", str(cfg_path), "--out", str(tmp_path), "--no-plots"])
+    code, _, err, _, out_dir = user_3d
     assert code == 0, err
-    res = _strict_json(tmp_path / "result.json")
+    res = _strict_json(out_dir / "result.json")
     figs = figures_time_costly(res)
     assert list(figs) == ["fig4_5_trajectory.png", "fig4_5_trajectory_3d.png", "fig4_4_objective.png",
                           "fig4_3_bisection.png", "time_series.png"]
@@ -266,16 +272,15 @@ def _console_command() -> list[str]:
 
 
 def test_console_script_entry_point(tmp_path):
-    """The console script: exit status, one-line stderr, and the embedded examples (package data)."""
+    """The console script: exit status and one-line stderr (one process start; the commands themselves
+    are tested in-process above)."""
     env = {k: v for k, v in os.environ.items() if k != "TWOSTAGE_DEBUG"}
     bad = tmp_path / "bad.yaml"
     bad.write_text("- not a mapping\n")
     proc = subprocess.run(_console_command() + ["solve", str(bad)], capture_output=True, text=True, env=env,
                           timeout=120)
-    assert proc.returncode == 2
+    assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.strip() == f"twostage: error: {bad}: the top level must be a mapping of keys, got a list"
-    proc = subprocess.run(_console_command() + ["examples"], capture_output=True, text=True, env=env, timeout=120)
-    assert proc.returncode == 0 and "thesis-ch4" in proc.stdout
 
 
 def test_ctrl_c_inside_a_c_extension_is_an_interrupt(monkeypatch, tmp_path):
