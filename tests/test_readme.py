@@ -1,5 +1,6 @@
 """The README works as written: its quick start and API tour run (in a scratch directory) and print
-what they say, the install lines are the ones CI uses, and its links point at files that exist."""
+what they say, the install lines are the ones CI uses, and its links point at files that exist.
+(A call of ``ts.solve`` that a block repeats with the same arguments is answered once per module.)"""
 from __future__ import annotations
 
 import contextlib
@@ -29,9 +30,28 @@ def _tour_blocks() -> list[str]:
     return _python_blocks(_section("A short tour of the API"))
 
 
+_SOLVED: dict = {}
+
+
+def _solve_once(config, **options):
+    """``twostage.solve`` that answers a repeated call (same example, same options) with the result of
+    the first: the quick start and the tour both solve thesis-ch4; everything else runs as written."""
+    import twostage.api
+
+    key = (config, tuple(sorted(options.items()))) if isinstance(config, str) else None
+    if key is None:
+        return twostage.api.solve(config, **options)
+    if key not in _SOLVED:
+        _SOLVED[key] = twostage.api.solve(config, **options)
+    return _SOLVED[key]
+
+
 def _run(code: str, label: str) -> str:
+    import twostage
+
     out = io.StringIO()
-    with contextlib.redirect_stdout(out):
+    with contextlib.redirect_stdout(out), pytest.MonkeyPatch.context() as mp:
+        mp.setattr(twostage, "solve", _solve_once)
         exec(compile(code, label, "exec"), {})
     return out.getvalue()
 

@@ -285,11 +285,17 @@ def test_p9_without_a_compiler_falls_back_and_says_so(tmp_path, monkeypatch):
     say so, and the warning is recorded."""
     from twostage import codegen
 
+    from twostage.config import load_config
+    from twostage.examples import example_path
+
     monkeypatch.setenv(codegen.ENV_CC, "none")
     codegen.reset_warnings()
+    cfg = load_config(example_path("thesis-ch6"))
+    cfg["model"]["identification"]["duration"] = 15           # a shorter identification: half the run time
+    path = tmp_path / "ch6.yaml"
+    path.write_text(rc.dump_yaml(cfg), encoding="utf-8")
     out_dir = tmp_path / "q"
-    code, out, err = rc.run_cli(["solve", "--example", "thesis-ch6", "--trials", "1", "--no-plots",
-                                 "--out", str(out_dir)])
+    code, out, err = rc.run_cli(["solve", str(path), "--trials", "1", "--no-plots", "--out", str(out_dir)])
     assert code == 0 and "Traceback" not in err
     res = strict_json(out_dir / "result.json")
     text = json.dumps(res)
