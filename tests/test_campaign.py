@@ -171,14 +171,15 @@ def test_resume_after_max_trials_and_truncated_line(runs, small, tmp_path):
 
 
 def test_resume_after_interrupt(runs, small, tmp_path):
-    """Ctrl-C after 2 rows (a KeyboardInterrupt from the progress callback) on a process pool."""
+    """Ctrl-C after 2 rows (a KeyboardInterrupt from the progress callback), in-process (a real SIGINT on a
+    pool: test_runtime.py)."""
     ref = [cp.comparable(r) for r in runs["inprocess"][0]]
 
     def stop(k, n, row):
         if k == 2:
             raise KeyboardInterrupt
 
-    run = cp.run_campaign(small, tmp_path, lambda: ex.make_executor("pool", 2), progress=stop)
+    run = cp.run_campaign(small, tmp_path, lambda: ex.make_executor("inprocess"), progress=stop)
     assert run.interrupted and run.ran == 2 and run.remaining == 6
     assert _no_children()
     again = cp.run_campaign(small, tmp_path, resume=True)
@@ -655,9 +656,10 @@ def _untimed(text: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def sweep_ch5(tmp_path_factory):
-    """sweep-ch5, 4 trials: through run_sweep (a pool of 2) and through the CLI (in-process)."""
+    """sweep-ch5, 4 trials: through run_sweep and through the CLI, both in-process (the executors are
+    compared on the small campaign of ``runs``)."""
     d = tmp_path_factory.mktemp("sweep_ch5")
-    result = cp.run_sweep("sweep-ch5", d / "api", workers=2, max_trials=4)
+    result = cp.run_sweep("sweep-ch5", d / "api", workers=1, max_trials=4)
     out = io.StringIO()
     code = cli_sweep.run_sweep(_parse(["sweep", "--example", "sweep-ch5", "--out", str(d / "cli"), "--workers", "1",
                                        "--max-trials", "4", "--no-plots", "--progress", "1000"]), out)
@@ -668,7 +670,7 @@ def sweep_ch5(tmp_path_factory):
 def test_run_sweep_rows(sweep_ch5):
     result, _, d = sweep_ch5
     run = result.run
-    assert (run.planned, run.ran, run.errors, run.remaining, run.executor) == (30, 4, 0, 26, "pool(2)")
+    assert (run.planned, run.ran, run.errors, run.remaining, run.executor) == (30, 4, 0, 26, "inprocess")
     rows = result.rows()
     assert [(r["cell"], r["replicate"]) for r in rows] == [(0, 0), (0, 1), (0, 2), (0, 3)]
     cli_rows = _sorted(cp.TrialStore(d / "cli").read_rows())
@@ -740,7 +742,7 @@ def test_run_sweep_interrupt_and_resume(tmp_path):
     assert again.run.finished_before == 2 and again.run.ran == 1 and again.table.total["finished"] == 3
     nothing = cp.run_sweep(cfg, tmp_path, workers=1, resume=True)
     assert nothing.run.ran == 0 and nothing.summary().startswith("nothing to run: every trial is finished\n\n")
-    with pytest.raises(ConfigError, match=r"^--retry-errors: only with --resume$"):
+    with pytest.raises(ConfigError, match=r"^retry_errors: only with resume=True$"):
         cp.run_sweep(cfg, tmp_path, retry_errors=True)
     with pytest.raises(ConfigError, match=r"^config: expected a campaign, a mapping"):
         cp.run_sweep(42, tmp_path)
