@@ -249,7 +249,7 @@ def test_large_n_against_clarabel():
     Q0, b0, I = (A + A.T) / 2, rng.normal(size=n), np.eye(n)
     b2 = -0.3 * np.ones(n) / math.sqrt(n)
     res = solve_qc2qp(Q0, b0, I, np.zeros(n), -1.0, I, b2, -0.5)
-    assert res.strong_duality and res.property_details["sdp_solver"].startswith("dual_newton")
+    assert res.strong_duality and res.property_details["sdp_solver"] == "dual_newton"
     M = [homogenize(Q0, b0, 0.0), homogenize(I, np.zeros(n), -1.0), homogenize(I, b2, -0.5)]
     E = np.zeros((n + 1, n + 1))
     E[0, 0] = 1.0

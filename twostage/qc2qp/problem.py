@@ -7,10 +7,10 @@
 
 Numerical conventions
 ---------------------
-Internally the homogenised matrices (3.1) are normalised to unit Frobenius norm
-(``M~i = M(qi) / ||M(qi)||_F``); this does not change (SP) except for a positive
-scaling of the objective and of the multipliers.  All tolerances below are
-applied to the normalised problem and are recorded in the result:
+:func:`~twostage.qc2qp.solve_qc2qp` builds this data in the normal frame of :mod:`twostage.qc2qp.frame`
+(unit-size functions, the feasible set in the unit ball), where the tolerances below are scale free; the
+homogenised matrices (3.1) are normalised to unit Frobenius norm (``M~i = M(qi) / ||M(qi)||_F``).  The
+verdict is the verifier's (:mod:`twostage.qc2qp.verify`); these tolerances steer the solver and the recovery:
 
 * ``rank_tol`` -- an eigenvalue of X^ (resp. Z^) counts as non-zero when it is
   larger than ``rank_tol`` times the largest eigenvalue (for Z^ at least
@@ -19,9 +19,10 @@ applied to the normalised problem and are recorded in the result:
 * ``sign_tol`` -- a value ``M~i . x x^T`` (for a piece ``x`` of a rank-one
   decomposition of X^) counts as non-zero when its modulus exceeds
   ``sign_tol * trace(X^)``; same for the cross term ``M~1 . x1 x2^T``.
-* ``feas_tol`` -- a point is feasible when ``qi(z) <= feas_tol * ||M(qi)||_F * (1 + ||z||)^2``.
-* ``gap_tol`` -- a feasible point is certified globally optimal when
-  ``q0(z) - y0 <= gap_tol * ||M(q0)||_F * (1 + ||z||)^2``.
+* ``feas_tol`` -- the verifier's feasibility tolerance: ``qi(z) <= feas_tol * m_i(z)``, ``m_i(z)`` the size of
+  the terms of ``qi(z)``; also the polishing steps' target.
+* ``gap_tol`` -- the verifier's ``eps``: certified when ``q0(z) - l <= gap_tol (1 + |q0(z)|)`` for a proven
+  lower bound ``l``.
 * ``psd_tol`` -- the dual slack must satisfy ``lambda_min(Z~) >= -psd_tol * max(1, lambda_max(Z~))``
   and the multipliers ``y~i >= -psd_tol`` (they are then clipped at 0), otherwise
   :class:`SolverError`.
@@ -218,9 +219,9 @@ def dual_function(data: QC2QPData, mult: tuple[float, float]) -> float:
 
     Evaluated in closed form: with ``Q(y) = Q0 + y1 Q1 + y2 Q2`` and ``b(y) = b0 + y1 b1 + y2 b2``,
     ``g = y1 c1 + y2 c2 - b(y)^T Q(y)^+ b(y)`` when ``Q(y)`` is PSD and ``b(y)`` lies in its range
-    (Schur complement of (3.4)); ``-inf`` otherwise. For ``y >= 0`` it is a valid lower bound on
-    (QP0) by weak duality whatever produced ``y`` — this is how certificates are re-verified. The
-    PSD and range tests use a relative tolerance of 1e-9.
+    (Schur complement of (3.4)); ``-inf`` otherwise. For ``y >= 0`` it is a lower bound on (QP0) by weak
+    duality whatever produced ``y``; it is reported (``dual_function_bound``), while the certificate itself
+    is :func:`twostage.qc2qp.verify.verify_certificate`'s. The PSD and range tests are relative (1e-9, 1e-7).
 
     Parameters
     ----------
@@ -236,12 +237,15 @@ def dual_function(data: QC2QPData, mult: tuple[float, float]) -> float:
     Q = data.Q[0] + y1 * data.Q[1] + y2 * data.Q[2]
     b = data.b[0] + y1 * data.b[1] + y2 * data.b[2]
     w, U = np.linalg.eigh(0.5 * (Q + Q.T))
-    scale = max(1.0, float(np.max(np.abs(w))))
+    # thresholds relative to the size of the terms that make up Q(y) and b(y) (no absolute 1)
+    scale = (np.linalg.norm(data.Q[0], 2) + y1 * np.linalg.norm(data.Q[1], 2) + y2 * np.linalg.norm(data.Q[2], 2)
+             ) or 1e-300
+    bscale = (np.linalg.norm(data.b[0]) + y1 * np.linalg.norm(data.b[1]) + y2 * np.linalg.norm(data.b[2])) or 1e-300
     if w[0] < -1e-9 * scale:
         return -np.inf
     bt = U.T @ b
     small = w <= 1e-9 * scale
-    if np.any(np.abs(bt[small]) > 1e-7 * max(1.0, float(np.linalg.norm(b)))):
+    if np.any(np.abs(bt[small]) > 1e-7 * bscale):
         return -np.inf  # b(y) not in the range of Q(y): the Lagrangian is unbounded below
     val = y1 * data.c[1] + y2 * data.c[2] - float(np.sum(bt[~small] ** 2 / w[~small]))
     return float(val)

@@ -1,13 +1,14 @@
 """(QP0) by its semidefinite relaxation (SP) and dual (SD): Theorem 3.2 (Chapter 3).
 
-:func:`solve_qc2qp` solves (SP) with cvxpy, reads the dual (SD) solution
-``(y0, y1, y2, Z = M(q0) - y0 I00 + y1 M(q1) + y2 M(q2))`` from the constraint duals, tests Property I+
+:func:`solve_qc2qp` brings the problem to its normal frame (:mod:`twostage.qc2qp.frame`), solves (SP) there
+(cvxpy with Clarabel or SCS; for n > 12 the three-variable (SD) directly, :mod:`twostage.qc2qp.sd_barrier`),
+reads the dual (SD) solution ``(y0, y1, y2, Z = M(q0) - y0 I00 + y1 M(q1) + y2 M(q2))``, tests Property I+
 (Definition 3.2) and, when strong duality holds, recovers a global minimiser through the constructive
-cases of the proof of Theorem 3.2 (:mod:`twostage.qc2qp.rank_one`).  Every recovered point is
-*verified*: it is feasible and its value equals the exact dual bound ``g(y1, y2)``
-(:func:`~twostage.qc2qp.problem.dual_function`) within a tolerance, which by weak duality certifies
-global optimality.  Otherwise (QP0) is solved by the IPOPT multi-start of
-:mod:`twostage.qc2qp.fallback`.  The tolerances are described in :mod:`twostage.qc2qp.problem`.
+cases of the proof of Theorem 3.2 (:mod:`twostage.qc2qp.rank_one`).  Every point is *verified* by the
+separate verifier :mod:`twostage.qc2qp.verify` (feasibility, ``y >= 0``, a lower bound proven by a Cholesky
+test with a rounding margin, the gap) with the (SD) multipliers and the KKT multipliers at the point;
+``strong_duality`` is its verdict.  Otherwise (QP0) is solved by the IPOPT multi-start of
+:mod:`twostage.qc2qp.fallback`.  Points, values and multipliers are mapped back to the caller's frame.
 """
 from __future__ import annotations
 
@@ -45,16 +46,18 @@ class QC2QPResult:
     value : q0(x).
     sdp_value : val(SP), ``M(q0) . X^``.
     dual_value : val(SD) = y0^ (a lower bound on val(QP0) by weak duality).
-    strong_duality : True iff ``x`` is verified feasible and ``value - dual_value``
-        is within ``gap_tol`` (a certificate of global optimality).
+    strong_duality : the verdict of :func:`twostage.qc2qp.verify.verify_certificate` in the normal frame
+        (a certificate of global optimality; ``property_details["verification"]`` has its numbers).
     property_i_plus : the numerical outcome of the Property I+ test (Definition 3.2).
     method : "rank_one" (recovered from the SDP solution) or "nlp_fallback" (IPOPT).
     case : the case 1-5 of the proof of Theorem 3.2 used for the recovery, 0 for the fallback.
     ranks : (rank X^, rank Z^) with the tolerance ``rank_tol``.
     multipliers : (y1^, y2^) in the units of the input data.
     residuals : (q1(x), q2(x)).
-    gap : value - dual_value.
-    X, Z : optimal (SP) matrix X^ and dual slack Z^ = M(q0) - y0 I00 + y1 M(q1) + y2 M(q2).
+    gap : value minus the verifier's proven lower bound when certified, else minus the exact dual function at
+        the (SD) multipliers (``property_details["dual_function_bound"]``); never negative when certified.
+    X, Z : optimal (SP) matrix X^ and dual slack Z^ = M(q0) - y0 I00 + y1 M(q1) + y2 M(q2), in the normal
+        frame (``property_details["frame"]`` describes it).
     tolerances : the tolerances used (see the module docstring).
     property_details : the individual conditions of Property I+ and the measured values.
     eig_X, eig_Z : eigenvalues (descending) of X^ and Z^.
@@ -219,7 +222,7 @@ def solve_qc2qp(
 
     if n > SDP_BARRIER_MIN_N:
         Xh, (y0n, y1n, y2n), status, spval, Zsolver = solve_sd_large(M0n, M1n, M2n)
-        solver_used = "dual_newton/barrier"
+        status, solver_used = status.split("/")
     else:
         Xh, (y0n, y1n, y2n), status, spval, Zsolver = _solve_sp(M0n, M1n, M2n, solver)
         solver_used = solver

@@ -61,7 +61,7 @@ def _start(M0, M1, M2):
 def solve_sd_large(M0: np.ndarray, M1: np.ndarray, M2: np.ndarray):
     """(SD) for large n: the dual Newton path when it ends at a rank-one pair, else the barrier method.
 
-    Returns the tuple of :func:`solve_sd_barrier`.
+    Returns the tuple of :func:`solve_sd_barrier`, its status ``"optimal/dual_newton"`` or ``"optimal/barrier"``.
     """
     out = _dual_newton(M0, M1, M2)
     if out is not None:
@@ -71,8 +71,9 @@ def solve_sd_large(M0: np.ndarray, M1: np.ndarray, M2: np.ndarray):
         E[0, 0] = 1.0
         Z = M0 - y[0] * E + y[1] * M1 + y[2] * M2
         X = np.outer(x, x)
-        return X, (float(y[0]), float(y[1]), float(y[2])), "optimal", float(x @ M0 @ x), 0.5 * (Z + Z.T)
-    return solve_sd_barrier(M0, M1, M2)
+        return X, (float(y[0]), float(y[1]), float(y[2])), "optimal/dual_newton", float(x @ M0 @ x), 0.5 * (Z + Z.T)
+    X, y, status, value, Z = solve_sd_barrier(M0, M1, M2)
+    return X, y, status + "/barrier", value, Z
 
 
 def _dual_newton(M0, M1, M2, max_iter: int = 80):
