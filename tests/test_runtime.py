@@ -156,21 +156,30 @@ def _setup_fails():
     raise ValueError("the setup's own words")
 
 
-def test_failing_setup_raises_its_own_exception():
-    for workers in (1, 2):
-        with pytest.raises(ValueError, match="^the setup's own words$"):
-            parallel.run_tasks(_slow, range(4), setup=parallel.Setup(_setup_fails), workers=workers)
-
-
 def _env(state, name):
     return os.environ.get(name)
 
 
-def test_thread_variables_only_in_the_workers(monkeypatch):
-    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
-    with parallel.make_executor(workers=2) as pool:
-        assert os.environ.get("OMP_NUM_THREADS") is None                  # not set in this process
-        assert set(parallel.run_tasks(_env, ["OMP_NUM_THREADS"] * 2, executor=pool)) == {"1"}
+@pytest.fixture(scope="module")
+def pool():
+    """One pool of 2 for the tests that only need live workers (each pool start imports the package twice)."""
+    before = {k: os.environ.get(k) for k in parallel.THREAD_ENV}
+    with parallel.make_executor(workers=2) as ex:
+        ex.env_before = before
+        yield ex
+
+
+def test_failing_setup_raises_its_own_exception(pool):
+    for executor in (None, pool):                                 # in-process, then in the pool's workers
+        with pytest.raises(ValueError, match="^the setup's own words$"):
+            parallel.run_tasks(_slow, range(4), setup=parallel.Setup(_setup_fails), executor=executor)
+    assert parallel.run_tasks(_slow, [5], setup=parallel.Setup(int, "3"), executor=pool)[0][1] == 15  # pool usable
+
+
+def test_thread_variables_only_in_the_workers(pool):
+    for name in parallel.THREAD_ENV:
+        assert set(parallel.run_tasks(_env, [name] * 4, executor=pool)) == {"1"}
+    assert {k: os.environ.get(k) for k in parallel.THREAD_ENV} == pool.env_before    # this process: untouched
     with pytest.raises(ConfigError, match=r"^mp_context: only 'loky'"):
         parallel.PoolExecutor(2, mp_context="forkserver")
 
