@@ -20,7 +20,7 @@ stays light).
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from twostage.errors import ConfigError, SolverError
 
@@ -90,6 +90,58 @@ _EXPORTS = {
     "run_tasks": "twostage.parallel:run_tasks",
 }
 
+if TYPE_CHECKING:  # what IDEs and type checkers see (the same names as _EXPORTS: tests/test_api_names.py)
+    from twostage.api import solve as solve
+    from twostage.api import sweep as sweep
+    from twostage.api import analyze_bat as analyze_bat
+    from twostage.api import example as example
+    from twostage.api import list_examples as list_examples
+    from twostage.api import load_config as load_config
+    from twostage.results import Result as Result
+    from twostage.results import PartialResult as PartialResult
+    from twostage.jsonio import strip_volatile as strip_volatile
+    from twostage.jsonio import VOLATILE_KEYS as VOLATILE_KEYS
+    from twostage import defaults as defaults
+    from twostage.linear.lti import LTISystem as LTISystem
+    from twostage.linear.lti import double_integrator as double_integrator
+    from twostage.linear.lti import discretize_zoh as discretize_zoh
+    from twostage.qc2qp import solve_qc2qp as solve_qc2qp
+    from twostage.qc2qp import solve_p4 as solve_p4
+    from twostage.sets import Polytope as Polytope
+    from twostage.sets import Zonotope as Zonotope
+    from twostage.sets import PropagatedSets as PropagatedSets
+    from twostage.timecostly import TimeCost as TimeCost
+    from twostage.timecostly import TimeCostlyProblem as TimeCostlyProblem
+    from twostage.timecostly import TimeCostlyResult as TimeCostlyResult
+    from twostage.timecostly import solve_time_costly as solve_time_costly
+    from twostage.denied import DeniedAreaProblem as DeniedAreaProblem
+    from twostage.denied import Controller as Controller
+    from twostage.denied import NominalController as NominalController
+    from twostage.denied import RobustPlanController as RobustPlanController
+    from twostage.denied import RobustMPCController as RobustMPCController
+    from twostage.denied import UniformSampler as UniformSampler
+    from twostage.denied import VertexSampler as VertexSampler
+    from twostage.denied import SequenceSampler as SequenceSampler
+    from twostage.denied import simulate_trial as simulate_trial
+    from twostage.denied import run_monte_carlo as run_monte_carlo
+    from twostage.denied.study import run_study as run_denied_area_study
+    from twostage.denied.result import DeniedAreaResult as DeniedAreaResult
+    from twostage.denied.study import make_controller_factory as make_controller_factory
+    from twostage.denied.study import make_sampler as make_sampler
+    from twostage.denied.examples import thesis_example as thesis_example
+    from twostage.quadrotor import ExperimentSettings as ExperimentSettings
+    from twostage.quadrotor import QuadrotorDeniedAreaProblem as QuadrotorDeniedAreaProblem
+    from twostage.quadrotor import QuadrotorDeniedAreaResult as QuadrotorDeniedAreaResult
+    from twostage.quadrotor import solve_quadrotor_denied_area as solve_quadrotor_denied_area
+    from twostage.bat.study import BatResult as BatResult
+    from twostage.campaign import load_campaign as load_campaign
+    from twostage.campaign import run_campaign as run_campaign
+    from twostage.campaign import run_sweep as run_sweep
+    from twostage.campaign import summarize_campaign as summarize_campaign
+    from twostage.campaign import CampaignResult as CampaignResult
+    from twostage.parallel import make_executor as make_executor
+    from twostage.parallel import run_tasks as run_tasks
+
 __all__ = ["ConfigError", "SolverError", "__version__", *_EXPORTS]
 
 
@@ -106,4 +158,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    return sorted(__all__)

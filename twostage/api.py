@@ -91,6 +91,15 @@ def resolve_config(config: Any) -> tuple[dict, str]:
         return _load_config(config), "mapping"
     if isinstance(config, str) and not os.path.exists(config) and config in _names():
         return example(config), f"example:{config}"
+    if isinstance(config, str) and not os.path.exists(config) and "/" not in config and os.sep not in config \
+            and not config.endswith((".yaml", ".yml")):
+        # neither a file nor an example: a misspelt example name is the likely intent
+        import difflib
+
+        close = difflib.get_close_matches(config, _names(), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(f"config: {config!r} is neither a file nor an example{hint}; examples: "
+                          f"{', '.join(_names())}")
     if isinstance(config, (str, os.PathLike)):
         return _load_config(config), str(config)
     raise ConfigError(f"config: expected a file path, a mapping or an example name, got {type(config).__name__}")
