@@ -218,8 +218,10 @@ def test_sweep_ctrl_c_exits_130_with_the_finished_rows(tmp_path):
     cfg = tmp_path / "camp.yaml"
     cfg.write_text(yaml.safe_dump(campaign_config(replicates=20)))
     out = tmp_path / "out"
+    # a runner started in the background ignores SIGINT and the child would inherit that: restore it
     proc = subprocess.Popen([sys.executable, "-m", "twostage", "sweep", str(cfg), "--out", str(out), "--workers", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         t0 = time.time()
         while time.time() - t0 < 90 and proc.poll() is None and not _rows(out / cp.ROWS_FILE):
