@@ -10,7 +10,7 @@ from types import MappingProxyType
 
 __all__ = ["LIMITS", "TIME_COSTLY_SOLVER", "DENIED_CONTROLLER", "DENIED_SIMULATION", "SWITCH_RULES", "PMPC_SOLVERS",
            "PMPC_SOLVER",
-           "SWITCH_MARGIN", "RELATIVE_SWITCH_MARGIN", "CONFIG_MAX_BYTES", "CONFIG_MAX_DEPTH"]
+           "SWITCH_MARGIN", "RELATIVE_SWITCH_MARGIN", "CONFIG_MAX_BYTES", "CONFIG_MAX_DEPTH", "MEMORY_LIMIT_GB"]
 
 #: Upper limits of the counts (a larger value is an error naming the key, not a hang or a crash).
 LIMITS = MappingProxyType({
@@ -57,3 +57,6 @@ DENIED_SIMULATION = MappingProxyType({"trials": 100, "seed": 0, "sampler": "unif
 CONFIG_MAX_BYTES = 5 * 1024 * 1024
 #: Deepest nesting of mappings and lists a configuration may have.
 CONFIG_MAX_DEPTH = 12
+
+#: Largest memory a run may be estimated to need before it starts (twostage.workload; $TWOSTAGE_MEMORY_LIMIT_GB).
+MEMORY_LIMIT_GB = 4.0
