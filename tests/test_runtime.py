@@ -270,6 +270,9 @@ def test_errors_name_keywords_in_python_and_options_on_the_command_line(tmp_path
         ts.sweep(cfg, tmp_path, retry_errors=True)
     with pytest.raises(ConfigError, match=r"^max_trials: must be at least 1, got 0$"):
         ts.sweep(cfg, tmp_path, max_trials=0)
+    for call, args in ((ts.sweep, (cfg, tmp_path / "p")), (ts.solve, (tiny_config(),))):
+        with pytest.raises(ConfigError, match=r"^progress: expected True, False, None or a callable, got int$"):
+            call(*args, progress=5)
     path = tmp_path / "camp.yaml"
     path.write_text(yaml.safe_dump(cfg))
     for argv, message in ((["--out", str(tmp_path)], f"--out: {tmp_path} already holds a campaign (1 trial row in "

@@ -14,6 +14,8 @@ from typing import Any, TextIO
 
 from tqdm.auto import tqdm
 
+from twostage.errors import ConfigError
+
 __all__ = ["ProgressBar", "as_progress"]
 
 
@@ -96,15 +98,15 @@ def as_progress(progress: Any, *, unit: str = "trial") -> Any:
 
     Raises
     ------
-    TypeError
-        ``progress`` is none of these.
+    ConfigError
+        ``progress`` is none of these (one line naming ``progress``).
     """
     if progress is True:
         return ProgressBar(unit=unit, only_tty=False)
     if progress is False or progress is None:
         return None
     if not callable(progress):
-        raise TypeError(f"progress: expected True, False, None or a callable, got {type(progress).__name__}")
+        raise ConfigError(f"progress: expected True, False, None or a callable, got {type(progress).__name__}")
     if hasattr(progress, "start") and hasattr(progress, "finish"):
         return progress
     return _Callback(progress)
