@@ -83,6 +83,9 @@ class _Horizon:
     umask: np.ndarray        # (n,) 1 on the padding of u
     wmask: np.ndarray        # (q,) 1 on the padding blocks of w
     NT: np.ndarray           # (n, n) reachability rows N^T padded with zero rows (zero for h >= c)
+    Hf: np.ndarray           # (nz, nz) the cost's Hessian in z (ReducedModel.cost_coefficients)
+    Gzx: np.ndarray          # (nz, n): the cost's gradient at z = 0 is Gzx @ x
+    Fxx: np.ndarray          # (n, n): the cost at z = 0 is x^T Fxx x / 2
     X1: np.ndarray           # the outer cost terms (OuterTerms.Xi1..3), for the value
     X2: np.ndarray
     X3: np.ndarray
@@ -260,7 +263,10 @@ class FastPMPCSolver(PMPCSolver):
             NT[:t.N.shape[1]] = t.N.T
         Vex = np.asarray(pr.outer_vertices(h), float)
         Vex = np.vstack([Vex, np.repeat(Vex[:1], self.mex - len(Vex), axis=0)])
-        H = _Horizon(h, nu, blocks, Y, Ax, Mq if q else np.zeros((n, 1)), pr.sets.padded_outer(h), umask, wmask, NT,
+        Mq = Mq if q else np.zeros((n, 1))
+        Hf, Gzx, Fxx = self.model.cost_coefficients(Ax=Ax, Y=Y, M=Mq, Xi1=t.Xi1, Xi2=t.Xi2, Xi3=t.Xi3, umask=umask,
+                                                    wmask=wmask)
+        H = _Horizon(h, nu, blocks, Y, Ax, Mq, pr.sets.padded_outer(h), umask, wmask, NT, Hf, Gzx, Fxx,
                      t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None)
         self._h[h] = H
         return H
@@ -464,7 +470,7 @@ class FastPMPCSolver(PMPCSolver):
             return {k: a[:len(key)] for k, a in full.items()}
         st = self._stacks.get(key)
         if st is None:
-            names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "X1", "X2", "X3", "Vex")
+            names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "Hf", "Gzx", "Fxx", "X1", "X2", "X3", "Vex")
             st = {k: np.ascontiguousarray(np.stack([getattr(H, k) for H in hs])) for k in names}
             self._stacks[key] = st
         return st
@@ -473,9 +479,9 @@ class FastPMPCSolver(PMPCSolver):
         """The parameters of :attr:`model` for the horizons ``hs`` at the state ``x`` (B, np)."""
         st = self._stacked(hs)
         B = len(hs)
-        return self.model.par.pack(B, {"x": np.tile(x, (B, 1)), "a": st["Ax"] @ x, "Y": st["Y"], "M": st["Mq"],
-                                       "Xi1": st["X1"], "Xi2": st["X2"], "Xi3": st["X3"], "Vo": st["Vo"],
-                                       "umask": st["umask"], "wmask": st["wmask"]})
+        return self.model.par.pack(B, {"x": np.tile(x, (B, 1)), "a": st["Ax"] @ x, "Y": st["Y"], "Vo": st["Vo"],
+                                       "Hf": st["Hf"], "gf": st["Gzx"] @ x,
+                                       "f0": 0.5 * ((st["Fxx"] @ x) @ x)[:, None]})
 
     def _shift(self, Ho: _Horizon, Hn: _Horizon, z: np.ndarray, x) -> np.ndarray:
         """A reduced point of ``Ho`` (previous step) as a start for ``Hn`` at ``x``."""

@@ -168,8 +168,14 @@ class ReducedModel:
     columns), ``r_s = c_1 + d1 L^-T v / |v|`` (``S_1 = L L^T``: (5.42) holds by construction),
     ``r_0^i = r + M w`` (the kept lifted maps, padded with zero blocks): the membership, (5.42) and the
     reachability rows of :func:`definition` vanish identically and are left out; every other row is
-    ``(row - lower) / scale``.  Padding variables get ``1/2 |.|^2`` (masks).  Every horizon's data are
-    parameters: one generated solver for the problem structure ``(n, p, q, mo, mi, W)``.
+    ``(row - lower) / scale``.  Every horizon's data are parameters: one generated solver for the problem
+    structure ``(n, p, q, mo, mi, W)``.
+
+    The cost of :func:`definition` is a quadratic form in ``(z, x_j)`` (padding variables get
+    ``1/2 |.|^2``); its coefficients ``H = d2f/dz2``, ``G = d2f/dz dx``, ``F = d2f/dx2`` are computed once
+    per horizon by CasADi's AD of the definition (:meth:`cost_coefficients`) and enter the generated
+    solver as the parameters ``Hf = H``, ``gf = G x_j``, ``f0 = x_j^T F x_j / 2``: the generated code
+    stays small however many perturbation blocks there are.
 
     For the generic method: ``proj`` normalises ``v``; the Hessian gets the curvature
     ``(1 + |sum lam_(5.41)|) u_s u_s^T`` along ``v`` (the rows see ``v`` through its direction only) and
@@ -184,8 +190,9 @@ class ReducedModel:
         self.n, self.p, self.q, self.mo = n, p, q, mo
         self.mi = len(pr.inner_vertices)
         self.mw = Gw.shape[0]
-        self.par = _Params({"x": (n,), "a": (n,), "Y": (n, n), "M": (n, max(q * n, 1)), "Xi1": (n, n),
-                            "Xi2": (n, n), "Xi3": (n, n), "Vo": (mo, p), "umask": (n,), "wmask": (max(q, 1),)})
+        nz = 2 * n + p + q * n
+        self.par = _Params({"x": (n,), "a": (n,), "Y": (n, n), "Vo": (mo, p), "Hf": (nz, nz), "gf": (nz,),
+                            "f0": (1,)})
         P = self.par.blocks
         u, v, w, rN = ca.SX.sym("u", n), ca.SX.sym("v", p), ca.SX.sym("w", q * n), ca.SX.sym("rN", n)
         z = ca.vertcat(u, v, w, rN)
@@ -195,22 +202,38 @@ class ReducedModel:
         s = pr.d1 * ca.mtimes(ca.DM(np.linalg.inv(L).T), us)
         if not pr.area.is_centered:
             s = s + ca.DM(pr.area.center)
-        r = P["a"] + ca.mtimes(P["Y"], u)
-        Mq = P["M"][:, :q * n] if q else None
-        r0 = r + ca.mtimes(Mq, w) if q else r
-        rows = definition(pr, r=r, s=s, r0=r0, rN=rN, w=w, x=P["x"], Xi1=P["Xi1"], Xi2=P["Xi2"], Xi3=P["Xi3"],
-                          Vo=P["Vo"], Vi=ca.DM(np.asarray(pr.inner_vertices, float)), M=Mq, q=q, ball=True,
-                          sphere=False, W=(ca.DM(Gw), ca.DM(gw)), reach=None)
+        Vi = ca.DM(np.asarray(pr.inner_vertices, float))
         lo = bounds(pr)
+        # the rows (w enters the cost only)
+        r = P["a"] + ca.mtimes(P["Y"], u)
+        rows = definition(pr, r=r, s=s, r0=r, rN=rN, w=w, x=P["x"], Xi1=ca.DM.zeros(n, n), Xi2=ca.DM.zeros(n, n),
+                          Xi3=ca.DM.zeros(n, n), Vo=P["Vo"], Vi=Vi, M=ca.DM.zeros(n, q * n) if q else None, q=q, ball=True, sphere=False,
+                          W=(ca.DM(Gw), ca.DM(gw)), reach=None)
         rho = _rho(pr, P["x"])
         g = ([(gk - lo["sep"][0]) / pr.d1 for gk in rows.groups["sep"]]
              + [(gk - lo["ball"][0]) / (2 * rho) for gk in rows.groups["ball"]]
              + [(gk - lo["psts"][0]) / (2 * pr.d2) for gk in rows.groups["psts"]]
              + [-gk for gk in rows.groups.get("W", [])])
-        pad = 0.5 * ca.dot(P["umask"], u * u)
+        Hs = P["Hf"]
+        f = P["f0"][0] + ca.dot(P["gf"], z) + 0.5 * ca.mtimes([z.T, 0.5 * (Hs + Hs.T), z])
+        # the cost's coefficients, by AD of the definition's cost in (z, x)
+        x = ca.SX.sym("x", n)
+        Ax, Y, M = ca.SX.sym("Ax", n, n), ca.SX.sym("Y", n, n), ca.SX.sym("M", n, max(q * n, 1))
+        X1, X2, X3 = ca.SX.sym("Xi1", n, n), ca.SX.sym("Xi2", n, n), ca.SX.sym("Xi3", n, n)
+        um, wm = ca.SX.sym("umask", n), ca.SX.sym("wmask", max(q, 1))
+        rc = ca.mtimes(Ax, x) + ca.mtimes(Y, u)
+        Mq = M[:, :q * n] if q else None
+        r0c = rc + ca.mtimes(Mq, w) if q else rc
+        cost = definition(pr, r=rc, s=s, r0=r0c, rN=rN, w=w, x=x, Xi1=X1, Xi2=X2, Xi3=X3, Vo=P["Vo"], Vi=Vi, M=Mq,
+                          q=q, ball=False, sphere=False).f
+        cost = cost + 0.5 * ca.dot(um, u * u)
         for b in range(q):
-            pad = pad + 0.5 * P["wmask"][b] * ca.sumsqr(w[b * n:(b + 1) * n])
-        f = rows.f + pad
+            cost = cost + 0.5 * wm[b] * ca.sumsqr(w[b * n:(b + 1) * n])
+        Hz, gz = ca.hessian(cost, z)
+        Hx, gx = ca.hessian(cost, x)
+        Gzx = ca.jacobian(gz, x)
+        self.cost_fn = ca.Function("pmpc_cost", [Ax, Y, M, X1, X2, X3, um, wm], [Hz, Gzx, Hx],
+                                   ["Ax", "Y", "M", "Xi1", "Xi2", "Xi3", "umask", "wmask"], ["H", "G", "F"])
         proj = ca.vertcat(u, us, w, rN)
         prox = np.zeros(z.numel())
         prox[n:n + p] = v_prox
@@ -228,10 +251,13 @@ class ReducedModel:
         self.nz, self.m = self.model.nz, self.model.m
         self.iu, self.iv = slice(0, n), slice(n, n + p)
         self.iw, self.ir = slice(n + p, n + p + q * n), slice(n + p + q * n, 2 * n + p + q * n)
-        # the rows' offsets: sep, ball, psts, W blocks
-        self.row_sep, self.row_ball = slice(0, mo), slice(mo, 2 * mo)
-        self.row_psts = slice(2 * mo, 2 * mo + self.mi)
-        self.row_W = 2 * mo + self.mi
+
+    def cost_coefficients(self, **data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(H, G, F)`` of one horizon (``Ax, Y, M, Xi1, Xi2, Xi3, umask, wmask``): the cost is
+        ``z^T H z / 2 + x^T G^T z + x^T F x / 2``."""
+        out = self.cost_fn(**data)
+        H, G, F = (np.array(out[k], float) for k in ("H", "G", "F"))
+        return 0.5 * (H + H.T), G, 0.5 * (F + F.T)
 
 
 class CheckModel:
