@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from twostage import denied
-from twostage.denied import fast_ipm
 from twostage.denied.fast_pmpc import FastPMPCSolver
 from twostage.denied.pmpc import PMPCSolver
 from twostage.errors import ConfigError
@@ -93,7 +92,8 @@ def test_backends_agree(thesis):
     from twostage import codegen
     if codegen.find_compiler() is None:
         pytest.skip("no C compiler: only the numpy backend runs")
-    assert fast_ipm.compiled_available(), f"a compiler exists but the kernel did not build: {fast_ipm.kernel_status()}"
+    st = FastPMPCSolver(thesis).ipm_solver.status
+    assert st == "c", f"a compiler exists but the generated solver did not build: {st}"
     out = {}
     for backend in ("c", "numpy"):
         S = FastPMPCSolver(thesis, backend=backend)

@@ -1,9 +1,9 @@
 """Issue 20, honest records and loud builds of the fast (P-MPC) path.
 
-* the C kernel builds wherever a compiler exists (a build failure fails here, it does not skip), its source
-  compiles with ``-Wall -Wextra -Werror``, a compile error is a warning with the compiler's first error line;
-* every array handed to the kernel is shape-checked; a state dimension above the old limit (n = 16) runs in C
-  and agrees with the numpy backend (no ``MemoryError``);
+* the generated (P-MPC) solver (:mod:`twostage.denied.ipm` on :mod:`twostage.denied.pmpc_model`) builds
+  wherever a compiler exists (a build failure fails here, it does not skip), its source compiles with
+  ``-Wall -Werror``, a compile error is a warning with the compiler's first error line (the shape checks and
+  the C = numpy test of the method are in ``tests/test_generic_ipm.py``);
 * ``result.json`` records the backend of each run and the sub-problems that fell back to IPOPT (counted
   independently here from the per-sub-problem outcomes), with a warning above 5 %;
 * ``n_starts``, ``early_stop``, ``seed_starts`` act on the fast path as on the IPOPT one.
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from twostage import codegen, denied
-from twostage.denied import fast_ipm, fast_kernel
+from twostage.denied import ipm
 from twostage.denied.fast_pmpc import FastPMPCSolver
 from twostage.denied.study import FallbackWarning, run_study
 from twostage.errors import ConfigError
@@ -28,99 +28,43 @@ X0 = np.array([10.0, 0.0, 2.0, -5.0])
 
 
 # ---------------------------------------------------------------- loud builds
-def test_kernel_builds_where_a_compiler_exists():
-    cc = codegen.find_compiler()
-    status = fast_ipm.kernel_status()
-    if cc is None:
-        assert status == "no C compiler" and not fast_ipm.compiled_available()
+def test_generated_solver_builds_where_a_compiler_exists():
+    """With a compiler the generated (P-MPC) solver must build: a failure fails here, it does not skip."""
+    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=6)
+    S = FastPMPCSolver(pr)
+    if codegen.find_compiler() is None:
+        assert S.ipm_solver.status == "no C compiler" and S.backend_name == "numpy"
     else:
-        assert status == "c", f"a C compiler exists ({cc}) but the fast (P-MPC) kernel did not build: {status}"
-        assert fast_ipm.compiled_available()
+        assert S.ipm_solver.status == "c" and S.backend_name == "c"
 
 
-def test_kernel_source_compiles_with_all_warnings_as_errors(tmp_path):
+def test_generated_pmpc_source_compiles_with_warnings_as_errors(tmp_path):
     cc = codegen.find_compiler()
     if cc is None:
         pytest.skip("no C compiler")
-    src = tmp_path / "kernel.c"
-    src.write_text(fast_kernel.KERNEL_SOURCE)
-    proc = subprocess.run([cc, *fast_kernel.KERNEL_FLAGS, "-Wall", "-Wextra", "-Werror", str(src), "-o",
-                           str(tmp_path / "kernel.so"), "-lm"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
+    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=6)
+    src = tmp_path / "pmpc.c"
+    src.write_text(FastPMPCSolver(pr).model.model.source())
+    # CasADi's generated functions leave parameters unused (-Wextra); the driver is clean under -Wextra too
+    for extra in (["-Wall", "-Werror"], ["-Wall", "-Wextra", "-Wno-unused-parameter", "-Werror"]):
+        proc = subprocess.run([cc, *ipm.DRIVER_FLAGS, *extra, f"-I{codegen.casadi_include_dir()}", str(src), "-o",
+                               str(tmp_path / "pmpc.so"), "-lm"], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr[:2000]
 
 
 def test_compile_error_is_a_warning_with_the_first_error_line(monkeypatch):
     if codegen.find_compiler() is None:
         pytest.skip("no C compiler")
-    broken = fast_kernel.KERNEL_SOURCE.replace("static double merit(", "static double merit(int oops oops,", 1)
-    monkeypatch.setattr(fast_kernel, "KERNEL_SOURCE", broken)
-    monkeypatch.setattr(fast_kernel, "_KERNEL", {})
-    with pytest.warns(fast_kernel.KernelWarning, match=r"compile error: .*error.*; using the numpy backend"):
-        assert fast_kernel._kernel() is None
-    status = fast_kernel.kernel_status()
+    broken = ipm.DRIVER_SOURCE.replace("static double ipm_merit(", "static double ipm_merit(int oops oops,", 1)
+    monkeypatch.setattr(ipm, "DRIVER_SOURCE", broken)
+    monkeypatch.setattr(ipm, "_LIBS", {})
+    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=6)
+    with pytest.warns(ipm.IPMBuildWarning, match=r"compile error: .*error.*; using the numpy backend"):
+        S = FastPMPCSolver(pr)
+        status = S.ipm_solver.status
     assert status.startswith("compile error: ") and "error" in status[len("compile error: "):]
     assert "\n" not in status
-
-
-def _random_batch(n, p, B=3, seed=0):
-    """A random batch of the module's problem form (convex cost, reachable feasible points)."""
-    rng = np.random.default_rng(seed)
-    q, mo, mi = 1, 6, 5
-    nz = 2 * n + p + q * n
-    M = rng.standard_normal((B, nz, nz))
-    Hf = M @ np.transpose(M, (0, 2, 1)) / nz + np.eye(nz)
-    Hf[:, n:n + p, :] = 0.0                                   # the cost does not see the direction v
-    Hf[:, :, n:n + p] = 0.0
-    gf = rng.standard_normal((B, nz))
-    gf[:, n:n + p] = 0.0
-    Dp = np.eye(p)
-    ang = np.linspace(0, 2 * np.pi, mo, endpoint=False)
-    Vo = np.zeros((B, mo, p))
-    Vo[:, :, 0], Vo[:, :, 1] = 0.2 * np.cos(ang), 0.2 * np.sin(ang)
-    Vi = np.zeros((mi, p))
-    Vi[:, 0] = 0.1 * np.cos(np.linspace(0, 2 * np.pi, mi, endpoint=False))
-    Gw = np.vstack([np.eye(n), -np.eye(n)])
-    data = fast_ipm.IPMBatch(n, p, q, np.linalg.cholesky(Dp), Dp, Vi, Gw, np.full(2 * n, 0.1), 2.0, 10.0,
-                             4.0 * (1 + 1e-7), 1e-7 * 16, 4.0 * (1 - 1e-7), Hf, gf,
-                             np.zeros(B), 0.3 * rng.standard_normal((B, p, n)),
-                             np.tile(np.r_[6.0, np.zeros(p - 1)], (B, 1)), Vo)
-    z = np.zeros((B, nz))
-    z[:, n] = 1.0
-    return data, z, np.full((B, data.m), np.nan), np.full((B, data.m), np.nan)
-
-
-@pytest.mark.parametrize("n,p", [(4, 2), (18, 3), (24, 9)])
-def test_kernel_has_no_size_limit_and_agrees_with_numpy(n, p):
-    """n = 18, 24 and p = 9 were refused by the old kernel (MemoryError); C and numpy run the same method."""
-    if not fast_ipm.compiled_available():
-        pytest.skip("no C compiler (test_kernel_builds_where_a_compiler_exists fails if one exists)")
-    data, z, lam, t = _random_batch(n, p)
-    opts = fast_ipm.options(None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        rc = fast_ipm.solve_batch(data, z, lam, t, opts, backend="c")
-    rn = fast_ipm.solve_batch(data, z, lam, t, opts, backend="numpy")
-    assert rc.backend == "c" and rn.backend == "numpy"
-    assert rc.converged.all() and rn.converged.all()
-    np.testing.assert_allclose(rc.z, rn.z, atol=1e-6)
-    np.testing.assert_array_equal(rc.iterations, rn.iterations)
-
-
-def test_every_array_handed_to_the_kernel_is_shape_checked():
-    if not fast_ipm.compiled_available():
-        pytest.skip("no C compiler")
-    data, z, lam, t = _random_batch(4, 2)
-    opt = [float(fast_ipm.IPM_DEFAULTS[k]) for k in fast_ipm._OPTION_ORDER]
-    with pytest.raises(ValueError, match=r"^fast \(P-MPC\) kernel: z has shape \(3, 13\), expected \(3, 14\)$"):
-        fast_kernel.solve_c(data, z[:, :-1], lam, t, opt)
-    with pytest.raises(ValueError, match="kernel: lam has shape"):
-        fast_kernel.solve_c(data, z, lam[:2], t, opt)
-    bad = fast_ipm.IPMBatch(**{**data.__dict__, "Vo": data.Vo[:2]})
-    with pytest.raises(ValueError, match="kernel: Vo has shape"):
-        fast_kernel.solve_c(bad, z, lam, t, opt)
-    bad = fast_ipm.IPMBatch(**{**data.__dict__, "Gw": data.Gw[:, :3]})
-    with pytest.raises(ValueError, match="kernel: Gw has shape"):
-        fast_kernel.solve_c(bad, z, lam, t, opt)
+    assert S.backend_name == "numpy"
 
 
 # ---------------------------------------------------------------- honest records
@@ -139,21 +83,32 @@ def test_records_say_which_path_answered_and_warn_on_fallbacks():
         warnings.simplefilter("error", FallbackWarning)
         res = run_study(pr, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
     run = res["runs"][0]
-    assert run["controller"]["backend"] == ("c" if fast_ipm.compiled_available() else "numpy")
+    assert run["controller"]["backend"] == ("c" if codegen.find_compiler() else "numpy")
     first = len(res["featured_trial"]["plans"][0]["values"])           # the first step's horizons
     assert run["summary"]["fallbacks"] == _independent_fallbacks(run) - first
     assert run["summary"]["solve_outcomes"]["fast"] > 0
-    # the velocity-first order: a layout the batch does not cover -> IPOPT for everything, recorded and warned
+    # the velocity-first order: on the fast path too (issue 20), recorded as such
     P = np.eye(4)[[2, 3, 0, 1]]
     vf = denied.DeniedAreaProblem(P @ A_DI @ P.T, P @ B_DI, 0.1, 1, 1, 1, 4.0, 2.0, P @ X0, 0.1, position=[2, 3],
                                   Ns_max=10)
-    if FastPMPCSolver(vf).supported:
-        pytest.skip("the velocity-first layout is on the fast path")
-    with pytest.warns(FallbackWarning, match=r"fell back from the fast path to IPOPT"):
+    assert FastPMPCSolver(vf).supported
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FallbackWarning)
         res = run_study(vf, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
     run = res["runs"][0]
-    assert run["controller"]["backend"] == "ipopt"
-    assert run["summary"]["fallbacks"] == _independent_fallbacks(run) > 0
+    assert run["controller"]["backend"] == ("c" if codegen.find_compiler() else "numpy")
+    assert run["summary"]["solve_outcomes"]["fast"] > 0
+
+
+def test_fallbacks_are_counted_printed_and_warned(monkeypatch):
+    """A batch that never converges (max_iter 0): every sub-problem after the first step goes to IPOPT."""
+    monkeypatch.setitem(ipm.IPM_OPTIONS, "max_iter", 0)
+    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=10)
+    with pytest.warns(FallbackWarning, match=r"fell back from the fast path to IPOPT"):
+        res = run_study(pr, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
+    run = res["runs"][0]
+    first = len(res["featured_trial"]["plans"][0]["values"])
+    assert run["summary"]["fallbacks"] == _independent_fallbacks(run) - first > 0
     assert "fast" not in run["summary"]["solve_outcomes"]
     from io import StringIO
 
@@ -161,7 +116,9 @@ def test_records_say_which_path_answered_and_warn_on_fallbacks():
     buf = StringIO()
     summarize_denied_area(res, buf)
     fb = run["summary"]["fallbacks"]
-    assert f"fast path         backend ipopt; {fb} of {fb} sub-problems fell back to IPOPT (100.0 %)" in buf.getvalue()
+    total = _independent_fallbacks(run)
+    backend = run["controller"]["backend"]
+    assert f"fast path         backend {backend}; {fb} of {total} sub-problems fell back to IPOPT" in buf.getvalue()
 
 
 # ---------------------------------------------------------------- options act on both paths

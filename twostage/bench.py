@@ -25,7 +25,6 @@ import numpy as np
 from twostage import campaign, codegen, denied
 from twostage.config.loader import load_config
 from twostage.defaults import PMPC_SOLVER
-from twostage.denied import fast_ipm
 from twostage.environment import environment
 from twostage.errors import ConfigError
 from twostage.examples import example_path
@@ -413,7 +412,7 @@ def _pmpc_suite(quick: bool, config: str | Path | None = None) -> Suite:
                    "step0_s": float(c.step_times[0]), "max_step_s": float(max(outer)) if outer else None}
             if name == "fast":
                 ans["prepare_s"] = float(c.prepare_s)
-                ans["kernel"] = "c" if fast_ipm.compiled_available() else "numpy"
+                ans["kernel"] = c.solver.ipm_solver.backend_name   # the generated solver: c, or numpy without a compiler
                 ans["backend"] = c.solver_backend          # what answered: c / numpy, or ipopt (layout not covered)
                 ans["fallbacks"] = int(c.fallbacks)
             return Timed(ans, outer)

@@ -8,8 +8,10 @@ batched interior-point run, with :class:`~twostage.denied.pmpc.PMPCSolver`'s che
 
 The sub-problem
 ---------------
-The one of :mod:`twostage.denied.pmpc` (same constraints, same back-off
-:data:`~twostage.denied.problem.BACKOFF`, same padded vertex lists), written in fewer variables:
+The one definition of :func:`twostage.denied.pmpc_model.definition` (the same rows as the IPOPT NLP,
+the same back-off :data:`~twostage.denied.problem.BACKOFF`, the same padded vertex lists), in the
+variables of :class:`~twostage.denied.pmpc_model.ReducedModel` - any selector ``C``, the area's and the
+target's centres and shapes, any polytope ``W``, discrete or sampled models:
 
 * ``r_0^i = r + sum_m M_m w_m`` is substituted, and the blocks ``w_m`` whose map ``M_m`` vanishes
   (entries below :data:`DROP_TOL` of the largest block: the dead-beat blocks ``m >= c`` of the thesis's
@@ -18,34 +20,33 @@ The one of :mod:`twostage.denied.pmpc` (same constraints, same back-off
 * the short-horizon reachability equalities ``N^T (r - V^T x_j) = 0`` are eliminated by
   ``r = V^T x_j + Y u`` (``Y`` a basis of the reachable directions,
   :class:`~twostage.denied.problem.OuterTerms`);
-* the boundary point is ``r_s = d1 L^-T v / |v|`` (``D_p = L L^T``), so (5.42) holds by construction
-  and (5.41) reads ``(r_Ns,p + v_k)^T L v / |v| >= d1 (1 + BACKOFF)``; ``v`` is normalised after every step.
+* the boundary point is ``r_s = c_1 + d1 L^-T v / |v|`` (``S_1 = L L^T``), so (5.42) holds by
+  construction; ``v`` is normalised after every step.
 
-With ``z = [u, v, w_kept, r_N]`` the cost is a convex quadratic, (5.44) and (5.24) are convex and the
-``W`` rows linear: the only nonconvexity is the direction ``v`` (for a fixed ``r_s`` the sub-problem is
-convex).  Horizons with fewer variables are padded (inert variables) so that all candidate horizons of
-a step form one batch.
+The only nonconvexity is the direction ``v`` (for a fixed ``r_s`` the sub-problem is convex).  Horizons
+with fewer variables are padded (inert variables) so that all candidate horizons of a step form one batch
+of one generated solver (the horizon data are its parameters).
 
 The method
 ----------
-A primal-dual interior-point method (:mod:`twostage.denied.fast_ipm`: Mehrotra predictor-corrector
-on the condensed Newton system, backtracking on an exact-penalty barrier merit; a compiled C kernel,
-or numpy's batched linear algebra without a C compiler) solves the batch, warm-started from the
-previous step's solution for the same switching time (primal, slacks and multipliers, pushed off the
-boundary).  The first step is not solved here: its multistart depends only on ``x_0``, so it is
-computed once per initial state by :class:`PMPCSolver` itself (the same multistart and warm-``Ns``
-chain as the IPOPT path) and reused by every run from that state (:meth:`FastPMPCSolver.prepare`).
+The generic primal-dual interior point of :mod:`twostage.denied.ipm` (written once, apart from any
+problem's formulas) on the functions CasADi generates from the definition (rows, Jacobians, Hessian of
+the Lagrangian, compiled once per problem structure and cached by the hash of the generated code; the
+numpy reference without a compiler) solves the batch, warm-started from the previous step's solution for
+the same switching time (primal, slacks and multipliers, pushed off the boundary).  The first step is not
+solved here: its multistart depends only on ``x_0``, so it is computed once per initial state by
+:class:`PMPCSolver` itself (the same multistart and warm-``Ns`` chain as the IPOPT path) and reused by
+every run from that state (:meth:`FastPMPCSolver.prepare`).
 
 Checks and fallback
 -------------------
-Every returned point goes through the own constraint check :meth:`PMPCSolver.violation` on the full
-lifted form (every ``w`` block, the dropped ones at zero) and its value is :meth:`PMPCSolver.objective`.
-A horizon whose run does not converge or whose point fails the check is handed to
-:meth:`PMPCSolver.solve` (IPOPT, with the confirmation of every claimed infeasibility through the exact
-oracle), lazily, when the controller asks for it: this solver never reports an infeasibility itself.
-The robust plan (P8) (``ball=False``) is delegated to :class:`PMPCSolver`, and so is every call for a
-layout the batch does not cover (``supported`` False): a position selector other than ``C = [I 0]``, or
-areas other than the thesis's concentric ones (an off-centre area or target, a target shape of its own).
+Every returned point goes through the own check of :class:`~twostage.denied.pmpc_model.CheckModel`: the
+definition's rows in the IPOPT layout (exact vertex lists, the membership with the dropped blocks at zero,
+the reachability rows, ``W``, (5.42)), batched; its value is the definition's cost.  A horizon whose run
+does not converge or whose point fails the check is handed to :meth:`PMPCSolver.solve` (IPOPT, with the
+confirmation of every claimed infeasibility through the exact oracle), lazily, when the controller asks
+for it: this solver never reports an infeasibility itself.  The robust plan (P8) (``ball=False``) is
+delegated to :class:`PMPCSolver`.
 """
 from __future__ import annotations
 
@@ -102,9 +103,9 @@ class FastPMPCSolver(PMPCSolver):
     problem : DeniedAreaProblem
         The problem.
     ipm_options : dict, optional
-        Overrides of :data:`twostage.denied.fast_ipm.IPM_DEFAULTS`.
+        Overrides of :data:`twostage.denied.ipm.IPM_OPTIONS` (and ``v_prox``, the proximal weight of the direction).
     backend : {"auto", "c", "numpy"}
-        The interior-point backend (:func:`twostage.denied.fast_ipm.solve_batch`).
+        The interior-point backend (:class:`twostage.denied.ipm.GeneratedIPM`).
     n_starts, early_stop, seed_starts
         As for :class:`~twostage.denied.controllers.RobustMPCController` (they act on this path too: the
         first step's multistart, its scan past a confirmed infeasible horizon, cold batches).
