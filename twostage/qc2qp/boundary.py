@@ -56,6 +56,11 @@ class _Data:
         return _Data([Q * S for Q in self.Q], [sc * b for b in self.b], list(self.c), self.scales)
 
 
+def _pgrad(grad, mu) -> float:
+    """The norm of the projected gradient of the dual (``mu2 >= 0``)."""
+    return float(np.hypot(grad[0], grad[1] if mu[1] > 0 else max(grad[1], 0.0)))
+
+
 def _translate(d: _Data) -> tuple[_Data, np.ndarray, float]:
     """The data in ``u = y - centre``, ``centre = -[Q1; Q2]^+ [b1; b2]`` (the centres of the area and the target
     in their coordinates), the objective's value at
@@ -230,7 +235,11 @@ def _dual_newton(d: _Data, mu0=None, max_iter: int = 60):
             trial = mu + t * step
             trial[1] = max(trial[1], 0.0)
             nxt = evaluate(trial)
-            if nxt is not None and nxt[1] >= g - 1e-14 * max(1.0, abs(g)):
+            # an ascent step, up to the rounding of g (relative to its terms: no absolute 1), or a Newton step
+            # that halves the projected gradient (g is flat at rounding level near the optimum)
+            if nxt is not None and (nxt[1] >= g - 1e-13 * (abs(g) + abs(float(b0 @ y))
+                                                      + abs(mu[0] * c1) + abs(mu[1] * c2))
+                                    or (t == 1.0 and _pgrad(nxt[2], trial) <= 0.5 * _pgrad(grad, mu))):
                 accepted = True
                 break
             t *= 0.5

@@ -84,6 +84,11 @@ class P4Result:
         return _plain(d)
 
 
+def _pgrad(grad, mu) -> float:
+    """The norm of the projected gradient of the dual (``mu2 >= 0``)."""
+    return float(np.hypot(grad[0], grad[1] if mu[1] > 0 else max(grad[1], 0.0)))
+
+
 def _psd_factor(A: np.ndarray) -> np.ndarray:
     """F with F^T F = A for a PSD matrix A (square, via the eigen-decomposition)."""
     w, U = np.linalg.eigh(0.5 * (A + A.T))
@@ -300,7 +305,11 @@ def _dual_newton_p4(M, q, G1, G2, d1s, d2s, *, mu0=None, max_iter: int = 60):
             trial = mu + t * step
             trial[1] = max(trial[1], 0.0)
             nxt = evaluate(trial)
-            if nxt is not None and nxt[1] >= g - 1e-14 * max(1.0, abs(g)):
+            # an ascent step, up to the rounding of g (relative to its terms: no absolute 1), or a Newton step
+            # that halves the projected gradient (g is flat at rounding level near the optimum)
+            if nxt is not None and (nxt[1] >= g - 1e-13 * (abs(g) + abs(float(q @ y))
+                                                      + abs(mu[0]) * d1s + abs(mu[1]) * d2s)
+                                    or (t == 1.0 and _pgrad(nxt[2], trial) <= 0.5 * _pgrad(grad, mu))):
                 accepted = True
                 break
             t *= 0.5
