@@ -370,7 +370,7 @@ class RobustMPCController(Controller):
                  n_starts: int = 6, early_stop: bool = True, build: bool = True, seed_starts: bool = True,
                  nlp_solver: str = "ipopt", solver: str | PMPCSolver = PMPC_SOLVER):
         switch_rule = choice(switch_rule, "switch_rule", SWITCH_RULES)
-        if isinstance(solver, PMPCSolver):
+        if isinstance(solver, (PMPCSolver, FastPMPCSolver)):      # a solver strategy object
             if solver.pr is not problem:
                 raise ConfigError("solver: the solver object is for another problem")
             self.solver, self.solver_name = solver, type(solver).__name__

@@ -95,8 +95,14 @@ class _Horizon:
 
 
 # ============================================================================ the solver
-class FastPMPCSolver(PMPCSolver):
+class FastPMPCSolver:
     """(P-MPC(Ns)) for every candidate horizon of a step at once, checked like :class:`PMPCSolver`.
+
+    A solver strategy for :class:`~twostage.denied.controllers.RobustMPCController` with the interface of
+    :class:`PMPCSolver`, by composition: it holds an IPOPT strategy (:attr:`ipopt`, a :class:`PMPCSolver`:
+    the fallback, (P8), the counters and the log) and a second one for the first steps (their own
+    counters, added when a cached first step is used); the batch itself is the generic interior point
+    (:attr:`ipm_solver`) on the functions generated from :attr:`model`.
 
     Parameters
     ----------
@@ -127,7 +133,13 @@ class FastPMPCSolver(PMPCSolver):
 
     def __init__(self, problem: DeniedAreaProblem, *, ipm_options: dict | None = None, backend: str = "auto",
                  n_starts: int = 6, early_stop: bool = True, seed_starts: bool = True, **kwargs):
-        super().__init__(problem, **kwargs)
+        #: the IPOPT strategy: the fallback, (P8), and the counters and log of the whole solver
+        self.ipopt = PMPCSolver(problem, **kwargs)
+        #: the first steps' IPOPT solves (their own counters and log; the CasADi instances are shared)
+        self._first = PMPCSolver(problem, **kwargs)
+        self._first._nlps, self._first._solvers, self._first._params = \
+            self.ipopt._nlps, self.ipopt._solvers, self.ipopt._params
+        self.pr = problem
         #: the controller's options, acting on this path as on the IPOPT one (cold starts of the first
         #: step; scan the first step's horizons past a confirmed infeasible one; start every batch cold)
         self.n_starts, self.early_stop, self.seed_starts = int(n_starts), bool(early_stop), bool(seed_starts)
@@ -167,12 +179,11 @@ class FastPMPCSolver(PMPCSolver):
         self.batch_iterations: list[int] = []
         self.prepare_time = 0.0
         self.backends_used: set[str] = set()
-        self._delegate = False
 
     # ------------------------------------------------------------------ bookkeeping
     def reset_counters(self) -> None:
         """Reset the counters and the per-run warm-start memory (the first steps are kept)."""
-        super().reset_counters()
+        self.ipopt.reset_counters()
         self._step = None
         self._cache = {}
         self._memory = {}
@@ -181,6 +192,57 @@ class FastPMPCSolver(PMPCSolver):
         self.batch_times = []
         self.batch_iterations = []
         self.backends_used = set()
+
+    # ------------------------------------------------------------------ the IPOPT strategy's interface
+    @property
+    def log(self) -> list:
+        """One :meth:`SubproblemResult.summary` per call (the IPOPT strategy's list, shared)."""
+        return self.ipopt.log
+
+    @property
+    def n_false_infeasible(self) -> int:
+        return self.ipopt.n_false_infeasible
+
+    @property
+    def n_confirmed_infeasible(self) -> int:
+        return self.ipopt.n_confirmed_infeasible
+
+    @property
+    def n_warm_retries(self) -> int:
+        return self.ipopt.n_warm_retries
+
+    @property
+    def warm_start(self) -> bool:
+        return self.ipopt.warm_start
+
+    @property
+    def confirm(self) -> bool:
+        return self.ipopt.confirm
+
+    def nlp(self, h: int, **kw):
+        """The IPOPT instance of horizon ``h`` (:meth:`PMPCSolver.nlp`)."""
+        return self.ipopt.nlp(h, **kw)
+
+    def unpack(self, h: int, z, **kw) -> dict:
+        return self.ipopt.unpack(h, z, **kw)
+
+    def pack(self, r, s, r0, rN, w) -> np.ndarray:
+        return self.ipopt.pack(r, s, r0, rN, w)
+
+    def objective(self, h: int, x_j, sol: dict) -> float:
+        return self.ipopt.objective(h, x_j, sol)
+
+    def violation(self, h: int, x_j, sol: dict, *, ball: bool = True) -> float:
+        return self.ipopt.violation(h, x_j, sol, ball=ball)
+
+    def heuristic_start(self, h: int, x_j, *, angle_offset: float = 0.0) -> np.ndarray:
+        return self.ipopt.heuristic_start(h, x_j, angle_offset=angle_offset)
+
+    def seed_from_witness(self, h: int, x_j, c, s) -> np.ndarray:
+        return self.ipopt.seed_from_witness(h, x_j, c, s)
+
+    def params(self, h: int, x_j) -> np.ndarray:
+        return self.ipopt.params(h, x_j)
 
     @property
     def backend_name(self) -> str:
@@ -212,7 +274,7 @@ class FastPMPCSolver(PMPCSolver):
         """Precompute the horizon data, build the C kernel (once per machine, cached) and, for (P-MPC),
         the first step from the problem's ``x0``."""
         if not self.supported:                   # PMPCSolver alone (see ``supported``)
-            return super().build_all(ball)
+            return self.ipopt.build_all(ball)
         for h in self.pr.horizons:
             self._horizon(h)
         self.ipm_solver
@@ -301,7 +363,7 @@ class FastPMPCSolver(PMPCSolver):
             ``{"z": .., "kind": kind}`` (and ``lam_x``, ``lam_g`` for an IPOPT result).
         """
         if res.lam_x is not None and res.lam_g is not None:
-            return super().convert_start(res, h_new, ball=ball, kind=kind)
+            return self.ipopt.convert_start(res, h_new, ball=ball, kind=kind)
         n = self.pr.n
         head = len(res.z) - res.h * n
         z = np.zeros(head + h_new * n)
@@ -317,35 +379,30 @@ class FastPMPCSolver(PMPCSolver):
             return self._step0[key]
         t0 = time.perf_counter()
         pr = self.pr
-        counters = (self.n_false_infeasible, self.n_confirmed_infeasible, self.n_warm_retries, len(self.log))
+        F = self._first                  # RobustMPCController._step at j = 0 with PMPCSolver and these options
+        F.reset_counters()
         results: dict[int, SubproblemResult] = {}
         prev = None
-        self._delegate = True             # PMPCSolver.solve_multistart calls self.solve
-        try:
-            for h in pr.horizons:            # RobustMPCController._step at j = 0 with this solver's options
-                start = None
-                if prev is not None and prev.feasible and prev.z is not None:
-                    start = PMPCSolver.convert_start(self, prev, h, kind="warm-Ns")
-                    if not self.warm_start:
-                        start = {"z": start["z"], "kind": "cold"}
-                if not self.seed_starts:
-                    start = {"z": self.heuristic_start(h, x), "kind": "cold"}
-                if start is None:
-                    r = PMPCSolver.solve_multistart(self, h, x, n_starts=n_starts, Ns=h)
-                else:
-                    r = PMPCSolver.solve(self, h, x, start=start, Ns=h)
-                results[h] = r
-                prev = r
-                if not r.feasible and self.early_stop:
-                    break
-        finally:
-            self._delegate = False
+        for h in pr.horizons:
+            start = None
+            if prev is not None and prev.feasible and prev.z is not None:
+                start = F.convert_start(prev, h, kind="warm-Ns")
+                if not self.warm_start:
+                    start = {"z": start["z"], "kind": "cold"}
+            if not self.seed_starts:
+                start = {"z": F.heuristic_start(h, x), "kind": "cold"}
+            if start is None:
+                r = F.solve_multistart(h, x, n_starts=n_starts, Ns=h)
+            else:
+                r = F.solve(h, x, start=start, Ns=h)
+            results[h] = r
+            prev = r
+            if not r.feasible and self.early_stop:
+                break
         entry = {"results": results,
-                 "counters": (self.n_false_infeasible - counters[0], self.n_confirmed_infeasible - counters[1],
-                              self.n_warm_retries - counters[2]),
-                 "log": self.log[counters[3]:]}
-        self.n_false_infeasible, self.n_confirmed_infeasible, self.n_warm_retries = counters[:3]
-        del self.log[counters[3]:]
+                 "counters": (F.n_false_infeasible, F.n_confirmed_infeasible, F.n_warm_retries),
+                 "log": list(F.log)}
+        F.reset_counters()
         while len(self._step0) >= _FIRST_STEPS_KEPT:      # bounded: runs from many initial states
             del self._step0[next(iter(self._step0))]
         self._step0[key] = entry
@@ -522,8 +579,8 @@ class FastPMPCSolver(PMPCSolver):
         """
         x = np.asarray(x_j, float)
         h = int(h)
-        if not ball or h not in self.pr.horizons or self._delegate or not self.supported:
-            return super().solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
+        if not ball or h not in self.pr.horizons or not self.supported:
+            return self.ipopt.solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
         Ns = h if Ns is None else int(Ns)
         j = Ns - h
         key = (x.tobytes(), j)
@@ -558,14 +615,14 @@ class FastPMPCSolver(PMPCSolver):
                 cert = problem_oracle(self.pr, h, x)
                 self._oracle[key] = cert
             if not cert.feasible:
-                self.n_confirmed_infeasible += 1
+                self.ipopt.n_confirmed_infeasible += 1
                 res = SubproblemResult(h, Ns, False, math.inf, None, None, None, None, None, math.inf, "infeasible",
                                        kind, "not converged", 0, 0, 0, time.perf_counter() - tic, cert.margin,
                                        f"interior point not converged; {cert.method} margin {cert.margin:.3g}")
                 self.log.append(res.summary())
                 return res
             witness_hint = cert
-        res = super().solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
+        res = self.ipopt.solve(h, x, start=start, ball=ball, Ns=Ns, witness_hint=witness_hint)
         if res.feasible and res.z is not None:
             self._memory[Ns] = (h,) + self._state_of(h, x, res)
         return res
@@ -596,9 +653,9 @@ class FastPMPCSolver(PMPCSolver):
     def _use_first_step(self, x: np.ndarray) -> None:
         entry = self._first_step(x, self.n_starts)
         dfi, dci, dwr = entry["counters"]
-        self.n_false_infeasible += dfi
-        self.n_confirmed_infeasible += dci
-        self.n_warm_retries += dwr
+        self.ipopt.n_false_infeasible += dfi
+        self.ipopt.n_confirmed_infeasible += dci
+        self.ipopt.n_warm_retries += dwr
         if "states" not in entry:                # the batch layout of the first step (once per x0)
             entry["states"] = {h: self._state_of(h, x, r) if r.feasible and r.z is not None else None
                                for h, r in entry["results"].items()}
@@ -618,7 +675,7 @@ class FastPMPCSolver(PMPCSolver):
         x = np.asarray(x_j, float)
         Ns = h if Ns is None else int(Ns)
         if not ball or len(extra_starts) or Ns != h or h not in self.pr.horizons or not self.supported:
-            return super().solve_multistart(h, x, ball=ball, n_starts=n_starts, Ns=Ns, extra_starts=extra_starts)
+            return self.ipopt.solve_multistart(h, x, ball=ball, n_starts=n_starts, Ns=Ns, extra_starts=extra_starts)
         self._first_step(x, n_starts)
         self._step = None
         return self.solve(h, x, Ns=Ns)
