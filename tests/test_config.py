@@ -316,7 +316,7 @@ BAD_CONFIGS = [
      "dynamics.A: expected shape (4, 4)"),
     ("B-flat", _set("dynamics", {"A": 0, "B": [0, 0, 1, 1]}), "dynamics.B: must be a list of rows"),
     ("A-odd-dimension", _set("dynamics", {"A": [1, 1, 1], "B": [[0], [0], [1]]}),
-     "dynamics.A: state dimension must be even"),
+     "position: missing: the model (n = 3 states) is not in the kinematic form"),
     ("ragged-Q", _set("weights.Q", [[1, 0, 0, 0], [0, 1, 0], [0, 0, 1, 0], [0, 0, 0, 1]]), "weights.Q: ragged rows"),
     ("R-not-PD", _set("weights.R", [[1, 0], [0, -1]]), "weights.R: must be positive definite (smallest eigenvalue -1)"),
     ("R-singular", _set("weights.R", [1, 0]), "weights.R: must be positive definite"),

@@ -14,7 +14,9 @@
     time_cost: [c0, c1, ...]     # phi(t) = c0 + c1 t + ..., strictly increasing
     solver:                      # optional
       tolerance: 1.0e-4          # bisection stopping rule epsilon
-      scan_points: 200           # global scan of (t0, t0 + T]
+      scan_points: 200           # least points of the initial grid of (t0, t0 + T]
+      tf_rtol: 1.0e-6            # the proof that tf is global: best - lower bound <= tf_rtol |best|
+      tf_budget: 20000           # (EP2) solves the branch and bound may add
       qc2qp: CLARABEL            # or SCS
 
 Matrices may be written as a list of rows, a number ``s`` (``s I``) or a flat list (a diagonal). An
@@ -34,6 +36,7 @@ from twostage.config.schema import Choice, Const, Integer, Number, Schema, Secti
 from twostage.defaults import LIMITS, TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError
 from twostage.timecostly import TimeCost, TimeCostlyProblem
+from twostage.timecostly.tf_bound import TF_BUDGET, TF_RTOL
 
 __all__ = ["NAME", "SCHEMA", "QC2QP_SOLVERS", "build_time_costly"]
 
@@ -58,11 +61,15 @@ SCHEMA = Schema(NAME, "thesis Chapter 4: reach a target inside a time-costly are
         "solver": Section("the terminal-time search (optional; only the keys given are passed on)", {
             "tolerance": Number("bisection stopping rule epsilon (Section 4.3.3)", gt=0,
                                 default=TIME_COSTLY_SOLVER["tolerance"]),
-            "scan_points": Integer("points of the global scan of (t0, t0 + T]", ge=2, le=LIMITS["scan_points"],
+            "scan_points": Integer("least points of the initial grid of (t0, t0 + T] (more when the fastest mode of A needs them)", ge=2, le=LIMITS["scan_points"],
                                    default=TIME_COSTLY_SOLVER["scan_points"]),
             "qc2qp": Choice("conic solver of the QC2QP relaxation (P4-1)", choices=QC2QP_SOLVERS, upper=True,
                             message="unknown solver {shown!r} (known: {known})",
                             default=TIME_COSTLY_SOLVER["qc2qp_solver"], field="qc2qp_solver"),
+            "tf_rtol": Number("relative precision of the proof that tf is global (branch and bound)", gt=0,
+                              default=TF_RTOL),
+            "tf_budget": Integer("(EP2) solves the branch and bound over tf may add to the initial grid", ge=0,
+                                 le=10_000_000, default=TF_BUDGET),
         }, fill_defaults=False),
     }))
 
@@ -80,7 +87,7 @@ def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[TimeCostlyProbl
     problem : TimeCostlyProblem
     options : dict
         Keyword arguments of :func:`twostage.timecostly.solve_time_costly`: only those the
-        configuration's ``solver`` section sets (``tolerance``, ``scan_points``, ``qc2qp_solver``).
+        configuration's ``solver`` section sets (``tolerance``, ``scan_points``, ``qc2qp_solver``, ``tf_rtol``, ``tf_budget``).
 
     Raises
     ------

@@ -13,10 +13,12 @@ No I/O, no plotting.
 from twostage.linear.discrete import DiscreteLQ
 from twostage.linear.lq import (
     MAX_E12_CONDITION,
+    gramian_factor,
     hamiltonian_matrix,
     inner_control,
     inner_cost,
     outer_cost_matrices,
+    outer_cost_matrices_are,
     outer_cost_matrices_closed_form,
     outer_cost_matrices_grid,
     outer_costate0,
@@ -29,8 +31,10 @@ from twostage.linear.lti import (
     controllability_matrix,
     discretize_zoh,
     double_integrator,
+    REACHABILITY_MARGIN,
     is_reachable,
     position_indices,
+    reachability_margin,
     position_selector,
 )
 from twostage.linear.outer_cost import OuterCost
@@ -42,10 +46,11 @@ from twostage.linear.riccati import (
 )
 
 __all__ = [
-    "LTISystem", "double_integrator", "controllability_matrix", "is_reachable", "discretize_zoh",
+    "LTISystem", "double_integrator", "controllability_matrix", "is_reachable", "reachability_margin",
+    "REACHABILITY_MARGIN", "discretize_zoh",
     "position_selector", "position_indices",
-    "OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "hamiltonian_matrix",
-    "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_grid", "outer_costate0",
+    "OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "gramian_factor", "hamiltonian_matrix",
+    "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_are", "outer_cost_matrices_grid", "outer_costate0",
     "outer_feedback_gains", "inner_cost", "inner_control",
     "RiccatiSolution", "riccati_solution", "riccati_outer_cost_matrices", "riccati_feedback_gains",
     "DiscreteLQ",

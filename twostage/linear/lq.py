@@ -21,12 +21,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from twostage.errors import ConfigError
+from twostage.errors import ConfigError, SolverError
 from twostage.linear.outer_cost import OuterCost
 from twostage.linear.riccati import riccati_outer_cost_matrices, riccati_solution
 
-__all__ = ["OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "hamiltonian_matrix",
-           "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_grid", "outer_costate0",
+__all__ = ["OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "gramian_factor",
+           "hamiltonian_matrix",
+           "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_are", "MAX_RICCATI_N", "outer_cost_matrices_grid", "outer_costate0",
            "outer_feedback_gains", "inner_cost", "inner_control"]
 
 
@@ -73,6 +74,48 @@ def reachability_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float
     return _sym(E[n:, n:].T @ E[:n, n:])
 
 
+def gramian_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) -> np.ndarray:
+    """A lower-triangular factor ``L`` of the gramian of (EP1), ``Delta(tau) = L L^T``, accurate when the
+    entries of ``Delta`` span many orders of magnitude (chains of integrators, short horizons).
+
+    ``Delta(tau) = S Delta1 S`` with ``Delta1`` the gramian of the rescaled pair ``(S^-1 A S, S^-1 B)``,
+    ``S`` diagonal: the state is rescaled by the square root of the gramian's diagonal, recomputed in the
+    new coordinates, until that diagonal is close to one (equilibration).  Then the entries of ``Delta1``
+    have comparable sizes, Van Loan's exponential computes each to a small *relative* error and its
+    Cholesky factor exists whenever its condition number is below about ``1 / eps``; ``L = S chol(Delta1)``.
+
+    Parameters
+    ----------
+    A : (n, n) array; B : (n, m) array; R : (m, m) symmetric PD; tau : float > 0.
+
+    Returns
+    -------
+    (n, n) lower-triangular array.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        ``Delta1`` is not numerically positive definite (the gramian is beyond double precision).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    sc = np.ones(A.shape[0])
+    for _ in range(_EQUILIBRATION_STEPS):
+        Ab = A * (1.0 / sc)[:, None] * sc[None, :]
+        D1 = reachability_gramian(Ab, B / sc[:, None], R, tau)
+        d = np.diag(D1)
+        if np.all(np.abs(d - 1.0) < 0.5) or not np.all(np.isfinite(d)):
+            break
+        sc = sc * np.sqrt(np.maximum(d, np.finfo(float).tiny / np.finfo(float).eps))
+    Ab = A * (1.0 / sc)[:, None] * sc[None, :]
+    L1 = np.linalg.cholesky(reachability_gramian(Ab, B / sc[:, None], R, tau))
+    return sc[:, None] * L1
+
+
+#: Rescalings of the state by the square root of the gramian's diagonal in :func:`gramian_factor`.
+_EQUILIBRATION_STEPS = 6
+
+
 def hamiltonian_matrix(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """``[[A, -B R^-1 B^T], [-Q, -A^T]]`` for ``x' = A x + B u``, ``u = -R^-1 B^T lambda``.
 
@@ -101,13 +144,19 @@ def _hamiltonian_blocks(A, B, Q, R, tau):
 MAX_E12_CONDITION = 1e10
 
 
+#: Largest state dimension for which the Riccati route (3 n^2 CVODES states) is still tried.
+MAX_RICCATI_N = 12
+
+
 def outer_cost_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, t0: float) -> OuterCost:
     """``Xi1, Xi2, Xi3`` of (4.31): closed form (:func:`outer_cost_matrices_closed_form`) when it is
-    well conditioned, else the Riccati route (4.33) through a stiff CasADi/CVODES integrator
+    well conditioned, else the algebraic-Riccati route (:func:`outer_cost_matrices_are`), else (small ``n``
+    only) the Riccati route (4.33) through a stiff CasADi/CVODES integrator
     (:func:`twostage.linear.riccati.riccati_outer_cost_matrices`).
 
     The Hamiltonian exponential overflows or becomes ill-conditioned when ``|Ham| t0`` is large (long
-    horizons, a huge ``Q`` or a tiny ``R``); the backward Riccati equations stay well posed there.
+    horizons, a huge ``Q`` or a tiny ``R``) or when the gramians are ill-conditioned (large ``n``, chains of
+    integrators); the algebraic-Riccati route stays well posed there.
 
     Parameters
     ----------
@@ -120,11 +169,87 @@ def outer_cost_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
     Returns
     -------
     OuterCost
+
+    Raises
+    ------
+    SolverError
+        No route gives finite, positive definite matrices (one line naming the cause).
     """
     oc = outer_cost_matrices_closed_form(A, B, Q, R, t0)
     if oc is not None:
         return oc
+    oc = outer_cost_matrices_are(A, B, Q, R, t0)
+    if isinstance(oc, OuterCost):
+        return oc
+    if A.shape[0] > MAX_RICCATI_N:
+        raise SolverError(f"the outer-stage cost matrices (4.31) over t0 = {t0:g} are beyond double precision: {oc}")
     return riccati_outer_cost_matrices(A, B, Q, R, t0)
+
+
+def outer_cost_matrices_are(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                            t0: float) -> OuterCost | str:
+    """``Xi1, Xi2, Xi3`` of (4.31) through the stabilising solution ``X`` of the algebraic Riccati equation.
+
+    With ``A^T X + X A - X G X + Q = 0`` and ``u = -R^-1 B^T X x + v``,
+    ``|u|_R^2 + |x|_Q^2 = |v|_R^2 - d/dt (x^T X x)`` along ``x' = Acl x + B v``, ``Acl = A - G X``; so the
+    cost from ``x0`` to ``r`` in ``t0`` is ``1/2 (x0^T X x0 - r^T X r) + 1/2 |Phi x0 - r|^2_{Gamma^-1}`` with
+    ``Phi = expm(Acl t0)`` and ``Gamma`` the gramian of ``(Acl, B, R)`` over ``t0``, factored by
+    :func:`gramian_factor` (equilibrated) when ``|Acl| t0`` is moderate, else ``Gamma = Gamma_inf -
+    Phi Gamma_inf Phi^T`` (Lyapunov).  Every step is well conditioned at any ``n``, for long horizons and
+    for large ``|Q| / |R|`` (a stiff ``Acl`` only makes ``Phi`` small).  Hence::
+
+        Xi1 = 1/2 (X + Phi^T Gamma^-1 Phi),  Xi2 = -1/2 Phi^T Gamma^-1,  Xi3 = 1/2 (Gamma^-1 - X).
+
+    Parameters
+    ----------
+    A, B, Q, R : the outer-stage data; t0 : float > 0.
+
+    Returns
+    -------
+    OuterCost or str
+        The matrices, or one line naming why they cannot be had: the ARE has no stabilising solution (e.g.
+        ``Q`` not detectable), or the gramian ``Gamma`` is beyond double precision.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    no_are = "the algebraic Riccati equation (Q, R) has no stabilising solution and the Hamiltonian exponential is " \
+             "ill-conditioned: check the scale of Q, R and t0"
+    try:
+        with np.errstate(all="ignore"):
+            X = _sym(sla.solve_continuous_are(A, B, Q, R))
+    except (np.linalg.LinAlgError, ValueError):
+        return no_are
+    if not np.all(np.isfinite(X)):
+        return no_are
+    G = B @ np.linalg.solve(R, B.T)
+    Acl = A - G @ X
+    if np.max(np.linalg.eigvals(Acl).real) >= 0:
+        return no_are
+    try:
+        with np.errstate(all="ignore"):
+            Phi = sla.expm(Acl * t0)
+            if np.linalg.norm(Acl, 2) * t0 <= 30.0:
+                L = gramian_factor(Acl, B, R, t0)
+            else:
+                Ginf = sla.solve_continuous_lyapunov(Acl, -G)
+                Gam = _sym(Ginf - Phi @ Ginf @ Phi.T)
+                d = np.sqrt(np.abs(np.diag(Gam)))
+                d[d == 0] = 1.0
+                L = d[:, None] * np.linalg.cholesky(Gam / np.outer(d, d))
+    except (np.linalg.LinAlgError, ValueError):
+        return (f"the gramian of (A, B) over t0 = {t0:g} has a condition number beyond 1e16 (some directions of the "
+                "state cost over 1e16 times more than others to reach): the model (A, B) or t0 is beyond double "
+                "precision")
+    if not (np.all(np.isfinite(L)) and np.all(np.isfinite(Phi))):
+        return "the exponential of the closed loop overflows: check the scale of A and t0"
+    Y = sla.solve_triangular(L, Phi, lower=True)          # L^-1 Phi
+    Z = sla.solve_triangular(L, np.eye(A.shape[0]), lower=True)
+    Xi1 = _sym(0.5 * (X + Y.T @ Y))
+    Xi2 = -0.5 * Y.T @ Z
+    Xi3 = _sym(0.5 * (Z.T @ Z - X))
+    if not all(np.all(np.isfinite(M)) for M in (Xi1, Xi2, Xi3)):
+        return "the cost matrices overflow: check the scale of Q, R and t0"
+    return OuterCost(Xi1, Xi2, Xi3, float(t0))
 
 
 def outer_cost_matrices_closed_form(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
@@ -169,8 +294,9 @@ def outer_cost_matrices_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.
                              times) -> list[OuterCost]:
     """Cost-to-go matrices for the remaining horizons ``t0 - t`` at every ``t`` in ``times`` (< t0).
 
-    Closed form for each time when all are well conditioned, else one Riccati integration (4.33) that
-    outputs them all.
+    Closed form for each time when it is well conditioned, else the algebraic-Riccati route
+    (:func:`outer_cost_matrices_are`), else (small ``n`` only) one Riccati integration (4.33) that outputs
+    them all.
 
     Parameters
     ----------
@@ -190,6 +316,12 @@ def outer_cost_matrices_grid(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.
     out = [outer_cost_matrices_closed_form(A, B, Q, R, t0 - t) for t in times]
     if all(oc is not None for oc in out):
         return out
+    are = [oc if oc is not None else outer_cost_matrices_are(A, B, Q, R, t0 - t) for oc, t in zip(out, times)]
+    if all(isinstance(oc, OuterCost) for oc in are):
+        return are
+    if A.shape[0] > MAX_RICCATI_N:
+        bad = next(oc for oc in are if not isinstance(oc, OuterCost))
+        raise SolverError(f"the outer-stage cost-to-go matrices are beyond double precision: {bad}")
     sol = riccati_solution(A, B, Q, R, t0, list(times))
     return [sol.outer_cost(i) for i in range(len(times))]
 

@@ -34,8 +34,8 @@ class LTISystem:
         A = v.matrix(self.A, "A")
         if A.shape[0] != A.shape[1]:
             raise ConfigError(f"A: must be square, got shape {A.shape}")
-        if A.shape[0] % 2:
-            raise ConfigError(f"A: state dimension must be even (n = 2p, position block first), got {A.shape[0]}")
+        if A.shape[0] == 0:
+            raise ConfigError("A: must have at least one state")
         B = v.matrix(self.B, "B")
         if B.shape[0] != A.shape[0]:
             raise ConfigError(f"B: expected {A.shape[0]} rows to match A, got {B.shape[0]}")
@@ -54,7 +54,8 @@ class LTISystem:
 
     @property
     def p(self) -> int:
-        """Position dimension (Definition 4.1)."""
+        """Position dimension of the kinematic form ``n = 2p`` (Definition 4.1); for any other model the
+        positions are given explicitly (``position``) and this is only ``n // 2``."""
         return self.n // 2
 
 
@@ -93,27 +94,82 @@ def controllability_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.hstack(blocks)
 
 
-def is_reachable(A: np.ndarray, B: np.ndarray, *, rtol: float = 1e-9) -> bool:
-    """Assumption 4.1: ``(A, B)`` reachable (numerical rank of the controllability matrix).
+#: Smallest relative singular value of a step of the staircase form of a reachable pair
+#: (:func:`reachability_margin`).
+REACHABILITY_MARGIN = 1e-8
 
-    Raises :class:`ConfigError` (``"A, B: ..."``) when the controllability matrix overflows.
+
+def reachability_margin(A: np.ndarray, B: np.ndarray, *, tol: float = REACHABILITY_MARGIN) -> tuple[float, int]:
+    """The staircase (controllability Hessenberg) form of ``(A, B)`` and its margin.
+
+    Orthogonal steps reduce ``(A, B)`` to blocks ``[A11 A12; B2' A22]``: at each step the singular values of
+    the current input block above ``tol * max(1, |[A, B]|_2)`` are kept, the rest of the state is passed on
+    with the coupling block as its input (Van Dooren's staircase, as in SLICOT AB01ND).  The pair is
+    reachable when the reachable dimension reaches ``n``; the margin is the smallest kept singular value
+    relative to ``max(1, |[A, B]|_2)``: a lower estimate of the relative distance to an unreachable pair.
+    Unlike the rank of the Krylov matrix ``[B, AB, ..., A^(n-1) B]``, whose singular values spread like
+    ``|A|^(n-1)``, every step is an orthogonal, well-conditioned operation at any ``n`` (Jordan blocks
+    included: no eigenvalues are computed).
+
+    Parameters
+    ----------
+    A : (n, n) array; B : (n, m) array.
+    tol : the relative threshold of a numerically nonzero singular value.
+
+    Returns
+    -------
+    (margin, reachable_dim) : the margin (0 when a step finds no direction above the threshold) and the
+        dimension of the numerically reachable subspace.
+
+    Raises
+    ------
+    ConfigError
+        ``"A, B: ..."`` when the entries are not finite or too large.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[0]
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise ConfigError("A, B: entries must be finite")
+    with np.errstate(over="ignore", invalid="ignore"):
+        scale = max(1.0, float(np.linalg.norm(np.hstack([A, B]), 2))) if n else 1.0
+    if not np.isfinite(scale):
+        raise ConfigError("A, B: entries too large: the norm of [A, B] overflows")
+    Aw, Bw = A, B
+    done, margin = 0, np.inf
+    while done < n:
+        if Bw.shape[1] == 0:
+            return 0.0, done
+        U, sv, _ = np.linalg.svd(Bw)
+        r = int(np.sum(sv > tol * scale))
+        if r == 0:
+            return float(sv[0] / scale) if sv.size else 0.0, done
+        margin = min(margin, float(sv[r - 1] / scale))
+        done += r
+        if done >= n:
+            break
+        At = U.T @ Aw @ U
+        Bw, Aw = At[r:, :r], At[r:, r:]
+    return margin, done
+
+
+def is_reachable(A: np.ndarray, B: np.ndarray, *, tol: float = REACHABILITY_MARGIN) -> bool:
+    """Assumption 4.1: ``(A, B)`` reachable, by the staircase form of :func:`reachability_margin`.
+
+    Raises :class:`ConfigError` (``"A, B: ..."``) when the entries overflow.
 
     Parameters
     ----------
     A : (n, n) array
     B : (n, m) array
-    rtol : relative tolerance of the smallest singular value.
+    tol : the smallest relative margin accepted (default :data:`REACHABILITY_MARGIN`).
 
     Returns
     -------
     bool
     """
-    with np.errstate(over="ignore", invalid="ignore"):
-        Cm = controllability_matrix(A, B)
-    if not np.all(np.isfinite(Cm)):
-        raise ConfigError("A, B: entries too large: the controllability matrix [B, AB, ..] overflows")
-    s = np.linalg.svd(Cm, compute_uv=False)
-    return bool(s[-1] > rtol * max(1.0, s[0])) if s.size >= A.shape[0] else False
+    margin, dim = reachability_margin(A, B, tol=tol)
+    return bool(dim >= np.asarray(A).shape[0] and margin > tol)
 
 
 def discretize_zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:

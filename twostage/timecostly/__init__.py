@@ -2,7 +2,8 @@
 
 * :mod:`~twostage.timecostly.problem` - problem (P): :class:`TimeCostlyProblem`, :class:`TimeCost`;
 * :mod:`~twostage.timecostly.solver` - (EP2)/(P4) at a fixed terminal time (:class:`TimeCostlySolver`),
-  the bisection of Section 4.3.3, the global scan, :func:`solve_time_costly`;
+  the bisection of Section 4.3.3, :func:`solve_time_costly`;
+* :mod:`~twostage.timecostly.tf_bound` - the branch and bound that proves ``tf`` global (:func:`certify_tf`);
 * :mod:`~twostage.timecostly.simulation` - the optimal controls (4.35), (4.13) simulated with CasADi;
 * :mod:`~twostage.timecostly.result` - :class:`TimeCostlyResult` (a :class:`twostage.results.Result`) and
   the records it holds.

@@ -110,12 +110,14 @@ class TimeCostlyResult(Result):
     solution : the :class:`EP2Solution` at the reported ``tf``.
     bisection : the iterations of the bisection of Section 4.3.3 (:class:`BisectionStep`).
     bisection_tf, right_endpoint : the bisection's answer and its right endpoint ``t_r``.
-    candidates : every refined local minimum of the global scan.
+    candidates : the best local minima among the evaluated terminal times (at most 24).
     scan_tf, scan_cost, scan_derivative : the scan grid and ``J* + phi``, its derivative there.
     trajectory : the simulated optimal trajectory (:class:`Trajectory`).
     tf_at_bound : (property) the optimum is at the search bound ``t0 + T``: ``T`` limits the answer.
     scan_certified : per scan point, whether (EP2) was certified.
     failed_scan_points : ``{"tf", "error"}`` of the scan points whose (EP2) solve failed.
+    tf_certificate : the branch and bound over ``tf`` (:class:`~twostage.timecostly.tf_bound.TfCertificate`
+        as a dict): ``lower_bound``, ``upper_bound``, ``proven``, ``intervals``, ``evaluations``, ...
     timing : seconds per phase and the number of (EP2) solves.
     """
 
@@ -134,6 +136,7 @@ class TimeCostlyResult(Result):
     scan_certified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     failed_scan_points: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
+    tf_certificate: dict | None = None
 
     @property
     def tf(self) -> float:
@@ -184,7 +187,28 @@ class TimeCostlyResult(Result):
         out["ok"] = bool(all(float(out[k]) <= self.CHECK_TOL for k in ("switch_error", "terminal_error",
                                                                        "cost_rel_error")))
         out["tolerance"] = self.CHECK_TOL
+        geo = self.geometry_checks()
+        out["geometry"] = geo
+        out["ok"] = bool(out["ok"] and geo["ok"])
         return out
+
+    #: Relative tolerance of the geometry checks (in units of the area's and the target's radius).
+    GEOMETRY_TOL = 1e-6
+
+    def geometry_checks(self) -> dict:
+        """The answer rechecked in the problem's own coordinates (whatever frame or scaling (EP2) was solved
+        in): the switching position on the area's boundary, ``| |C r0 - c1|_S1 - r1 | / r1``, and the terminal
+        position in the target, ``max(0, |C rf - c2|_S2 - r2) / r2``; ``ok`` when both are at most
+        :attr:`GEOMETRY_TOL`."""
+        pr, s = self.problem, self.solution
+        with np.errstate(all="ignore"):
+            a = math.sqrt(max(float(pr.area.value(pr.positions(s.r0))), 0.0))
+            t = math.sqrt(max(float(pr.target.value(pr.positions(s.rf))), 0.0))
+        on = abs(a - pr.area.radius) / pr.area.radius
+        inside = max(0.0, t - pr.target.radius) / pr.target.radius
+        ok = bool(on <= self.GEOMETRY_TOL and inside <= self.GEOMETRY_TOL)
+        return {"switch_on_area_boundary": on, "terminal_outside_target": inside, "tolerance": self.GEOMETRY_TOL,
+                "ok": ok}
 
     # -- the Result hooks
     def _export(self) -> dict:
@@ -214,6 +238,7 @@ class TimeCostlyResult(Result):
             "global_search": {"candidates": list(self.candidates),
                               "scan": {"tf": self.scan_tf.tolist(), "cost": self.scan_cost.tolist(),
                                        "derivative": self.scan_derivative.tolist()}},
+            "tf_certificate": None if self.tf_certificate is None else dict(self.tf_certificate),
             "checks": self.checks(),
             "trajectory": {"t": tr.t.tolist(), "x": tr.x.tolist(), "u": tr.u.tolist()},
             "timing": dict(self.timing),
@@ -307,8 +332,18 @@ def _summarize_search(data: Mapping, w: Callable[[str], Any]) -> None:
     w("\nTerminal-time search\n")
     w(f"  bisection (Sec. 4.3.3)  {len(steps)} iterations, tf = {bis['tf']:.6f}, cost {bis['cost']:.6f} "
       f"(right endpoint t_r = {bis['right_endpoint']:.6f})\n")
-    cands = ", ".join(f"{t:.6f}" for t in gs["candidates"])
-    w(f"  global scan             {len(gs['scan']['tf'])} points, local minima at tf = {cands}\n")
+    cands = ", ".join(f"{t:.6f}" for t in gs["candidates"][:6])
+    more = f" (best 6 of {len(gs['candidates'])})" if len(gs["candidates"]) > 6 else ""
+    w(f"  global search           {len(gs['scan']['tf'])} points evaluated, local minima at tf = {cands}{more}\n")
+    tc = data.get("tf_certificate")
+    if tc:
+        br = f"[{float(tc['lower_bound']):.9g}, {float(tc['upper_bound']):.9g}]"
+        if tc.get("proven"):
+            w(f"  global over t_f: proven to {_fmt_tol(float(tc['rtol']))} (bracket {br}, {tc['intervals']} intervals, "
+              f"{tc['evaluations']} (EP2) solves)\n")
+        else:
+            w(f"  global over t_f: NOT proven ({tc.get('reason') or 'no bound'}); best found in {br} "
+              f"({tc['evaluations']} (EP2) solves)\n")
     sc = data.get("scan_certificates")
     if sc:
         unc = sc["uncertified_tf"]
@@ -339,9 +374,24 @@ def _summarize_checks(data: Mapping, w: Callable[[str], Any]) -> None:
     w("\nSimulation checks (CasADi integration of the optimal controls)\n")
     w(f"  switching-state error {ch['switch_error']:.2e}, terminal-state error {ch['terminal_error']:.2e}\n")
     w(f"  simulated total cost {ch['cost_simulated']:.6f} (relative error {ch['cost_rel_error']:.2e})\n")
+    geo = ch.get("geometry")
+    if geo:
+        w(f"  in the problem's coordinates: switching position on the area boundary to "
+          f"{float(geo['switch_on_area_boundary']):.1e} of its radius, terminal position "
+          + ("inside the target" if float(geo["terminal_outside_target"]) == 0 else
+             f"outside the target by {float(geo['terminal_outside_target']):.1e} of its radius") + "\n")
+        if not geo["ok"]:
+            w(f"WARNING: the answer fails the geometry check in the problem's own coordinates (relative tolerance "
+              f"{float(geo['tolerance']):g}): the (EP2) solution does not satisfy the area/target constraints there\n")
     bad = [k for k in ("switch_error", "terminal_error", "cost_rel_error") if not float(ch[k]) <= 1e-5]
     if bad:
         w(f"WARNING: simulation disagrees with the closed-form solution ({', '.join(bad)} > 1e-5)\n")
+
+
+def _fmt_tol(x: float) -> str:
+    """``1e-6`` rather than ``1e-06``."""
+    m, e = f"{x:.0e}".split("e")
+    return f"{m}e{int(e)}"
 
 
 def _one_line(text: str) -> str:

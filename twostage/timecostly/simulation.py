@@ -7,7 +7,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from twostage.linear.lq import outer_cost_matrices_grid, reachability_gramian, transition_matrix
+import scipy.linalg as sla
+
+from twostage.linear.lq import gramian_factor, outer_cost_matrices_grid, transition_matrix
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.result import EP2Solution, Trajectory
 
@@ -33,7 +35,7 @@ def _arc_integrator(A, B, Q, R, grid, *, hamiltonian: bool):
     ode = ca.vertcat(ca.mtimes(A, x) + ca.mtimes(B, u), -ca.mtimes(Qa, x) - ca.mtimes(A.T, lam))
     quad = 0.5 * (ca.mtimes([u.T, R, u]) + ca.mtimes([x.T, Qa, x]))
     return ca.integrator("arc", "cvodes", {"x": z, "ode": ode, "quad": quad}, 0.0, list(grid),
-                         {"abstol": 1e-12, "reltol": 1e-12, "disable_internal_warnings": True,
+                         {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000, "disable_internal_warnings": True,
                           "show_eval_warnings": False})
 
 
@@ -82,8 +84,8 @@ def simulate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int 
         x_o[k + 1] = np.array(out["xf"])[:n, -1]
         c_o += float(np.array(out["qf"]).ravel()[-1])
     tau = sol.tf - t0
-    Delta = reachability_gramian(A, B, R, tau)
-    nu = np.linalg.solve(Delta, transition_matrix(A, tau) @ sol.r0 - sol.rf)
+    L = gramian_factor(A, B, R, tau)  # Delta = L L^T, accurate for ill-conditioned gramians
+    nu = sla.cho_solve((L, True), transition_matrix(A, tau) @ sol.r0 - sol.rf)
     lam_i = transition_matrix(A.T, tau) @ nu
     t_i = np.linspace(0.0, tau, points_inner)
     out = _arc_integrator(A, B, Q, R, t_i, hamiltonian=False)(x0=np.concatenate([x_o[-1], lam_i]))

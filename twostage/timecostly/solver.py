@@ -1,14 +1,15 @@
 """Solving the time-costly problem (P): (EP2)/(P4) at a fixed terminal time, its derivative (4.43), the
-bisection of Section 4.3.3 and the global scan that guards it.
+bisection of Section 4.3.3 and the proven global search over the terminal time.
 
 For a fixed ``tf`` the problem reduces to (EP2)/(P4), solved with a certificate by Algorithm 1
 (:func:`twostage.qc2qp.solve_p4`). The terminal time is searched by the bisection of Section 4.3.3 on
-the first-order condition (4.45), using the exact derivative (4.43), and guarded by a scan of the whole
-interval so the reported ``tf`` is the best local minimiser found on a uniform grid (not only the
-first one).
+the first-order condition (4.45), using the exact derivative (4.43), and by the branch and bound of
+:mod:`twostage.timecostly.tf_bound`, whose lower bounds prove the reported ``tf`` global over
+``(t0, t0 + T]`` to a stated relative precision (or say why they could not).
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Sequence
 
@@ -17,13 +18,19 @@ import numpy as np
 from twostage import _validate as v
 from twostage.defaults import TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError, SolverError
-from twostage.linear.lq import OuterCost, outer_cost_matrices, reachability_gramian, transition_matrix
+from twostage.linear.lq import (OuterCost, gramian_factor, hamiltonian_matrix, outer_cost_matrices, reachability_gramian,
+                               transition_matrix)
 from twostage.qc2qp import solve_p4, solve_qc2qp_boundary
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
 from twostage.timecostly.simulation import simulate
+from twostage.timecostly.tf_bound import MAX_GRID, TF_BUDGET, TF_RTOL, certify_tf, mode_resolution
 
 __all__ = ["TimeCostlySolver", "bisection_search", "global_scan", "solve_time_costly"]
+
+
+#: Spread of ``diag(Xi3)`` above which (EP2) is solved with ``r0`` rescaled to a unit-diagonal ``Xi3``.
+SCALING_SPREAD = 1e4
 
 
 # ----------------------------------------------------------------------------- (EP2) at fixed tf
@@ -68,6 +75,10 @@ class TimeCostlySolver:
         self.Gamma1 = np.block([[D, np.zeros((n, n))], [np.zeros((n, n)), np.zeros((n, n))]])
         self.Gamma2 = np.block([[np.zeros((n, n)), np.zeros((n, n))], [np.zeros((n, n)), self.D_target]])
         self.G = sysm.B @ np.linalg.solve(problem.R, sysm.B.T)
+        d3 = np.abs(np.diag(self.outer.Xi3))
+        self._scaling = None
+        if np.min(d3) > 0 and np.max(d3) > SCALING_SPREAD * np.min(d3):
+            self._scaling = np.concatenate([1.0 / np.sqrt(d3), np.ones(n)])
         self._cache: dict[float, EP2Solution] = {}
         self._last_mu: tuple[float, float] | None = None
 
@@ -116,7 +127,7 @@ class TimeCostlySolver:
         n = sysm.n
         tau = tf - pr.t0
         Phi = transition_matrix(sysm.A, tau)
-        C = np.linalg.cholesky(reachability_gramian(sysm.A, sysm.B, pr.R, tau))
+        C = gramian_factor(sysm.A, sysm.B, pr.R, tau)
         T = np.hstack([Phi, np.sqrt(2.0) * C])
         Z = np.zeros((n, n))
         M = np.block([[self.outer.Xi3, Z], [Z, np.eye(n)]])
@@ -178,7 +189,17 @@ class TimeCostlySolver:
                 M, q, G1, G2, T, C = self.p4_data_deviation(tf)
         except np.linalg.LinAlgError as exc:  # Delta(tf) not numerically positive definite, or not finite
             raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}): the reachability gramian "
-                              f"Delta is not usable ({exc})") from None
+                              f"Delta is beyond double precision ({exc}): check the scale of R and T") from None
+        # y = Sf y^ with r0 rescaled by diag(Xi3)^-1/2 when its entries span many orders (large n, chains)
+        Sf = self._scaling
+        if Sf is not None:
+            T = T * Sf[None, :]
+            if self.general:
+                data = tuple(X * Sf[:, None] * Sf[None, :] if i in (0, 2, 5) else
+                             (X * Sf if i in (1, 3, 6) else X) for i, X in enumerate(data))
+            else:
+                M, q = M * Sf[:, None] * Sf[None, :], q * Sf
+                G1, G2 = G1 * Sf[:, None] * Sf[None, :], G2 * Sf[:, None] * Sf[None, :]
         try:
             if self.general:
                 res = solve_qc2qp_boundary(*data, scales=(pr.area.radius ** 2, pr.target.radius ** 2),
@@ -194,7 +215,8 @@ class TimeCostlySolver:
             self._last_mu = res.dual_multipliers  # nearby terminal times have nearby multipliers
         path = "p4" if not self.general else ("fallback" if res.method == "nlp_fallback" else "qc2qp")
         n = sysm.n
-        r0, et = res.y[:n], res.y[n:]
+        y = res.y if Sf is None else res.y * Sf
+        r0, et = y[:n], y[n:]
         rf = T @ res.y
         x0 = pr.x0
         cost_outer = self.outer.cost(x0, r0)
@@ -336,23 +358,47 @@ def global_scan(solver: TimeCostlySolver, scan: np.ndarray, *, xtol: float = 1e-
     return best, candidates
 
 
+def _polish(solver: TimeCostlySolver, tf: float, *, xtol: float = 1e-7) -> float:
+    """The stationary point (4.45) next to the branch and bound's best point ``tf``: bisection on the exact
+    derivative between its evaluated neighbours when the derivative changes sign there (else ``tf``).
+    It only adds evaluations, so the certificate's bracket stays valid."""
+    ts = sorted(solver._cache)
+    i = ts.index(tf)
+    d = solver.solve(tf).dobjective
+    lo = ts[i - 1] if d > 0 and i > 0 else tf
+    hi = ts[i + 1] if d <= 0 and i + 1 < len(ts) else tf
+    if lo == hi or not (solver.solve(lo).dobjective <= 0 < solver.solve(hi).dobjective):
+        return tf
+    try:
+        return _refine(solver, lo, hi, xtol=xtol * solver.problem.T)
+    except SolverError:
+        return tf
+
+
 # ----------------------------------------------------------------------------- (P)
 def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COSTLY_SOLVER["tolerance"],
                       scan_points: int = TIME_COSTLY_SOLVER["scan_points"],
-                      qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"], progress: Any = None) -> TimeCostlyResult:
-    """Solve (P): bisection of Section 4.3.3 plus a global scan of ``(t0, t0 + T]``.
+                      qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"], tf_rtol: float = TF_RTOL,
+                      tf_budget: int = TF_BUDGET, progress: Any = None) -> TimeCostlyResult:
+    """Solve (P): the bisection of Section 4.3.3 and a proven global search over ``tf`` (branch and bound).
 
-    The reported ``tf`` is the best of the bisection result and every refined local minimum of the
-    scan, so a bisection that stops at a worse local minimum is overridden (and both are reported).
+    The initial grid has ``scan_points`` points, or more when the fastest mode of ``A`` needs them
+    (:func:`~twostage.timecostly.tf_bound.mode_resolution`); the branch and bound of
+    :func:`~twostage.timecostly.tf_bound.certify_tf` refines it until the best objective found is within
+    ``tf_rtol`` (relative) of a rigorous lower bound over ``(t0, t0 + T]``, or ``tf_budget`` (EP2) solves are
+    spent (then ``tf_certificate.proven`` is False and the bracket is reported).  The reported ``tf`` is the
+    best point found (the bisection's answer included).
     Defaults: :data:`twostage.defaults.TIME_COSTLY_SOLVER` (the ``solver`` section of the YAML).
 
     Parameters
     ----------
     problem : TimeCostlyProblem
     tolerance : float > 0, the thesis's stopping rule epsilon for the bisection.
-    scan_points : int >= 2, uniform points of the global scan.
+    scan_points : int >= 2, the least number of points of the initial grid.
     qc2qp_solver : ``"CLARABEL"`` or ``"SCS"``, the conic solver of Algorithm 1.
-    progress : accepted for a uniform call from the problem registry; not used (the solve is short).
+    tf_rtol : float > 0, the relative precision of the proof over ``tf``.
+    tf_budget : int >= 0, (EP2) solves allowed to the branch and bound beyond the initial grid.
+    progress : accepted for a uniform call from the problem registry; not used.
 
     Returns
     -------
@@ -368,9 +414,15 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
     if scan_points < 2:
         raise ConfigError(f"scan_points: must be at least 2, got {scan_points}")
     tol = v.positive_scalar(tolerance, "tolerance")
+    tf_rtol = v.positive_scalar(tf_rtol, "tf_rtol")
+    if isinstance(tf_budget, bool) or not isinstance(tf_budget, (int, np.integer)) or tf_budget < 0:
+        raise ConfigError(f"tf_budget: must be a non-negative integer, got {tf_budget!r}")
     t_start = time.perf_counter()
     solver = TimeCostlySolver(problem, qc2qp_solver=qc2qp_solver)
-    scan = problem.t0 + problem.T * np.arange(1, scan_points + 1) / scan_points
+    sysm = problem.system
+    h = mode_resolution(sysm.A, hamiltonian_matrix(sysm.A, sysm.B, np.zeros_like(sysm.A), problem.R), problem.T)
+    points = int(max(scan_points, min(np.ceil(problem.T / h), MAX_GRID)))
+    scan = problem.t0 + problem.T * np.arange(1, points + 1) / points
     if not scan[0] > problem.t0:
         raise ConfigError(f"T: too small for t0 = {problem.t0:g}: t0 + T / scan_points rounds to t0 (T = {problem.T:g})")
     failed: list[dict] = []
@@ -383,30 +435,48 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
             failed.append({"tf": float(t), "error": str(exc)})
     if not ok:
         raise SolverError(f"(EP2) failed at every scan point; first: {failed[0]['error']}")
-    scan = np.array(ok)
-    sols = [solver.solve(t) for t in scan]
     t_scan = time.perf_counter()
-    tf_bis, steps, t_r = bisection_search(solver, tolerance=tol, scan=scan)
-    best, candidates = global_scan(solver, scan)
-    best = min([best, tf_bis], key=lambda t: solver.solve(t).objective)
+    cert = certify_tf(solver, scan, rtol=tf_rtol, max_evaluations=int(tf_budget))
+    try:
+        tf_bis, steps, t_r = bisection_search(solver, tolerance=tol, scan=np.array(ok))
+    except SolverError as exc:  # the thesis's bisection hit an (EP2) failure: the branch and bound answers
+        failed.append({"tf": math.nan, "error": f"bisection (Sec. 4.3.3): {exc}"})
+        tf_bis = cert.tf if np.isfinite(cert.tf) else float(ok[0])
+        s_b = solver.solve(tf_bis)
+        steps, t_r = [BisectionStep(tf_bis, s_b.objective, s_b.dobjective, (problem.t0, tf_bis))], tf_bis
+    cands = [tf_bis] + ([cert.tf, _polish(solver, cert.tf)] if np.isfinite(cert.tf) else [])
+    best = min(cands, key=lambda t: solver.solve(t).objective)
+    evaluated = sorted(t for t in solver._cache)
+    objs = np.array([solver._cache[t].objective for t in evaluated])
+    # the local minima among the evaluated points (the best few), for the record
+    loc = [i for i in range(len(evaluated)) if (i == 0 or objs[i] <= objs[i - 1])
+           and (i == len(evaluated) - 1 or objs[i] <= objs[i + 1])]
+    candidates = [float(evaluated[i]) for i in sorted(loc, key=lambda i: objs[i])[:24]]
     sol = solver.solve(best)
+    cert_d = cert.to_dict()
+    if sol.objective < cert_d["upper_bound"]:  # the polished point is a better (still valid) upper bound
+        cert_d.update(upper_bound=float(sol.objective), tf=float(sol.tf))
     t_search = time.perf_counter()
     try:
         traj = simulate(problem, sol)
-    except RuntimeError as exc:  # CasADi/CVODES failure: no trustworthy check of the solution
-        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise SolverError(f"simulation of the optimal controls (CVODES) failed at tf = {sol.tf:.9g}: {first}") from None
+    except RuntimeError:  # CasADi/CVODES failure: no trustworthy check of the solution
+        ratio = float(np.linalg.norm(problem.Q, 2) / np.min(np.linalg.eigvalsh(problem.R)))
+        raise SolverError(f"simulation of the optimal controls (CVODES) failed at tf = {sol.tf:.9g}: the integrator "
+                          "could not follow the optimal controls (stiff or tiny costates): the check needs a milder "
+                          f"ratio of the weights Q and R (|Q| / lambda_min(R) = {ratio:.3g}) or a shorter t0 "
+                          f"(t0 = {problem.t0:g})") from None
     if not (np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.u))
             and np.isfinite(traj.cost_outer + traj.cost_inner)):
         raise SolverError(f"simulation of the optimal controls (CVODES) returned non-finite values at "
                           f"tf = {sol.tf:.9g}; the solution cannot be checked")
     t_end = time.perf_counter()
+    sols = [solver._cache[t] for t in evaluated]
     return TimeCostlyResult(
         problem=problem, solution=sol, bisection=steps, bisection_tf=tf_bis, right_endpoint=t_r,
-        candidates=candidates, scan_tf=scan, scan_cost=np.array([s.objective for s in sols]),
+        candidates=candidates, scan_tf=np.array(evaluated), scan_cost=objs,
         scan_derivative=np.array([s.dobjective for s in sols]), trajectory=traj,
         scan_certified=np.array([bool(s.p4.strong_duality) for s in sols]),
         timing={"scan_s": t_scan - t_start, "search_s": t_search - t_scan, "simulate_s": t_end - t_search,
                 "total_s": t_end - t_start, "ep2_solves": len(solver._cache)},
-        failed_scan_points=failed,
+        failed_scan_points=failed, tf_certificate=cert_d,
     )

@@ -1,0 +1,505 @@
+"""A proven global terminal time: branch and bound over ``tf in (t0, t0 + T]`` (issue 18).
+
+The objective of (P3) is ``F(t) = J*(t) + phi(t - t0)`` with ``J*(t) = min_y f(t, y)``, ``f = outer(r0) +
+V(t; r0, rf)`` over the fixed feasible set of (EP2) (``r0`` on the area's boundary, ``rf`` in the target) and
+``V(tau; r0, rf) = 1/2 |Phi(tau) r0 - rf|^2_{Delta(tau)^-1}`` the minimum effort (EP1).
+
+**Lower bound on an interval** ``[a, b]`` (semiconcavity).  With ``e = Phi r0 - rf``, ``nu = Delta^-1 e``
+and ``Delta' = A Delta + Delta A^T + G`` (``G = B R^-1 B^T``), differentiating twice at fixed ``(r0, rf)``::
+
+    V'  = nu^T A rf - 1/2 nu^T G nu                 (the envelope form of (4.43))
+    V'' = w^T Delta^-1 w - nu^T A w,   w = A rf - G nu.
+
+Let ``U`` be the best objective found (an upper bound) and ``Jh = U - phi(a - t0)``.  Every ``t`` of
+``[a, b]`` with ``F(t) < U`` has ``J*(t) <= Jh``, so its minimiser lies in the set ``Y`` of pairs with
+``outer(r0) <= Jh - V`` and ``V(t) <= Jh - min outer`` (the outer cost minimised over the area's boundary by its trust-region dual):
+``r0`` in an ellipsoid, ``|nu(t)|`` and
+``|Delta(t) nu(t)|`` bounded through ``lambda_min(Delta(a))``, ``lambda_max(Delta(b))`` (``Delta`` grows in
+the Loewner order).  Norm bounds (in balanced coordinates, :func:`scipy.linalg.matrix_balance`) give
+``M >= sup V''`` over ``[a, b] x Y``; then ``Jt(t) = min_{y in Y} f(t, y)`` is ``M``-semiconcave (an infimum
+of functions whose second derivative is at most ``M``), equals ``J*`` wherever ``J* <= Jh`` and lies above
+it elsewhere, so on ``[a, b]`` either ``F(t) >= U`` or::
+
+    F(t) >= chord(t) - M/2 (t - a)(b - t),   chord through the certified lower bounds of F(a), F(b)
+
+(``phi`` adds its own ``sup phi''``).  The lower bounds at the end points are the dual bounds of the
+(EP2) certificates (:attr:`~twostage.qc2qp.P4Result.dual_bound`), never the primal values alone.  The
+first interval ``(t0, b]`` has no ``F(t0)``: there ``|C e| >= gap - |C (Phi - I) r0|`` with ``gap`` the
+distance between the area's boundary and the target, and ``V >= 1/2 |C e|^2 / lambda_max(C Delta(b) C^T)``.
+
+**Branch and bound.** Start from a grid no coarser than a quarter of the half-period of the fastest mode
+of ``A`` (the resolution below which ``J*`` cannot oscillate) and of the Hamiltonian; repeatedly split the
+interval with the smallest lower bound at its midpoint (one certified (EP2) solve, which also lowers
+``U``), until ``U - min(lower bounds) <= rtol |U|``, or an evaluation budget is spent (then the bracket is
+reported as not proven).  All bounds are valid up to the accuracy of the (EP2) dual bounds and of
+``expm``; the curvature bound is inflated by a small safety factor against rounding.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from twostage.errors import SolverError
+from twostage.linear.lq import gramian_factor, reachability_gramian, transition_matrix
+
+__all__ = ["TfCertificate", "TfBounds", "certify_tf", "mode_resolution", "TF_RTOL", "TF_BUDGET", "MAX_GRID"]
+
+#: Default relative precision of the proof over ``tf`` (``solver.tf_rtol``).
+TF_RTOL = 1e-6
+#: Default number of (EP2) solves the branch and bound may add to the initial grid (``solver.tf_budget``).
+TF_BUDGET = 20000
+#: Largest initial grid the mode resolution may ask for.
+MAX_GRID = 20000
+
+#: The branch and bound is not started when a (coarse, pessimistic) estimate of the solves it needs exceeds
+#: this multiple of the budget (e.g. gramians with condition 1e30: the bounds are useless there).
+_HOPELESS = 100.0
+#: Safety factor on the curvature bound and relative slack on the end-point bounds (rounding).
+_SAFETY = 1.0 + 1e-6
+_SLACK = 1e-12
+
+
+@dataclass
+class TfCertificate:
+    """The proof (or its failure) that the reported ``tf`` is global over ``(t0, t0 + T]``.
+
+    Attributes
+    ----------
+    lower_bound, upper_bound : a valid lower bound of ``min F`` and the best objective found.
+    proven : ``upper_bound - lower_bound <= rtol |upper_bound|``.
+    rtol : the requested relative precision.
+    intervals : the number of intervals of the final partition.
+    evaluations : the (EP2) solves made by the branch and bound.
+    resolution : the initial grid spacing (from the fastest mode).
+    smallest_interval : the shortest interval that was split.
+    reason : why no proof was obtained ("" when proven).
+    tf : the best terminal time found.
+    seconds : the wall time of the search (``wall_s`` in the dict, volatile).
+    """
+
+    lower_bound: float
+    upper_bound: float
+    proven: bool
+    rtol: float
+    intervals: int
+    evaluations: int
+    resolution: float
+    smallest_interval: float
+    reason: str = ""
+    tf: float = math.nan
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"lower_bound": float(self.lower_bound), "upper_bound": float(self.upper_bound),
+                "proven": bool(self.proven), "rtol": float(self.rtol), "intervals": int(self.intervals),
+                "evaluations": int(self.evaluations), "resolution": float(self.resolution),
+                "smallest_interval": float(self.smallest_interval), "reason": self.reason,
+                "tf": float(self.tf), "wall_s": float(self.seconds)}
+
+
+def mode_resolution(A: np.ndarray, Ham: np.ndarray | None, T: float) -> float:
+    """A grid spacing no coarser than a quarter of the half-period of the fastest mode of ``A`` and of the
+    Hamiltonian ``Ham`` (``|lambda|`` of each eigenvalue, oscillating or not), and at most ``T / 32``.
+
+    Parameters
+    ----------
+    A : (n, n) array; Ham : (2n, 2n) array or None; T : the search length.
+
+    Returns
+    -------
+    float
+    """
+    w = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
+    if Ham is not None:
+        w = max(w, float(np.max(np.abs(np.linalg.eigvals(Ham)))))
+    h = T / 32.0
+    if w > 0 and np.isfinite(w):
+        h = min(h, math.pi / (4.0 * w))
+    return h
+
+
+def _poly_curvature(coeffs: tuple[float, ...] | None, ta: float, tb: float) -> float | None:
+    """``max(0, sup phi'')`` on ``[ta, tb]`` for a polynomial (a bound by the coefficients), None otherwise."""
+    if coeffs is None:
+        return None
+    s = max(abs(ta), abs(tb))
+    tot = 0.0
+    for k, c in enumerate(coeffs):
+        if k >= 2 and c != 0.0:
+            tot += abs(c) * k * (k - 1) * s ** (k - 2)
+    return tot
+
+
+def _exp(x: float) -> float:
+    """``exp`` that saturates to ``inf`` instead of raising."""
+    return math.exp(x) if x < 700 else math.inf
+
+
+def _expm1(x: float) -> float:
+    return math.expm1(x) if x < 700 else math.inf
+
+
+def _norm(M: np.ndarray) -> float:
+    return float(np.linalg.norm(M, 2)) if M.size else 0.0
+
+
+class TfBounds:
+    """The data-only constants of the lower bounds of :mod:`twostage.timecostly.tf_bound` for one solver.
+
+    Parameters
+    ----------
+    solver : :class:`~twostage.timecostly.TimeCostlySolver`.
+    """
+
+    def __init__(self, solver):
+        pr = solver.problem
+        self.solver = solver
+        self.problem = pr
+        A, B = pr.system.A, pr.system.B
+        n = A.shape[0]
+        # balanced coordinates x = S xb (S diagonal): the norms below are taken there
+        _, (sc, perm) = sla.matrix_balance(A, permute=False, separate=True)
+        S = np.diag(sc)
+        Si = np.diag(1.0 / sc)
+        self.S, self.Si = S, Si
+        self.Ab = Si @ A @ S
+        self.Bb = Si @ B
+        self.Gb = self.Bb @ np.linalg.solve(pr.R, self.Bb.T)
+        self.nA = _norm(self.Ab)
+        self.nG = _norm(self.Gb)
+        oc = solver.outer
+        x0 = pr.x0
+        Xi3b = S @ oc.Xi3 @ S
+        Xi2b = oc.Xi2 @ S
+        self.c0 = float(x0 @ oc.Xi1 @ x0)
+        lam3 = float(np.min(np.linalg.eigvalsh(0.5 * (Xi3b + Xi3b.T))))
+        self.ok = lam3 > 0 and np.isfinite(lam3)
+        self.reason = "" if self.ok else "the outer-stage matrix Xi3 is not positive definite"
+        if self.ok:
+            r0s = -np.linalg.solve(Xi3b, Xi2b.T @ x0)
+            self.r0s_norm = float(np.linalg.norm(r0s))
+            self.Omin = self.c0 + float(x0 @ Xi2b @ r0s)
+            self.lam3 = lam3
+        self.Cb = pr.selector @ S
+        self.Oarea = self._outer_on_area() if self.ok else -math.inf
+        self.gap = self._gap()
+        self.coeffs = pr.time_cost.coefficients
+        self.n = n
+        self._cache: dict[float, dict] = {}
+
+    def _outer_on_area(self) -> float:
+        """A lower bound of the outer cost over the switching states on the area's boundary (``>= Omin``).
+
+        The non-position coordinates are minimised out exactly (a Schur complement of ``Xi3``), leaving
+        ``f(y) = y^T H y + 2 g^T y + k`` over the boundary ``y = c1 + r1 S1^-1/2 u``, ``|u| = 1``; any
+        ``lam < lambda_min(H)`` gives the weak-duality bound ``lam + k - g^T (H - lam I)^-1 g`` (the trust-region
+        dual, exact at its maximiser), here maximised by a golden-section search."""
+        pr, oc, x0 = self.problem, self.solver.outer, self.problem.x0
+        n = pr.system.n
+        pos = list(pr.position)
+        oth = [i for i in range(n) if i not in pos]
+        X3 = 0.5 * (oc.Xi3 + oc.Xi3.T)
+        lin = oc.Xi2.T @ x0                          # outer = c0 + 2 lin^T r0 + r0^T X3 r0
+        Hy, gy = X3[np.ix_(pos, pos)], lin[pos]
+        k = self.c0
+        if oth:
+            Xoo = X3[np.ix_(oth, oth)]
+            Xop = X3[np.ix_(oth, pos)]
+            try:
+                cf = sla.cho_factor(Xoo)
+            except np.linalg.LinAlgError:
+                return self.Omin
+            Hy = Hy - Xop.T @ sla.cho_solve(cf, Xop)
+            gy = gy - Xop.T @ sla.cho_solve(cf, lin[oth])
+            k = k - float(lin[oth] @ sla.cho_solve(cf, lin[oth]))
+        a = pr.area
+        w1, V1 = np.linalg.eigh(np.asarray(a.shape))
+        Sih = V1 @ np.diag(1.0 / np.sqrt(w1)) @ V1.T
+        P = a.radius * Sih                             # y = c1 + P u
+        c1 = np.asarray(a.center)
+        H = P.T @ Hy @ P
+        g = P.T @ (Hy @ c1 + gy)
+        k = k + float(c1 @ Hy @ c1 + 2 * gy @ c1)
+        H = 0.5 * (H + H.T)
+        hmin = float(np.min(np.linalg.eigvalsh(H)))
+
+        def dual(lam: float) -> float:
+            try:
+                return lam + k - float(g @ np.linalg.solve(H - lam * np.eye(len(g)), g))
+            except np.linalg.LinAlgError:
+                return -math.inf
+
+        scale = max(1.0, abs(hmin), float(np.linalg.norm(g)))
+        lo, hi = hmin - 10 * scale - float(np.linalg.norm(g)), hmin - 1e-12 * scale
+        for _ in range(200):                            # golden section on the concave dual
+            m1, m2 = lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo)
+            if dual(m1) < dual(m2):
+                lo = m1
+            else:
+                hi = m2
+        best = max(dual(lo), dual(hi), self.Omin)
+        return best - _SLACK * abs(best) if np.isfinite(best) else self.Omin
+
+    def _gap(self) -> float:
+        """A lower bound of the distance between the area's boundary and the target (positions)."""
+        pr = self.problem
+        a, t = pr.area, pr.target
+        S1, S2 = np.asarray(a.shape), np.asarray(t.shape)
+        w1, V1 = np.linalg.eigh(S1)
+        S1h = V1 @ np.diag(np.sqrt(w1)) @ V1.T
+        w2, V2 = np.linalg.eigh(S2)
+        S2ih = V2 @ np.diag(1.0 / np.sqrt(w2)) @ V2.T
+        dc = np.asarray(t.center) - np.asarray(a.center)
+        rho2 = float(np.sqrt(dc @ S1 @ dc)) + t.radius * _norm(S1h @ S2ih)
+        return max(0.0, (a.radius - rho2) / float(np.sqrt(np.max(w1))))
+
+    def _point(self, tau: float) -> dict:
+        """The per-point data of the bounds (cached): ``Delta(tau)`` in balanced coordinates, its extreme
+        eigenvalues, ``Delta^-1/2``, ``Delta^1/2``, ``|Phi(tau)|`` and ``lambda_max(C Delta C^T)``."""
+        d = self._cache.get(tau)
+        if d is not None:
+            return d
+        try:
+            L = gramian_factor(self.Ab, self.Bb, self.problem.R, tau)
+            V, sv, _ = np.linalg.svd(L)
+            w = sv[::-1] ** 2
+            V = V[:, ::-1]
+        except np.linalg.LinAlgError:
+            L, w, V = None, np.zeros(self.n), np.eye(self.n)
+        D = L @ L.T if L is not None else reachability_gramian(self.Ab, self.Bb, self.problem.R, tau)
+        d = {"D": D, "lmin": float(w[0]), "lmax": float(w[-1]), "phi": _norm(transition_matrix(self.Ab, tau))}
+        if w[0] > 0:
+            d["Dih"] = V @ np.diag(1.0 / np.sqrt(w)) @ V.T
+            d["Dh"] = V @ np.diag(np.sqrt(w)) @ V.T
+            d["DihA"] = _norm(d["Dih"] @ self.Ab)
+            d["DihG"] = _norm(d["Dih"] @ self.Gb)
+            d["DhAt"] = _norm(d["Dh"] @ self.Ab.T)
+        CDC = self.Cb @ D @ self.Cb.T
+        d["cdc"] = float(np.max(np.linalg.eigvalsh(0.5 * (CDC + CDC.T))))
+        self._cache[tau] = d
+        return d
+
+    def curvature(self, a: float, b: float, U: float) -> float:
+        """``M >= sup V'' + sup phi''`` on ``[a, b]`` over the pairs that can be optimal where ``F < U``
+        (``inf`` when no bound can be had, ``-1`` when ``F >= U`` on the whole interval)."""
+        pr = self.problem
+        ta, tb = a - pr.t0, b - pr.t0
+        h = b - a
+        Jh = U - pr.time_cost.phi(ta)
+        W = Jh - self.Omin
+        if not W > 0:
+            return -1.0
+        mphi = _poly_curvature(self.coeffs, ta, tb)
+        if mphi is None:
+            return math.inf
+        pa, pb = self._point(ta), self._point(tb)
+        la, Lb = pa["lmin"], pb["lmax"]
+        if not la > 0:
+            return math.inf
+        dD = _norm(pb["D"] - pa["D"])
+        Phm = math.sqrt(pa["phi"] * pb["phi"]) * _exp(self.nA * h / 2)   # sup |Phi| on [a, b]
+        dPhi = Phm * _expm1(self.nA * h)                                   # sup |Phi(s) - Phi(t)|
+        R0 = self.r0s_norm + math.sqrt(W / self.lam3)
+        Wv = max(Jh - self.Oarea, 0.0)                  # V(t) <= Jh - (outer on the area's boundary)
+        N = math.sqrt(2 * Wv / la)
+        E = math.sqrt(2 * Wv * Lb)
+        Rf = Phm * R0 + E
+        Ns = min(N + (dD * N + dPhi * R0) / la, (E + dPhi * R0) / la)
+        ww = pa["DihA"] * Rf + pa["DihG"] * Ns          # |Delta^-1/2 w| with Delta(sigma) >= Delta(a)
+        mv = ww * ww + pb["DhAt"] * Ns * ww
+        M = (mv + mphi) * _SAFETY
+        return M if np.isfinite(M) else math.inf
+
+    def near_start(self, a: float, b: float, U: float) -> float:
+        """A lower bound of ``F`` on ``[a, b]`` (``a`` may be ``t0``) from the distance between the area's
+        boundary and the target (useful for short inner stages; ``-inf`` when it gives nothing)."""
+        pr = self.problem
+        ta, tb = max(a - pr.t0, 0.0), b - pr.t0
+        Jh = U - pr.time_cost.phi(ta)
+        W = Jh - self.Omin
+        if not W > 0:
+            return U
+        if self.gap <= 0:
+            return -math.inf
+        R0 = self.r0s_norm + math.sqrt(W / self.lam3)
+        ce = self.gap - _norm(self.Cb) * _expm1(self.nA * tb) * R0
+        if ce <= 0:
+            return -math.inf
+        lmax = self._point(tb)["cdc"]
+        vlb = 0.5 * ce * ce / lmax / _SAFETY if lmax > 0 else math.inf
+        return min(U, self.Oarea + vlb + pr.time_cost.phi(ta))
+
+    def first_interval(self, b: float, U: float) -> float:
+        """A lower bound of ``F`` on ``(t0, b]`` (``U`` when ``F >= U`` there)."""
+        return self.near_start(self.problem.t0, b, U)
+
+    def interval(self, a: float, b: float, Fa: float, Fb: float, U: float) -> float:
+        """A lower bound of ``F`` on ``[a, b]`` from the lower bounds ``Fa, Fb`` at its ends (capped at ``U``)."""
+        return max(_interval_lb(Fa, Fb, b - a, self.curvature(a, b, U), U), self.near_start(a, b, U))
+
+
+def _interval_lb(Fa: float, Fb: float, h: float, M: float, U: float) -> float:
+    """``min_[a,b] chord - M/2 (t - a)(b - t)`` capped at ``U``."""
+    if M < 0:
+        return U
+    if not (np.isfinite(Fa) and np.isfinite(Fb)) or not np.isfinite(M):
+        return -math.inf
+    q = M * h * h
+    if q <= 0:
+        return min(U, Fa, Fb)
+    s = min(1.0, max(0.0, 0.5 - (Fb - Fa) / q))
+    return min(U, Fa + (Fb - Fa) * s - 0.5 * q * s * (1 - s))
+
+
+def _work_estimate(bounds: TfBounds, heap: list, lows: dict, U: float) -> tuple[float, float]:
+    """Splits needed to bring every interval's chord bound within ``1e-3 |U|`` of its lower end values
+    (``h sqrt(M / (8 max(min(F(a), F(b)) - U, 1e-3 |U|)))`` each) and the largest curvature bound."""
+    need, worst = 0.0, 0.0
+    for it in heap:
+        if it.first or it.lb >= U:
+            continue
+        M = bounds.curvature(it.a, it.b, U)
+        if M <= 0:
+            continue
+        worst = max(worst, M)
+        gap = max(min(lows[it.a], lows[it.b]) - U, 1e-3 * abs(U))
+        need += (it.b - it.a) * math.sqrt(M / (8 * gap)) if np.isfinite(M) else math.inf
+    return need, worst
+
+
+@dataclass(order=True)
+class _Item:
+    lb: float
+    a: float = field(compare=False)
+    b: float = field(compare=False)
+    first: bool = field(compare=False, default=False)
+
+
+def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
+               time_limit: float = 600.0) -> TfCertificate:
+    """Branch and bound over ``tf in (t0, t0 + T]``: see the module docstring.
+
+    Parameters
+    ----------
+    solver : :class:`~twostage.timecostly.TimeCostlySolver` (its cache is shared: grid points already solved
+        cost nothing).
+    grid : ascending absolute times in ``(t0, t0 + T]``, ending at ``t0 + T`` (the initial partition).
+    rtol : the relative precision of the proof.
+    max_evaluations : (EP2) solves allowed beyond the grid before the bracket is reported as not proven.
+    time_limit : seconds allowed (likewise).
+
+    Returns
+    -------
+    TfCertificate
+    """
+    t_start = time.perf_counter()
+    pr = solver.problem
+    bounds = TfBounds(solver)
+    grid = np.asarray(grid, dtype=float)
+    evals = 0
+    lows: dict[float, float] = {}
+    failed: list[float] = []
+
+    def point(t: float) -> float:
+        nonlocal evals
+        if t in lows:
+            return lows[t]
+        if t not in solver._cache:
+            evals += 1
+        try:
+            s = solver.solve(t)
+        except SolverError:
+            failed.append(t)
+            lows[t] = -math.inf
+            return -math.inf
+        lo = s.p4.dual_bound + bounds.c0 + s.cost_time if np.isfinite(s.p4.dual_bound) else -math.inf
+        lo = min(lo, s.objective)
+        lows[t] = lo - _SLACK * abs(lo)
+        return lows[t]
+
+    for t in grid:
+        point(float(t))
+
+    def best() -> tuple[float, float]:
+        ok = [t for t in lows if t in solver._cache]
+        if not ok:
+            return math.nan, math.inf
+        tb = min(ok, key=lambda t: solver._cache[t].objective)
+        return tb, solver._cache[tb].objective
+
+    def better(t: float, cur: tuple[float, float]) -> tuple[float, float]:
+        s = solver._cache.get(t)
+        return (t, s.objective) if s is not None and s.objective < cur[1] else cur
+
+    tf_best, U = best()
+    reason = "" if bounds.ok else bounds.reason
+    heap: list[_Item] = []
+
+    def push(a: float, b: float, first: bool = False) -> None:
+        if not bounds.ok:
+            lb = -math.inf
+        elif first:
+            lb = bounds.first_interval(b, U)
+        else:
+            lb = bounds.interval(a, b, lows[a], lows[b], U)
+        heapq.heappush(heap, _Item(lb, a, b, first))
+
+    push(pr.t0, float(grid[0]), True)
+    for a, b in zip(grid[:-1], grid[1:]):
+        push(float(a), float(b))
+    need, worst = _work_estimate(bounds, heap, lows, U)
+    if bounds.ok and need > _HOPELESS * max(max_evaluations, 1):
+        reason = (f"the lower bounds are too weak here: closing the bracket to 1e-3 alone would need about "
+                  f"{need:.2g} (EP2) solves (curvature bound up to {worst:.2g}; budget {max_evaluations})")
+        heap_lb = min([U] + [i.lb for i in heap])
+        return TfCertificate(lower_bound=float(heap_lb), upper_bound=float(U), proven=False, rtol=rtol,
+                             intervals=len(heap), evaluations=evals, resolution=float(np.min(np.diff(
+                                 np.concatenate([[pr.t0], grid])))), smallest_interval=math.nan, reason=reason,
+                             tf=float(tf_best), seconds=time.perf_counter() - t_start)
+    smallest = float(np.min(np.diff(np.concatenate([[pr.t0], grid]))))
+    resolution = smallest
+    proven = False
+    while heap:
+        it = heap[0]
+        if U - it.lb <= rtol * abs(U):
+            proven = True
+            break
+        if evals >= max_evaluations:
+            reason = reason or f"evaluation budget spent ({max_evaluations} (EP2) solves)"
+            break
+        if time.perf_counter() - t_start > time_limit:
+            reason = reason or f"time limit ({time_limit:g} s)"
+            break
+        if not bounds.ok:
+            break
+        heapq.heappop(heap)
+        # re-bound with the current U first (it may have dropped since the push)
+        lb = bounds.first_interval(it.b, U) if it.first else bounds.interval(it.a, it.b, lows[it.a], lows[it.b], U)
+        if lb > it.lb:
+            heapq.heappush(heap, _Item(lb, it.a, it.b, it.first))
+            continue
+        mid = 0.5 * (it.a + it.b)
+        if not it.a < mid < it.b:
+            reason = f"interval [{it.a:.17g}, {it.b:.17g}] cannot be split in double precision"
+            heapq.heappush(heap, it)
+            break
+        smallest = min(smallest, it.b - it.a)
+        point(mid)
+        if np.isinf(lows[mid]) and lows[mid] < 0 and not it.first:
+            reason = f"(EP2) failed at tf = {mid:.9g}: no bound on that interval"
+        tf_best, U = better(mid, (tf_best, U))
+        push(it.a, mid, it.first)
+        push(mid, it.b)
+    lb = min([U] + [i.lb for i in heap])
+    if failed and not reason:
+        reason = f"(EP2) failed at {len(failed)} point(s)"
+    return TfCertificate(lower_bound=float(lb), upper_bound=float(U), proven=proven, rtol=rtol,
+                         intervals=len(heap), evaluations=evals, resolution=resolution,
+                         smallest_interval=smallest, reason="" if proven else reason, tf=float(tf_best),
+                         seconds=time.perf_counter() - t_start)
