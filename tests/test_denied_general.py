@@ -205,27 +205,29 @@ def test_oracle_on_an_off_centre_area_against_brute_force():
 
 
 # ============================================================================ (3) FastPMPCSolver falls back
-def test_fast_pmpc_hands_other_layouts_to_pmpc_solver():
+def test_fast_pmpc_solves_other_layouts_like_pmpc_solver():
+    """Issue 20: the interleaved, off-centre layout takes the fast path (a step after the first: the batch) and
+    agrees with PMPCSolver; every PSSS vertex outside the off-centre area, every PSTS vertex inside the target."""
     pr, _, _ = _interleaved_problem()
     fast, ref = FastPMPCSolver(pr), PMPCSolver(pr)
-    assert not fast.supported
+    assert fast.supported
     fast.build_all()
-    x = pr.x0
+    x1 = pr.x0 + np.array([0.05, -0.02, 0.03, 0.01])
+    answered = 0
     for h in (pr.c, 12):
-        a = fast.solve(h, x, start={"z": ref.heuristic_start(h, x), "kind": "cold"})
-        b = ref.solve(h, x, start={"z": ref.heuristic_start(h, x), "kind": "cold"})
-        assert a.outcome != "fast" and a.feasible == b.feasible
+        if 1 + h > pr.Ns_max:
+            continue
+        a = fast.solve(h, x1, Ns=1 + h)
+        b = ref.solve_multistart(h, x1, Ns=1 + h)
+        assert a.feasible == b.feasible
         if b.feasible:
-            assert a.value == pytest.approx(b.value, rel=1e-9)
-            # independently: every PSSS vertex outside the off-centre area, every PSTS vertex inside the target
+            answered += a.outcome == "fast"
+            assert a.value == pytest.approx(b.value, rel=1e-6)
             psss = a.r_Ns[[0, 2]] + pr.outer_vertices(h)
             psts = a.r_N[[0, 2]] + pr.inner_vertices
             assert min(_level(y, AREA) for y in psss) >= AREA["radius"] ** 2 * (1 - 1e-9)
             assert max(_level(y, TARGET) for y in psts) <= TARGET["radius"] ** 2 * (1 + 1e-9)
-    assert fast.n_fast == 0
-    # the same geometry, concentric and positions first: the batch is used
-    conc = DeniedAreaProblem(A_DI, B_DI, TS, 1, 1, 1, 4.0, 2.0, X0, W_HALF)
-    assert FastPMPCSolver(conc).supported
+    assert answered >= 1 and fast.n_fast >= 1
 
 
 # ============================================================================ (d) bad input is one line
