@@ -3,8 +3,8 @@
 Asserted, with real processes (each test a few seconds of a tiny denied-area problem):
 
 * an unguarded script, the same script on standard input and a ``python -c`` one-liner, each with
-  ``workers=2``, give byte for byte the study of ``workers=1`` (volatile keys aside), and the
-  script's top level runs once;
+  ``workers=2``, give byte for byte the study of ``workers=1`` (in this process; volatile keys aside),
+  each within 2 minutes, and the script's top level runs once;
 * a worker killed with SIGKILL during ``twostage sweep`` ends the run within 20 s with one line on
   stderr (no traceback), exit status 3 and the finished rows saved; in :func:`run_tasks` the dead
   worker is an :class:`ExecutorError` carrying the finished results and the other worker is gone;
@@ -112,19 +112,21 @@ def _run(args, **kw) -> subprocess.CompletedProcess:
 
 
 def test_unguarded_script_stdin_and_c_match_workers_1(tmp_path):
+    from twostage import codegen
+    from twostage.jsonio import strip_volatile
+
     cfg = json.dumps(tiny_config(trials=3))
-    one = tmp_path / "one.py"
-    one.write_text(SCRIPT.format(cfg=cfg, workers=1))
+    codegen.reset_warnings()                    # warnings are issued once per process: as in a fresh one
+    ref = json.dumps(strip_volatile(ts.solve(json.loads(cfg), workers=1).to_dict()), sort_keys=True)
+    assert len(json.loads(ref)["trials"]) == 3
     two = SCRIPT.format(cfg=cfg, workers=2)
     (tmp_path / "two.py").write_text(two)
-    ref = _run([str(one)], cwd=tmp_path)
-    assert len(json.loads(ref.stdout)["trials"]) == 3
-    t0 = time.time()
     for args, stdin in (([str(tmp_path / "two.py")], None), (["-"], two), (["-c", two], None)):
+        t0 = time.time()
         got = _run(args, input=stdin, cwd=tmp_path)
-        assert got.stdout == ref.stdout, args[0]                     # byte for byte
+        assert got.stdout == ref, args[0]                            # byte for byte
         assert got.stderr.count("TOP LEVEL RAN") == 1, got.stderr    # the workers never re-ran __main__
-    assert time.time() - t0 < 3 * 120
+        assert time.time() - t0 < 120
 
 
 # ============================================================================ dead workers
