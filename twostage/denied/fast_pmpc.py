@@ -483,7 +483,7 @@ class FastPMPCSolver:
         chk = self.checker
         params = chk.par.pack(B, {"x": np.tile(x, (B, 1)), "M": Mq, "Xi1": st["X1"], "Xi2": st["X2"],
                                   "Xi3": st["X3"], "Vo": st["Vex"], "NT": st["NT"], "Vt": st["Ax"]})
-        viol, values = chk.evaluate(np.hstack([r, s, r0, rN, wq]), params)
+        viol, values = chk.evaluate(np.hstack([r, s, r0, rN, wq]), params, size=len(self.pr.horizons))
         del n
         return dict(r=r, s=s, r0=r0, rN=rN, wq=wq), viol, values
 

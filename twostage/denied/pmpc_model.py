@@ -297,14 +297,35 @@ class CheckModel:
         self._batched = {}
         self._codegen = codegen
 
-    def evaluate(self, points: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(violation, value)`` (B,) of the full-layout ``points`` (B, 3n + p + q n) with ``params``."""
+    def evaluate(self, points: np.ndarray, params: np.ndarray, *, size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(violation, value)`` (B,) of the full-layout ``points`` (B, 3n + p + q n) with ``params``.
+
+        ``size``: the largest batch; the check over ``size`` rows is compiled once (generated C, cached by
+        :mod:`twostage.codegen`; interpreted without a compiler) and smaller batches are padded.
+        """
         B = points.shape[0]
-        fn = self._batched.get(B)
+        size = max(B, int(size or B))
+        fn = self._batched.get(size)
         if fn is None:
-            fn = self.value_fn.map(B)
-            self._batched[B] = fn
-        viol, val = fn(points.T, params.T)
-        viol, val = np.array(viol).ravel(), np.array(val).ravel()
-        finite = np.all(np.isfinite(points), axis=1)
+            mapped = self.value_fn.map(size)
+            cg = self._codegen
+            info = cg.build_shared_library(cg.generate_source(mapped, mapped.name()), mapped.name(), warn=False)
+            fn = cg.RawFunction(info.path, mapped.name()) if info is not None else mapped
+            self._batched[size] = fn
+        if B < size:
+            points = np.vstack([points, np.repeat(points[:1], size - B, axis=0)])
+            params = np.vstack([params, np.repeat(params[:1], size - B, axis=0)])
+        if isinstance(fn, self._codegen.RawFunction):       # ctypes on the caller's buffers (column-major)
+            a0, a1 = np.ascontiguousarray(points, float), np.ascontiguousarray(params, float)
+            viol, val = np.zeros(size), np.zeros(size)
+            fn.bind_arg(0, a0)
+            fn.bind_arg(1, a1)
+            fn.bind_res(0, viol)
+            fn.bind_res(1, val)
+            if fn() != 0:                                          # pragma: no cover
+                raise RuntimeError("pmpc check: the generated function failed")
+        else:
+            viol, val = fn(points.T, params.T)
+        viol, val = np.array(viol).ravel()[:B], np.array(val).ravel()[:B]
+        finite = np.all(np.isfinite(points[:B]), axis=1)
         return np.where(finite & np.isfinite(viol), viol, np.inf), val
