@@ -27,7 +27,8 @@ def problem(omega: float) -> TimeCostlyProblem:
     A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-w2, 0, 0, 0], [0, -w2, 0, 0]], dtype=float)
     B = np.array([[0, 0], [0, 0], [1, 0], [0, 1]], dtype=float)
     return TimeCostlyProblem(system=LTISystem(A, B), position=[0, 1], Q=[1, 1, 0.001, 0.001], R=1,
-                             area={"radius": 4, "center": [0, 0]}, target={"radius": 0.3, "center": [2.5, 0.5]},
+                             area={"shape": 1, "radius": 4, "center": [0, 0]},
+                             target={"shape": 1, "radius": 0.3, "center": [2.5, 0.5]},
                              x0=[8, -3, 0, 2], t0=1.0, T=3.0, time_cost=[0, 1.0])
 
 

@@ -83,6 +83,7 @@ def gramian_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) -> n
     new coordinates, until that diagonal is close to one (equilibration).  Then the entries of ``Delta1``
     have comparable sizes, Van Loan's exponential computes each to a small *relative* error and its
     Cholesky factor exists whenever its condition number is below about ``1 / eps``; ``L = S chol(Delta1)``.
+    A gramian whose diagonal spans less than ``1e3`` is factored directly (one exponential).
 
     Parameters
     ----------
@@ -100,6 +101,13 @@ def gramian_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) -> n
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     sc = np.ones(A.shape[0])
+    D = reachability_gramian(A, B, R, tau)
+    d = np.diag(D)
+    if np.all(d > 0) and np.max(d) <= _WELL_SCALED * np.min(d):  # comparable entries: one exponential
+        try:
+            return np.linalg.cholesky(D)
+        except np.linalg.LinAlgError:
+            pass
     for _ in range(_EQUILIBRATION_STEPS):
         Ab = A * (1.0 / sc)[:, None] * sc[None, :]
         D1 = reachability_gramian(Ab, B / sc[:, None], R, tau)
@@ -114,6 +122,8 @@ def gramian_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) -> n
 
 #: Rescalings of the state by the square root of the gramian's diagonal in :func:`gramian_factor`.
 _EQUILIBRATION_STEPS = 6
+#: Spread of the gramian's diagonal below which :func:`gramian_factor` factors it directly.
+_WELL_SCALED = 1e3
 
 
 def hamiltonian_matrix(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:

@@ -80,6 +80,7 @@ class TimeCostlySolver:
         if np.min(d3) > 0 and np.max(d3) > SCALING_SPREAD * np.min(d3):
             self._scaling = np.concatenate([1.0 / np.sqrt(d3), np.ones(n)])
         self._cache: dict[float, EP2Solution] = {}
+        self._mats: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._last_mu: tuple[float, float] | None = None
 
     def p4_data(self, tf: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -128,6 +129,7 @@ class TimeCostlySolver:
         tau = tf - pr.t0
         Phi = transition_matrix(sysm.A, tau)
         C = gramian_factor(sysm.A, sysm.B, pr.R, tau)
+        self._mats[float(tf)] = (Phi, C)  # reused by the bounds of twostage.timecostly.tf_bound
         T = np.hstack([Phi, np.sqrt(2.0) * C])
         Z = np.zeros((n, n))
         M = np.block([[self.outer.Xi3, Z], [Z, np.eye(n)]])

@@ -265,15 +265,21 @@ class TfBounds:
         d = self._cache.get(tau)
         if d is not None:
             return d
+        known = self.solver._mats.get(self.problem.t0 + tau)   # Phi, chol Delta of an (EP2) solve at tf
         try:
-            L = gramian_factor(self.Ab, self.Bb, self.problem.R, tau)
+            if known is not None:  # the same matrices in the balanced coordinates x = S xb
+                Phib, L = self.Si @ known[0] @ self.S, self.Si @ known[1]
+            else:
+                Phib = transition_matrix(self.Ab, tau)
+                L = gramian_factor(self.Ab, self.Bb, self.problem.R, tau)
             V, sv, _ = np.linalg.svd(L)
             w = sv[::-1] ** 2
             V = V[:, ::-1]
         except np.linalg.LinAlgError:
             L, w, V = None, np.zeros(self.n), np.eye(self.n)
+            Phib = transition_matrix(self.Ab, tau)
         D = L @ L.T if L is not None else reachability_gramian(self.Ab, self.Bb, self.problem.R, tau)
-        d = {"D": D, "lmin": float(w[0]), "lmax": float(w[-1]), "phi": _norm(transition_matrix(self.Ab, tau))}
+        d = {"D": D, "lmin": float(w[0]), "lmax": float(w[-1]), "phi": _norm(Phib)}
         if w[0] > 0:
             d["Dih"] = V @ np.diag(1.0 / np.sqrt(w)) @ V.T
             d["Dh"] = V @ np.diag(np.sqrt(w)) @ V.T
