@@ -337,7 +337,10 @@ def _summarize_search(data: Mapping, w: Callable[[str], Any]) -> None:
     w(f"  global search           {len(gs['scan']['tf'])} points evaluated, local minima at tf = {cands}{more}\n")
     tc = data.get("tf_certificate")
     if tc:
-        br = f"[{float(tc['lower_bound']):.9g}, {float(tc['upper_bound']):.9g}]"
+        def num(x: Any) -> str:  # -inf/nan are written as null in result.json
+            return "-inf" if x is None else f"{float(x):.9g}"
+
+        br = f"[{num(tc['lower_bound'])}, {num(tc['upper_bound'])}]"
         if tc.get("proven"):
             w(f"  global over t_f: proven to {_fmt_tol(float(tc['rtol']))} (bracket {br}, {tc['intervals']} intervals, "
               f"{tc['evaluations']} (EP2) solves)\n")
