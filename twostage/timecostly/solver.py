@@ -436,7 +436,13 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
         except SolverError as exc:
             failed.append({"tf": float(t), "error": str(exc)})
     if not ok:
-        raise SolverError(f"(EP2) failed at every scan point; first: {failed[0]['error']}")
+        with np.errstate(all="ignore"):  # the (P4) objective blkdiag(Xi3, I): outer and inner cost scales
+            w3 = np.linalg.eigvalsh(0.5 * (solver.outer.Xi3 + solver.outer.Xi3.T))
+            c3 = float(max(w3[-1], 1.0) / min(w3[0], 1.0)) if w3[0] > 0 else float("inf")
+        hint = (f" [the outer and inner stage costs differ by a factor {c3:.2g}: beyond the (EP2) solvers in double "
+                f"precision; check t0 = {problem.t0:g} (the outer stage's duration) and the scale of Q, R]"
+                ) if not c3 < 1e10 else ""
+        raise SolverError(f"(EP2) failed at every scan point; first: {failed[0]['error']}{hint}")
     t_scan = time.perf_counter()
     cert = certify_tf(solver, scan, rtol=tf_rtol, max_evaluations=int(tf_budget))
     try:
