@@ -19,7 +19,7 @@ from twostage.errors import ConfigError
 NZ, MQ, ML = 5, 3, 4
 
 
-def _qcqp_model():
+def _qcqp_model(quad: bool = False):
     z = ca.SX.sym("z", NZ)
     p = ca.SX.sym("p", NZ * NZ + NZ + MQ * (NZ * NZ + NZ) + MQ + ML * NZ + ML)
     i = 0
@@ -36,10 +36,12 @@ def _qcqp_model():
     r = take(MQ)
     L = ca.reshape(take(ML * NZ), ML, NZ)
     l_ = take(ML)
-    f = 0.5 * ca.mtimes([z.T, Q, z]) + ca.dot(c, z)
+    f = ca.dot(c, z) if quad else 0.5 * ca.mtimes([z.T, Q, z]) + ca.dot(c, z)
     rows = [r[k] - ca.mtimes([z.T, A, z]) - ca.dot(b, z) for k, (A, b) in enumerate(quads)]
     rows += list(ca.vertsplit(l_ - ca.mtimes(L, z)))
-    return NLPModel(z, p, f, ca.vertcat(*rows), name="test_ipm_qcqp")
+    # quad: the cost's z^T Q z / 2 evaluated by the method from p[0 : NZ^2] (Q is symmetric)
+    return NLPModel(z, p, f, ca.vertcat(*rows), quad=0 if quad else None,
+                    name="test_ipm_qcqp_quad" if quad else "test_ipm_qcqp")
 
 
 def _qcqp_instances(B, seed=0):
@@ -166,3 +168,14 @@ def test_shapes_and_options_are_checked():
         ipm_options({"nope": 1})
     with pytest.raises(ConfigError, match="backend"):
         GeneratedIPM(solver.model, backend="fortran")
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_quadratic_cost_term_equals_the_expanded_cost(backend):
+    """NLPModel(quad=...): the same iterates as the cost written out in the generated code."""
+    P = np.array([i[0] for i in _qcqp_instances(5, seed=7)])
+    a = GeneratedIPM(_qcqp_model(), backend=backend).solve(P, np.zeros((5, NZ)), opts={"max_iter": 60})
+    b = GeneratedIPM(_qcqp_model(quad=True), backend=backend).solve(P, np.zeros((5, NZ)), opts={"max_iter": 60})
+    assert a.converged.all() and b.converged.all()
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    np.testing.assert_allclose(a.z, b.z, atol=1e-9)

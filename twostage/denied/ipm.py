@@ -112,6 +112,10 @@ class NLPModel:
         A retraction (an expression in ``z, p`` of the size of ``z``), applied after every step.
     prox : array_like, optional
         Proximal weights added to the Hessian's diagonal (per variable; default 0).
+    quad : int, optional
+        The offset in ``p`` of a symmetric (nz, nz) matrix ``H``: the cost is ``f + z^T H z / 2``, the
+        quadratic part evaluated by the method itself (``H`` added to the Hessian, ``H z`` to the
+        gradient) instead of being expanded into the generated code.
     hess_extra : callable, optional
         ``hess_extra(z, p, lam) -> SX (nz, nz)`` added to the Hessian of the Lagrangian (e.g. curvature
         along a direction the problem does not see).
@@ -119,7 +123,8 @@ class NLPModel:
         A C identifier (the stem of the generated functions).
     """
 
-    def __init__(self, z, p, f, g, *, proj=None, prox=None, hess_extra=None, name: str = "ipm_nlp"):
+    def __init__(self, z, p, f, g, *, proj=None, prox=None, hess_extra=None, quad: int | None = None,
+                 name: str = "ipm_nlp"):
         import casadi as ca
         if not name.isidentifier():
             raise ValueError(f"name: must be a C identifier, got {name!r}")
@@ -145,6 +150,9 @@ class NLPModel:
         self.jac_rowptr = np.searchsorted(rows, np.arange(self.m + 1)).astype(np.intc)
         self.jac_cols = cols.astype(np.intc)
         self.prox = np.zeros(self.nz) if prox is None else np.asarray(prox, float).reshape(self.nz)
+        self.quad = -1 if quad is None else int(quad)
+        if self.quad >= 0 and self.quad + self.nz * self.nz > self.np_:
+            raise ValueError("quad: H (nz x nz) does not fit in p at that offset")
 
     def source(self) -> str:
         """The generated C source: the three functions and the driver."""
@@ -170,7 +178,7 @@ typedef struct {
 } ipm_opts_t;
 
 typedef struct {
-  int nz, m;
+  int nz, m, quad;                      /* quad: offset in p of the cost's H (nz x nz), or -1 */
   const double *p, *prox;
   const int *rp, *ci;                   /* structure of J: row j has the columns ci[rp[j] .. rp[j+1]) */
   const casadi_real **arg;
@@ -182,7 +190,20 @@ typedef struct {
 static int ipm_eval(ipm_prob_t *P, const double *z, double *f, double *grad, double *G, double *J) {
   P->arg[0] = z; P->arg[1] = P->p;
   P->res[0] = f; P->res[1] = grad; P->res[2] = G; P->res[3] = J;
-  return IPM_EVAL(P->arg, P->res, P->iw, P->w, 0);
+  if (IPM_EVAL(P->arg, P->res, P->iw, P->w, 0)) return 1;
+  if (P->quad >= 0) {                   /* f += z^T H z / 2, grad += H z */
+    const double *H = P->p + P->quad;
+    int i, j, nz = P->nz;
+    double q = 0.0;
+    for (i = 0; i < nz; ++i) {
+      double s = 0.0;
+      for (j = 0; j < nz; ++j) s += H[i * nz + j] * z[j];
+      grad[i] += s;
+      q += z[i] * s;
+    }
+    *f += 0.5 * q;
+  }
+  return 0;
 }
 
 static int ipm_hess(ipm_prob_t *P, const double *z, const double *lam, double *W) {
@@ -191,6 +212,10 @@ static int ipm_hess(ipm_prob_t *P, const double *z, const double *lam, double *W
   P->res[0] = W;
   if (IPM_HESS(P->arg, P->res, P->iw, P->w, 0)) return 1;
   for (i = 0; i < nz; ++i) W[i * nz + i] += P->prox[i];
+  if (P->quad >= 0) {
+    const double *H = P->p + P->quad;
+    for (i = 0; i < nz * nz; ++i) W[i] += H[i];
+  }
   return 0;
 }
 
@@ -401,12 +426,13 @@ static void ipm_work_max(casadi_int *sz, casadi_int a, casadi_int r, casadi_int 
   if (w > sz[3]) sz[3] = w;
 }
 
-/* dims = nz, m, np, B; opt in the order of ipm._ORDER; par (B x np); z (B x nz); lam, t (B x m) */
+/* dims = nz, m, np, B, quad; opt in the order of ipm._ORDER; par (B x np); z (B x nz); lam, t (B x m) */
 int ipm_solve(const int *dims, const double *opt, const double *prox, const int *rp, const int *ci,
               const double *par, double *z, double *lam, double *t, int *iters, double *err) {
   ipm_prob_t P;
   ipm_opts_t o;
   int nz = dims[0], m = dims[1], np = dims[2], B = dims[3], b, code = 0;
+  P.quad = dims[4];
   casadi_int sz[4] = {0, 0, 0, 0}, a, r, i, w;
   if (nz < 1 || m < 1 || np < 0 || B < 0) return -2;
   IPM_EVAL_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
@@ -506,7 +532,7 @@ class GeneratedIPM:
         z, lam, t = z.copy(), lam.copy(), t.copy()
         iters = np.zeros(B, np.intc)
         err = np.zeros(B)
-        dims = np.array([mdl.nz, mdl.m, mdl.np_, B], np.intc)
+        dims = np.array([mdl.nz, mdl.m, mdl.np_, B, mdl.quad], np.intc)
         opt = np.array([float(o[k]) for k in _ORDER])
         arrays = [dims, opt, _c(mdl.prox, (mdl.nz,), "prox"), _c(mdl.jac_rowptr, (mdl.m + 1,), "rowptr", np.intc),
                   _c(mdl.jac_cols, (len(mdl.jac_cols),), "cols", np.intc), par, z, lam, t, iters, err]
@@ -529,9 +555,18 @@ class GeneratedIPM:
         conv = (err <= o["acceptable"]) & np.all(np.isfinite(z), axis=1)
         return IPMResult(z, lam, t, err, iters, conv, "numpy")
 
+    def _H(self, p):
+        q, nz = self.model.quad, self.model.nz
+        return None if q < 0 else np.asarray(p[q:q + nz * nz]).reshape(nz, nz)
+
     def _ev(self, z, p):
         f, g, G, JT = self.model.f_eval(z, p)
-        return float(f), np.array(g).ravel(), np.array(G).ravel(), np.array(JT).T
+        f, g = float(f), np.array(g).ravel()
+        H = self._H(p)
+        if H is not None:
+            Hz = H @ z
+            f, g = f + 0.5 * float(z @ Hz), g + Hz
+        return f, g, np.array(G).ravel(), np.array(JT).T
 
     def _one(self, p, z, lam, t, o):
         mdl = self.model
@@ -559,6 +594,8 @@ class GeneratedIPM:
             iters += 1
             rp, Sig, mu = G - t, lam / t, float(t @ lam) / m
             K = np.array(mdl.f_hess(z, p, lam)) + np.diag(mdl.prox) + J.T @ (Sig[:, None] * J)
+            if self._H(p) is not None:
+                K = K + self._H(p)
             d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(K)), 1e-300))
             Ks = K * d[:, None] * d[None, :]
             shift = 0.0

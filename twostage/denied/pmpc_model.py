@@ -175,7 +175,8 @@ class ReducedModel:
     ``1/2 |.|^2``); its coefficients ``H = d2f/dz2``, ``G = d2f/dz dx``, ``F = d2f/dx2`` are computed once
     per horizon by CasADi's AD of the definition (:meth:`cost_coefficients`) and enter the generated
     solver as the parameters ``Hf = H``, ``gf = G x_j``, ``f0 = x_j^T F x_j / 2``: the generated code
-    stays small however many perturbation blocks there are.
+    stays small however many perturbation blocks there are (the quadratic part ``z^T Hf z / 2`` is the
+    ``quad`` term of :class:`~twostage.denied.ipm.NLPModel`, evaluated by the method).
 
     For the generic method: ``proj`` normalises ``v``; the Hessian gets the curvature
     ``(1 + |sum lam_(5.41)|) u_s u_s^T`` along ``v`` (the rows see ``v`` through its direction only) and
@@ -191,8 +192,8 @@ class ReducedModel:
         self.mi = len(pr.inner_vertices)
         self.mw = Gw.shape[0]
         nz = 2 * n + p + q * n
-        self.par = _Params({"x": (n,), "a": (n,), "Y": (n, n), "Vo": (mo, p), "Hf": (nz, nz), "gf": (nz,),
-                            "f0": (1,)})
+        self.par = _Params({"x": (n,), "a": (n,), "Y": (n, n), "Vo": (mo, p), "gf": (nz,), "f0": (1,),
+                            "Hf": (nz, nz)})
         P = self.par.blocks
         u, v, w, rN = ca.SX.sym("u", n), ca.SX.sym("v", p), ca.SX.sym("w", q * n), ca.SX.sym("rN", n)
         z = ca.vertcat(u, v, w, rN)
@@ -214,8 +215,7 @@ class ReducedModel:
              + [(gk - lo["ball"][0]) / (2 * rho) for gk in rows.groups["ball"]]
              + [(gk - lo["psts"][0]) / (2 * pr.d2) for gk in rows.groups["psts"]]
              + [-gk for gk in rows.groups.get("W", [])])
-        Hs = P["Hf"]
-        f = P["f0"][0] + ca.dot(P["gf"], z) + 0.5 * ca.mtimes([z.T, 0.5 * (Hs + Hs.T), z])
+        f = P["f0"][0] + ca.dot(P["gf"], z)          # + z^T Hf z / 2, evaluated by the method (quad)
         # the cost's coefficients, by AD of the definition's cost in (z, x)
         x = ca.SX.sym("x", n)
         Ax, Y, M = ca.SX.sym("Ax", n, n), ca.SX.sym("Y", n, n), ca.SX.sym("M", n, max(q * n, 1))
@@ -247,7 +247,7 @@ class ReducedModel:
 
         key = f"pmpc_n{n}p{p}q{q}mo{mo}mi{self.mi}mw{self.mw}"
         self.model = NLPModel(z, self.par.sym, f, ca.vertcat(*g), proj=proj, prox=prox, hess_extra=curvature,
-                              name=key)
+                              quad=self.par.slices["Hf"].start, name=key)
         self.nz, self.m = self.model.nz, self.model.m
         self.iu, self.iv = slice(0, n), slice(n, n + p)
         self.iw, self.ir = slice(n + p, n + p + q * n), slice(n + p + q * n, 2 * n + p + q * n)
