@@ -277,7 +277,8 @@ class FastPMPCSolver:
             return self.ipopt.build_all(ball)
         for h in self.pr.horizons:
             self._horizon(h)
-        self.ipm_solver
+        self.ipm_solver                          # the generated solver and check: compiled now, not in a step
+        self.checker.prepare(len(self.pr.horizons))
         if ball:
             self.prepare(self.pr.x0)
 

@@ -305,13 +305,7 @@ class CheckModel:
         """
         B = points.shape[0]
         size = max(B, int(size or B))
-        fn = self._batched.get(size)
-        if fn is None:
-            mapped = self.value_fn.map(size)
-            cg = self._codegen
-            info = cg.build_shared_library(cg.generate_source(mapped, mapped.name()), mapped.name(), warn=False)
-            fn = cg.RawFunction(info.path, mapped.name()) if info is not None else mapped
-            self._batched[size] = fn
+        fn = self.prepare(size)
         if B < size:
             points = np.vstack([points, np.repeat(points[:1], size - B, axis=0)])
             params = np.vstack([params, np.repeat(params[:1], size - B, axis=0)])
@@ -329,3 +323,14 @@ class CheckModel:
         viol, val = np.array(viol).ravel()[:B], np.array(val).ravel()[:B]
         finite = np.all(np.isfinite(points[:B]), axis=1)
         return np.where(finite & np.isfinite(viol), viol, np.inf), val
+
+    def prepare(self, size: int):
+        """The check over ``size`` rows: compiled (once per structure, cached) or interpreted."""
+        fn = self._batched.get(size)
+        if fn is None:
+            mapped = self.value_fn.map(size)
+            cg = self._codegen
+            info = cg.build_shared_library(cg.generate_source(mapped, mapped.name()), mapped.name(), warn=False)
+            fn = cg.RawFunction(info.path, mapped.name()) if info is not None else mapped
+            self._batched[size] = fn
+        return fn
