@@ -190,7 +190,7 @@ def test_thesis_example_summary(thesis_run):
     code, out, _, out_dir = thesis_run
     assert code == 0
     for fragment in ("tf = 3.4", "inner-stage duration", "switching state", "terminal state", "outer stage",
-                     "inner stage", "time cost", "total", "strong duality: yes", "bisection", "global scan",
+                     "inner stage", "time cost", "total", "strong duality: yes", "bisection", "global search",
                      "Simulation checks", "Timing", str(out_dir / "result.json")):
         assert fragment in out, fragment
 
