@@ -60,7 +60,7 @@ import numpy as np
 from twostage.denied import ipm, pmpc_model
 from twostage.denied.oracle import FeasibilityResult, problem_oracle
 from twostage.denied.pmpc import DROP_TOL, PMPCSolver, SubproblemResult, kept_blocks  # noqa: F401
-from twostage.denied.problem import BACKOFF, DeniedAreaProblem
+from twostage.denied.problem import DeniedAreaProblem
 from twostage.errors import ConfigError
 
 __all__ = ["FastPMPCSolver", "DROP_TOL"]
@@ -472,7 +472,6 @@ class FastPMPCSolver:
         (5.42)) and takes the largest violation in distance units; the value is the definition's cost.
         """
         pr = self.pr
-        n = pr.n
         st = self._stacked(hs)
         Y, a, Mq = st["Y"], st["Ax"] @ x, st["Mq"]
         u, v, wq, rN = z[:, self.iu], z[:, self.iv], z[:, self.iw], z[:, self.ir].copy()
@@ -485,7 +484,6 @@ class FastPMPCSolver:
         params = chk.par.pack(B, {"x": np.tile(x, (B, 1)), "M": Mq, "Xi1": st["X1"], "Xi2": st["X2"],
                                   "Xi3": st["X3"], "Vo": st["Vex"], "NT": st["NT"], "Vt": st["Ax"]})
         viol, values = chk.evaluate(np.hstack([r, s, r0, rN, wq]), params, size=len(self.pr.horizons))
-        del n
         return dict(r=r, s=s, r0=r0, rN=rN, wq=wq), viol, values
 
     def _state_of(self, h: int, x: np.ndarray, res: SubproblemResult) -> tuple:
