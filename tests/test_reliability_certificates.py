@@ -20,7 +20,7 @@ import pytest
 
 import reliability_cases as rc
 import twostage.qc2qp.p4 as qmod  # solve_p4 looks its helpers (and solve_qc2qp) up there
-from test_qc2qp import p4_matrices, random_p4
+from test_qc2qp import brute_p4_p1, p4_matrices, random_p4
 from twostage.qc2qp import P4_CHECK_TOLERANCES, solve_p4, verify_p4_certificate
 
 #: (seed, qscale, d1, d2) of p = 1 instances: P4-1 with the target inactive / both active, P4-2 likewise.
@@ -40,12 +40,19 @@ def test_tolerances_are_stated():
 
 @pytest.mark.parametrize("spec", [P41_FREE, P41_BOTH, P42_FREE, P42_BOTH])
 def test_every_reported_certificate_carries_its_verification(spec):
+    """Every certificate re-verifies from its point and multipliers alone, and what it claims is true: the
+    value is the exact global minimum (the p = 1 enumeration of test_qc2qp) and the proven bound lies below it."""
     data = instance(spec)
+    best = brute_p4_p1(*data[:2], data[4], data[5])
+    scale = max(1.0, abs(best))
     for fast in (True, False):
         res = solve_p4(*data, fast=fast)
-        assert res.strong_duality and res.verification["certified"]
+        assert res.strong_duality and res.verification["certified"] and res.verification["bound_proven"]
         ver = verify_p4_certificate(*data, res.y, [res.verification["multipliers"]])
-        assert ver["certified"] and ver["gap"] == pytest.approx(res.gap, abs=1e-12)
+        assert ver["certified"]
+        assert res.value == pytest.approx(best, abs=1e-7 * scale)  # independent: enumeration
+        assert ver["dual_bound"] <= best + 1e-9 * scale  # a true lower bound
+        assert 0.0 <= res.gap + 1e-12 * scale <= 1e-6 * scale
         json.dumps(res.to_dict(), allow_nan=False)
 
 
