@@ -24,7 +24,7 @@ def test_tf_close_to_t0_is_a_clear_solver_error_not_a_wrong_answer():
 @pytest.mark.parametrize("t0", [20.0, 40.0])
 def test_long_outer_horizon(t0):
     pr = thesis_problem(t0=t0, x0=np.array([40.0, -3.0, 0.0, 2.0]))
-    res = solve_time_costly(pr, scan_points=40)
+    res = solve_time_costly(pr, scan_points=40, tf_budget=30)  # the proof is tested elsewhere
     d = res.to_dict()
     assert res.solution.p4.strong_duality
     assert d["checks"]["switch_error"] < 1e-6 and d["checks"]["terminal_error"] < 1e-6
@@ -42,14 +42,14 @@ def test_badly_scaled_weights_fall_back_to_riccati(Q, R):
     assert outer_cost_matrices_closed_form(A, B, Q, R, 3.0) is None  # the exponential overflows
     oc = outer_cost_matrices(A, B, Q, R, 3.0)
     assert np.all(np.isfinite(oc.Xi1)) and np.all(np.isfinite(oc.Xi3))
-    res = solve_time_costly(thesis_problem(Q=Q, R=R), scan_points=30)
+    res = solve_time_costly(thesis_problem(Q=Q, R=R), scan_points=30, tf_budget=30)
     d = res.to_dict()
     assert res.solution.p4.strong_duality
     assert d["checks"]["switch_error"] < 1e-4 and d["checks"]["cost_rel_error"] < 1e-6
 
 
 def test_d2_close_to_d1():
-    res = solve_time_costly(thesis_problem(d2=3.999), scan_points=30)
+    res = solve_time_costly(thesis_problem(d2=3.999), scan_points=30, tf_budget=30)
     r0, rf = res.solution.r0[:2], res.solution.rf[:2]
     assert np.linalg.norm(r0) == pytest.approx(4.0, abs=1e-7)
     assert np.linalg.norm(rf) <= 3.999 + 1e-7
