@@ -205,7 +205,7 @@ def test_feedback_law_435_along_trajectory(thesis_result):
 
 def test_3d_instance_solves():
     pr = problem_3d()
-    res = solve_time_costly(pr, scan_points=60)
+    res = solve_time_costly(pr, scan_points=60, tf_budget=30)  # the proof: tests/test_timecostly_tf_bound.py
     assert pr.t0 < res.tf <= pr.t0 + pr.T
     r0p, rfp = res.solution.r0[:3], res.solution.rf[:3]
     assert r0p @ pr.D_p @ r0p == pytest.approx(pr.d1**2, rel=1e-6)
