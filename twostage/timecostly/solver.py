@@ -68,6 +68,11 @@ class TimeCostlySolver:
         if not all(np.all(np.isfinite(X)) for X in (self.outer.Xi1, self.outer.Xi2, self.outer.Xi3)):
             raise SolverError(f"outer stage over [0, t0 = {problem.t0:.6g}]: the cost matrices Xi (4.31) are not "
                               "finite (overflow: weights or t0 too large?)")
+        w3 = np.linalg.eigvalsh(0.5 * (self.outer.Xi3 + self.outer.Xi3.T))
+        if not w3[0] > 1e-14 * abs(w3[-1]):  # strictly convex in r for a reachable pair: else numerics failed
+            raise SolverError(f"outer stage over [0, t0 = {problem.t0:.6g}]: the cost matrix Xi3 (4.31) is not "
+                              f"positive definite in double precision (eigenvalues {w3[0]:.3g} .. {w3[-1]:.3g}): "
+                              "t0 too short for the scale of Q and R?")
         n = sysm.n
         D = problem.D
         self.D_target = problem.D_target

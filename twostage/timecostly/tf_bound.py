@@ -181,6 +181,7 @@ class TfBounds:
         lam3 = float(np.min(np.linalg.eigvalsh(0.5 * (Xi3b + Xi3b.T))))
         self.ok = lam3 > 0 and np.isfinite(lam3)
         self.reason = "" if self.ok else "the outer-stage matrix Xi3 is not positive definite"
+        self.Omin, self.r0s_norm, self.lam3 = -math.inf, math.inf, lam3  # no bound unless Xi3 > 0
         if self.ok:
             r0s = -np.linalg.solve(Xi3b, Xi2b.T @ x0)
             self.r0s_norm = float(np.linalg.norm(r0s))
@@ -294,6 +295,8 @@ class TfBounds:
     def curvature(self, a: float, b: float, U: float) -> float:
         """``M >= sup V'' + sup phi''`` on ``[a, b]`` over the pairs that can be optimal where ``F < U``
         (``inf`` when no bound can be had, ``-1`` when ``F >= U`` on the whole interval)."""
+        if not self.ok:
+            return math.inf  # no curvature bound without Xi3 > 0
         pr = self.problem
         ta, tb = a - pr.t0, b - pr.t0
         h = b - a
