@@ -58,7 +58,7 @@ def symmetric(M: np.ndarray, name: str, *, rtol: float = 1e-9) -> np.ndarray:
     scale = float(np.max(np.abs(M)))  # relative: the data's own size, no absolute 1 (scale-free checks)
     if np.max(np.abs(M - M.T)) > rtol * scale:
         raise ConfigError(f"{name}: must be symmetric")
-    return 0.5 * (M + M.T)
+    return 0.5 * M + 0.5 * M.T  # no overflow for entries near the largest float
 
 
 def _eigvalsh(M: np.ndarray, name: str) -> np.ndarray:
