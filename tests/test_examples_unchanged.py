@@ -107,7 +107,9 @@ CHECKS = {"thesis-ch4": check_thesis_ch4, "thesis-ch5": check_thesis_ch5, "thesi
 @pytest.mark.parametrize("name", list(example_results.CASES))
 def test_independent_checks_pass_on_the_references(name):
     """The checks themselves, on the saved references (so a failure below is the output's, not theirs)."""
-    CHECKS[name](json.loads((ROOT / "tests" / "data" / "examples" / f"{name}.json").read_text())["files"])
+    files = json.loads((ROOT / "tests" / "data" / "examples" / f"{name}.json").read_text())["files"]
+    assert files, name
+    CHECKS[name](files)  # raises AssertionError on the first check that fails
 
 
 @pytest.mark.parametrize("name", list(example_results.CASES))

@@ -109,6 +109,7 @@ def check_transformed(i, perm, signs, scales, shift, log2_k):
         wn = np.asarray(w, dtype=float)
         assert np.linalg.norm(wn - base.x) <= 1e-6 * (1 + np.linalg.norm(base.x))
         assert 0.0 <= res.gap <= 1e-6 * float(k) * (1.0 + abs(base.value))
+    return res.strong_duality, base.strong_duality, value
 
 
 @pytest.mark.parametrize("i", range(len(BASES)))
@@ -125,7 +126,8 @@ def test_transformed_instances(i):
         (ident, [1] * n, [0] * n, [0] * n, -33),
         (ident, [1] * n, [0] * n, [0] * n, 33),
     ]:
-        check_transformed(i, perm, signs, scales, shift, log2_k)
+        got, want, value = check_transformed(i, perm, signs, scales, shift, log2_k)
+        assert got == want and math.isfinite(value)
 
 
 @pytest.mark.parametrize("i", [k for k, b in enumerate(BASES) if b[1].size == 2])
@@ -150,8 +152,10 @@ def test_property_same_verdict_in_any_frame(i, shift_exp, log2_k, scale_seed):
     scalings (1e-10 .. 1e10) give the base verdict and, when certified, the base point and value."""
     n = BASES[i][1].size
     rng = np.random.default_rng(scale_seed)
-    check_transformed(i, list(rng.permutation(n)), list(rng.choice([-1, 1], n)), list(rng.integers(-3, 4, n)),
-                      list(rng.integers(-10 ** shift_exp, 10 ** shift_exp + 1, n)), log2_k)
+    got, want, value = check_transformed(i, list(rng.permutation(n)), list(rng.choice([-1, 1], n)),
+                                         list(rng.integers(-3, 4, n)),
+                                         list(rng.integers(-10 ** shift_exp, 10 ** shift_exp + 1, n)), log2_k)
+    assert got == want and value >= base_result(i).value - 1e-6 * (1 + abs(base_result(i).value))
 
 
 def lens(c):
