@@ -14,12 +14,16 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from twostage.config.time_costly import build_time_costly
 from twostage.errors import ConfigError, SolverError
 from twostage.timecostly import solve_time_costly
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_lq_large import mechanical as lq_mechanical  # noqa: E402
 
 
 def thesis(**over) -> dict:
@@ -31,14 +35,7 @@ def thesis(**over) -> dict:
 
 
 def mechanical(n: int, actuated: int, seed: int) -> dict:
-    k = n // 2
-    rng = np.random.default_rng(seed)
-    Kr = rng.standard_normal((k, k))
-    K = Kr @ Kr.T / k + 0.5 * np.eye(k)
-    A = np.block([[np.zeros((k, k)), np.eye(k)], [-K, -0.2 * np.eye(k)]])
-    Bu = np.zeros((k, actuated))
-    Bu[:actuated, :actuated] = np.eye(actuated)
-    B = np.vstack([np.zeros((k, actuated)), Bu])
+    A, B = lq_mechanical(n, actuated, seed)  # the vehicle of tests/test_lq_large.py (one definition)
     x0 = np.zeros(n)
     x0[:2] = [8, -3]
     return thesis(dynamics={"A": A.tolist(), "B": B.tolist()}, position=[0, 1], x0=x0.tolist())

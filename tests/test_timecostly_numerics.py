@@ -8,6 +8,7 @@ evaluating the ellipsoids directly.
 from __future__ import annotations
 
 import numpy as np
+from test_lq_large import mechanical as lq_mechanical
 import pytest
 
 from test_timecostly_general import reference_ep2
@@ -27,14 +28,8 @@ def n3_problem(**over) -> TimeCostlyProblem:
 
 
 def mechanical(n: int, actuated: int, seed: int) -> LTISystem:
-    k = n // 2
-    rng = np.random.default_rng(seed)
-    Kr = rng.standard_normal((k, k))
-    K = Kr @ Kr.T / k + 0.5 * np.eye(k)
-    A = np.block([[np.zeros((k, k)), np.eye(k)], [-K, -0.2 * np.eye(k)]])
-    Bu = np.zeros((k, actuated))
-    Bu[:actuated, :actuated] = np.eye(actuated)
-    return LTISystem(A, np.vstack([np.zeros((k, actuated)), Bu]))
+    """The mechanical vehicle of test_lq_large.py (one definition) as an LTISystem."""
+    return LTISystem(*lq_mechanical(n, actuated, seed))
 
 
 def test_odd_n_needs_and_accepts_position():
