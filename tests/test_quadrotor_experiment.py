@@ -17,6 +17,7 @@ from twostage.config.quadrotor import build_quadrotor_denied_area, override_quad
 from twostage.denied import DeniedAreaProblem
 from twostage.examples import example_description, example_path, list_examples
 from twostage.jsonio import dumps, strip_volatile
+from twostage.parallel import ExecutorError
 from twostage.quadrotor import experiment as E
 from twostage.quadrotor import problem as QP
 from twostage.quadrotor import result as QR
@@ -216,6 +217,33 @@ def test_ctrl_c_keeps_exactly_the_finished_flights(built, run, workers):
     assert strip_volatile(got["trials"][0]) == strip_volatile(data["trials"][index])
     # its summary says what it is
     assert "partial result: interrupted by the user after 1 finished flight(s)" in partial.summary()
+
+
+def test_a_dead_worker_keeps_exactly_the_finished_flights(built, run):
+    """A flight worker SIGKILLed once the first flight is in: an ExecutorError (one line) whose
+    ``partial`` holds the finished flights, each the one the complete run has at its index."""
+    import psutil
+
+    problem, _ = built
+    _, data = run
+
+    def kill_a_worker(done, total, record):
+        if done == 1:
+            kids = [p for p in psutil.Process().children(recursive=True) if "popen_loky" in " ".join(p.cmdline())]
+            kids[0].kill()
+
+    with pytest.raises(ExecutorError) as info:
+        E.solve_quadrotor_denied_area(problem, trials=3, seed=0, workers=2, progress=kill_a_worker)
+    assert "a worker process died" in str(info.value) and "\n" not in str(info.value)
+    partial = info.value.partial
+    assert isinstance(partial, QuadrotorDeniedAreaResult) and partial.partial
+    k = len(partial.records)
+    assert 1 <= k < 3 and info.value.what == f"{k} finished flight(s)"
+    got = partial.to_dict()
+    assert got["partial"] is True and got["partial_reason"] == "a worker process died"
+    for t in got["trials"]:
+        assert strip_volatile(t) == strip_volatile(data["trials"][t["index"]])
+    assert f"partial result: a worker process died after {k} finished flight(s)" in partial.summary()
 
 
 def test_result_face(run):

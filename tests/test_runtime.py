@@ -90,6 +90,17 @@ def _gone(procs, timeout: float = 10.0) -> bool:
     return not _alive(procs)
 
 
+def _busy(procs) -> float:
+    """CPU seconds the processes have used (those that exited count 0)."""
+    total = 0.0
+    for p in procs:
+        try:
+            total += p.cpu_times().user
+        except psutil.Error:
+            pass
+    return total
+
+
 def _rows(path: Path) -> list[dict]:
     return [json.loads(ln) for ln in path.read_text().splitlines()] if path.exists() else []
 
@@ -211,6 +222,70 @@ def test_sweep_worker_sigkill_ends_in_one_line(tmp_path):
     rows = _rows(out / cp.ROWS_FILE)
     assert 2 <= len(rows) < 40 and all(r["error"] is None for r in rows)
     assert _gone(workers)
+
+
+def test_solve_worker_sigkill_saves_the_finished_trials(tmp_path):
+    """``twostage solve`` of a Monte Carlo on 2 workers, one SIGKILLed once trials have finished: exit 3
+    within 20 s, one line naming the death and the partial result.json, which holds exactly the trials
+    the line counts, each equal to the same trial of an in-process run."""
+    from twostage.jsonio import strip_volatile
+
+    cfg = tmp_path / "mc.yaml"
+    cfg.write_text(yaml.safe_dump(tiny_config(trials=2000)))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "twostage", "solve", str(cfg), "--out", str(out), "--workers", "2",
+                             "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while time.time() - t0 < 90 and proc.poll() is None and len(_workers(proc.pid)) < 2:
+            time.sleep(0.05)
+        while time.time() - t0 < 90 and proc.poll() is None and _busy(_workers(proc.pid)) < 4:
+            time.sleep(0.1)                                        # trials finish (a trial: ~0.1 s busy)
+        workers = _workers(proc.pid)
+        assert proc.poll() is None and len(workers) == 2, "the study ended before a worker could be killed"
+        t_kill = time.time()
+        workers[0].kill()
+        stdout, stderr = proc.communicate(timeout=30)
+        took = time.time() - t_kill
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert took < 20 and proc.returncode == 3, (took, proc.returncode, stderr)
+    line = [ln for ln in stderr.splitlines() if ln.startswith("twostage:")]
+    assert "Traceback" not in stderr and len(line) == 1, stderr
+    assert "a worker process died" in line[0] and "(marked partial)" in line[0], line
+    k = int(line[0].split("; ")[-1].split(" finished trial(s)")[0])
+    data = json.loads((out / "result.json").read_text())
+    assert data["partial"] is True and 1 <= k < 2000 and len(data["trials"]) == k
+    assert data["notes"][0].startswith("a worker process died") and "PARTIAL RESULT (a worker process died)" in stdout
+    assert _gone(workers)
+    kept = [t for t in strip_volatile(data)["trials"] if t["index"] < 4]    # trial i's seed: independent of n
+    ref = strip_volatile(ts.solve(tiny_config(trials=4), workers=1).to_dict())["trials"]
+    assert kept and kept == [ref[t["index"]] for t in kept]
+
+
+def test_api_worker_death_carries_the_partial_result(monkeypatch):
+    """In Python the dead worker is the ExecutorError, with ``partial`` the study over the finished trials
+    (its provenance recorded); the real death of a flight worker: tests/test_quadrotor_experiment.py."""
+    from twostage.denied import simulation
+
+    real = parallel.run_tasks
+
+    def dies_after_two(fn, items, **kw):              # the first two tasks run, then the pool 'dies'
+        items = list(items)
+        done = dict(enumerate(real(fn, items[:2], **dict(kw, progress=None))))
+        err = parallel.ExecutorError("pool(2): a worker process died (exit codes {9: 'SIGKILL'})")
+        err.results = done
+        raise err
+
+    monkeypatch.setattr(simulation.parallel, "run_tasks", dies_after_two)
+    with pytest.raises(parallel.ExecutorError) as info:
+        ts.solve(tiny_config(trials=5))
+    part = info.value.partial
+    assert info.value.what == "2 finished trial(s)" and part.partial and part.n_trials == 2
+    d = part.to_dict()
+    assert d["partial"] is True and [t["index"] for t in d["trials"]] == [0, 1] and d["config_source"] == "mapping"
+    assert "PARTIAL RESULT (a worker process died)" in part.summary()
 
 
 # ============================================================================ Ctrl-C

@@ -25,6 +25,7 @@ from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
 from twostage.examples import example_description, example_path
 from twostage.examples import list_examples as _names
+from twostage.parallel import ExecutorError
 from twostage.progress import as_progress
 from twostage.results import PartialResult, Result
 
@@ -150,9 +151,11 @@ class Prepared:
                 _warnings.simplefilter("always")
                 unit = "flight" if self.name.startswith("quadrotor") else "trial"
                 result = self.kind.solve(self.problem, progress=as_progress(progress, unit=unit), **self.options)
-        except PartialResult as intr:
-            intr.result.with_provenance(config=self.config, source=self.source, warnings=self.warnings,
-                                        version=__version__)
+        except (PartialResult, ExecutorError) as stop:    # Ctrl-C, or a worker died: the finished part
+            part = stop.result if isinstance(stop, PartialResult) else stop.partial
+            if part is not None:
+                part.with_provenance(config=self.config, source=self.source, warnings=self.warnings,
+                                     version=__version__)
             raise
         return result.with_provenance(config=self.config, source=self.source,
                                       warnings=self.warnings + count_warnings(records), version=__version__)
@@ -213,6 +216,8 @@ def solve(config: Any, *, trials: int | None = None, seed: int | None = None, wo
         A solver failed in a way that leaves no answer.
     PartialResult
         Ctrl-C during a Monte Carlo: ``.result`` holds the finished trials.
+    twostage.parallel.ExecutorError
+        A worker process died during a Monte Carlo: ``.partial`` holds the finished trials.
     """
     return prepare(config, trials=trials, seed=seed, workers=workers, scheduler=scheduler).solve(progress=progress)
 

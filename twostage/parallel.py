@@ -53,9 +53,13 @@ _END = object()
 class ExecutorError(RuntimeError):
     """The execution machinery failed (a worker process died, the scheduler went away).
 
-    From :func:`run_tasks`: ``results`` (``{index: result}``) holds the tasks finished before."""
+    From :func:`run_tasks`: ``results`` (``{index: result}``) holds the tasks finished before.  A study
+    or Monte Carlo that re-raises it sets ``partial`` to its own result over that finished work (marked
+    partial) and ``what`` to what it holds (e.g. ``"3 finished trial(s)"``)."""
 
     results: dict = {}
+    partial: Any = None
+    what: str = ""
 
 
 class Executor:

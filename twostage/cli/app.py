@@ -143,16 +143,27 @@ def cmd_solve(args: argparse.Namespace, out: TextIO) -> int:
     try:
         result = prepared.solve(progress=progress)
     except PartialResult as intr:  # Ctrl-C: save what has finished, marked partial, then exit 130
-        json_path = _save(intr.result, out_dir, plots=False)[0]
-        out.write(intr.result.summary())
-        out.write(f"\nWrote {json_path} (partial)\n")
+        json_path = _save_partial(intr.result, out_dir, out)
         raise _Interrupted(f"stopped by the user; {intr.what} written to {json_path} (marked partial)") from None
+    except ExecutorError as err:   # a worker process died: save what has finished, marked partial, exit 3
+        if err.partial is None:
+            raise
+        json_path = _save_partial(err.partial, out_dir, out)
+        raise ExecutorError(f"{err}; {err.what} written to {json_path} (marked partial)") from None
     out.write(result.summary())
     paths = _save(result, out_dir, plots=not args.no_plots)
     out.write(f"\nWrote {paths[0]}\n")
     for path in paths[1:]:
         out.write(f"Wrote {path}\n")
     return EXIT_OK
+
+
+def _save_partial(result: Any, out_dir: Path, out: TextIO) -> Path:
+    """Write a partial result's ``result.json`` (no figures) and its summary; returns the path."""
+    json_path = _save(result, out_dir, plots=False)[0]
+    out.write(result.summary())
+    out.write(f"\nWrote {json_path} (partial)\n")
+    return json_path
 
 
 def _save(result: Any, out_dir: Path, *, plots: bool) -> list[Path]:

@@ -270,7 +270,9 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
     else:
         wdesc = f"polytope with {len(W['g'])} facets"
     if data.get("partial"):
-        w("PARTIAL RESULT (interrupted): only the trials finished before the interruption\n\n")
+        died = any(n.startswith("a worker process died") for n in data.get("notes", []))
+        w(f"PARTIAL RESULT ({'a worker process died' if died else 'interrupted'}): only the trials finished "
+          "before it\n\n")
     w("Denied area (thesis Chapter 5): robust target reaching under perturbations\n")
     concentric = pd.get("d1") is not None
     radii = (f"d1 = {pd['d1']:g}, d2 = {pd['d2']:g}" if concentric else

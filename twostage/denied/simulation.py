@@ -571,6 +571,9 @@ def run_monte_carlo(problem, controller_factory: Callable, sampler: Callable, n_
     MonteCarloInterrupted
         On Ctrl-C (a ``KeyboardInterrupt`` in this process, also one raised by ``progress``), carrying
         the trials finished so far (worker processes ignore SIGINT and are stopped).
+    twostage.parallel.ExecutorError
+        A worker process died; its ``partial`` is the :class:`MonteCarloResult` of the trials finished
+        before (``partial=True``).
     """
     n_trials = parse_int(n_trials, "n_trials", minimum=1, maximum=LIMITS["trials"])
     workers = parse_int(workers, "workers", minimum=1, maximum=LIMITS["workers"])
@@ -582,10 +585,14 @@ def run_monte_carlo(problem, controller_factory: Callable, sampler: Callable, n_
                                      workers=None if scheduler is not None and workers == 1 else workers,
                                      scheduler=scheduler,
                                      progress=progress)
-    except parallel.Interrupted as intr:
-        done = [intr.results[i] for i in sorted(intr.results)]
-        raise MonteCarloInterrupted(MonteCarloResult(done, summarize(done) if done else None, int(seed), n_trials,
-                                                     workers, time.perf_counter() - t0, partial=True)) from None
+    except (parallel.Interrupted, parallel.ExecutorError) as stop:   # Ctrl-C, or a worker process died
+        done = [stop.results[i] for i in sorted(stop.results)]
+        partial = MonteCarloResult(done, summarize(done) if done else None, int(seed), n_trials, workers,
+                                   time.perf_counter() - t0, partial=True)
+        if isinstance(stop, parallel.ExecutorError):
+            stop.partial = partial
+            raise
+        raise MonteCarloInterrupted(partial) from None
     return MonteCarloResult(records, summarize(records), int(seed), n_trials, workers, time.perf_counter() - t0)
 
 

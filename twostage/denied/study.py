@@ -24,6 +24,7 @@ from twostage.denied.problem import DeniedAreaProblem
 from twostage.denied.result import DeniedAreaResult, DeniedRun, controller_label, nominal_plan_dict, step_plan_dict
 from twostage.denied.simulation import UniformSampler, VertexSampler, check_record, simulate_trial, trial_rngs
 from twostage.errors import ConfigError
+from twostage.parallel import ExecutorError
 from twostage.results import PartialResult
 from twostage.values import choice
 
@@ -150,6 +151,8 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
     ------
     twostage.results.PartialResult
         On Ctrl-C: its ``result`` holds exactly the trials finished so far (``partial=True``).
+    twostage.parallel.ExecutorError
+        A worker process died: its ``partial`` likewise holds the trials finished before.
     """
     t_all = time.perf_counter()
     spec0, sim = _controller_spec(controller, problem), _simulation_settings(simulation, problem)
@@ -183,16 +186,23 @@ def run_study(problem: DeniedAreaProblem, *, controller: Mapping, simulation: Ma
                 mc = _simulation.run_monte_carlo(problem, make_controller_factory(spec), sampler, sim["trials"],
                                                  seed=sim["seed"], workers=workers, progress=progress,
                                                  switch_margin=sim["switch_margin"])
-            except _simulation.MonteCarloInterrupted as intr:  # Ctrl-C: keep what has finished
+            except (_simulation.MonteCarloInterrupted, ExecutorError) as stop:  # keep what has finished
                 progress.finish()
-                if intr.result.records:
-                    runs.append(DeniedRun(dict(spec), name, sampler.describe(), intr.result, plan))
+                died = isinstance(stop, ExecutorError)     # a worker process died (else Ctrl-C)
+                mc_part = stop.partial if died else stop.result
+                if mc_part is not None and mc_part.records:
+                    runs.append(DeniedRun(dict(spec), name, sampler.describe(), mc_part, plan))
                 n_done = sum(len(r.mc.records) for r in runs)
-                note = (f"interrupted during {spec['label']} / {name} after {len(intr.result.records)} of "
-                        f"{sim['trials']} trials; {n_done} finished trial(s) kept")
+                k = len(mc_part.records) if mc_part is not None else 0
+                note = (f"{'a worker process died' if died else 'interrupted'} during {spec['label']} / {name} "
+                        f"after {k} of {sim['trials']} trials; {n_done} finished trial(s) kept")
                 partial = DeniedAreaResult(problem, settings, runs, None, None, _recheck(problem, runs),
                                            time.perf_counter() - t_all, [note], partial=True)
-                raise PartialResult(partial, f"{n_done} finished trial(s)") from None
+                what = f"{n_done} finished trial(s)"
+                if died:
+                    stop.partial, stop.what = partial, what
+                    raise
+                raise PartialResult(partial, what) from None
             finally:
                 progress.finish()
             runs.append(DeniedRun(dict(spec), name, sampler.describe(), mc, plan))

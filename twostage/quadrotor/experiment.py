@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from twostage.errors import ConfigError
-from twostage.parallel import Interrupted, Setup, run_tasks
+from twostage.parallel import ExecutorError, Interrupted, Setup, run_tasks
 from twostage.quadrotor.p9_timing import time_solves
 from twostage.quadrotor.problem import QuadrotorDeniedAreaProblem, TrialRecord
 from twostage.quadrotor.result import QuadrotorDeniedAreaResult
@@ -73,6 +73,8 @@ def solve_quadrotor_denied_area(problem: QuadrotorDeniedAreaProblem, *, trials: 
     twostage.results.PartialResult
         On Ctrl-C (also one raised by ``progress``): its ``result`` holds exactly the finished flights
         and exports ``"partial": true``.
+    twostage.parallel.ExecutorError
+        A worker process died: its ``partial`` holds the finished flights likewise.
     """
     if not isinstance(problem, QuadrotorDeniedAreaProblem):
         raise ConfigError("problem: must be a QuadrotorDeniedAreaProblem (see build_quadrotor_denied_area)")
@@ -88,10 +90,17 @@ def solve_quadrotor_denied_area(problem: QuadrotorDeniedAreaProblem, *, trials: 
     try:
         records = run_tasks(_fly, tasks, setup=Setup(_warmed_up, problem), workers=workers, scheduler=scheduler,
                             progress=progress)
-    except Interrupted as intr:
-        done = [intr.results[i] for i in sorted(intr.results)]
-        partial = QuadrotorDeniedAreaResult(problem, done, seed, workers, time.perf_counter() - t0, partial=True)
-        raise PartialResult(partial, f"{len(done)} finished flight(s)") from None
+    except (Interrupted, ExecutorError) as stop:      # Ctrl-C, or a worker process died: keep the finished
+        died = isinstance(stop, ExecutorError)
+        done = [stop.results[i] for i in sorted(stop.results)]
+        partial = QuadrotorDeniedAreaResult(problem, done, seed, workers, time.perf_counter() - t0, partial=True,
+                                            partial_reason="a worker process died" if died
+                                            else "interrupted by the user")
+        what = f"{len(done)} finished flight(s)"
+        if died:
+            stop.partial, stop.what = partial, what
+            raise
+        raise PartialResult(partial, what) from None
     finally:
         if finish is not None:
             finish()

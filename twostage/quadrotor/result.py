@@ -44,7 +44,10 @@ class QuadrotorDeniedAreaResult(Result):
     p9_raw : dict or None
         Timing of the generated (P9) C code alone (:func:`~twostage.quadrotor.p9_timing.time_solves`).
     partial : bool
-        True when the run was interrupted: ``records`` holds exactly the finished flights.
+        True when the run stopped early: ``records`` holds exactly the finished flights.
+    partial_reason : str
+        Why it stopped early (``"interrupted by the user"`` or ``"a worker process died"``); in
+        ``result.json`` when ``partial``.
     """
 
     kind = PROBLEM
@@ -56,6 +59,7 @@ class QuadrotorDeniedAreaResult(Result):
     wall_time: float
     p9_raw: dict | None = None
     partial: bool = False
+    partial_reason: str = "interrupted by the user"
 
     @property
     def statistics(self) -> dict:
@@ -114,6 +118,7 @@ class QuadrotorDeniedAreaResult(Result):
         }
         if self.partial:
             data["partial"] = True
+            data["partial_reason"] = self.partial_reason
         return data
 
     def _summarize(self, data: Mapping, out: TextIO) -> None:
@@ -189,7 +194,8 @@ def summarize_quadrotor_denied_area(data: Mapping, out: TextIO) -> None:
     if s["failed_trials"]:
         w(f"  failed trials: {s['failed_trials']}\n")
     if data.get("partial"):
-        w(f"  partial result: interrupted by the user after {s['trials']} finished flight(s)\n")
+        w(f"  partial result: {data.get('partial_reason', 'interrupted by the user')} after {s['trials']} "
+          "finished flight(s)\n")
     w("\nSolve times\n")
     w(f"  planner (EP5, Algorithm 1)  median {_f(tm['planner_ms_median'])} ms, max {_f(tm['planner_ms_max'])} ms\n")
     w(f"  (P9) {tm['p9_backend']} ({tm['p9_plugin']})   median {_f(tm['p9_us_median'])} us, max "
