@@ -34,3 +34,36 @@ def test_layout_fast_path_agrees_with_ipopt(name, Ns_max, inner):
     total = sum(fast.solve_outcomes.values())
     assert fast.solve_outcomes.get("fast", 0) >= 0.8 * total, fast.solve_outcomes
     assert fast.solver_backend in ("c", "numpy")
+
+
+def test_warm_starts_near_the_switch_converge_on_the_batch():
+    """Near the switch the separating direction moves between steps, so the previous step's multipliers
+    belong to another active set: the Mehrotra corrector then made the direction an ascent direction of
+    the merit and the method stalled (4-9 fallbacks to IPOPT per trial of this layout, 30-160 ms steps).
+    With the safeguard (the plain centred direction) and the cold-multiplier retry, every sub-problem
+    after the first step is the batch's, and at the last three steps before the switch every value is
+    the one IPOPT's warm-started path finds from the same state (to 1e-6; the same local minimum: the
+    direction ``r_s`` makes the sub-problem nonconvex, and both paths follow the previous step's)."""
+    import numpy as np
+
+    from twostage import denied
+    from twostage.bench import _pmpc_problem
+
+    pr, rule, _ = _pmpc_problem(LAYOUTS / "offcentre-target-discrete.yaml")
+    ctrl = denied.RobustMPCController(pr, switch_rule=rule, solver="fast")
+    for seed in (1, 2, 0):
+        rec = denied.simulate_trial(pr, lambda _p: ctrl, denied.UniformSampler(pr.W), np.random.default_rng(seed))
+        assert rec.success and ctrl.fallbacks == 0, (seed, rec.solve_outcomes)
+    ipo = denied.RobustMPCController(pr, switch_rule=rule, solver="ipopt")
+    ref = denied.simulate_trial(pr, lambda _p: ipo, denied.UniformSampler(pr.W), np.random.default_rng(0))
+    s = rec.switch_step
+    assert ref.switch_step == s and ref.Ns_star == rec.Ns_star
+    for j in (s - 3, s - 2, s - 1):
+        np.testing.assert_allclose(rec.states[j], ref.states[j], atol=1e-6)
+        fast = {e["Ns"]: e for e in ctrl.solves[j]}
+        slow = {e["Ns"]: e for e in ipo.solves[j]}
+        assert {e["outcome"] for e in fast.values()} == {"fast"} and len(fast) >= 10
+        assert set(slow) == set(fast)
+        for Ns, e in fast.items():
+            assert slow[Ns]["feasible"] and e["feasible"]
+            assert e["value"] == pytest.approx(slow[Ns]["value"], rel=1e-6), (j, Ns)

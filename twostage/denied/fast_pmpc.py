@@ -123,6 +123,8 @@ class FastPMPCSolver:
     n_fast, n_fallback : int
         Sub-problems answered by the interior-point batch / handed to :meth:`PMPCSolver.solve` (since
         the last :meth:`reset_counters`).
+    n_cold_retries : int
+        Warm-started rows that did not converge and were run again with cold multipliers (in the batch).
     batch_times, batch_iterations : list
         Seconds and interior-point iterations of every batch (one per step after the first).
     prepare_time : float
@@ -175,6 +177,7 @@ class FastPMPCSolver:
         self._step0: dict[bytes, dict] = {}       # x0 bytes -> first step (kept across runs)
         self._oracle: dict[bytes, FeasibilityResult] = {}   # this step's oracle verdicts per vertex set
         self.n_fast = self.n_fallback = 0
+        self.n_cold_retries = 0
         self.batch_times: list[float] = []
         self.batch_iterations: list[int] = []
         self.prepare_time = 0.0
@@ -189,6 +192,7 @@ class FastPMPCSolver:
         self._memory = {}
         self._oracle = {}
         self.n_fast = self.n_fallback = 0
+        self.n_cold_retries = 0
         self.batch_times = []
         self.batch_iterations = []
         self.backends_used = set()
@@ -442,8 +446,23 @@ class FastPMPCSolver:
                     lam0[i, 2 * self.mo + self.mi + nb * self.mw:] = 0.0
             kinds.append(kind)
         tic = time.perf_counter()
-        out = self.ipm_solver.solve(self._batch_params(hs, x), z0, lam0, t0, self.ipm)
+        par = self._batch_params(hs, x)
+        out = self.ipm_solver.solve(par, z0, lam0, t0, self.ipm)
         z, lam, t, conv, iters, err = out.z, out.lam, out.t, out.converged, out.iterations, out.error
+        # a warm start whose multipliers belong to another active set can stall the method (near the
+        # switch the separating direction moves: the old multipliers at mu ~ 1e-6 leave only tiny steps);
+        # those rows are run again from the same primal point with cold multipliers before any fallback
+        redo = np.flatnonzero(~conv & np.all(np.isfinite(lam0), axis=1))
+        if redo.size:
+            again = self.ipm_solver.solve(par[redo], z0[redo], None, None, self.ipm)
+            ok = again.converged
+            for k, i in enumerate(redo):
+                if ok[k]:
+                    z[i], lam[i], t[i], err[i] = again.z[k], again.lam[k], again.t[k], again.error[k]
+                    conv[i] = True
+                    kinds[i] = "cold-retry"
+                iters[i] += again.iterations[k]
+            self.n_cold_retries += int(redo.size)
         dt = time.perf_counter() - tic
         self.backends_used.add(out.backend)
         self.batch_times.append(dt)

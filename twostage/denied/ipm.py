@@ -15,7 +15,10 @@ The method: slacks ``t`` and multipliers ``lam``; Newton on the perturbed KKT co
 ``(W + diag(prox) + J^T diag(lam/t) J) dz = rhs`` (``W`` the Hessian of the Lagrangian, ``prox``
 per-variable proximal weights of the model); the condensed matrix is Jacobi-scaled and factorised by
 Cholesky, shifted when the factorisation fails; Mehrotra predictor-corrector with the complementarity
-target falling at most superlinearly (``mu^1.5``) and not below ``tol / 10``; fraction to the boundary
+target falling at most superlinearly (``mu^1.5``) and not below ``tol / 10``, the corrector's
+second-order term dropped when it makes the direction an ascent direction of the merit (on a
+nonconvex problem far from the central path: the plain centred direction is a descent direction
+whenever the condensed matrix is positive definite); fraction to the boundary
 ``tau``; backtracking on the exact-penalty barrier merit ``f - mu sum log t + nu |g - t|_1``, a step
 also being taken when it reduces the KKT error by 10 % (the Maratos effect).  Converged: the dual
 residual relative to ``1 + |grad f|`` below ``dual_tol``, the primal residual and the mean
@@ -386,12 +389,24 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
     ipm_direction(P, J, Ks, d, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
     ap = ipm_to_boundary(t, dt, m, o->tau);
     ad = ipm_to_boundary(lam, dl, m, o->tau);
-    double nu = 1.0;
-    for (j = 0; j < m; ++j) { double s = fabs(lam[j] + ad * dl[j]); if (s > nu) nu = s; }
-    nu *= 2.0;
-    double phi0 = ipm_merit(m, f, t, G, mu_t, nu), dphi = 0.0;
-    for (i = 0; i < nz; ++i) dphi += grad[i] * dz[i];
-    for (j = 0; j < m; ++j) dphi -= mu_t * dt[j] / t[j] + nu * fabs(rp[j]);
+    double nu = 1.0, phi0 = 0.0, dphi = 0.0;
+    for (int pass = 0; pass < 2; ++pass) {
+      nu = 1.0;
+      for (j = 0; j < m; ++j) { double s = fabs(lam[j] + ad * dl[j]); if (s > nu) nu = s; }
+      nu *= 2.0;
+      phi0 = ipm_merit(m, f, t, G, mu_t, nu);
+      dphi = 0.0;
+      for (i = 0; i < nz; ++i) dphi += grad[i] * dz[i];
+      for (j = 0; j < m; ++j) dphi -= mu_t * dt[j] / t[j] + nu * fabs(rp[j]);
+      if (pass == 1 || dphi < 0.0) break;
+      /* the corrector's second-order term made it an ascent direction of the merit (a nonconvex
+         problem far from the central path, e.g. a warm start from another active set): the plain
+         centred direction, a descent direction whenever the condensed matrix is positive definite */
+      for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j] - mu_t;
+      ipm_direction(P, J, Ks, d, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
+      ap = ipm_to_boundary(t, dt, m, o->tau);
+      ad = ipm_to_boundary(lam, dl, m, o->tau);
+    }
     double alpha = ap;
     for (k = 0; k <= o->backtracks; ++k) {
       double scale = ad * alpha / (ap > 1e-300 ? ap : 1e-300);
@@ -619,10 +634,14 @@ class GeneratedIPM:
             sigma = min(max((mu_aff / max(mu, 1e-300)) ** 3, 0.0), 1.0)
             mu_t = max(sigma * mu, min(0.2 * mu, mu ** 1.5), 0.1 * tol)
             dz, dt, dl = direction(t * lam + dt * dl - mu_t)
-            ap, ad = _to_boundary(t, dt, tau), _to_boundary(lam, dl, tau)
-            nu = 2.0 * max(1.0, float(np.max(np.abs(lam + ad * dl))))
-            phi0 = f - mu_t * np.log(t).sum() + nu * np.abs(G - t).sum()
-            dphi = float(grad @ dz) - mu_t * float((dt / t).sum()) - nu * float(np.abs(rp).sum())
+            for corrected in (True, False):
+                ap, ad = _to_boundary(t, dt, tau), _to_boundary(lam, dl, tau)
+                nu = 2.0 * max(1.0, float(np.max(np.abs(lam + ad * dl))))
+                phi0 = f - mu_t * np.log(t).sum() + nu * np.abs(G - t).sum()
+                dphi = float(grad @ dz) - mu_t * float((dt / t).sum()) - nu * float(np.abs(rp).sum())
+                if not corrected or dphi < 0.0:
+                    break
+                dz, dt, dl = direction(t * lam - mu_t)     # an ascent direction: the plain centred one
             alpha = ap
             for k in range(int(o["backtracks"]) + 1):
                 scale = ad * alpha / max(ap, 1e-300)
