@@ -22,10 +22,11 @@ import numpy as np
 import scipy.linalg as sla
 
 from twostage.errors import ConfigError, SolverError
-from twostage.linear.outer_cost import OuterCost
+from twostage.linear.outer_cost import FreeEndCost, OuterCost
 from twostage.linear.riccati import riccati_outer_cost_matrices, riccati_solution
 
-__all__ = ["OuterCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "gramian_factor",
+__all__ = ["OuterCost", "FreeEndCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "gramian_factor",
+           "gramian_psd_factor", "free_end_matrices",
            "hamiltonian_matrix",
            "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_are", "MAX_RICCATI_N", "outer_cost_matrices_grid", "outer_costate0",
            "outer_feedback_gains", "inner_cost", "inner_control"]
@@ -74,6 +75,32 @@ def reachability_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float
     return _sym(E[n:, n:].T @ E[:n, n:])
 
 
+def _equilibrated_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float, direct: bool = True):
+    """``(sc, Delta1)`` with ``Delta(tau) = diag(sc) Delta1 diag(sc)`` and ``diag(Delta1)`` close to one: the
+    gramian of the rescaled pair ``(S^-1 A S, S^-1 B)``, the state rescaled by the square root of the gramian's
+    diagonal, recomputed in the new coordinates (see :func:`gramian_factor`).  ``sc`` is None when the plain
+    gramian ``Delta1`` is already well scaled (diagonal spread below ``1e3``; only with ``direct``)."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    sc = np.ones(A.shape[0])
+    D = reachability_gramian(A, B, R, tau)
+    d = np.diag(D)
+    if direct and np.all(d > 0) and np.max(d) <= _WELL_SCALED * np.min(d):  # comparable entries: one expm
+        return None, D
+    D1, fresh = D, True                      # D1 is the gramian at the current sc (no exponential repeated)
+    for _ in range(_EQUILIBRATION_STEPS):
+        if not fresh:
+            Ab = A * (1.0 / sc)[:, None] * sc[None, :]
+            D1 = reachability_gramian(Ab, B / sc[:, None], R, tau)
+        d = np.diag(D1)
+        if np.all(np.abs(d - 1.0) < 0.5) or not np.all(np.isfinite(d)):
+            return sc, D1
+        sc = sc * np.sqrt(np.maximum(d, np.finfo(float).tiny / np.finfo(float).eps))
+        fresh = False
+    Ab = A * (1.0 / sc)[:, None] * sc[None, :]
+    return sc, reachability_gramian(Ab, B / sc[:, None], R, tau)
+
+
 def gramian_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) -> np.ndarray:
     """A lower-triangular factor ``L`` of the gramian of (EP1), ``Delta(tau) = L L^T``, accurate when the
     entries of ``Delta`` span many orders of magnitude (chains of integrators, short horizons).
@@ -98,26 +125,34 @@ def gramian_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) -> n
     numpy.linalg.LinAlgError
         ``Delta1`` is not numerically positive definite (the gramian is beyond double precision).
     """
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    sc = np.ones(A.shape[0])
-    D = reachability_gramian(A, B, R, tau)
-    d = np.diag(D)
-    if np.all(d > 0) and np.max(d) <= _WELL_SCALED * np.min(d):  # comparable entries: one exponential
+    sc, D1 = _equilibrated_gramian(A, B, R, tau)
+    if sc is None:
         try:
-            return np.linalg.cholesky(D)
-        except np.linalg.LinAlgError:
-            pass
-    for _ in range(_EQUILIBRATION_STEPS):
-        Ab = A * (1.0 / sc)[:, None] * sc[None, :]
-        D1 = reachability_gramian(Ab, B / sc[:, None], R, tau)
-        d = np.diag(D1)
-        if np.all(np.abs(d - 1.0) < 0.5) or not np.all(np.isfinite(d)):
-            break
-        sc = sc * np.sqrt(np.maximum(d, np.finfo(float).tiny / np.finfo(float).eps))
-    Ab = A * (1.0 / sc)[:, None] * sc[None, :]
-    L1 = np.linalg.cholesky(reachability_gramian(Ab, B / sc[:, None], R, tau))
-    return sc[:, None] * L1
+            return np.linalg.cholesky(D1)
+        except np.linalg.LinAlgError:  # well scaled but indefinite in rounding: equilibrate anyway
+            sc, D1 = _equilibrated_gramian(A, B, R, tau, direct=False)
+    return sc[:, None] * np.linalg.cholesky(D1)
+
+
+def gramian_psd_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) -> np.ndarray:
+    """A factor ``F`` (n, n) with ``Delta(tau) = F F^T`` that exists at any condition number: the equilibrated
+    gramian of :func:`gramian_factor` factored by its eigen-decomposition, rounding-level negative eigenvalues
+    set to zero.  For the quantities that need ``Delta`` but not its inverse (e.g. ``C Delta C^T`` of the
+    positions, :meth:`twostage.timecostly.TimeCostlySolver.solve` in its reduced form), where a gramian with
+    condition ``1e20`` is still an accurate PSD matrix.
+
+    Parameters
+    ----------
+    A : (n, n) array; B : (n, m) array; R : (m, m) symmetric PD; tau : float > 0.
+
+    Returns
+    -------
+    (n, n) array.
+    """
+    sc, D1 = _equilibrated_gramian(A, B, R, tau)
+    w, V = np.linalg.eigh(_sym(D1))
+    F = V * np.sqrt(np.maximum(w, 0.0))[None, :]
+    return F if sc is None else sc[:, None] * F
 
 
 #: Rescalings of the state by the square root of the gramian's diagonal in :func:`gramian_factor`.
@@ -260,6 +295,77 @@ def outer_cost_matrices_are(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.n
     if not all(np.all(np.isfinite(M)) for M in (Xi1, Xi2, Xi3)):
         return "the cost matrices overflow: check the scale of Q, R and t0"
     return OuterCost(Xi1, Xi2, Xi3, float(t0))
+
+
+def free_end_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, t0: float,
+                      outer: OuterCost | None = None) -> FreeEndCost:
+    """The free-end form of the outer stage (:class:`~twostage.linear.outer_cost.FreeEndCost`) without
+    inverting the ill-conditioned ``Xi3``.
+
+    With the stabilising ARE solution ``X``, ``Acl = A - G X``, ``Phi = expm(Acl t0)`` and the closed-loop
+    gramian ``Gamma = L L^T`` (the route of :func:`outer_cost_matrices_are`), ``2 Xi3 = Gamma^-1 - X``, so::
+
+        (2 Xi3)^-1 = L (I - L^T X L)^-1 L^T,    m0 = (I - Gamma X)^-1 Phi x0,    Fm = 1/2 (X - N^T X Phi)
+
+    (``N = (I - Gamma X)^-1 Phi``; the last from ``Omin = min_r`` of the ARE form of the cost).  ``I - L^T X L``
+    has its eigenvalues in ``(0, 1]`` (``Gamma^-1 > X >= 0``) and is well conditioned where ``Xi3`` is not
+    (e.g. eigenvalues 0.32 .. 1 against ``cond Xi3 = 5e10`` for the 40-state vehicle of the tests).  When the
+    ARE has no stabilising solution, ``Xi3`` of ``outer`` is inverted after a diagonal equilibration.
+
+    Parameters
+    ----------
+    A, B, Q, R : the outer-stage data; t0 : float > 0; outer : the :class:`OuterCost` (for the fallback).
+
+    Returns
+    -------
+    FreeEndCost
+
+    Raises
+    ------
+    SolverError
+        Neither route applies (one line).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[0]
+    try:
+        with np.errstate(all="ignore"):
+            X = _sym(sla.solve_continuous_are(A, B, Q, R))
+            G = B @ np.linalg.solve(R, B.T)
+            Acl = A - G @ X
+            if not (np.all(np.isfinite(X)) and np.max(np.linalg.eigvals(Acl).real) < 0):
+                raise ValueError("no stabilising solution")
+            Phi = sla.expm(Acl * t0)
+            if np.linalg.norm(Acl, 2) * t0 <= 30.0:
+                L = gramian_factor(Acl, B, R, t0)
+            else:
+                Ginf = sla.solve_continuous_lyapunov(Acl, -G)
+                Gam = _sym(Ginf - Phi @ Ginf @ Phi.T)
+                d = np.sqrt(np.abs(np.diag(Gam)))
+                d[d == 0] = 1.0
+                L = d[:, None] * np.linalg.cholesky(Gam / np.outer(d, d))
+            U = np.linalg.cholesky(_sym(np.eye(n) - L.T @ X @ L))
+            F = sla.solve_triangular(U, L.T, lower=True).T          # L U^-T
+            N = np.linalg.solve(np.eye(n) - L @ (L.T @ X), Phi)
+            Fm = _sym(0.5 * (X - N.T @ X @ Phi))
+        if all(np.all(np.isfinite(M)) for M in (F, N, Fm)):
+            return FreeEndCost(F, N, Fm, "are")
+    except (np.linalg.LinAlgError, ValueError):
+        pass
+    if outer is None:
+        outer = outer_cost_matrices(A, B, Q, R, t0)
+    X3 = _sym(outer.Xi3)
+    d = np.sqrt(np.abs(np.diag(X3)))
+    d[d == 0] = 1.0
+    try:
+        Lx = np.linalg.cholesky(2.0 * X3 / np.outer(d, d))
+    except np.linalg.LinAlgError:
+        raise SolverError(f"the outer-stage cost matrix Xi3 (4.31) over t0 = {t0:g} is not positive definite in "
+                          "double precision: check the scale of Q, R and t0") from None
+    F = sla.solve_triangular(Lx, np.diag(1.0 / d), lower=True).T  # D^-1 Lx^-T
+    N = -2.0 * F @ (F.T @ outer.Xi2.T)
+    Fm = _sym(outer.Xi1 + outer.Xi2 @ N)
+    return FreeEndCost(F, N, Fm, "inverse")
 
 
 def outer_cost_matrices_closed_form(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,

@@ -39,3 +39,25 @@ class OuterCost:
             ``|x0|^2_Xi1 + 2 x0^T Xi2 r + |r|^2_Xi3``.
         """
         return float(x0 @ self.Xi1 @ x0 + 2 * x0 @ self.Xi2 @ r + r @ self.Xi3 @ r)
+
+
+@dataclass(frozen=True)
+class FreeEndCost:
+    """The outer stage of (EP2) with its switching state free: the data of the reduced (EP2).
+
+    The outer cost is ``Omin + (r - m0)^T Xi3 (r - m0)`` with ``Omin = x0^T Fm x0`` (the free-end optimum),
+    ``m0 = N x0`` (the free-end optimal switching state) and ``(2 Xi3)^-1 = F F^T`` (the covariance of the
+    switching state in the Gaussian reading of the quadratic form), each computed without inverting ``Xi3``.
+
+    Attributes
+    ----------
+    F : (n, n) array, a factor of ``(2 Xi3)^-1``.
+    N : (n, n) array, ``m0 = N x0``.
+    Fm : (n, n) symmetric array, ``Omin = x0^T Fm x0``.
+    route : ``"are"`` (the algebraic Riccati equation) or ``"inverse"`` (``Xi3`` inverted, equilibrated).
+    """
+
+    F: np.ndarray
+    N: np.ndarray
+    Fm: np.ndarray
+    route: str

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -18,8 +19,8 @@ import numpy as np
 from twostage import _validate as v
 from twostage.defaults import TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError, SolverError
-from twostage.linear.lq import (OuterCost, gramian_factor, hamiltonian_matrix, outer_cost_matrices, reachability_gramian,
-                               transition_matrix)
+from twostage.linear.lq import (OuterCost, free_end_matrices, gramian_factor, gramian_psd_factor, hamiltonian_matrix,
+                               outer_cost_matrices, reachability_gramian, transition_matrix)
 from twostage.qc2qp import solve_p4, solve_qc2qp_boundary
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
@@ -31,6 +32,9 @@ __all__ = ["TimeCostlySolver", "bisection_search", "global_scan", "solve_time_co
 
 #: Spread of ``diag(Xi3)`` above which (EP2) is solved with ``r0`` rescaled to a unit-diagonal ``Xi3``.
 SCALING_SPREAD = 1e4
+#: Condition number of the equilibrated ``Xi3`` above which (EP2) is solved in its reduced form (the positions
+#: only, :meth:`TimeCostlySolver.reduced_data`): beyond it the full (2n)-dimensional (P4) is not certified.
+REDUCED_CONDITION = 1e8
 
 
 # ----------------------------------------------------------------------------- (EP2) at fixed tf
@@ -48,14 +52,15 @@ class TimeCostlySolver:
     ----------
     problem : TimeCostlyProblem
     qc2qp_solver : ``"CLARABEL"`` or ``"SCS"``, the conic solver.
-    ep2_form : ``"auto"`` ((P4) when it holds) or ``"qc2qp"`` (always the general QC2QP: a cross-check).
+    ep2_form : ``"auto"`` ((P4) when it holds; the reduced form when ``Xi3`` is ill-conditioned), ``"qc2qp"``
+        (always the general QC2QP) or ``"reduced"`` (always the reduced form of :meth:`reduced_data`).
     fast : try the dual-Newton paths first (``False``: the conic route of Algorithm 1 only).
     """
 
     def __init__(self, problem: TimeCostlyProblem, *, qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"],
                  ep2_form: str = "auto", fast: bool = True):
-        if ep2_form not in ("auto", "qc2qp"):
-            raise ConfigError(f"ep2_form: must be 'auto' or 'qc2qp', got {ep2_form!r}")
+        if ep2_form not in ("auto", "qc2qp", "reduced"):
+            raise ConfigError(f"ep2_form: must be 'auto', 'qc2qp' or 'reduced', got {ep2_form!r}")
         self.problem = problem
         self.qc2qp_solver = qc2qp_solver
         self.general = ep2_form == "qc2qp" or not problem.p4_structure
@@ -84,6 +89,13 @@ class TimeCostlySolver:
         self._scaling = None
         if np.min(d3) > 0 and np.max(d3) > SCALING_SPREAD * np.min(d3):
             self._scaling = np.concatenate([1.0 / np.sqrt(d3), np.ones(n)])
+        with np.errstate(all="ignore"):
+            X3s = self.outer.Xi3 / np.sqrt(np.outer(d3, d3)) if np.min(d3) > 0 else self.outer.Xi3
+            self.xi3_condition = float(np.linalg.cond(0.5 * (X3s + X3s.T)))
+        self.reduced = ep2_form == "reduced" or (ep2_form == "auto" and not self.xi3_condition <= REDUCED_CONDITION)
+        self.free_end = None
+        if self.reduced:
+            self._init_reduced()
         self._cache: dict[float, EP2Solution] = {}
         self._mats: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._last_mu: tuple[float, float] | None = None
@@ -167,6 +179,98 @@ class TimeCostlySolver:
         Q2, b2, c2 = pr.target.quadratic(self.selector @ T)
         return (M, q, Q1, b1, c1, Q2, b2, c2), T, chol
 
+    # -------------------------------------------------------------- the reduced form (positions only)
+    def _init_reduced(self) -> None:
+        """The data of the reduced (EP2) that depend on ``t0`` only (:meth:`reduced_data`)."""
+        pr, sysm = self.problem, self.problem.system
+        fe = free_end_matrices(sysm.A, sysm.B, pr.Q, pr.R, pr.t0, outer=self.outer)
+        self.free_end = fe
+        C = self.selector
+        CF = C @ fe.F
+        S00 = CF @ CF.T
+        try:
+            self._red_L00 = np.linalg.cholesky(0.5 * (S00 + S00.T))
+        except np.linalg.LinAlgError:
+            raise SolverError(f"outer stage over [0, t0 = {pr.t0:.6g}]: the switching positions are not free "
+                              "(their covariance (2 Xi3)^-1 restricted to the positions is singular): check t0, "
+                              "Q, R") from None
+        Qb = np.linalg.qr(CF.T)[0]                       # range of F^T C^T (n, p)
+        self._red_G0 = fe.F - (fe.F @ Qb) @ Qb.T         # a factor of the covariance of r0 given C r0
+        self._red_m0 = fe.N @ pr.x0
+        self._red_omin = float(pr.x0 @ fe.Fm @ pr.x0)
+        self._red_CF = CF
+
+    def reduced_data(self, tf: float):
+        """(EP2) reduced to the positions: the variables ``v = (y0, e) / u`` (``2p`` of them, ``u`` the area's
+        radius), ``y0 = C r0`` the switching position and ``e`` the standardised deviation of the terminal
+        position ``yf = C rf`` from its best value given ``y0``.
+
+        Reading ``z^T K z`` of (4.36) as a Gaussian exponent, the minimum over the states with given positions
+        is a marginal: with ``S0 = (2 Xi3)^-1``, ``m0`` the free-end optimum (:func:`~twostage.linear.lq.
+        free_end_matrices`) and ``Sigma = [[S0, S0 Phi^T], [Phi S0, Phi S0 Phi^T + Delta]]`` (no inverse of
+        ``Delta`` or ``Xi3``)::
+
+            J = Omin + 1/2 (y0 - mu0)^T S00^-1 (y0 - mu0) + |e|^2,   yf = a + K y0 + sqrt(2) Lc e,
+
+        ``S00 = C S0 C^T``, ``K = C Phi S0 C^T S00^-1``, ``Lc Lc^T = C Delta C^T + C Phi S0|y0 Phi^T C^T`` (the
+        conditional covariance, a sum of PSD terms), ``a = C Phi m0 - K C m0``.  The objective matrix is
+        ``blkdiag((2 S00)^-1, I)`` (``p x p`` blocks): (EP2) has ``2p`` unknowns whatever ``n``, and its
+        conditioning is that of the positions, not of ``Xi3`` (e.g. ``cond Xi3 = 5e10`` at n = 40).
+
+        Returns
+        -------
+        (data, const, aux) : ``data = (Q0, b0, Q1, b1, c1, Q2, b2, c2)`` for
+            :func:`~twostage.qc2qp.solve_qc2qp_boundary`, the constant of the objective and the matrices of
+            the recovery of ``r0, rf`` (:meth:`_recover_reduced`).
+        """
+        pr, sysm = self.problem, self.problem.system
+        p = pr.p
+        tau = tf - pr.t0
+        C = self.selector
+        Phi = transition_matrix(sysm.A, tau)
+        Fd = gramian_psd_factor(sysm.A, sysm.B, pr.R, tau)
+        CFd, CPhi = C @ Fd, C @ Phi
+        Rq = np.linalg.qr(np.hstack([CFd, CPhi @ self._red_G0]).T, mode="r")
+        Lc = Rq[:p, :p].T                                           # Lc Lc^T = Sigma_c
+        if not np.all(np.isfinite(Lc)) or np.min(np.abs(np.diag(Lc))) <= 1e-15 * np.max(np.abs(np.diag(Lc))):
+            raise np.linalg.LinAlgError("the covariance of the terminal position is singular")
+        L00 = self._red_L00
+        Sf0 = (CPhi @ self.free_end.F) @ self._red_CF.T
+        K = np.linalg.solve(L00 @ L00.T, Sf0.T).T                   # Sigma_f0 S00^-1
+        mu0, muf = C @ self._red_m0, CPhi @ self._red_m0
+        a = muf - K @ mu0
+        u = pr.area.radius
+        W00 = 0.5 * np.linalg.inv(L00 @ L00.T)
+        W00 = 0.5 * (W00 + W00.T)
+        Z = np.zeros((p, p))
+        Q0 = u * u * np.block([[W00, Z], [Z, np.eye(p)]])
+        b0 = np.concatenate([-u * (W00 @ mu0), np.zeros(p)])
+        const = float(mu0 @ W00 @ mu0) + self._red_omin
+        Q1, b1, c1 = pr.area.quadratic(np.hstack([u * np.eye(p), Z]))
+        T = np.hstack([u * K, np.sqrt(2.0) * u * Lc])
+        S2, cc = np.asarray(pr.target.shape, dtype=float), np.asarray(pr.target.center, dtype=float) - a
+        Q2, b2, c2 = T.T @ S2 @ T, -T.T @ (S2 @ cc), float(cc @ S2 @ cc) - pr.target.radius ** 2
+        aux = {"Phi": Phi, "Fd": Fd, "CFd": CFd, "Lc": Lc, "K": K, "mu0": mu0, "u": u}
+        return (Q0, b0, Q1, b1, c1, Q2, b2, c2), const, aux
+
+    def _recover_reduced(self, v: np.ndarray, aux: dict):
+        """``r0, rf``, the costs and ``nu = Delta^-1 (Phi r0 - rf)`` from the reduced variables: with
+        ``k = Sigma_yy^-1 (y - mu)``, ``r0 = m0 + S0 (C^T k0 + Phi^T C^T kf)``, ``rf = Phi r0 + Delta C^T kf``,
+        ``nu = -C^T kf``, outer ``Omin + 1/2 |F^T g|^2``, inner ``1/2 |(C Fd)^T kf|^2``."""
+        p = self.problem.p
+        u, Lc, K, Phi = aux["u"], aux["Lc"], aux["K"], aux["Phi"]
+        y0, e = u * v[:p], u * v[p:]
+        kf = np.sqrt(2.0) * np.linalg.solve(Lc.T, e)
+        L00 = self._red_L00
+        k0 = np.linalg.solve(L00 @ L00.T, y0 - aux["mu0"]) - K.T @ kf
+        C = self.selector
+        g = C.T @ k0 + Phi.T @ (C.T @ kf)
+        Ftg = self.free_end.F.T @ g
+        r0 = self._red_m0 + self.free_end.F @ Ftg
+        w = aux["CFd"].T @ kf
+        rf = Phi @ r0 + aux["Fd"] @ w
+        return r0, rf, self._red_omin + 0.5 * float(Ftg @ Ftg), 0.5 * float(w @ w), -(C.T @ kf)
+
     def solve(self, tf: float) -> EP2Solution:
         """(EP2) at absolute terminal time ``tf in (t0, t0 + T]`` by Algorithm 1 (cached per ``tf``).
 
@@ -189,6 +293,8 @@ class TimeCostlySolver:
         pr, sysm = self.problem, self.problem.system
         if not pr.t0 < tf <= pr.t0 + pr.T * (1 + 1e-12):
             raise ValueError(f"tf: must lie in (t0, t0 + T] = ({pr.t0}, {pr.t0 + pr.T}], got {tf}")
+        if self.reduced:
+            return self._solve_reduced(float(tf))
         try:
             if self.general:
                 data, T, C = self.ep2_data(tf)
@@ -253,6 +359,37 @@ class TimeCostlySolver:
             path=path,
         )
         self._cache[key] = sol
+        return sol
+
+    def _solve_reduced(self, tf: float) -> EP2Solution:
+        """(EP2) at ``tf`` in the reduced form of :meth:`reduced_data` (``path`` ``"reduced"``, or
+        ``"reduced_fallback"`` when the IPOPT multi-start answered)."""
+        pr, sysm = self.problem, self.problem.system
+        try:
+            data, const, aux = self.reduced_data(tf)
+        except np.linalg.LinAlgError as exc:
+            raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}): the covariance of the terminal "
+                              f"position is singular in double precision ({exc}): check the scale of R and T"
+                              ) from None
+        try:
+            res = solve_qc2qp_boundary(*data, scales=(pr.area.radius ** 2, pr.target.radius ** 2),
+                                       solver=self.qc2qp_solver, fast=self.fast, warm_start=self._last_mu)
+        except (SolverError, ConfigError) as exc:
+            raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}, reduced form): {exc}") from None
+        if res.method == "dual_newton":
+            self._last_mu = res.dual_multipliers
+        r0, rf, cost_outer, cost_inner, nu = self._recover_reduced(res.y, aux)
+        dcost = float(nu @ sysm.A @ rf - 0.5 * nu @ self.G @ nu)
+        Drf = self.D_target @ rf
+        if not pr.target.is_centered:
+            Drf = Drf - self.selector.T @ (pr.target.shape @ pr.target.center)
+        lam2 = float(Drf @ nu / (2 * Drf @ Drf)) if Drf @ Drf > 0 else 0.0
+        # the objective's value and bound in the units of (P): the QC2QP's value plus the constant
+        res = replace(res, value=float(res.value + const), dual_bound=float(res.dual_bound + const))
+        sol = EP2Solution(tf=float(tf), r0=r0, rf=rf, cost_outer=cost_outer, cost_inner=cost_inner,
+                          cost_time=pr.time_cost.phi(tf - pr.t0), dcost=dcost, dtime=pr.time_cost.dphi(tf - pr.t0),
+                          lambda2=lam2, p4=res, path="reduced_fallback" if res.method == "nlp_fallback" else "reduced")
+        self._cache[float(tf)] = sol
         return sol
 
     def theta2(self, sol: EP2Solution) -> np.ndarray:

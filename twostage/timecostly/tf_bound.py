@@ -182,7 +182,17 @@ class TfBounds:
         self.ok = lam3 > 0 and np.isfinite(lam3)
         self.reason = "" if self.ok else "the outer-stage matrix Xi3 is not positive definite"
         self.Omin, self.r0s_norm, self.lam3 = -math.inf, math.inf, lam3  # no bound unless Xi3 > 0
-        if self.ok:
+        fe = getattr(solver, "free_end", None)
+        if fe is not None:  # the free-end data (no inverse of an ill-conditioned Xi3): Xi3 = 1/2 (F F^T)^-1
+            sF = float(np.linalg.norm(Si @ fe.F, 2))
+            lam3 = 0.5 / (sF * sF) if sF > 0 else math.inf
+            self.ok = bool(np.isfinite(lam3) and lam3 > 0)
+            self.reason = "" if self.ok else "the outer-stage matrix Xi3 is not positive definite"
+            if self.ok:
+                self.r0s_norm = float(np.linalg.norm(Si @ (fe.N @ x0)))
+                self.Omin = float(x0 @ fe.Fm @ x0)
+                self.lam3 = lam3 / _SAFETY
+        elif self.ok:
             r0s = -np.linalg.solve(Xi3b, Xi2b.T @ x0)
             self.r0s_norm = float(np.linalg.norm(r0s))
             self.Omin = self.c0 + float(x0 @ Xi2b @ r0s)
@@ -209,7 +219,13 @@ class TfBounds:
         lin = oc.Xi2.T @ x0                          # outer = c0 + 2 lin^T r0 + r0^T X3 r0
         Hy, gy = X3[np.ix_(pos, pos)], lin[pos]
         k = self.c0
-        if oth:
+        fe = getattr(self.solver, "free_end", None)
+        if fe is not None:  # outer = Omin + (y - mu0)^T (2 S00)^-1 (y - mu0) over the positions y (reduced form)
+            CF = pr.selector @ fe.F
+            Hy = 0.5 * np.linalg.inv(CF @ CF.T)
+            mu0 = pr.selector @ (fe.N @ x0)
+            gy, k = -Hy @ mu0, self.Omin + float(mu0 @ Hy @ mu0)
+        elif oth:
             Xoo = X3[np.ix_(oth, oth)]
             Xop = X3[np.ix_(oth, pos)]
             try:
@@ -281,12 +297,12 @@ class TfBounds:
             Phib = transition_matrix(self.Ab, tau)
         D = L @ L.T if L is not None else reachability_gramian(self.Ab, self.Bb, self.problem.R, tau)
         d = {"D": D, "lmin": float(w[0]), "lmax": float(w[-1]), "phi": _norm(Phib)}
+        d["Dh"] = V @ np.diag(np.sqrt(np.maximum(w, 0.0))) @ V.T
+        d["DhAt"] = _norm(d["Dh"] @ self.Ab.T)
         if w[0] > 0:
             d["Dih"] = V @ np.diag(1.0 / np.sqrt(w)) @ V.T
-            d["Dh"] = V @ np.diag(np.sqrt(w)) @ V.T
             d["DihA"] = _norm(d["Dih"] @ self.Ab)
             d["DihG"] = _norm(d["Dih"] @ self.Gb)
-            d["DhAt"] = _norm(d["Dh"] @ self.Ab.T)
         CDC = self.Cb @ D @ self.Cb.T
         d["cdc"] = float(np.max(np.linalg.eigvalsh(0.5 * (CDC + CDC.T))))
         self._cache[tau] = d
@@ -427,7 +443,10 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
             failed.append(t)
             lows[t] = -math.inf
             return -math.inf
-        lo = s.p4.dual_bound + bounds.c0 + s.cost_time if np.isfinite(s.p4.dual_bound) else -math.inf
+        # the certified bound in the units of F: the objective less the (EP2) gap (value - dual bound), the
+        # same for the full (P4), the general QC2QP and the reduced form (whose constants differ)
+        gap = s.p4.value - s.p4.dual_bound
+        lo = s.objective - max(gap, 0.0) if np.isfinite(s.p4.dual_bound) else -math.inf
         lo = min(lo, s.objective)
         lows[t] = lo - _SLACK * abs(lo)
         return lows[t]
