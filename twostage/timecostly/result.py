@@ -34,7 +34,11 @@ class EP2Solution:
     p4 : the :class:`~twostage.qc2qp.P4Result` of (P4) (or of the general QC2QP) with its certificate.
     path : which formulation answered: ``"p4"`` (:func:`~twostage.qc2qp.solve_p4`, areas centred at the
         origin), ``"qc2qp"`` (the general QC2QP, :func:`~twostage.qc2qp.solve_qc2qp_boundary`) or
-        ``"fallback"`` (the general QC2QP answered by the IPOPT multi-start).
+        ``"fallback"`` (the general QC2QP answered by the IPOPT multi-start); ``"reduced"`` (the reduced form
+        over the positions of :meth:`~twostage.timecostly.TimeCostlySolver.reduced_data`, chosen when ``Xi3`` is
+        ill-conditioned) or ``"reduced_fallback"`` (that form answered by IPOPT).
+    nu : (n,) ``Delta^-1 (Phi r0 - rf)``, the inner stage's costate at ``tf`` up to sign (4.44).
+    grad_outer : (n,) the gradient of the outer cost in ``r0`` (``2 Xi3 r0 + 2 Xi2^T x0``).
     """
 
     tf: float
@@ -48,6 +52,8 @@ class EP2Solution:
     lambda2: float
     p4: P4Result
     path: str = "p4"
+    nu: np.ndarray | None = None
+    grad_outer: np.ndarray | None = None
 
     @property
     def cost(self) -> float:
@@ -83,7 +89,11 @@ class Trajectory:
     ----------
     t, x, u : the time grid (outer stage then inner stage), the states and the controls on it.
     cost_outer, cost_inner : the stage costs integrated along the simulation.
-    switch_error, terminal_error : ``max |x(t0) - r*(t0)|`` and ``max |x(tf) - r*(tf)|``.
+    switch_error, terminal_error : ``max |x(t0) - r*(t0)|`` and ``max |x(tf) - r*(tf)|`` (CVODES); relative to
+        the state scale ``max(|x0|, |r0|, |rf|)`` (max norms) with the exponential propagation.
+    method : ``"cvodes"`` (:func:`~twostage.timecostly.simulation.simulate`) or ``"expm"`` (the exact
+        matrix-exponential propagation of :func:`~twostage.timecostly.simulation.propagate`, used when the
+        cost-to-go matrices of the CVODES route are beyond double precision or the integrator fails).
     """
 
     t: np.ndarray
@@ -93,6 +103,7 @@ class Trajectory:
     cost_inner: float
     switch_error: float
     terminal_error: float
+    method: str = "cvodes"
 
 
 # ----------------------------------------------------------------------------- result

@@ -4,6 +4,8 @@ simulated trajectory is the independent check of the closed-form solution (``che
 """
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 
@@ -13,7 +15,7 @@ from twostage.linear.lq import gramian_factor, outer_cost_matrices_grid, transit
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.result import EP2Solution, Trajectory
 
-__all__ = ["simulate"]
+__all__ = ["simulate", "propagate"]
 
 
 def _arc_integrator(A, B, Q, R, grid, *, hamiltonian: bool):
@@ -97,3 +99,93 @@ def simulate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int 
     u = np.vstack([u_o[:-1], u_i])  # u at the switching instant is the inner control
     return Trajectory(t, x, u, c_o, c_i,
                       float(np.max(np.abs(x_o[-1] - sol.r0))), float(np.max(np.abs(x_i[-1] - sol.rf))))
+
+
+#: Largest ``|lambda| h`` of a step of :func:`propagate` (the exponentials of a step stay well scaled).
+_STEP_RATE = 0.5
+#: Most steps :func:`propagate` takes per stage.
+_MAX_STEPS = 400000
+
+
+def _exact_arc(Acl, G, W, xi_end, x_start, tau, points):
+    """The arc ``x' = Acl x + G xi``, ``xi(s) = expm(Acl^T (tau - s)) xi_end``, on a uniform grid, exactly.
+
+    ``xi`` runs backwards from ``xi_end`` (stable where ``Acl`` is), ``x`` forwards by the exponential of
+    ``[[Acl, G], [0, -Acl^T]]`` over one step, and the cost ``int z^T W z`` (``z = (x, xi)``) by Van Loan's
+    integral of the same exponential.  Returns ``(s, x, xi, cost)`` with at most ``points`` output times."""
+    n = Acl.shape[0]
+    rho = float(np.max(np.abs(np.linalg.eigvals(Acl)))) if n else 0.0
+    N = int(min(max(points - 1, math.ceil(tau * rho / _STEP_RATE)), _MAX_STEPS))
+    h = tau / N
+    Mz = np.block([[Acl, G], [np.zeros((n, n)), -Acl.T]])
+    E = sla.expm(Mz * h)
+    E11, E12 = E[:n, :n], E[:n, n:]
+    V = sla.expm(np.block([[-Mz.T, W], [np.zeros((2 * n, 2 * n)), Mz]]) * h)
+    Wh = V[2 * n:, 2 * n:].T @ V[:2 * n, 2 * n:]
+    Wh = 0.5 * (Wh + Wh.T)
+    Eb = sla.expm(Acl.T * h)
+    xi = np.empty((N + 1, n))
+    xi[N] = xi_end
+    for k in range(N - 1, -1, -1):
+        xi[k] = Eb @ xi[k + 1]
+    x = np.empty((N + 1, n))
+    x[0] = x_start
+    cost = 0.0
+    for k in range(N):
+        z = np.concatenate([x[k], xi[k]])
+        cost += float(z @ Wh @ z)
+        x[k + 1] = E11 @ x[k] + E12 @ xi[k]
+    keep = np.unique(np.linspace(0, N, min(points, N + 1)).round().astype(int))
+    return np.arange(N + 1)[keep] * h, x[keep], xi[keep], cost, x[N]
+
+
+def propagate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int = 301,
+              points_inner: int = 101) -> Trajectory:
+    """The optimal controls of ``sol`` propagated exactly by matrix exponentials (``Trajectory.method`` ``"expm"``):
+    sound for stiff weights and ill-conditioned gramians, where the CVODES route of :func:`simulate` needs
+    fixed-endpoint cost-to-go matrices that are beyond double precision.
+
+    Outer stage: with the stabilising ARE solution ``X`` (``Acl = A - G X``), the optimal control from ``x0`` to
+    ``r0`` is ``u = -R^-1 B^T X x + R^-1 B^T xi``, ``xi(s) = expm(Acl^T (t0 - s)) w`` with ``w = g + X r0``, ``g`` the
+    gradient of the outer cost at ``r0`` (:attr:`EP2Solution.grad_outer`; no gramian is inverted).  Inner stage:
+    ``u = -R^-1 B^T expm(A^T (tf - s)) nu`` (:attr:`EP2Solution.nu`).  The states are propagated and the costs
+    ``1/2 int |u|_R^2 + |x|_Q^2`` integrated exactly on a grid fine enough for the fastest mode
+    (``|lambda| h <= 1/2``); the errors at ``t0`` and ``tf`` are relative to the state scale.
+
+    Raises
+    ------
+    RuntimeError
+        No stabilising ARE solution while ``Q != 0``, or ``sol`` carries no costates.
+    """
+    A, B, Q, R = problem.system.A, problem.system.B, problem.Q, problem.R
+    n, t0 = problem.system.n, problem.t0
+    if sol.nu is None or sol.grad_outer is None:
+        raise RuntimeError("the (EP2) solution carries no costates")
+    RiBt = np.linalg.solve(R, B.T)
+    G = B @ RiBt
+    try:
+        with np.errstate(all="ignore"):
+            X = sla.solve_continuous_are(A, B, Q, R)
+        X = 0.5 * (X + X.T)
+        ok = np.all(np.isfinite(X)) and np.max(np.linalg.eigvals(A - G @ X).real) < 0
+    except (np.linalg.LinAlgError, ValueError):
+        ok = False
+    if not ok:
+        if np.any(Q):
+            raise RuntimeError("the algebraic Riccati equation has no stabilising solution")
+        X = np.zeros((n, n))
+    K = RiBt @ X
+    Acl = A - B @ K
+    Wo = 0.5 * np.block([[Q + K.T @ R @ K, -K.T @ B.T], [-B @ K, G]])
+    s_o, x_o, xi_o, c_o, xs = _exact_arc(Acl, G, Wo, sol.grad_outer + X @ sol.r0, problem.x0, t0, points_outer)
+    u_o = -(K @ x_o.T).T + (RiBt @ xi_o.T).T
+    tau = sol.tf - t0
+    Wi = 0.5 * np.block([[np.zeros((n, n)), np.zeros((n, n))], [np.zeros((n, n)), G]])
+    s_i, x_i, xi_i, c_i, xe = _exact_arc(A, G, Wi, -sol.nu, xs, tau, points_inner)
+    u_i = (RiBt @ xi_i.T).T
+    scale = max(float(np.max(np.abs(problem.x0))), float(np.max(np.abs(sol.r0))), float(np.max(np.abs(sol.rf))))
+    scale = scale if scale > 0 else 1.0
+    t = np.concatenate([s_o, t0 + s_i[1:]])
+    return Trajectory(t, np.vstack([x_o, x_i[1:]]), np.vstack([u_o[:-1], u_i]), c_o, c_i,
+                      float(np.max(np.abs(xs - sol.r0))) / scale, float(np.max(np.abs(xe - sol.rf))) / scale,
+                      method="expm")

@@ -24,7 +24,7 @@ from twostage.linear.lq import (OuterCost, free_end_matrices, gramian_factor, gr
 from twostage.qc2qp import solve_p4, solve_qc2qp_boundary
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
-from twostage.timecostly.simulation import simulate
+from twostage.timecostly.simulation import propagate, simulate
 from twostage.timecostly.tf_bound import MAX_GRID, TF_BUDGET, TF_RTOL, certify_tf, mode_resolution
 
 __all__ = ["TimeCostlySolver", "bisection_search", "global_scan", "solve_time_costly"]
@@ -269,7 +269,7 @@ class TimeCostlySolver:
         r0 = self._red_m0 + self.free_end.F @ Ftg
         w = aux["CFd"].T @ kf
         rf = Phi @ r0 + aux["Fd"] @ w
-        return r0, rf, self._red_omin + 0.5 * float(Ftg @ Ftg), 0.5 * float(w @ w), -(C.T @ kf)
+        return r0, rf, self._red_omin + 0.5 * float(Ftg @ Ftg), 0.5 * float(w @ w), -(C.T @ kf), g
 
     def solve(self, tf: float) -> EP2Solution:
         """(EP2) at absolute terminal time ``tf in (t0, t0 + T]`` by Algorithm 1 (cached per ``tf``).
@@ -357,6 +357,8 @@ class TimeCostlySolver:
             lambda2=lam2,
             p4=res,
             path=path,
+            nu=nu,
+            grad_outer=2.0 * (self.outer.Xi3 @ r0 + self.outer.Xi2.T @ x0),
         )
         self._cache[key] = sol
         return sol
@@ -378,7 +380,7 @@ class TimeCostlySolver:
             raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}, reduced form): {exc}") from None
         if res.method == "dual_newton":
             self._last_mu = res.dual_multipliers
-        r0, rf, cost_outer, cost_inner, nu = self._recover_reduced(res.y, aux)
+        r0, rf, cost_outer, cost_inner, nu, g = self._recover_reduced(res.y, aux)
         dcost = float(nu @ sysm.A @ rf - 0.5 * nu @ self.G @ nu)
         Drf = self.D_target @ rf
         if not pr.target.is_centered:
@@ -388,7 +390,8 @@ class TimeCostlySolver:
         res = replace(res, value=float(res.value + const), dual_bound=float(res.dual_bound + const))
         sol = EP2Solution(tf=float(tf), r0=r0, rf=rf, cost_outer=cost_outer, cost_inner=cost_inner,
                           cost_time=pr.time_cost.phi(tf - pr.t0), dcost=dcost, dtime=pr.time_cost.dphi(tf - pr.t0),
-                          lambda2=lam2, p4=res, path="reduced_fallback" if res.method == "nlp_fallback" else "reduced")
+                          lambda2=lam2, p4=res, path="reduced_fallback" if res.method == "nlp_fallback" else "reduced",
+                          nu=nu, grad_outer=g)
         self._cache[float(tf)] = sol
         return sol
 
@@ -607,14 +610,20 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
     if sol.objective < cert_d["upper_bound"]:  # the polished point is a better (still valid) upper bound
         cert_d.update(upper_bound=float(sol.objective), tf=float(sol.tf))
     t_search = time.perf_counter()
-    try:
-        traj = simulate(problem, sol)
-    except RuntimeError:  # CasADi/CVODES failure: no trustworthy check of the solution
-        ratio = float(np.linalg.norm(problem.Q, 2) / np.min(np.linalg.eigvalsh(problem.R)))
-        raise SolverError(f"simulation of the optimal controls (CVODES) failed at tf = {sol.tf:.9g}: the integrator "
-                          "could not follow the optimal controls (stiff or tiny costates): the check needs a milder "
-                          f"ratio of the weights Q and R (|Q| / lambda_min(R) = {ratio:.3g}) or a shorter t0 "
-                          f"(t0 = {problem.t0:g})") from None
+    traj = None
+    if not solver.reduced:  # the CVODES closed loop (needs the fixed-end cost-to-go at every horizon)
+        try:
+            traj = simulate(problem, sol)
+        except RuntimeError:  # CasADi/CVODES failure or cost-to-go beyond double precision: the exact propagation
+            traj = None
+        if traj is not None and not (np.all(np.isfinite(traj.x)) and np.isfinite(traj.cost_outer + traj.cost_inner)):
+            traj = None
+    if traj is None:
+        try:
+            traj = propagate(problem, sol)
+        except (RuntimeError, np.linalg.LinAlgError, ValueError) as exc:
+            raise SolverError(f"check of the optimal controls at tf = {sol.tf:.9g}: neither the CVODES simulation "
+                              f"nor the exact propagation applies ({exc}): check the scale of Q and R") from None
     if not (np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.u))
             and np.isfinite(traj.cost_outer + traj.cost_inner)):
         raise SolverError(f"simulation of the optimal controls (CVODES) returned non-finite values at "
