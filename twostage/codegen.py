@@ -64,6 +64,7 @@ import hashlib
 import os
 import stat
 import shutil
+import signal
 import subprocess
 import tempfile
 import threading
@@ -125,6 +126,8 @@ _STATIC_NAMES: dict[str, tuple[str, ...]] = {
 #: process-wide counters: ``compiled`` (compiler runs that succeeded), ``cache_hits``, ``failed``,
 #: ``untrusted`` (cached libraries not used: another owner or writable by others)
 stats: dict[str, int] = {"compiled": 0, "cache_hits": 0, "failed": 0, "untrusted": 0}
+#: the first error line of the last failed compile of each library name (a timeout says so)
+build_errors: dict[str, str] = {}
 #: Seconds after which a ``.build-*`` directory is a leftover of a killed build (compiles time out
 #: after :data:`COMPILE_TIMEOUT_S`).
 COMPILE_TIMEOUT_S = 600
@@ -525,6 +528,48 @@ def compile_error_line(stderr: str) -> str:
     return lines[0] if lines else "no message"
 
 
+def run_compiler(cmd: Sequence[str], *, timeout: float | None = None) -> subprocess.CompletedProcess:
+    """Run a compiler command (text output captured) in its own process group.
+
+    The driver (``cc``) starts its passes (``cc1``, ``as``, ``collect2``, ``ld``) as child processes;
+    ``subprocess.run(timeout=...)`` would kill the driver only and leave ``cc1`` running.  On a timeout
+    the whole group is killed (SIGKILL) and reaped before :class:`subprocess.TimeoutExpired` is raised.
+
+    Parameters
+    ----------
+    cmd : sequence of str
+    timeout : float, optional
+        Seconds.
+
+    Returns
+    -------
+    subprocess.CompletedProcess
+    """
+    popen_kw = {"start_new_session": True} if os.name == "posix" else {}
+    with subprocess.Popen(list(cmd), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          **popen_kw) as proc:
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc)
+            proc.communicate()
+            raise subprocess.TimeoutExpired(list(cmd), timeout) from None
+        except BaseException:               # KeyboardInterrupt etc.: no compiler left behind
+            _kill_group(proc)
+            raise
+    return subprocess.CompletedProcess(list(cmd), proc.returncode, out, err)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        if os.name == "posix":
+            os.killpg(proc.pid, signal.SIGKILL)    # the group id is the driver's pid (start_new_session)
+        else:                                      # pragma: no cover
+            proc.kill()
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
 def _build(source: str, name: str, key: str, root: Path, stem: str, cc: str, cflags: list, link: list,
            warn: bool) -> BuildInfo | None:
     final, final_c = root / f"{stem}.so", root / f"{stem}.c"
@@ -540,13 +585,16 @@ def _build(source: str, name: str, key: str, root: Path, stem: str, cc: str, cfl
             cmd = [cc] + cflags + [str(src), "-o", str(lib)] + link
             t0 = time.perf_counter()
             try:
-                proc = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
+                proc = run_compiler(cmd, timeout=COMPILE_TIMEOUT_S)
                 ok, err = proc.returncode == 0 and lib.is_file(), proc.stderr.replace(f"{tmp}{os.sep}", "")
+            except subprocess.TimeoutExpired:
+                ok, err = False, f"error: the compiler timed out after {COMPILE_TIMEOUT_S} s (codegen.COMPILE_TIMEOUT_S)"
             except (OSError, subprocess.SubprocessError) as exc:
                 ok, err = False, str(exc)
             seconds = time.perf_counter() - t0
             if not ok:
                 stats["failed"] += 1
+                build_errors[name] = compile_error_line(err)
                 if warn:
                     _warn_once(f"compile-failed:{name}", f"compiling generated code {name!r} with {cc} failed: "
                                f"{compile_error_line(err)}; using the interpreted CasADi solver")

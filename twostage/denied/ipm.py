@@ -691,7 +691,7 @@ def _load(model: NLPModel):
             if cc is None:
                 status = "no C compiler"
             else:
-                status = f"compile error: {_first_error_line(cc, src)}"
+                status = f"compile error: {codegen.build_errors.get(model.name) or _first_error_line(cc, src)}"
                 warnings.warn(f"generated interior point {model.name}: {status}; using the numpy backend (slower)",
                               IPMBuildWarning, stacklevel=4)
         else:
@@ -716,8 +716,8 @@ def _first_error_line(cc: str, src: str) -> str:
         path = Path(tmp) / "gen.c"
         path.write_text(src)
         try:
-            proc = subprocess.run([cc, *DRIVER_FLAGS, f"-I{codegen.casadi_include_dir()}", str(path), "-o",
-                                   str(Path(tmp) / "g.so"), "-lm"], capture_output=True, text=True, timeout=300)
+            proc = codegen.run_compiler([cc, *DRIVER_FLAGS, f"-I{codegen.casadi_include_dir()}", str(path), "-o",
+                                         str(Path(tmp) / "g.so"), "-lm"], timeout=codegen.COMPILE_TIMEOUT_S)
         except (OSError, subprocess.SubprocessError) as exc:
             return str(exc)
     return codegen.compile_error_line(proc.stderr or f"exit status {proc.returncode}").replace(tmp, "")
