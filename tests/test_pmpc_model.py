@@ -74,7 +74,7 @@ def test_generated_derivatives_match_finite_differences(solver):
             Wfd[:, i] = (lag_grad(z + e) - lag_grad(z - e)) / (2 * eps)
         assert np.allclose(grad, gfd, rtol=1e-6, atol=1e-6 * (1 + np.abs(grad).max()))
         assert np.allclose(J, Jfd, rtol=1e-6, atol=1e-6 * (1 + np.abs(J).max()))
-        W = np.array(mdl.f_hess(z, par, lam))
+        W = mdl.hessian(z, par, lam)
         v = z[S.iv] / np.linalg.norm(z[S.iv])                     # minus the curvature term along v
         W[S.iv, S.iv] -= (1 + abs(lam[:S.mo].sum())) * np.outer(v, v)
         assert np.allclose(W, Wfd, rtol=1e-5, atol=1e-5 * (1 + np.abs(W).max()))

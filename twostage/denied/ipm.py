@@ -141,21 +141,32 @@ class NLPModel:
         if hess_extra is not None:
             Wl = Wl + hess_extra(z, p, lam)
         pz = z if proj is None else proj
-        # J is output as J^T (nz x m, column-major) = J row-major
-        self.f_eval = ca.Function(f"{name}_eval", [z, p], [f, ca.densify(ca.gradient(f, z)), ca.densify(g),
-                                                           ca.densify(J.T)])
-        self.f_hess = ca.Function(f"{name}_hess", [z, p, lam], [ca.densify(Wl)])
+        # Sparse outputs (only the structural nonzeros are computed and written: dense outputs made most
+        # of a large problem's generated code explicit zeros): J as J^T (nz x m, compressed columns), i.e.
+        # J row by row; the Hessian's lower triangle (compressed columns).
+        JT = J.T
+        Wlow = ca.tril(Wl)
+        self.f_eval = ca.Function(f"{name}_eval", [z, p], [f, ca.densify(ca.gradient(f, z)), ca.densify(g), JT])
+        self.f_hess = ca.Function(f"{name}_hess", [z, p, lam], [Wlow])
         self.f_proj = ca.Function(f"{name}_proj", [z, p], [ca.densify(pz)])
-        sp = J.sparsity()
-        rows, cols = sp.get_triplet()
-        order = np.lexsort((cols, rows))
-        rows, cols = np.asarray(rows)[order], np.asarray(cols)[order]
-        self.jac_rowptr = np.searchsorted(rows, np.arange(self.m + 1)).astype(np.intc)
-        self.jac_cols = cols.astype(np.intc)
+        spj = self.f_eval.sparsity_out(3)                     # column j of J^T = row j of J
+        self.jac_rowptr = np.asarray(spj.colind(), dtype=np.intc)
+        self.jac_cols = np.asarray(spj.row(), dtype=np.intc)
+        sph = self.f_hess.sparsity_out(0)
+        hc = np.repeat(np.arange(self.nz), np.diff(np.asarray(sph.colind())))
+        #: the Hessian's lower-triangle nonzeros: rows and columns (the generated output's order)
+        self.hess_rows = np.asarray(sph.row(), dtype=np.intc)
+        self.hess_cols = hc.astype(np.intc)
         self.prox = np.zeros(self.nz) if prox is None else np.asarray(prox, float).reshape(self.nz)
         self.quad = -1 if quad is None else int(quad)
         if self.quad >= 0 and self.quad + self.nz * self.nz > self.np_:
             raise ValueError("quad: H (nz x nz) does not fit in p at that offset")
+
+    def hessian(self, z, p, lam) -> np.ndarray:
+        """The generated Hessian of the Lagrangian (with ``hess_extra``, without ``prox`` and ``quad``) as a
+        dense symmetric (nz, nz) array (the generated function returns its lower triangle)."""
+        lo = np.array(self.f_hess(z, p, lam), float)
+        return lo + lo.T - np.diag(np.diag(lo))
 
     def source(self) -> str:
         """The generated C source: the three functions and the driver."""
@@ -165,11 +176,16 @@ class NLPModel:
             cg.add(f)
         macros = "".join(f"#define IPM_{k.upper()} {self.name}_{k}\n#define IPM_{k.upper()}_WORK {self.name}_{k}_work\n"
                          for k in ("eval", "hess", "proj"))
-        return cg.dump() + "\n" + macros + DRIVER_SOURCE
+        hnz = len(self.hess_rows)
+        pattern = (f"#define IPM_HESS_NNZ {hnz}\n"
+                   f"static const int ipm_hess_row[{max(hnz, 1)}] = {{{', '.join(map(str, self.hess_rows)) or '0'}}};\n"
+                   f"static const int ipm_hess_col[{max(hnz, 1)}] = {{{', '.join(map(str, self.hess_cols)) or '0'}}};\n")
+        return cg.dump() + "\n" + macros + pattern + DRIVER_SOURCE
 
 
-#: The method, once, in C: consumes ``IPM_EVAL`` (z, p -> f, grad, g, J row-major), ``IPM_HESS``
-#: (z, p, lam -> W) and ``IPM_PROJ`` (z, p -> z), the CasADi-generated functions of one problem structure.
+#: The method, once, in C: consumes ``IPM_EVAL`` (z, p -> f, grad, g, the nonzeros of J row by row),
+#: ``IPM_HESS`` (z, p, lam -> the nonzeros of W's lower triangle at ``ipm_hess_row/col``) and
+#: ``IPM_PROJ`` (z, p -> z), the CasADi-generated functions of one problem structure.
 DRIVER_SOURCE = r"""
 #include <math.h>
 #include <stdlib.h>
@@ -184,6 +200,7 @@ typedef struct {
   int nz, m, quad;                      /* quad: offset in p of the cost's H (nz x nz), or -1 */
   const double *p, *prox;
   const int *rp, *ci;                   /* structure of J: row j has the columns ci[rp[j] .. rp[j+1]) */
+  double *hv;                           /* the Hessian's nonzeros (IPM_HESS_NNZ) */
   const casadi_real **arg;
   casadi_real **res;
   casadi_int *iw;
@@ -212,8 +229,14 @@ static int ipm_eval(ipm_prob_t *P, const double *z, double *f, double *grad, dou
 static int ipm_hess(ipm_prob_t *P, const double *z, const double *lam, double *W) {
   int i, nz = P->nz;
   P->arg[0] = z; P->arg[1] = P->p; P->arg[2] = lam;
-  P->res[0] = W;
+  P->res[0] = P->hv;
   if (IPM_HESS(P->arg, P->res, P->iw, P->w, 0)) return 1;
+  memset(W, 0, sizeof(double) * (size_t)nz * (size_t)nz);
+  for (i = 0; i < IPM_HESS_NNZ; ++i) {
+    int r = ipm_hess_row[i], c = ipm_hess_col[i];
+    W[r * nz + c] += P->hv[i];
+    if (r != c) W[c * nz + r] += P->hv[i];
+  }
   for (i = 0; i < nz; ++i) W[i * nz + i] += P->prox[i];
   if (P->quad >= 0) {
     const double *H = P->p + P->quad;
@@ -241,7 +264,7 @@ static double ipm_error(const ipm_prob_t *P, const ipm_opts_t *o, const double *
   double ed = 0.0, eg = 0.0, ep = 0.0, mu = 0.0;
   for (i = 0; i < nz; ++i) rd[i] = grad[i];
   for (j = 0; j < m; ++j)
-    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rd[P->ci[k]] -= J[(size_t)j * nz + P->ci[k]] * lam[j];
+    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rd[P->ci[k]] -= J[k] * lam[j];
   for (i = 0; i < nz; ++i) {
     if (fabs(rd[i]) > ed) ed = fabs(rd[i]);
     if (fabs(grad[i]) > eg) eg = fabs(grad[i]);
@@ -308,12 +331,12 @@ static void ipm_direction(const ipm_prob_t *P, const double *J, const double *K,
   for (i = 0; i < nz; ++i) rhs[i] = base[i];
   for (j = 0; j < m; ++j) {
     double a = rc[j] / t[j];
-    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rhs[P->ci[k]] -= J[(size_t)j * nz + P->ci[k]] * a;
+    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rhs[P->ci[k]] -= J[k] * a;
   }
   ipm_chol_solve(K, d, nz, rhs, dz, y);
   for (j = 0; j < m; ++j) {
     double s = rp[j];
-    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) s += J[(size_t)j * nz + P->ci[k]] * dz[P->ci[k]];
+    for (k = P->rp[j]; k < P->rp[j + 1]; ++k) s += J[k] * dz[P->ci[k]];
     dt[j] = s;
     dl[j] = -rc[j] / t[j] - Sig[j] * s;
   }
@@ -323,7 +346,7 @@ static void ipm_direction(const ipm_prob_t *P, const double *J, const double *K,
 static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, double *t, double *err_out,
                    double *wk) {
   int nz = P->nz, m = P->m;
-  size_t mz = (size_t)m * nz, zz = (size_t)nz * nz;
+  size_t mz = (size_t)P->rp[m], zz = (size_t)nz * nz;     /* mz: the nonzeros of J */
   double *G = wk, *J = G + m, *grad = J + mz, *Gn = grad + nz, *Jn = Gn + m, *gradn = Jn + mz;
   double *rd = gradn + nz, *rp = rd + nz, *K = rp + m, *Ks = K + zz, *d = Ks + zz;
   double *base = d + nz, *rhs = base + nz, *dz = rhs + nz, *dt = dz + nz, *dl = dt + m, *y = dl + m;
@@ -346,12 +369,11 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
     /* condensed matrix, Jacobi scaling, Cholesky (shifted on failure) */
     if (ipm_hess(P, z, lam, K)) return -1;
     for (j = 0; j < m; ++j) {
-      const double *Jj = J + (size_t)j * nz;
       for (a = P->rp[j]; a < P->rp[j + 1]; ++a) {
         int ia = P->ci[a];
-        double s = Sig[j] * Jj[ia];
+        double s = Sig[j] * J[a];
         if (s == 0.0) continue;
-        for (k = P->rp[j]; k < P->rp[j + 1]; ++k) K[ia * nz + P->ci[k]] += s * Jj[P->ci[k]];
+        for (k = P->rp[j]; k < P->rp[j + 1]; ++k) K[ia * nz + P->ci[k]] += s * J[k];
       }
     }
     for (i = 0; i < nz; ++i) { double s = fabs(K[i * nz + i]); d[i] = 1.0 / sqrt(s > 1e-300 ? s : 1e-300); }
@@ -369,7 +391,7 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
     for (i = 0; i < nz; ++i) base[i] = -rd[i];
     for (j = 0; j < m; ++j) {
       double s = Sig[j] * rp[j];
-      for (k = P->rp[j]; k < P->rp[j + 1]; ++k) base[P->ci[k]] -= J[(size_t)j * nz + P->ci[k]] * s;
+      for (k = P->rp[j]; k < P->rp[j + 1]; ++k) base[P->ci[k]] -= J[k] * s;
     }
     /* predictor */
     for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j];
@@ -455,21 +477,22 @@ int ipm_solve(const int *dims, const double *opt, const double *prox, const int 
   IPM_PROJ_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
   o.tol = opt[0]; o.dual_tol = opt[1]; o.acceptable = opt[2]; o.tau = opt[3]; o.warm_push = opt[4];
   o.primal_push = opt[5]; o.primal_lam = opt[6]; o.backtracks = (int)opt[7]; o.max_iter = (int)opt[8];
-  size_t mz = (size_t)m * nz, zz = (size_t)nz * nz;
-  double *wk = (double *)malloc(sizeof(double) * (4 * mz + 2 * zz + 14 * (size_t)nz + 12 * (size_t)m + 16));
+  size_t mz = (size_t)rp[m], zz = (size_t)nz * nz;       /* mz: the nonzeros of J */
+  double *wk = (double *)malloc(sizeof(double) * (2 * mz + 2 * zz + 14 * (size_t)nz + 12 * (size_t)m + 16));
+  double *hv = (double *)malloc(sizeof(double) * (IPM_HESS_NNZ + 1));
   const casadi_real **arg = (const casadi_real **)malloc(sizeof(casadi_real *) * (size_t)(sz[0] + 1));
   casadi_real **res = (casadi_real **)malloc(sizeof(casadi_real *) * (size_t)(sz[1] + 1));
   casadi_int *iw = (casadi_int *)malloc(sizeof(casadi_int) * (size_t)(sz[2] + 1));
   casadi_real *cw = (casadi_real *)malloc(sizeof(casadi_real) * (size_t)(sz[3] + 1));
-  if (!wk || !arg || !res || !iw || !cw) code = -1;
-  P.nz = nz; P.m = m; P.prox = prox; P.rp = rp; P.ci = ci;
+  if (!wk || !hv || !arg || !res || !iw || !cw) code = -1;
+  P.nz = nz; P.m = m; P.prox = prox; P.rp = rp; P.ci = ci; P.hv = hv;
   P.arg = arg; P.res = res; P.iw = iw; P.w = cw;
   for (b = 0; b < B && code == 0; ++b) {
     P.p = par + (size_t)b * np;
     iters[b] = ipm_one(&P, &o, z + (size_t)b * nz, lam + (size_t)b * m, t + (size_t)b * m, err + b, wk);
     if (iters[b] < 0) code = -3;
   }
-  free(wk); free(arg); free(res); free(iw); free(cw);
+  free(wk); free(hv); free(arg); free(res); free(iw); free(cw);
   return code;
 }
 """
@@ -608,7 +631,7 @@ class GeneratedIPM:
                 break
             iters += 1
             rp, Sig, mu = G - t, lam / t, float(t @ lam) / m
-            K = np.array(mdl.f_hess(z, p, lam)) + np.diag(mdl.prox) + J.T @ (Sig[:, None] * J)
+            K = mdl.hessian(z, p, lam) + np.diag(mdl.prox) + J.T @ (Sig[:, None] * J)
             if self._H(p) is not None:
                 K = K + self._H(p)
             d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(K)), 1e-300))
