@@ -26,7 +26,7 @@ from twostage.linear.outer_cost import FreeEndCost, OuterCost
 from twostage.linear.riccati import riccati_outer_cost_matrices, riccati_solution
 
 __all__ = ["OuterCost", "FreeEndCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "gramian_factor",
-           "gramian_psd_factor", "free_end_matrices",
+           "gramian_psd_factor", "gramian_psd_factor_scaled", "free_end_matrices",
            "hamiltonian_matrix",
            "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_are", "MAX_RICCATI_N", "outer_cost_matrices_grid", "outer_costate0",
            "outer_feedback_gains", "inner_cost", "inner_control"]
@@ -75,17 +75,22 @@ def reachability_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float
     return _sym(E[n:, n:].T @ E[:n, n:])
 
 
-def _equilibrated_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float, direct: bool = True):
+def _equilibrated_gramian(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float, direct: bool = True,
+                          sc0: np.ndarray | None = None):
     """``(sc, Delta1)`` with ``Delta(tau) = diag(sc) Delta1 diag(sc)`` and ``diag(Delta1)`` close to one: the
     gramian of the rescaled pair ``(S^-1 A S, S^-1 B)``, the state rescaled by the square root of the gramian's
     diagonal, recomputed in the new coordinates (see :func:`gramian_factor`).  ``sc`` is None when the plain
-    gramian ``Delta1`` is already well scaled (diagonal spread below ``1e3``; only with ``direct``)."""
+    gramian ``Delta1`` is already well scaled (diagonal spread below ``1e3``; only with ``direct``).  ``sc0``: the
+    scaling to start from (e.g. that of a nearby ``tau``: then one exponential usually suffices)."""
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
-    sc = np.ones(A.shape[0])
-    D = reachability_gramian(A, B, R, tau)
+    sc = np.ones(A.shape[0]) if sc0 is None else np.asarray(sc0, dtype=float).copy()
+    if sc0 is None:
+        D = reachability_gramian(A, B, R, tau)
+    else:
+        D = reachability_gramian(A * (1.0 / sc)[:, None] * sc[None, :], B / sc[:, None], R, tau)
     d = np.diag(D)
-    if direct and np.all(d > 0) and np.max(d) <= _WELL_SCALED * np.min(d):  # comparable entries: one expm
+    if direct and sc0 is None and np.all(d > 0) and np.max(d) <= _WELL_SCALED * np.min(d):  # comparable entries
         return None, D
     D1, fresh = D, True                      # D1 is the gramian at the current sc (no exponential repeated)
     for _ in range(_EQUILIBRATION_STEPS):
@@ -149,10 +154,19 @@ def gramian_psd_factor(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float) 
     -------
     (n, n) array.
     """
-    sc, D1 = _equilibrated_gramian(A, B, R, tau)
+    return gramian_psd_factor_scaled(A, B, R, tau)[0]
+
+
+def gramian_psd_factor_scaled(A: np.ndarray, B: np.ndarray, R: np.ndarray, tau: float,
+                              sc0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gramian_psd_factor` and the diagonal scaling it used, starting from ``sc0`` (that of a nearby
+    ``tau``, which saves the equilibration's exponentials).  Returns ``(F, sc)``."""
+    sc, D1 = _equilibrated_gramian(A, B, R, tau, sc0=sc0)
     w, V = np.linalg.eigh(_sym(D1))
     F = V * np.sqrt(np.maximum(w, 0.0))[None, :]
-    return F if sc is None else sc[:, None] * F
+    if sc is None:
+        return F, np.ones(F.shape[0])
+    return sc[:, None] * F, sc
 
 
 #: Rescalings of the state by the square root of the gramian's diagonal in :func:`gramian_factor`.

@@ -203,6 +203,8 @@ class TimeCostlyResult(Result):
         out["ok"] = bool(out["ok"] and geo["ok"])
         return out
 
+        if tr.method != "cvodes":  # which check was used (absent: the CVODES simulation)
+            out["simulation"] = tr.method
     #: Relative tolerance of the geometry checks (in units of the area's and the target's radius).
     GEOMETRY_TOL = 1e-6
 
@@ -320,7 +322,10 @@ def summarize_time_costly(data: Mapping, out: TextIO) -> None:
     w("\nCertificate of (EP2) at the reported tf\n")
     w(f"  branch {cert.get('branch')}, method {cert.get('method')}, strong duality: "
       f"{_yes(cert.get('strong_duality'))}, duality gap {float(cert.get('gap', math.nan)):.3g}\n")
-    if cert.get("path", "p4") != "p4":
+    if str(cert.get("path", "p4")).startswith("reduced"):
+        w("  (EP2) solved in its reduced form over the positions (2p unknowns; the outer-stage matrix Xi3 is "
+          "ill-conditioned)" + (" (IPOPT multi-start)" if cert["path"] == "reduced_fallback" else "") + "\n")
+    elif cert.get("path", "p4") != "p4":
         w(f"  (EP2) posed as a general QC2QP (areas not centred at the origin): path {cert['path']}"
           + (" (IPOPT multi-start)" if cert["path"] == "fallback" else "") + "\n")
     _summarize_search(data, w)
@@ -385,8 +390,14 @@ def _summarize_search(data: Mapping, w: Callable[[str], Any]) -> None:
 
 def _summarize_checks(data: Mapping, w: Callable[[str], Any]) -> None:
     ch = data["checks"]
-    w("\nSimulation checks (CasADi integration of the optimal controls)\n")
-    w(f"  switching-state error {ch['switch_error']:.2e}, terminal-state error {ch['terminal_error']:.2e}\n")
+    if ch.get("simulation") == "expm":
+        w("\nSimulation checks (exact matrix-exponential propagation of the optimal controls: the CVODES route's "
+          "fixed-end cost-to-go is beyond double precision here, or (EP2) was solved in its reduced form)\n")
+        w(f"  switching-state error {ch['switch_error']:.2e}, terminal-state error {ch['terminal_error']:.2e} "
+          "(relative to the state scale)\n")
+    else:
+        w("\nSimulation checks (CasADi integration of the optimal controls)\n")
+        w(f"  switching-state error {ch['switch_error']:.2e}, terminal-state error {ch['terminal_error']:.2e}\n")
     w(f"  simulated total cost {ch['cost_simulated']:.6f} (relative error {ch['cost_rel_error']:.2e})\n")
     geo = ch.get("geometry")
     if geo:
