@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
-__all__ = ["LIMITS", "TIME_COSTLY_SOLVER", "DENIED_CONTROLLER", "DENIED_SIMULATION", "SWITCH_RULES", "PMPC_SOLVERS",
+__all__ = ["LIMITS", "CHOICES", "TIME_COSTLY_SOLVER", "DENIED_CONTROLLER", "DENIED_SIMULATION", "SWITCH_RULES", "PMPC_SOLVERS",
            "PMPC_SOLVER",
            "SWITCH_MARGIN", "RELATIVE_SWITCH_MARGIN", "CONFIG_MAX_BYTES", "CONFIG_MAX_DEPTH", "MEMORY_LIMIT_GB"]
 
@@ -18,6 +18,8 @@ LIMITS = MappingProxyType({
     "steps": 1000,          # controller.Ns_max, controller.inner_steps
     "trials": 1_000_000,
     "workers": 1024,
+    "tf_budget": 10_000_000,  # solver.tf_budget of time_costly
+    "n_starts": 1000,         # starts of the robust MPC's sub-problems
 })
 
 #: ``solver`` section of ``time_costly`` (keywords of ``solve_time_costly``).
@@ -38,6 +40,18 @@ PMPC_SOLVERS = ("fast", "ipopt")
 #: boundary point r_s of a plan is not unique (the plan's cost does not depend on it), so the two solvers may
 #: report different, equally valid, r_s; ``solver: ipopt`` gives the earlier path.
 PMPC_SOLVER = "fast"
+
+#: The allowed values of every option that names a solver, a sampler, a rule or a type (the one table; the YAML
+#: schema and the Python functions check them with :func:`twostage.options.check_option`).
+CHOICES = MappingProxyType({
+    "qc2qp_solver": ("CLARABEL", "SCS"),             # solver.qc2qp; solve_time_costly(qc2qp_solver=)
+    "switch_rule": SWITCH_RULES,                    # controller.switch_rule; RobustMPCController(switch_rule=)
+    "pmpc_solver": PMPC_SOLVERS,                    # controller.solver; RobustMPCController(solver=)
+    "nlp_solver": ("ipopt", "sqpmethod"),           # RobustMPCController(nlp_solver=)
+    "controller_type": ("robust_mpc", "robust_plan", "nominal"),   # controller.type
+    "sampler": ("uniform", "vertex", "both"),       # simulation.sampler ("both": one Monte Carlo per sampler)
+    "preset": ("double_integrator",),               # dynamics.preset
+})
 
 #: ``controller`` section of ``denied_area`` (and the controllers' keywords).
 DENIED_CONTROLLER = MappingProxyType({"Ns_max": 30, "inner_steps": 5, "switch_rule": "planned", "feedback": True})

@@ -51,21 +51,21 @@ import numpy as np
 
 from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, position_spec, weights_spec, x0_spec
 from twostage.config.loader import load_config
-from twostage.config.schema import (Choice, Const, Either, Flag, Integer, Matrix, Number, Opaque, Schema,
-                                    Section, Vector, When, check_problem, reprefix)
-from twostage.defaults import (DENIED_CONTROLLER, DENIED_SIMULATION, LIMITS, PMPC_SOLVER, PMPC_SOLVERS,
-                               RELATIVE_SWITCH_MARGIN, SWITCH_RULES)
+from twostage.config.schema import (Const, Either, Flag, Integer, Matrix, Number, Opaque, Schema, Section, Vector,
+                                    When, check_problem, reprefix)
+from twostage.defaults import CHOICES, DENIED_CONTROLLER, DENIED_SIMULATION, PMPC_SOLVER, RELATIVE_SWITCH_MARGIN
 from twostage.denied import DeniedAreaProblem
 from twostage.errors import ConfigError
+from twostage.options import option_spec
 from twostage.sets import Polytope
 
 __all__ = ["NAME", "SCHEMA", "CONTROLLERS", "SAMPLERS", "build_denied_area"]
 
 NAME = "denied_area"
 #: ``controller.type`` names.
-CONTROLLERS = ("robust_mpc", "robust_plan", "nominal")
+CONTROLLERS = CHOICES["controller_type"]
 #: ``simulation.sampler`` names.
-SAMPLERS = ("uniform", "vertex", "both")
+SAMPLERS = CHOICES["sampler"]
 
 _AREA = "denied area"
 
@@ -87,19 +87,18 @@ _g_size.text = "one per row of G"  # type: ignore[attr-defined]
 def _build_W(values: dict, key: str, ctx: dict) -> Polytope:
     """``perturbation`` -> :class:`~twostage.sets.Polytope` (origin/target checks come with the problem)."""
     n = ctx["n"]
+    if "box" in values:
+        h = values["box"]
+        h = np.full(n, h) if np.ndim(h) == 0 else h
+        if np.any(h <= 0):
+            raise ConfigError(f"perturbation.box: half-widths must be positive, got {h.tolist()}")
     try:
         if "box" in values:
-            h = values["box"]
-            h = np.full(n, h) if np.ndim(h) == 0 else h
-            if np.any(h <= 0):
-                raise ConfigError(f"perturbation.box: half-widths must be positive, got {h.tolist()}")
             return Polytope.box(h)
         if "vertices" in values:
             return Polytope(values["vertices"])
         return Polytope.from_halfspaces(values["G"], values["g"])
-    except ConfigError as err:
-        if str(err).startswith("perturbation"):
-            raise
+    except ConfigError as err:      # the set's argument names (vertices, G, g, half_widths) as key paths
         raise reprefix(err, API_PATHS) from None
 
 
@@ -111,8 +110,6 @@ def _check_n(dyn: dict, key: str, ctx: dict) -> None:
         raise ConfigError(f"{where}: the state dimension must be 2p with p = 2 or 3 (n = 4 or 6), got n = {n}")
 
 
-def _steps(doc: str, default: int) -> Integer:
-    return Integer(doc, ge=1, le=LIMITS["steps"], default=default)
 
 
 _dynamics = dynamics_spec(sampled=True, discrete=True)
@@ -140,19 +137,20 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
             exactly_one_message="give exactly one of box, G and g, or vertices (got {got})",
             group_hint="G and g go together", build=_build_W, required=True),
         "controller": Section("the controller of every trial", {
-            "type": Choice("robust_mpc (Section 5.4) | robust_plan ((P8), planned once) | nominal ((5.5), (EP5))",
-                           choices=CONTROLLERS, required=True),
-            "Ns_max": _steps("largest switching time Ns (steps)", DENIED_CONTROLLER["Ns_max"]),
-            "inner_steps": _steps("inner-stage steps N - Ns", DENIED_CONTROLLER["inner_steps"]),
+            "type": option_spec("controller_type", "robust_mpc (Section 5.4) | robust_plan ((P8), planned once) | "
+                                "nominal ((5.5), (EP5))", required=True),
+            "Ns_max": option_spec("Ns_max", "largest switching time Ns (steps)", default=DENIED_CONTROLLER["Ns_max"]),
+            "inner_steps": option_spec("inner_steps", "inner-stage steps N - Ns",
+                                       default=DENIED_CONTROLLER["inner_steps"]),
             "Ns": Integer("fixed switching time (default: the best plan's)", ge=1,
                           when=When("type", ("nominal", "robust_plan"),
                                     "only for type nominal or robust_plan (robust_mpc chooses Ns* at every step)")),
-            "switch_rule": Choice("when the outer stage ends: planned (the plan's Ns* is reached, a safeguard "
-                                  "beyond the thesis) | definition-5.2 (no Ns feasible any more)",
-                                  choices=SWITCH_RULES, default=DENIED_CONTROLLER["switch_rule"],
+            "switch_rule": option_spec("switch_rule", "when the outer stage ends: planned (the plan's Ns* is reached, "
+                                       "a safeguard beyond the thesis) | definition-5.2 (no Ns feasible any more)",
+                                       default=DENIED_CONTROLLER["switch_rule"],
                                   when=When("type", ("robust_mpc",), "only for type robust_mpc, not {value}")),
-            "solver": Choice("the (P-MPC(Ns)) solver: ipopt (IPOPT throughout) | fast (batched interior point, "
-                             "IPOPT with the confirmation as fallback; the same decisions)", choices=PMPC_SOLVERS,
+            "solver": option_spec("pmpc_solver", "the (P-MPC(Ns)) solver: ipopt (IPOPT throughout) | fast (batched "
+                                  "interior point, IPOPT with the confirmation as fallback; the same decisions)",
                              shown=PMPC_SOLVER,     # not filled in: the study records the default it uses
                              when=When("type", ("robust_mpc",), "only for type robust_mpc, not {value}")),
             "feedback": Flag("(5.5a) with the measured state (true) or open loop (false)",
@@ -160,17 +158,17 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
                              when=When("type", ("nominal",), "only for type nominal, not {value}")),
         }, required=True),
         "simulation": Section("the Monte Carlo (optional)", {
-            "trials": Integer("trials per run", ge=1, le=LIMITS["trials"], default=DENIED_SIMULATION["trials"]),
-            "seed": Integer("trial i uses numpy SeedSequence(seed).spawn(trials)[i]", ge=0,
-                            default=DENIED_SIMULATION["seed"]),
-            "sampler": Choice("the perturbations: uniform in W | uniform over its vertices | both (one run each)",
-                              choices=SAMPLERS, default=DENIED_SIMULATION["sampler"]),
+            "trials": option_spec("trials", "trials per run", default=DENIED_SIMULATION["trials"]),
+            "seed": option_spec("seed", "trial i uses numpy SeedSequence(seed).spawn(trials)[i]",
+                                default=DENIED_SIMULATION["seed"]),
+            "sampler": option_spec("sampler", "the perturbations: uniform in W | uniform over its vertices | both "
+                                   "(one run each)", default=DENIED_SIMULATION["sampler"]),
             "switch_margin": Number("near-boundary switch (the thesis's criterion; success needs only outside + "
                                     "target): d1 <= |x_s,p|_D_p <= d1 + switch_margin, absolute when given",
                                     gt=0, default=DENIED_SIMULATION["switch_margin"],
                                     shown=f"{RELATIVE_SWITCH_MARGIN:g} d1"),
-            "workers": Integer("worker processes (the records do not depend on it)", ge=1, le=LIMITS["workers"],
-                               default=DENIED_SIMULATION["workers"]),
+            "workers": option_spec("workers", "worker processes (the records do not depend on it)",
+                                   default=DENIED_SIMULATION["workers"]),
             "compare_nominal": Flag("also run the nominal controller on the same seeds (Fig. 5.1)",
                                     default=DENIED_SIMULATION["compare_nominal"]),
             "nominal_Ns": Integer("the nominal controller's switching time (default: the best (EP5) plan's)", ge=1,
@@ -247,10 +245,6 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
         problem = DeniedAreaProblem(A, B, Ts, Q, R, areas.get("D_p"), areas.get("d1"), areas.get("d2"), v["x0"], W,
                                     Ns_max=controller["Ns_max"], inner_steps=controller["inner_steps"], **extra)
     except ConfigError as err:
-        msg = str(err)
-        if msg.startswith("Ns_max:") and msg.endswith("index None"):
-            # DiscreteLQ finds no invertible P within Ns_max steps: the index exceeds Ns_max
-            err = ConfigError(f"{msg[:-len(' None')]} (greater than {controller['Ns_max']} here)")
         raise reprefix(err, API_PATHS) from None
     if "Ns" in controller:
         _check_Ns(problem, controller["Ns"], "controller.Ns", ctype)

@@ -338,6 +338,18 @@ class OuterTerms:
 
 
 # ============================================================================ the problem
+def _controllability_index(Ad: np.ndarray, Bd: np.ndarray) -> int | None:
+    """The smallest ``k`` with ``rank [Bd, Ad Bd, ..., Ad^(k-1) Bd] = n`` (None: not reachable)."""
+    n = Ad.shape[0]
+    K, block = np.zeros((n, 0)), Bd
+    for k in range(1, n + 1):
+        K = np.hstack([K, block])
+        if np.linalg.matrix_rank(K) == n:
+            return k
+        block = Ad @ block
+    return None
+
+
 @dataclass(eq=False, repr=False)
 class DeniedAreaProblem:
     """Problem data of Chapter 5 and everything precomputed once.
@@ -513,8 +525,13 @@ class DeniedAreaProblem:
                               f"steps ({' '.join(str(exc).split())}); {size}") from None
         self.Ad, self.Bd, self.QD, self.RD = self.lq.Ad, self.lq.Bd, self.lq.QD, self.lq.RD
         c = self.lq.min_horizon
-        if c is None or Ns_max < c:
-            raise ConfigError(f"Ns_max: must be at least the controllability index {c}")
+        if c is None:       # no invertible P within Ns_max steps: the index of (Ad, Bd) from the Krylov ranks
+            c = _controllability_index(self.Ad, self.Bd)
+            why = f"no horizon of at most {Ns_max} step{"s" if Ns_max != 1 else ""} has an invertible P of (5.4)"
+            need = f"at least the controllability index {c}" if c is not None and c > Ns_max else "larger"
+            raise ConfigError(f"Ns_max: must be {need} ({why}), got {Ns_max}")
+        if Ns_max < c:
+            raise ConfigError(f"Ns_max: must be at least the controllability index {c}, got {Ns_max}")
         if inner_steps < c:
             raise ConfigError(f"inner_steps: must be at least the controllability index {c} (Delta^D singular)")
         self.c = int(c)
