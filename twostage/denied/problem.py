@@ -527,7 +527,7 @@ class DeniedAreaProblem:
         c = self.lq.min_horizon
         if c is None:       # no invertible P within Ns_max steps: the index of (Ad, Bd) from the Krylov ranks
             c = _controllability_index(self.Ad, self.Bd)
-            why = f"no horizon of at most {Ns_max} step{"s" if Ns_max != 1 else ""} has an invertible P of (5.4)"
+            why = f"no horizon of at most {Ns_max} step{'s' if Ns_max != 1 else ''} has an invertible P of (5.4)"
             need = f"at least the controllability index {c}" if c is not None and c > Ns_max else "larger"
             raise ConfigError(f"Ns_max: must be {need} ({why}), got {Ns_max}")
         if Ns_max < c:
