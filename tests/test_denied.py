@@ -112,7 +112,8 @@ def test_problem_accepts_the_configuration_shortcuts():
     bad("^Ns_max: must be at most 1000", Ns_max=10 ** 6)
     bad("^d1: must be a number", d1="4")
     bad("^x0: expected 4 entries", x0=[10, 0, 2])
-    assert repr(ref).startswith("DeniedAreaProblem(n=4, m=2, p=2, Ts=0.1, d1=4, d2=2") and "\n" not in repr(ref)
+    assert repr(ref).startswith("DeniedAreaProblem(n=4, m=2, p=2, position=(0, 1), Ts=0.1, area=r=4 at [0, 0], "
+                                "target=r=2 at [0, 0]") and "\n" not in repr(ref)
 
 
 # ============================================================================ (EP5) and (5.5)

@@ -589,9 +589,11 @@ class DeniedAreaProblem:
 
     # ------------------------------------------------------------------ views
     def __repr__(self) -> str:
-        return (f"DeniedAreaProblem(n={self.n}, m={self.m}, p={self.p}, Ts={self.Ts:g}, d1={self.d1:g}, "
-                f"d2={self.d2:g}, x0={np.round(self.x0, 6).tolist()}, W={_describe_W(self.W)}, "
-                f"Ns_max={self.Ns_max}, inner_steps={self.inner_steps})")
+        from twostage.reprs import ellipsoid_text, problem_repr
+        return problem_repr("DeniedAreaProblem", n=self.n, m=self.m, p=self.p, position=self.position, Ts=self.Ts,
+                            model="discrete (as given)" if self.discrete_model else None,
+                            area=ellipsoid_text(self.area), target=ellipsoid_text(self.target), x0=self.x0,
+                            W=_describe_W(self.W), Ns_max=self.Ns_max, inner_steps=self.inner_steps)
 
     def to_dict(self) -> dict:
         """The normalised problem data (``problem_data`` of ``result.json``), JSON-able lists.

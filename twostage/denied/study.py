@@ -17,13 +17,14 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from twostage.defaults import DENIED_CONTROLLER, DENIED_SIMULATION, PMPC_SOLVER, PMPC_SOLVERS, SWITCH_RULES
+from twostage.defaults import CHOICES, DENIED_CONTROLLER, DENIED_SIMULATION, PMPC_SOLVER
 from twostage.denied import simulation as _simulation
 from twostage.denied.controllers import NominalController, RobustMPCController, RobustPlanController
 from twostage.denied.problem import DeniedAreaProblem
 from twostage.denied.result import DeniedAreaResult, DeniedRun, controller_label, nominal_plan_dict, step_plan_dict
 from twostage.denied.simulation import UniformSampler, VertexSampler, check_record, simulate_trial, trial_rngs
 from twostage.errors import ConfigError
+from twostage.options import check_option
 from twostage.parallel import ExecutorError
 from twostage.results import PartialResult
 from twostage.values import choice
@@ -32,9 +33,9 @@ __all__ = ["run_study", "make_controller_factory", "make_sampler", "controller_l
            "SAMPLERS"]
 
 #: ``controller.type`` values.
-CONTROLLER_TYPES = ("robust_mpc", "robust_plan", "nominal")
+CONTROLLER_TYPES = CHOICES["controller_type"]
 #: ``simulation.sampler`` values of one run (``"both"`` in a configuration runs the two).
-SAMPLERS = ("uniform", "vertex")
+SAMPLERS = tuple(s for s in CHOICES["sampler"] if s != "both")
 #: Largest dynamics residual the recheck accepts.
 RECHECK_TOLERANCE = 1e-9
 
@@ -57,11 +58,14 @@ def make_controller_factory(spec: Mapping) -> Callable[[DeniedAreaProblem], Any]
     callable
         A ``functools.partial`` of the controller class (picklable, for worker processes).
     """
-    ctype = choice(spec.get("type"), "type", CONTROLLER_TYPES)
-    if ctype == "robust_mpc":
+    ctype = check_option("controller_type", spec.get("type"), "type")
+    if ctype == "robust_mpc":      # the names checked now, before any controller is built
+        solver = spec.get("solver", PMPC_SOLVER)
         return functools.partial(RobustMPCController,
-                                 switch_rule=spec.get("switch_rule", DENIED_CONTROLLER["switch_rule"]),
-                                 solver=spec.get("solver", PMPC_SOLVER))
+                                 switch_rule=check_option("switch_rule", spec.get("switch_rule",
+                                                                                  DENIED_CONTROLLER["switch_rule"])),
+                                 solver=solver if not isinstance(solver, str) else check_option("pmpc_solver", solver,
+                                                                                                 "solver"))
     if ctype == "robust_plan":
         return functools.partial(RobustPlanController, Ns=spec.get("Ns"))
     return functools.partial(NominalController, Ns=spec.get("Ns"),
@@ -91,7 +95,7 @@ def _controller_spec(controller: Mapping, problem: DeniedAreaProblem) -> dict:
     if not isinstance(controller, Mapping):
         raise ConfigError(f"controller: must be a mapping (type, Ns, switch_rule, feedback), got {type(controller).__name__}")
     spec = dict(controller)
-    ctype = choice(spec.get("type"), "controller.type", CONTROLLER_TYPES)
+    ctype = check_option("controller_type", spec.get("type"), "controller.type")
     spec.setdefault("Ns_max", problem.Ns_max)
     spec.setdefault("inner_steps", problem.inner_steps)
     for key in ("Ns_max", "inner_steps"):
@@ -99,9 +103,9 @@ def _controller_spec(controller: Mapping, problem: DeniedAreaProblem) -> dict:
             raise ConfigError(f"controller.{key}: {spec[key]!r} differs from the problem's {key} = "
                               f"{getattr(problem, key)} (build the problem with it)")
     if ctype == "robust_mpc":
-        spec["switch_rule"] = choice(spec.get("switch_rule", DENIED_CONTROLLER["switch_rule"]),
-                                     "controller.switch_rule", SWITCH_RULES)
-        spec["solver"] = choice(spec.get("solver", PMPC_SOLVER), "controller.solver", PMPC_SOLVERS)
+        spec["switch_rule"] = check_option("switch_rule", spec.get("switch_rule", DENIED_CONTROLLER["switch_rule"]),
+                                           "controller.switch_rule")
+        spec["solver"] = check_option("pmpc_solver", spec.get("solver", PMPC_SOLVER), "controller.solver")
     if ctype == "nominal":
         spec.setdefault("feedback", DENIED_CONTROLLER["feedback"])
     return spec
@@ -117,7 +121,8 @@ def _simulation_settings(simulation: Mapping, problem: DeniedAreaProblem) -> dic
         sim.setdefault(key, value)
     if simulation.get("switch_margin") is None:   # (the key keeps its place)
         sim["switch_margin"] = _simulation.default_switch_margin(problem)
-    choice(sim["sampler"], "simulation.sampler", SAMPLERS + ("both",))
+    for key in ("sampler", "trials", "seed", "workers"):      # checked before any trial runs
+        sim[key] = check_option(key, sim[key], f"simulation.{key}")
     return sim
 
 

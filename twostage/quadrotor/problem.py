@@ -440,6 +440,14 @@ class QuadrotorDeniedAreaProblem:
         self.build_seconds = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ identification and W
+    def __repr__(self) -> str:
+        from twostage.reprs import problem_repr
+        st = self.settings
+        return problem_repr("QuadrotorDeniedAreaProblem", n=self.Ad.shape[0], m=self.Bd.shape[1], Ts=st.Ts, Ns=st.Ns,
+                            N=st.N, area=f"r={st.denied_radius:g} at [0, 0]", target=f"r={st.target_radius:g} at [0, 0]",
+                            altitude=st.altitude, model=st.model_source, delay=self.d_model, sets=st.set_kind,
+                            facets=st.facets)
+
     def _flight_kwargs(self) -> dict:
         return {"noise": self.noise, "packet_loss": self.settings.loss()}
 
