@@ -16,7 +16,7 @@ mappings ``{shape, radius, center}``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -114,6 +114,25 @@ def _matrix_arg(value: Any, name: str, shape: tuple[int, int]) -> np.ndarray:
     return parse_matrix(value, name, shape)
 
 
+def _t0_range(t0: Any, given: Any) -> tuple[float, float] | None:
+    """``(a, b)`` for a free switching time (``t0`` a pair or ``{min, max}``, or ``t0_range`` given), else None."""
+    if given is not None:
+        t0 = given
+    if isinstance(t0, Mapping):
+        extra = sorted(set(t0) - {"min", "max"})
+        if extra or not {"min", "max"} <= set(t0):
+            raise ConfigError(f"t0: a free switching time is {{min: a, max: b}}, got keys {sorted(t0)}")
+        t0 = (t0["min"], t0["max"])
+    elif isinstance(t0, (str, bytes)) or np.ndim(t0) == 0:
+        return None
+    if len(t0) != 2:
+        raise ConfigError(f"t0: a number, or a free range (min, max) of two numbers, got {len(t0)} values")
+    a, b = v.positive_scalar(t0[0], "t0.min"), v.positive_scalar(t0[1], "t0.max")
+    if not a < b:
+        raise ConfigError(f"t0.max: must be larger than t0.min = {a:g}, got {b:g}")
+    return (a, b)
+
+
 def _system_arg(value: Any) -> LTISystem:
     """An :class:`LTISystem` or a pair ``(A, B)`` of arrays (or lists of rows)."""
     if isinstance(value, LTISystem):
@@ -154,7 +173,9 @@ class TimeCostlyProblem:
     Q : (n, n) PSD state weight of the outer stage; a number ``s`` means ``s I``, a flat list a diagonal.
     R : (m, m) PD input weight (same shortcuts).
     x0 : (n,) initial state, its position outside the time-costly area.
-    t0 : switching time (fixed, > 0).
+    t0 : switching time (> 0); a pair ``(a, b)`` with ``0 < a < b`` (or a mapping ``{min: a, max: b}``) makes it
+        free in ``[a, b]`` (:func:`~twostage.timecostly.free_t0.solve_free_t0`): then ``t0_range = (a, b)``
+        and ``t0`` holds ``a``.
     T : maximal inner-stage duration; ``tf in (t0, t0 + T]``.
     time_cost : :class:`TimeCost`, or its polynomial coefficients (``[0, 200]`` is ``phi(t) = 200 t``).
     position : indices of the ``p`` position coordinates in ``x`` (distinct, in ``[0, n)``); omitted, they are
@@ -194,6 +215,7 @@ class TimeCostlyProblem:
     position: tuple[int, ...] | None = None
     area: Ellipsoid | None = None
     target: Ellipsoid | None = None
+    t0_range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731 (frozen dataclass)
@@ -206,7 +228,8 @@ class TimeCostlyProblem:
         set_("R", v.positive_definite(_matrix_arg(self.R, "R", (m, m)), "R"))
         self._set_areas(p, explicit)
         set_("x0", v.vector(self.x0, "x0", n))
-        set_("t0", v.positive_scalar(self.t0, "t0"))
+        set_("t0_range", _t0_range(self.t0, self.t0_range))
+        set_("t0", self.t0_range[0] if self.t0_range is not None else v.positive_scalar(self.t0, "t0"))
         set_("T", v.positive_scalar(self.T, "T"))
         if not is_reachable(self.system.A, self.system.B):
             raise ConfigError("dynamics: (A, B) is not reachable (Assumption 4.1)")
@@ -318,4 +341,5 @@ class TimeCostlyProblem:
             "position": list(self.position),
             "area": self.area.to_dict(),
             "target": self.target.to_dict(),
+            **({"t0_range": list(self.t0_range)} if self.t0_range is not None else {}),
         }

@@ -130,6 +130,10 @@ class TimeCostlyResult(Result):
     tf_certificate : the branch and bound over ``tf`` (:class:`~twostage.timecostly.tf_bound.TfCertificate`
         as a dict): ``lower_bound``, ``upper_bound``, ``proven``, ``intervals``, ``evaluations``, ...
     timing : seconds per phase and the number of (EP2) solves.
+    t0_search : None for a fixed switching time; for a free one (:func:`~twostage.timecostly.free_t0.solve_free_t0`)
+        the search over ``t0``: ``t0_range``, ``t0``, ``proven`` (False: no bound over ``t0``), ``reason``,
+        ``grid`` (the best ``tf`` and cost per scanned ``t0``), ``map`` (the objective on the ``(t0, tau)``
+        grid), ``refined``, ``evaluations``; the rest of the result is the fixed-``t0`` solve at ``t0*``.
     """
 
     kind = "time_costly"
@@ -148,6 +152,7 @@ class TimeCostlyResult(Result):
     failed_scan_points: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
     tf_certificate: dict | None = None
+    t0_search: dict | None = None
 
     @property
     def tf(self) -> float:
@@ -256,7 +261,18 @@ class TimeCostlyResult(Result):
             "trajectory": {"t": tr.t.tolist(), "x": tr.x.tolist(), "u": tr.u.tolist()},
             "timing": dict(self.timing),
             "problem_data": pr.to_dict(),
+            **(self._t0_export() if self.t0_search is not None else {}),
         }
+
+    def _t0_export(self) -> dict:
+        """A free switching time: ``t0_range`` and ``t0_scan`` (the best cost per scanned ``t0``) and the search."""
+        ts = self.t0_search
+        g = ts["grid"]
+        return {"t0_range": list(ts["t0_range"]),
+                "t0_scan": {"t0": list(g["t0"]), "cost": list(g["cost"]), "tf": list(g["tf"])},
+                "t0_search": {k: ts[k] for k in ("proven", "reason", "at_bound", "refined", "evaluations",
+                                                  "inner_factors_shared", "map")}}
+
 
     def _summarize(self, data: Mapping, out: TextIO) -> None:
         summarize_time_costly(data, out)
@@ -329,6 +345,8 @@ def summarize_time_costly(data: Mapping, out: TextIO) -> None:
         w(f"  (EP2) posed as a general QC2QP (areas not centred at the origin): path {cert['path']}"
           + (" (IPOPT multi-start)" if cert["path"] == "fallback" else "") + "\n")
     _summarize_search(data, w)
+    if data.get("t0_range"):
+        _summarize_t0(data, w)
     _summarize_checks(data, w)
     tm = data.get("timing", {})
     if tm:
@@ -386,6 +404,19 @@ def _summarize_search(data: Mapping, w: Callable[[str], Any]) -> None:
           f"its cost is {dcost:+.6f} higher; the global minimiser is reported.\n")
     else:
         w(f"  the bisection result agrees with the global one (tf differs by {dtf:+.2e}, cost by {dcost:+.2e})\n")
+
+
+def _summarize_t0(data: Mapping, w: Callable[[str], Any]) -> None:
+    a, b = data["t0_range"]
+    sc, ts = data["t0_scan"], data["t0_search"]
+    w("\nSwitching-time search (t0 free)\n")
+    w(f"  t0 in [{a:g}, {b:g}]: {len(sc['t0'])} grid points + {len(ts['refined'])} refinements "
+      f"({ts['evaluations']} (EP2) solves)\n")
+    w(f"  optimum                t0* = {float(data['t0']):.6f}, tf* = {float(data['tf']):.6f}, "
+      f"cost {float(data['cost_total']):.6f}\n")
+    if ts.get("at_bound"):
+        w(f"  NOTE: t0* is at an end of [{a:g}, {b:g}]: the range limits the answer\n")
+    w(f"  global over (t0, tf): {'proven' if ts.get('proven') else 'not proven'} ({ts.get('reason', '')})\n")
 
 
 def _summarize_checks(data: Mapping, w: Callable[[str], Any]) -> None:

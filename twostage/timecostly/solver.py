@@ -100,6 +100,31 @@ class TimeCostlySolver:
         self._mats: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._last_mu: tuple[float, float] | None = None
 
+    #: The inner-stage factors shared with other solvers of the problem (:meth:`share_inner`), or None.
+    _inner_cache: dict | None = None
+
+    def share_inner(self, cache: dict) -> None:
+        """Read and store the inner-stage factors (``Phi(tau)``, ``Delta(tau)`` and its factors) in ``cache``.
+
+        They depend on the inner duration ``tau = tf - t0`` only, so solvers of one problem with other switching
+        times can share them (:mod:`twostage.timecostly.free_t0`). The keys are ``tau`` to 13 significant
+        digits (``tf - t0`` recovered from different ``t0`` differs in the last bits)."""
+        self._inner_cache = cache
+
+    def _inner(self, kind: str, tau: float) -> np.ndarray:
+        """``Phi``, ``Delta``, ``factor`` (Cholesky) or ``psd_factor`` of the inner stage at ``tau``."""
+        sysm, R = self.problem.system, self.problem.R
+        make = {"Phi": lambda: transition_matrix(sysm.A, tau),
+                "Delta": lambda: reachability_gramian(sysm.A, sysm.B, R, tau),
+                "factor": lambda: gramian_factor(sysm.A, sysm.B, R, tau),
+                "psd_factor": lambda: gramian_psd_factor(sysm.A, sysm.B, R, tau)}[kind]
+        if self._inner_cache is None:
+            return make()
+        key = (kind, float(f"{tau:.13g}"))
+        if key not in self._inner_cache:
+            self._inner_cache[key] = make()
+        return self._inner_cache[key]
+
     def p4_data(self, tf: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``M, q`` of (4.36)-(4.37) and ``Phi(tf, t0)``, ``Delta(tf)``.
 
@@ -113,8 +138,7 @@ class TimeCostlySolver:
         """
         pr, sysm = self.problem, self.problem.system
         tau = tf - pr.t0
-        Phi = transition_matrix(sysm.A, tau)
-        Delta = reachability_gramian(sysm.A, sysm.B, pr.R, tau)
+        Phi, Delta = self._inner("Phi", tau), self._inner("Delta", tau)
         Dinv_Phi = np.linalg.solve(Delta, Phi)
         M1 = self.outer.Xi3 + 0.5 * Phi.T @ Dinv_Phi  # (4.37a)
         M2 = -0.5 * Dinv_Phi.T  # (4.37b)  (Delta symmetric)
@@ -144,8 +168,7 @@ class TimeCostlySolver:
         pr, sysm = self.problem, self.problem.system
         n = sysm.n
         tau = tf - pr.t0
-        Phi = transition_matrix(sysm.A, tau)
-        C = gramian_factor(sysm.A, sysm.B, pr.R, tau)
+        Phi, C = self._inner("Phi", tau), self._inner("factor", tau)
         self._mats[float(tf)] = (Phi, C)  # reused by the bounds of twostage.timecostly.tf_bound
         T = np.hstack([Phi, np.sqrt(2.0) * C])
         Z = np.zeros((n, n))
@@ -227,8 +250,7 @@ class TimeCostlySolver:
         p = pr.p
         tau = tf - pr.t0
         C = self.selector
-        Phi = transition_matrix(sysm.A, tau)
-        Fd = gramian_psd_factor(sysm.A, sysm.B, pr.R, tau)
+        Phi, Fd = self._inner("Phi", tau), self._inner("psd_factor", tau)
         CFd, CPhi = C @ Fd, C @ Phi
         Rq = np.linalg.qr(np.hstack([CFd, CPhi @ self._red_G0]).T, mode="r")
         Lc = Rq[:p, :p].T                                           # Lc Lc^T = Sigma_c
@@ -526,7 +548,8 @@ def _polish(solver: TimeCostlySolver, tf: float, *, xtol: float = 1e-7) -> float
 def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COSTLY_SOLVER["tolerance"],
                       scan_points: int = TIME_COSTLY_SOLVER["scan_points"],
                       qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"], tf_rtol: float = TF_RTOL,
-                      tf_budget: int = TF_BUDGET, progress: Any = None) -> TimeCostlyResult:
+                      tf_budget: int = TF_BUDGET, t0_points: int | None = None,
+                      progress: Any = None) -> TimeCostlyResult:
     """Solve (P): the bisection of Section 4.3.3 and a proven global search over ``tf`` (branch and bound).
 
     The initial grid has ``scan_points`` points, or more when the fastest mode of ``A`` needs them
@@ -545,6 +568,8 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
     qc2qp_solver : ``"CLARABEL"`` or ``"SCS"``, the conic solver of Algorithm 1.
     tf_rtol : float > 0, the relative precision of the proof over ``tf``.
     tf_budget : int >= 0, (EP2) solves allowed to the branch and bound beyond the initial grid.
+    t0_points : int >= 3, for a free switching time (``problem.t0_range``): the least points of the ``t0``
+        grid of :func:`~twostage.timecostly.free_t0.solve_free_t0` (default ``T0_POINTS``); refused for a fixed one.
     progress : accepted for a uniform call from the problem registry; not used.
 
     Returns
@@ -558,6 +583,13 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
     SolverError
         (EP2) failed at every scan point, or the simulation of the optimal controls failed.
     """
+    if problem.t0_range is not None:   # a free switching time: the (t0, tf) search of free_t0
+        from twostage.timecostly.free_t0 import solve_free_t0
+        return solve_free_t0(problem, tolerance=tolerance, scan_points=scan_points, qc2qp_solver=qc2qp_solver,
+                             tf_rtol=tf_rtol, tf_budget=tf_budget,
+                             **({} if t0_points is None else {"t0_points": t0_points}))
+    if t0_points is not None:
+        raise ConfigError("t0_points: only for a free switching time (t0 given as a range (min, max))")
     if scan_points < 2:
         raise ConfigError(f"scan_points: must be at least 2, got {scan_points}")
     tol = v.positive_scalar(tolerance, "tolerance")

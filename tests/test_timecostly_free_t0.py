@@ -1,0 +1,202 @@
+"""A free switching time t0 (issue 22): the optimum over (t0, tf) against an independent reference.
+
+The reference is a direct transcription of (P) written here from the problem statement alone, with ``t0`` and
+``tau = tf - t0`` as decision variables: both stages on [0, 1] after time scaling, Legendre collocation of
+degree 3 (states and controls polynomial on each interval), the switching position on the area's boundary
+and the terminal position in the target as constraints, solved by IPOPT from a grid of starts over
+``(t0, tau)`` (its best local optimum is the reference).  Nothing of the package's closed forms, (EP2) or
+search is used by it.
+
+Asserted on two problems of our own (a 1-D double integrator with the thesis's concentric areas; a 2-D drag
+vehicle with off-centre areas, i.e. the general QC2QP path): the package's t0*, tf* and cost agree with the
+transcription's (cost within 1e-4 relative; never above it by more), and the free-t0 result records what it
+did (``t0_range``, ``t0_scan``, "global over (t0, tf): not proven").  The configuration side: ``t0: {min,
+max}`` in YAML equals ``t0=(min, max)`` in Python; bad ranges name ``t0.min``/``t0.max``; ``t0_points`` with a
+fixed ``t0`` is refused.
+"""
+from __future__ import annotations
+
+import io
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from twostage import ConfigError
+from twostage.config.time_costly import build_time_costly
+from twostage.timecostly import TimeCostlyProblem, solve_time_costly
+
+# ------------------------------------------------------------------------------------------- the reference
+_TAU_COL = np.append(0.0, ca.collocation_points(3, "legendre"))
+
+
+def _colloc_matrices(d: int = 3):
+    """Lagrange basis on [0, 1] at 0 and the Legendre points: derivative matrix C, end weights D, quadrature B."""
+    tau = _TAU_COL
+    C, D, B = np.zeros((d + 1, d + 1)), np.zeros(d + 1), np.zeros(d + 1)
+    for j in range(d + 1):
+        p = np.poly1d([1.0])
+        for r in range(d + 1):
+            if r != j:
+                p = p * np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        D[j] = p(1.0)
+        dp = np.polyder(p)
+        for r in range(d + 1):
+            C[j, r] = dp(tau[r])
+        B[j] = np.polyint(p)(1.0)
+    return C, D, B
+
+
+def transcription(pr: TimeCostlyProblem, starts, *, intervals: int = 24) -> dict:
+    """min over (t0, tau, u) of (P) by collocation; the best of IPOPT runs from ``starts`` = [(t0, tau), ...]."""
+    A, Bm, Q, R = pr.system.A, pr.system.B, pr.Q, pr.R
+    n, m = Bm.shape
+    (a, b), T = pr.t0_range, pr.T
+    Cm, Dm, Bq = _colloc_matrices()
+    d = 3
+    opti = ca.Opti()
+    t0, tau = opti.variable(), opti.variable()
+    J = 0
+    xk = ca.DM(pr.x0)
+    xs_sym = None
+    X_all, U_all = [], []
+    for stage, dur in ((0, t0), (1, tau)):
+        h = dur / intervals
+        for _ in range(intervals):
+            Xc = [opti.variable(n) for _ in range(d)]
+            Uc = [opti.variable(m) for _ in range(d)]
+            X_all += Xc
+            U_all += Uc
+            pts = [xk] + Xc
+            for j in range(1, d + 1):
+                xp = sum(Cm[r, j] * pts[r] for r in range(d + 1))
+                f = ca.mtimes(A, pts[j]) + ca.mtimes(Bm, Uc[j - 1])
+                opti.subject_to(xp == h * f)
+                run = ca.bilin(R, Uc[j - 1], Uc[j - 1])
+                if stage == 0:
+                    run = run + ca.bilin(Q, pts[j], pts[j])
+                J = J + 0.5 * Bq[j] * run * h
+            x_end = sum(Dm[r] * pts[r] for r in range(d + 1))
+            xk = opti.variable(n)
+            X_all.append(xk)
+            opti.subject_to(xk == x_end)
+        if stage == 0:
+            xs_sym = xk
+    C = pr.selector
+    phi = sum(c * tau ** k for k, c in enumerate(pr.time_cost.coefficients))
+    J = J + phi
+    ya, yf = ca.mtimes(C, xs_sym) - pr.area.center, ca.mtimes(C, xk) - pr.target.center
+    opti.subject_to(ca.bilin(pr.area.shape, ya, ya) == pr.area.radius ** 2)
+    opti.subject_to(ca.bilin(pr.target.shape, yf, yf) <= pr.target.radius ** 2)
+    opti.subject_to(opti.bounded(a, t0, b))
+    opti.subject_to(opti.bounded(1e-3 * T, tau, T))
+    opti.minimize(J)
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 3000})
+    best = {"cost": math.inf}
+    for t0_s, tau_s in starts:
+        opti.set_initial(t0, t0_s)
+        opti.set_initial(tau, tau_s)
+        for v in X_all:                                   # straight line from x0 to the origin
+            opti.set_initial(v, 0.5 * np.asarray(pr.x0))
+        for v in U_all:
+            opti.set_initial(v, 0.0)
+        try:
+            sol = opti.solve()
+        except RuntimeError:
+            continue
+        cost = float(sol.value(J))
+        if cost < best["cost"]:
+            best = {"cost": cost, "t0": float(sol.value(t0)), "tf": float(sol.value(t0) + sol.value(tau))}
+    return best
+
+
+# ------------------------------------------------------------------------------------------- the problems
+def problem_1d() -> dict:
+    return {"problem": "time_costly", "dynamics": {"A": [[0, 1], [0, 0]], "B": [[0], [1]]}, "position": [0],
+            "weights": {"Q": [1, 0.5], "R": 1}, "areas": {"D_p": 1, "d1": 4, "d2": 1}, "x0": [8, 0],
+            "t0": {"min": 0.5, "max": 4}, "T": 2, "time_cost": [0, 20], "solver": {"t0_points": 9}}
+
+
+def problem_drag() -> dict:
+    A = [[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -0.5, 0], [0, 0, 0, -0.5]]
+    return {"problem": "time_costly", "dynamics": {"A": A, "B": [[0, 0], [0, 0], [1, 0], [0, 1]]},
+            "position": [0, 1], "weights": {"Q": [1, 1, 0.2, 0.2], "R": 1},
+            "areas": {"area": {"radius": 3, "center": [1, 0.5]}, "target": {"radius": 0.5, "center": [1.5, 0.5]}},
+            "x0": [8, -3, 0, 2], "t0": {"min": 1, "max": 4}, "T": 2, "time_cost": [0, 40],
+            "solver": {"t0_points": 9}}
+
+
+@pytest.fixture(scope="module", params=["1d", "drag"])
+def solved(request):
+    cfg = problem_1d() if request.param == "1d" else problem_drag()
+    pr, opts = build_time_costly(cfg)
+    res = solve_time_costly(pr, **opts)
+    a, b = pr.t0_range
+    starts = [(t, s) for t in np.linspace(a, b, 4) for s in (0.25 * pr.T, 0.75 * pr.T)]
+    starts.append((res.problem.t0, res.tf - res.problem.t0))
+    return request.param, pr, res, transcription(pr, starts)
+
+
+def test_free_t0_matches_the_direct_transcription(solved):
+    name, pr, res, ref = solved
+    assert math.isfinite(ref["cost"]), "the reference found no solution"
+    t0 = res.problem.t0
+    # the package's optimum is not above the transcription's best, and equal to 1e-4
+    assert res.cost_total <= ref["cost"] * (1 + 1e-4), (name, res.cost_total, ref)
+    assert abs(res.cost_total - ref["cost"]) <= 1e-4 * abs(ref["cost"]), (name, res.cost_total, ref)
+    assert abs(t0 - ref["t0"]) <= 2e-2 * (pr.t0_range[1] - pr.t0_range[0]), (name, t0, ref)
+    assert abs(res.tf - ref["tf"]) <= 2e-2 * pr.T, (name, res.tf, ref)
+    # the answer at t0* is the fixed-t0 solve: proven over tf, its checks pass, (EP2) certified
+    assert res.tf_certificate["proven"] and res.checks()["ok"] and res.strong_duality
+
+
+def test_free_t0_records_what_it_did(solved):
+    name, pr, res, _ = solved
+    d = res.to_dict()
+    a, b = pr.t0_range
+    assert d["t0_range"] == [a, b] and a <= d["t0"] <= b and d["t0"] == res.problem.t0
+    sc = d["t0_scan"]
+    assert len(sc["t0"]) >= 9 and sc["t0"][0] == a and sc["t0"][-1] == b
+    assert min(sc["cost"]) >= d["cost_total"] - 1e-9 * abs(d["cost_total"])   # the refinement only improves
+    assert d["t0_search"]["proven"] is False and d["t0_search"]["reason"].startswith("no lower bound over t0")
+    tau = d["t0_search"]["map"]["tau"]
+    assert np.array(d["t0_search"]["map"]["cost"]).shape == (len(sc["t0"]), len(tau))
+    assert d["t0_search"]["inner_factors_shared"] > 0
+    out = io.StringIO()
+    res._summarize(d, out)
+    text = out.getvalue()
+    assert f"t0* = {d['t0']:.6f}" in text and "global over (t0, tf): not proven" in text
+
+
+def test_the_map_is_the_fixed_t0_objective():
+    """One point of the (t0, tau) map against a fixed-t0 solver built independently of the shared cache."""
+    from twostage.timecostly.free_t0 import best_over_tf, fixed_t0
+    from twostage.timecostly.solver import TimeCostlySolver
+
+    pr, _ = build_time_costly(problem_1d())
+    tau = np.array([0.3, 0.9, 1.7])
+    shared: dict = {}
+    best_over_tf(pr, 1.0, tau, qc2qp_solver="CLARABEL", inner=shared)      # fills the cache at another t0
+    row = best_over_tf(pr, 2.5, tau, qc2qp_solver="CLARABEL", inner=shared)
+    alone = TimeCostlySolver(fixed_t0(pr, 2.5))
+    for j, s in enumerate(tau):
+        assert row["scan"][j] == pytest.approx(alone.solve(2.5 + s).objective, rel=1e-12)
+
+
+def test_yaml_and_python_agree_and_bad_ranges_name_the_key():
+    cfg = problem_1d()
+    pr, _ = build_time_costly(cfg)
+    py = TimeCostlyProblem(system=([[0, 1], [0, 0]], [[0], [1]]), position=[0], Q=[1, 0.5], R=1, D_p=1, d1=4, d2=1,
+                           x0=[8, 0], t0=(0.5, 4), T=2, time_cost=[0, 20])
+    assert py.t0_range == pr.t0_range == (0.5, 4.0) and py.t0 == pr.t0 == 0.5
+    assert py.to_dict() == pr.to_dict() and pr.to_dict()["t0_range"] == [0.5, 4.0]
+    for t0, key in (({"min": 3, "max": 1}, "t0.max"), ({"min": 0, "max": 1}, "t0.min"), ({"min": 1}, "t0.max")):
+        with pytest.raises(ConfigError) as info:
+            build_time_costly(dict(cfg, t0=t0))
+        assert str(info.value).startswith(key), str(info.value)
+    fixed = dict(cfg, t0=2.0)
+    pr2, opts = build_time_costly(fixed)
+    assert pr2.t0_range is None and "t0_range" not in pr2.to_dict()
+    with pytest.raises(ConfigError, match=r"^t0_points: only for a free switching time"):
+        solve_time_costly(pr2, **opts)
