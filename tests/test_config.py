@@ -111,6 +111,8 @@ def test_parse_matrix_rejects(value, shape, fragment):
 
 def test_parse_vector():
     np.testing.assert_array_equal(parse_vector([8, -3, 0, 2.5], "x0", 4), [8, -3, 0, 2.5])
+    np.testing.assert_array_equal(parse_vector([[8], [-3], [0], [2.5]], "x0", 4), [8, -3, 0, 2.5])   # a column
+    np.testing.assert_array_equal(parse_vector(np.array([[8.0], [-3], [0], [2.5]]), "x0", 4), [8, -3, 0, 2.5])
     for bad, fragment in [(3, "x0: must be a list of numbers"), ([1, 2], "x0: expected 4 entries"),
                           ([1, "2", 3, 4], "x0[1]: must be a number"), ([], "x0: must not be empty"),
                           ([[1, 2, 3, 4]], "x0[0]: must be a number, got a list")]:

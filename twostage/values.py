@@ -77,8 +77,12 @@ def _as_list(value: Any) -> Any:
 
 
 def parse_vector(value: Any, key: str, size: int | None = None, *, what: str = "") -> np.ndarray:
-    """A flat list of finite numbers, optionally of a given length (``what`` explains it)."""
+    """A flat list of finite numbers, optionally of a given length (``what`` explains it); a column (a list of
+    one-entry rows, an (n, 1) array) is read as the same vector."""
     value = _as_list(value)
+    if isinstance(value, (list, tuple)) and value and all(
+            isinstance(_as_list(x), (list, tuple)) and len(_as_list(x)) == 1 for x in value):
+        value = [_as_list(x)[0] for x in value]
     if not isinstance(value, (list, tuple)):
         raise ConfigError(f"{key}: must be a list of numbers, got {_kind(value)}")
     if len(value) == 0:

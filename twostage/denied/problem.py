@@ -53,6 +53,7 @@ from twostage.defaults import DENIED_CONTROLLER, LIMITS
 from twostage.denied.layout import _fmt, _selected, discrete_position_indices
 from twostage.sets.areas import check_shorthand_size, ellipsoid_areas
 from twostage.errors import ConfigError, SolverError
+from twostage.config.positions import warn_position
 from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable, position_indices
 from twostage.qc2qp import P4Result, solve_p4, solve_qc2qp_boundary
 from twostage.sets import (Ellipsoid, Polytope, PropagatedSets, closed_loop_steps_to_go, image_shadow,
@@ -421,16 +422,16 @@ class DeniedAreaProblem:
     of ``result.json``).
     """
 
-    A: Any
-    B: Any
-    Ts: float
-    Q: Any
-    R: Any
-    D_p: Any
-    d1: float
-    d2: float
-    x0: Any
-    W: Any
+    A: Any = None
+    B: Any = None
+    Ts: float = None
+    Q: Any = None
+    R: Any = None
+    D_p: Any = None
+    d1: float = None
+    d2: float = None
+    x0: Any = None
+    W: Any = None
     Ns_max: int = DENIED_CONTROLLER["Ns_max"]
     inner_steps: int = DENIED_CONTROLLER["inner_steps"]
     feas_tol: float = 1e-6
@@ -443,6 +444,9 @@ class DeniedAreaProblem:
     target: Any = None
 
     def __post_init__(self) -> None:
+        for name in ("Ts", "x0", "W"):
+            if getattr(self, name) is None:
+                raise ConfigError(f"{name}: missing required argument")
         discrete = self.Ad is not None or self.Bd is not None
         a, b = ("Ad", "Bd") if discrete else ("A", "B")
         if discrete and (self.A is not None or self.B is not None):
@@ -467,6 +471,8 @@ class DeniedAreaProblem:
         with np.errstate(all="ignore"):
             position = (discrete_position_indices(A, B, Ts, self.position) if discrete
                         else position_indices(A, B, self.position))
+        if explicit:        # velocities given as positions of a kinematic-form model: a warning
+            warn_position(A, B, position, Ts=Ts, discrete=discrete, stacklevel=4)
         p = len(position)
         if p not in (2, 3):
             raise ConfigError(f"position: the denied area needs p = 2 or 3 position coordinates, got {p} indices")

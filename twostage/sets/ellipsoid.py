@@ -18,7 +18,7 @@ import numpy as np
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
-from twostage.values import check_keys, kind_of, parse_matrix, parse_number, parse_vector
+from twostage.values import as_list, check_keys, kind_of, parse_matrix, parse_number, parse_vector
 
 __all__ = ["Ellipsoid"]
 
@@ -95,7 +95,8 @@ class Ellipsoid:
 
     @classmethod
     def from_value(cls, value: Any, name: str, dim: int | None = None) -> "Ellipsoid":
-        """An :class:`Ellipsoid` or a mapping ``{shape, radius, center}`` (``center`` optional).
+        """An :class:`Ellipsoid` or a mapping ``{shape, radius, center}`` (``shape`` optional: the identity;
+        ``center`` optional: the origin).
 
         Parameters
         ----------
@@ -119,8 +120,16 @@ class Ellipsoid:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{name}: must be a mapping {{shape, radius, center}} or an Ellipsoid, got "
                               f"{kind_of(value)}")
-        check_keys(value, name, ["shape", "radius"], ["center"])
-        return cls(value["shape"], value["radius"], value.get("center"), dim=dim, name=name)
+        check_keys(value, name, ["radius"], ["shape", "center"])
+        shape = value.get("shape")
+        if shape is None:          # the identity, as the configuration schema's default
+            center = value.get("center")
+            size = dim if dim is not None else (len(as_list(center)) if isinstance(as_list(center), (list, tuple))
+                                                else None)
+            if size is None:
+                raise ConfigError(f"{name}.shape: missing (give shape or center: the dimension is unknown)")
+            shape = np.eye(size)
+        return cls(shape, value["radius"], value.get("center"), dim=dim, name=name)
 
     # -- basic geometry
     @property
