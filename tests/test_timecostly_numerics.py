@@ -62,19 +62,11 @@ def test_odd_n_solves():
     assert res.tf == pytest.approx(3.152186, abs=1e-4)  # the proven optimum (rtol 1e-6, 1515 solves)
 
 
-@pytest.mark.parametrize("n, act", [(30, 15), (40, 6)])
-def test_large_n_ep2_against_the_angle_scan(n, act):
-    """n = 30 (fully actuated) and n = 40 (6 actuated coordinates: the closed form of the outer stage is
-    rejected, the ARE route answers); positions are the first two coordinates."""
-    x0 = np.zeros(n)
-    x0[:2] = [8.0, -3.0]
-    pr = TimeCostlyProblem(system=mechanical(n, act, n), position=[0, 1], Q=1, R=1, D_p=1, d1=4.0, d2=1.0, x0=x0,
-                           t0=3.0, T=2.0, time_cost=[0, 200])
-    s = TimeCostlySolver(pr)
-    sol = s.solve(4.0)
-    # n = 40: the value is right (to ~1e-10) but the QC2QP certificate is not obtained (Xi3 has condition
-    # 5e10; the (P4-2) recovery fails its verification and IPOPT answers: twostage/qc2qp, issue 17)
-    assert sol.p4.strong_duality or n == 40
+def test_large_n_ep2_against_the_angle_scan():
+    """n = 30 (fully actuated, the full (P4) answers): certified and equal to the boundary scan."""
+    pr = mechanical_problem(30, 15)
+    sol = TimeCostlySolver(pr).solve(4.0)
+    assert sol.path == "p4" and sol.p4.strong_duality
     assert sol.p4.value == pytest.approx(reference_ep2(pr, 4.0, grid=90), rel=1e-8)
 
 
@@ -97,3 +89,178 @@ def test_geometry_check_in_the_problem_coordinates():
     assert not geo["ok"] and geo["switch_on_area_boundary"] > 1e-6
     assert not res.checks()["ok"]
     assert "WARNING: the answer fails the geometry check in the problem's own coordinates" in res.summary()
+
+
+# ----------------------------------------------------------------------------- large n, ill-conditioned data
+def two_stage_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int) -> np.ndarray:
+    """The quadratic form ``T`` with ``J*(y0, yf) = [x0; y0; yf]^T T [x0; y0; yf]`` of the two-stage problem at
+    fixed ``tf`` restricted to piecewise-constant inputs (``N1`` outer, ``N2`` inner intervals; exact ZOH steps
+    and stage-cost integrals, states and inputs as variables, sparse KKT), ``y0, yf`` the positions at ``t0``
+    and ``tf``: an independent route to (EP2) (no gramian, no Riccati equation, no Xi)."""
+    from test_lq import _interval_matrices
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    A, B, Q, R = pr.system.A, pr.system.B, pr.Q, pr.R
+    n, m = B.shape
+    C = pr.selector
+    p = C.shape[0]
+    Ad1, Bd1, M1 = _interval_matrices(A, B, Q, R, pr.t0 / N1)
+    Ad2, Bd2, M2 = _interval_matrices(A, B, np.zeros_like(Q), R, (tf - pr.t0) / N2)
+    N = N1 + N2
+    blk = n + m
+    nz = (N + 1) * n + N * m
+    Hs = sp.block_diag([sp.csr_matrix(M1)] * N1 + [sp.csr_matrix(M2)] * N2 + [sp.csr_matrix((n, n))], format="csr")
+    rows, cols, vals = [], [], []
+    for k in range(N):
+        Ad, Bd = (Ad1, Bd1) if k < N1 else (Ad2, Bd2)
+        step = np.hstack([-Ad, -Bd, np.eye(n)])       # x_{k+1} - Ad x_k - Bd u_k = 0
+        r_i, c_j = np.nonzero(np.ones_like(step))
+        rows.append(k * n + r_i)
+        cols.append(k * blk + c_j)
+        vals.append(step.ravel())
+    dyn = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(N * n, nz))
+    first = sp.hstack([sp.eye(n), sp.csr_matrix((n, nz - n))])
+    sw = sp.hstack([sp.csr_matrix((p, N1 * blk)), sp.csr_matrix(C), sp.csr_matrix((p, nz - N1 * blk - n))])
+    last = sp.hstack([sp.csr_matrix((p, nz - n)), sp.csr_matrix(C)])
+    Cc = sp.vstack([first, dyn, sw, last], format="csc")
+    nc = Cc.shape[0]
+    KKT = sp.bmat([[Hs, Cc.T], [Cc, None]], format="csc")
+    npar = n + 2 * p
+    rhs = np.zeros((nz + nc, npar))
+    rhs[nz:nz + n, :n] = np.eye(n)
+    rhs[nz + n + N * n:nz + n + N * n + p, n:n + p] = np.eye(p)
+    rhs[nz + nc - p:, n + p:] = np.eye(p)
+    Z = spla.splu(KKT).solve(rhs)[:nz]
+    T = 0.5 * Z.T @ (Hs @ Z)
+    return 0.5 * (T + T.T)
+
+
+def ep2_by_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int, grid: int = 120) -> tuple[float, np.ndarray]:
+    """(EP2) at ``tf`` from :func:`two_stage_transcription` (Richardson-extrapolated from ``N`` and ``2N``): the
+    switching position scanned over the area's boundary (angle grid, then a bounded scalar search), the terminal
+    position minimised over the target for each (a 2-D convex problem, by bisection on its multiplier).
+    Returns ``(J*, y0)`` (the cost without the time term, and the best switching position)."""
+    from scipy.optimize import minimize_scalar
+
+    T1, T2 = two_stage_transcription(pr, tf, N1, N2), two_stage_transcription(pr, tf, 2 * N1, 2 * N2)
+    T = (4 * T2 - T1) / 3
+    n, p = pr.system.n, pr.p
+    x0 = np.asarray(pr.x0, dtype=float)
+    Tyy = T[n:, n:]
+    ty = T[n:, :n] @ x0
+    c = float(x0 @ T[:n, :n] @ x0)
+    a, t = pr.area, pr.target
+    La = np.linalg.inv(np.linalg.cholesky(a.shape)).T
+    S2 = np.asarray(t.shape, dtype=float)
+
+    def inner(y0):  # min over yf in the target of [y0; yf]^T Tyy [y0; yf] + 2 ty^T [y0; yf] + c
+        H = Tyy[p:, p:]
+        g = Tyy[p:, :p] @ y0 + ty[p:]
+        base = float(y0 @ Tyy[:p, :p] @ y0 + 2 * ty[:p] @ y0) + c
+
+        def yf_of(lam):
+            return np.linalg.solve(H + lam * S2, -(g - lam * S2 @ t.center))
+
+        def out(yf):
+            return float((yf - t.center) @ S2 @ (yf - t.center)) - t.radius ** 2
+
+        yf = yf_of(0.0)
+        if out(yf) > 0:
+            lo, hi = 0.0, 1.0
+            while out(yf_of(hi)) > 0:
+                hi *= 2
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if out(yf_of(mid)) > 0 else (lo, mid)
+            yf = yf_of(hi)
+        return base + float(yf @ H @ yf + 2 * g @ yf)
+
+    def val(th):
+        return inner(a.center + a.radius * La @ [np.cos(th), np.sin(th)])
+
+    ths = np.linspace(0.0, 2 * np.pi, grid, endpoint=False)
+    vals = [val(th) for th in ths]
+    k, h = int(np.argmin(vals)), ths[1] - ths[0]
+    r = minimize_scalar(val, bounds=(ths[k] - h, ths[k] + h), method="bounded", options={"xatol": 1e-12})
+    th = r.x if r.fun <= vals[k] else ths[k]
+    return min(float(r.fun), vals[k]), a.center + a.radius * La @ [np.cos(th), np.sin(th)]
+
+
+def mechanical_problem(n: int, act: int, **over) -> TimeCostlyProblem:
+    x0 = np.zeros(n)
+    x0[:2] = [8.0, -3.0]
+    kw = dict(system=mechanical(n, act, n), position=[0, 1], Q=1, R=1, D_p=1, d1=4.0, d2=1.0, x0=x0, t0=3.0, T=2.0,
+              time_cost=[0, 200])
+    kw.update(over)
+    return TimeCostlyProblem(**kw)
+
+
+@pytest.mark.parametrize("tf", [3.3, 3.8, 4.6])
+def test_reduced_form_equals_the_full_form(tf):
+    """The reduced (EP2) over the positions (forced) against the full (P4) on a well-conditioned problem: the
+    same value, states and derivative (two formulations, two solvers)."""
+    pr = n3_problem()
+    full, red = TimeCostlySolver(pr).solve(tf), TimeCostlySolver(pr, ep2_form="reduced").solve(tf)
+    assert full.path == "p4" and red.path == "reduced" and full.p4.strong_duality and red.p4.strong_duality
+    assert red.objective == pytest.approx(full.objective, rel=1e-11)
+    assert np.abs(red.r0 - full.r0).max() < 1e-9 and np.abs(red.rf - full.rf).max() < 1e-9
+    assert red.dcost == pytest.approx(full.dcost, rel=1e-8)
+
+
+@pytest.mark.parametrize("n, act, tf", [(40, 6, 3.5), (60, 10, 3.5)])
+def test_large_n_ep2_against_a_direct_transcription(n, act, tf):
+    """n = 40 and 60 (6 and 10 of 20/30 coordinates actuated; Xi3 has condition ~1e10, the gramian 1e17 at
+    tf - t0 = 1): the reduced form is certified and its cost equals the Richardson-extrapolated direct
+    transcription of the two-stage problem with the switching position scanned over the area's boundary
+    (reached: 1.3e-9 and 2.1e-9 relative with 100/50 intervals, 8e-11 and 1.3e-10 with 200/100)."""
+    pr = mechanical_problem(n, act)
+    s = TimeCostlySolver(pr)
+    assert s.reduced and s.xi3_condition > 1e8
+    sol = s.solve(tf)
+    assert sol.path == "reduced" and sol.p4.strong_duality
+    ref, y0 = ep2_by_transcription(pr, tf, 100, 50, grid=72)
+    assert sol.cost == pytest.approx(ref, rel=2e-8)
+    assert np.abs(pr.positions(sol.r0) - y0).max() < 1e-5
+
+
+@pytest.fixture(scope="module")
+def n40_result():
+    """The full solve at n = 40 (shared by the tests below)."""
+    return solve_time_costly(mechanical_problem(40, 6), scan_points=32, tf_budget=0)
+
+
+def test_large_n_solve_is_checked_by_the_exact_propagation(n40_result):
+    """n = 40: the fixed-end cost-to-go of the CVODES check is beyond double precision below a horizon of ~0.9
+    (gramian condition > 1e16), so the optimal controls are propagated by matrix exponentials: they reach
+    r*(t0) and r*(tf) and integrate to the reported cost (measured: 6e-15, 9e-15, 3e-15)."""
+    res = n40_result
+    ch = res.checks()
+    assert ch["ok"] and ch["simulation"] == "expm" and res.trajectory.method == "expm"
+    assert ch["switch_error"] < 1e-9 and ch["terminal_error"] < 1e-9 and ch["cost_rel_error"] < 1e-9
+    assert res.certificate()["path"] == "reduced" and res.strong_duality
+    assert "reduced form over the positions" in res.summary() and "matrix-exponential propagation" in res.summary()
+
+
+def test_large_n_solve_against_a_direct_transcription(n40_result):
+    """n = 40: the reported optimum against the direct transcription: its cost at the reported tf, and no
+    better tf nearby (the transcription at tf +- 0.02 costs more)."""
+    res = n40_result
+    pr = res.problem
+    tf = res.tf
+    ref, _ = ep2_by_transcription(pr, tf, 100, 50, grid=72)
+    assert res.solution.cost == pytest.approx(ref, rel=2e-8)
+    for d in (-0.02, 0.02):
+        other, _ = ep2_by_transcription(pr, tf + d, 100, 50, grid=72)
+        assert other + pr.time_cost.phi(tf + d - pr.t0) > res.cost_total
+
+
+def test_propagation_check_catches_a_wrong_switching_state(n40_result):
+    """The exact propagation is a check that can fail: a perturbed r*(t0) is not reached."""
+    from dataclasses import replace as dc_replace
+    from twostage.timecostly.simulation import propagate
+
+    res = n40_result
+    sol = dc_replace(res.solution, r0=res.solution.r0 + 1e-4)
+    tr = propagate(res.problem, sol)
+    assert tr.switch_error > 1e-6

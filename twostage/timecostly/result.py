@@ -203,13 +203,13 @@ class TimeCostlyResult(Result):
         out["ok"] = bool(all(float(out[k]) <= self.CHECK_TOL for k in ("switch_error", "terminal_error",
                                                                        "cost_rel_error")))
         out["tolerance"] = self.CHECK_TOL
+        if tr.method != "cvodes":  # which check was used (absent: the CVODES simulation)
+            out["simulation"] = tr.method
         geo = self.geometry_checks()
         out["geometry"] = geo
         out["ok"] = bool(out["ok"] and geo["ok"])
         return out
 
-        if tr.method != "cvodes":  # which check was used (absent: the CVODES simulation)
-            out["simulation"] = tr.method
     #: Relative tolerance of the geometry checks (in units of the area's and the target's radius).
     GEOMETRY_TOL = 1e-6
 
@@ -272,7 +272,6 @@ class TimeCostlyResult(Result):
                 "t0_scan": {"t0": list(g["t0"]), "cost": list(g["cost"]), "tf": list(g["tf"])},
                 "t0_search": {k: ts[k] for k in ("proven", "reason", "at_bound", "refined", "evaluations",
                                                   "inner_factors_shared", "map")}}
-
 
     def _summarize(self, data: Mapping, out: TextIO) -> None:
         summarize_time_costly(data, out)

@@ -19,21 +19,24 @@ import numpy as np
 from twostage import _validate as v
 from twostage.defaults import TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError, SolverError
-from twostage.linear.lq import (OuterCost, free_end_matrices, gramian_factor, gramian_psd_factor, hamiltonian_matrix,
-                               outer_cost_matrices, reachability_gramian, transition_matrix)
+from twostage.linear.lq import (OuterCost, free_end_matrices, gramian_factor, gramian_psd_factor,
+                               gramian_psd_factor_scaled, hamiltonian_matrix, outer_cost_matrices,
+                               reachability_gramian, transition_matrix)
 from twostage.qc2qp import solve_p4, solve_qc2qp_boundary
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
 from twostage.timecostly.simulation import propagate, simulate
-from twostage.timecostly.tf_bound import MAX_GRID, TF_BUDGET, TF_RTOL, certify_tf, mode_resolution
+from twostage.timecostly.tf_bound import MAX_GRID, TF_BUDGET, TF_RTOL, certify_tf, feasible, mode_resolution
 
 __all__ = ["TimeCostlySolver", "bisection_search", "global_scan", "solve_time_costly"]
 
 
 #: Spread of ``diag(Xi3)`` above which (EP2) is solved with ``r0`` rescaled to a unit-diagonal ``Xi3``.
 SCALING_SPREAD = 1e4
-#: Condition number of the equilibrated ``Xi3`` above which (EP2) is solved in its reduced form (the positions
-#: only, :meth:`TimeCostlySolver.reduced_data`): beyond it the full (2n)-dimensional (P4) is not certified.
+#: Condition number of the equilibrated ``Xi3`` (or ratio of the outer and inner cost scales) above which (EP2)
+#: is solved in its reduced form (the positions only, :meth:`TimeCostlySolver.reduced_data`): beyond it the full
+#: (2n)-dimensional (P4) is not certified.  Below it, a full solve that fails or is not certified is retried in
+#: the reduced form (``ep2_form="auto"``).
 REDUCED_CONDITION = 1e8
 
 
@@ -46,7 +49,8 @@ class TimeCostlySolver:
     positions (:attr:`TimeCostlyProblem.p4_structure`), else posed as a general QC2QP and solved by
     :func:`~twostage.qc2qp.solve_qc2qp_boundary` (dual Newton, else :func:`~twostage.qc2qp.solve_qc2qp` with
     its Property I+ certificate and the IPOPT multi-start fallback).  Each :class:`EP2Solution` records the
-    ``path`` that answered: ``"p4"``, ``"qc2qp"`` or ``"fallback"`` (the general QC2QP answered by IPOPT).
+    ``path`` that answered: ``"p4"``, ``"qc2qp"``, ``"fallback"`` (the general QC2QP answered by IPOPT), ``"reduced"``
+    or ``"reduced_fallback"`` (the reduced form of :meth:`reduced_data`, chosen when ``Xi3`` is ill-conditioned).
 
     Parameters
     ----------
@@ -92,8 +96,14 @@ class TimeCostlySolver:
         with np.errstate(all="ignore"):
             X3s = self.outer.Xi3 / np.sqrt(np.outer(d3, d3)) if np.min(d3) > 0 else self.outer.Xi3
             self.xi3_condition = float(np.linalg.cond(0.5 * (X3s + X3s.T)))
-        self.reduced = ep2_form == "reduced" or (ep2_form == "auto" and not self.xi3_condition <= REDUCED_CONDITION)
+        # the ratio of the outer and inner cost scales of the full (P4) objective blkdiag(Xi3, I)
+        self.scale_ratio = float(max(w3[-1], 1.0) / min(w3[0], 1.0))
+        self.reduced = ep2_form == "reduced" or (ep2_form == "auto" and not (
+            self.xi3_condition <= REDUCED_CONDITION and self.scale_ratio <= REDUCED_CONDITION))
+        self._auto = ep2_form == "auto"
         self.free_end = None
+        self._red_sc = None      # the gramian's equilibration of the last tf (a warm start for the next)
+        self._last_mu_red: tuple[float, float] | None = None
         if self.reduced:
             self._init_reduced()
         self._cache: dict[float, EP2Solution] = {}
@@ -250,7 +260,11 @@ class TimeCostlySolver:
         p = pr.p
         tau = tf - pr.t0
         C = self.selector
-        Phi, Fd = self._inner("Phi", tau), self._inner("psd_factor", tau)
+        if self._inner_cache is None:   # no shared factors: the equilibration warm-started from the last tf
+            Phi = transition_matrix(sysm.A, tau)
+            Fd, self._red_sc = gramian_psd_factor_scaled(sysm.A, sysm.B, pr.R, tau, sc0=self._red_sc)
+        else:
+            Phi, Fd = self._inner("Phi", tau), self._inner("psd_factor", tau)
         CFd, CPhi = C @ Fd, C @ Phi
         Rq = np.linalg.qr(np.hstack([CFd, CPhi @ self._red_G0]).T, mode="r")
         Lc = Rq[:p, :p].T                                           # Lc Lc^T = Sigma_c
@@ -265,14 +279,17 @@ class TimeCostlySolver:
         W00 = 0.5 * np.linalg.inv(L00 @ L00.T)
         W00 = 0.5 * (W00 + W00.T)
         Z = np.zeros((p, p))
-        Q0 = u * u * np.block([[W00, Z], [Z, np.eye(p)]])
+        # e = u s v1 with s^2 a power of two near the mean diagonal of W00: both blocks of Q0 of one size (the
+        # outer and inner cost scales differ by 1e12 at t0 = 1e-4)
+        s = float(2.0 ** round(0.5 * math.log2(float(np.mean(np.diag(W00))))))
+        Q0 = u * u * np.block([[W00, Z], [Z, s * s * np.eye(p)]])
         b0 = np.concatenate([-u * (W00 @ mu0), np.zeros(p)])
         const = float(mu0 @ W00 @ mu0) + self._red_omin
         Q1, b1, c1 = pr.area.quadratic(np.hstack([u * np.eye(p), Z]))
-        T = np.hstack([u * K, np.sqrt(2.0) * u * Lc])
+        T = np.hstack([u * K, np.sqrt(2.0) * u * s * Lc])
         S2, cc = np.asarray(pr.target.shape, dtype=float), np.asarray(pr.target.center, dtype=float) - a
         Q2, b2, c2 = T.T @ S2 @ T, -T.T @ (S2 @ cc), float(cc @ S2 @ cc) - pr.target.radius ** 2
-        aux = {"Phi": Phi, "Fd": Fd, "CFd": CFd, "Lc": Lc, "K": K, "mu0": mu0, "u": u}
+        aux = {"Phi": Phi, "Fd": Fd, "CFd": CFd, "Lc": Lc, "K": K, "mu0": mu0, "u": u, "s": s}
         return (Q0, b0, Q1, b1, c1, Q2, b2, c2), const, aux
 
     def _recover_reduced(self, v: np.ndarray, aux: dict):
@@ -281,7 +298,7 @@ class TimeCostlySolver:
         ``nu = -C^T kf``, outer ``Omin + 1/2 |F^T g|^2``, inner ``1/2 |(C Fd)^T kf|^2``."""
         p = self.problem.p
         u, Lc, K, Phi = aux["u"], aux["Lc"], aux["K"], aux["Phi"]
-        y0, e = u * v[:p], u * v[p:]
+        y0, e = u * v[:p], u * aux["s"] * v[p:]
         kf = np.sqrt(2.0) * np.linalg.solve(Lc.T, e)
         L00 = self._red_L00
         k0 = np.linalg.solve(L00 @ L00.T, y0 - aux["mu0"]) - K.T @ kf
@@ -317,6 +334,36 @@ class TimeCostlySolver:
             raise ValueError(f"tf: must lie in (t0, t0 + T] = ({pr.t0}, {pr.t0 + pr.T}], got {tf}")
         if self.reduced:
             return self._solve_reduced(float(tf))
+        try:
+            sol = self._solve_full(tf)
+        except SolverError as exc:
+            alt = self._retry_reduced(key)
+            if alt is None:
+                raise exc from None
+            return alt
+        if not sol.p4.strong_duality:
+            alt = self._retry_reduced(key)
+            if alt is not None and alt.p4.strong_duality:
+                return alt
+            self._cache[key] = sol
+        return sol
+
+    def _retry_reduced(self, tf: float) -> EP2Solution | None:
+        """The reduced form at ``tf`` after a failed or uncertified full solve (``ep2_form="auto"`` only; None when
+        it fails too or does not apply)."""
+        if not self._auto:
+            return None
+        try:
+            if self.free_end is None:
+                self._init_reduced()
+            return self._solve_reduced(tf)
+        except SolverError:
+            return None
+
+    def _solve_full(self, tf: float) -> EP2Solution:
+        """(EP2) at ``tf`` as the full (P4) of :meth:`p4_data_deviation` or the general QC2QP of :meth:`ep2_data`."""
+        key = float(tf)
+        pr, sysm = self.problem, self.problem.system
         try:
             if self.general:
                 data, T, C = self.ep2_data(tf)
@@ -397,11 +444,11 @@ class TimeCostlySolver:
                               ) from None
         try:
             res = solve_qc2qp_boundary(*data, scales=(pr.area.radius ** 2, pr.target.radius ** 2),
-                                       solver=self.qc2qp_solver, fast=self.fast, warm_start=self._last_mu)
+                                       solver=self.qc2qp_solver, fast=self.fast, warm_start=self._last_mu_red)
         except (SolverError, ConfigError) as exc:
             raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}, reduced form): {exc}") from None
         if res.method == "dual_newton":
-            self._last_mu = res.dual_multipliers
+            self._last_mu_red = res.dual_multipliers  # the reduced form's own (other variables, other scale)
         r0, rf, cost_outer, cost_inner, nu, g = self._recover_reduced(res.y, aux)
         dcost = float(nu @ sysm.A @ rf - 0.5 * nu @ self.G @ nu)
         Drf = self.D_target @ rf
@@ -630,6 +677,8 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
         s_b = solver.solve(tf_bis)
         steps, t_r = [BisectionStep(tf_bis, s_b.objective, s_b.dobjective, (problem.t0, tf_bis))], tf_bis
     cands = [tf_bis] + ([cert.tf, _polish(solver, cert.tf)] if np.isfinite(cert.tf) else [])
+    # an infeasible (EP2) point (an uncertified IPOPT answer off the constraints) is never the answer if any is not
+    cands = [t for t in cands if feasible(solver.solve(t))] or cands
     best = min(cands, key=lambda t: solver.solve(t).objective)
     evaluated = sorted(t for t in solver._cache)
     objs = np.array([solver._cache[t].objective for t in evaluated])

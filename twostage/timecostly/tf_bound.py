@@ -48,7 +48,7 @@ import scipy.linalg as sla
 from twostage.errors import SolverError
 from twostage.linear.lq import gramian_factor, reachability_gramian, transition_matrix
 
-__all__ = ["TfCertificate", "TfBounds", "certify_tf", "mode_resolution", "TF_RTOL", "TF_BUDGET", "MAX_GRID"]
+__all__ = ["TfCertificate", "TfBounds", "certify_tf", "feasible", "mode_resolution", "TF_RTOL", "TF_BUDGET", "MAX_GRID"]
 
 #: Default relative precision of the proof over ``tf`` (``solver.tf_rtol``).
 TF_RTOL = 1e-6
@@ -406,6 +406,13 @@ class _Item:
     first: bool = field(compare=False, default=False)
 
 
+def feasible(sol) -> bool:
+    """Whether an (EP2) solution may serve as an upper bound: certified, or primal feasible on re-verification
+    (an IPOPT point that violates the constraints is never an upper bound)."""
+    p4 = sol.p4
+    return bool(p4.strong_duality or (p4.verification or {}).get("primal_feasible", False))
+
+
 def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
                time_limit: float = 600.0) -> TfCertificate:
     """Branch and bound over ``tf in (t0, t0 + T]``: see the module docstring.
@@ -455,7 +462,7 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
         point(float(t))
 
     def best() -> tuple[float, float]:
-        ok = [t for t in lows if t in solver._cache]
+        ok = [t for t in lows if t in solver._cache and feasible(solver._cache[t])]
         if not ok:
             return math.nan, math.inf
         tb = min(ok, key=lambda t: solver._cache[t].objective)
@@ -463,7 +470,7 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
 
     def better(t: float, cur: tuple[float, float]) -> tuple[float, float]:
         s = solver._cache.get(t)
-        return (t, s.objective) if s is not None and s.objective < cur[1] else cur
+        return (t, s.objective) if s is not None and feasible(s) and s.objective < cur[1] else cur
 
     tf_best, U = best()
     reason = "" if bounds.ok else bounds.reason
