@@ -34,6 +34,17 @@ def test_denied_area_repr_shows_centres_and_radii():
     assert pr.area.radius == 4.0 and pr.target.center.tolist() == [1.5, -0.5]
 
 
+def test_time_costly_repr():
+    cfg = ts.example("thesis-ch4")
+    cfg["areas"] = {"area": {"radius": 4, "center": [0.5, 0]}, "target": {"radius": 1, "shape": [1, 2]}}
+    _, pr, _ = registry.build(cfg)
+    text = repr(pr)
+    _short(text)
+    assert text == ("TimeCostlyProblem(n=4, m=2, p=2, position=(0, 1), area=r=4 at [0.5, 0], target=r=1 at [0, 0], "
+                    "shape diag(1, 2), x0=[8, -3, 0, 2], t0=3, T=2, time_cost=[0, 200])")
+    assert pr.area.center.tolist() == [0.5, 0.0] and pr.t0 == 3.0 and pr.T == 2.0 and pr.x0.tolist() == [8, -3, 0, 2]
+
+
 def test_quadrotor_repr():
     cfg = ts.example("thesis-ch6")
     cfg["model"] = {"source": "thesis"}          # no identification flights (a few seconds less)

@@ -43,8 +43,12 @@ def matrix(value, name: str, shape: tuple[int, int] | None = None) -> np.ndarray
 
 
 def vector(value, name: str, size: int | None = None) -> np.ndarray:
-    """A finite 1-D float vector, optionally of a given length."""
-    arr = finite_array(value, name, ndim=1)
+    """A finite 1-D float vector, optionally of a given length; an (n, 1) column is read as the vector."""
+    arr = finite_array(value, name)
+    if arr.ndim == 2 and arr.shape[1] == 1 and arr.shape[0] > 1:
+        arr = arr[:, 0]
+    if arr.ndim != 1:
+        raise ConfigError(f"{name}: expected a 1-D array, got shape {arr.shape}")
     if size is not None and arr.shape != (size,):
         raise ConfigError(f"{name}: expected length {size}, got {arr.shape[0]}")
     return arr
@@ -89,6 +93,9 @@ def positive_semidefinite(M: np.ndarray, name: str) -> np.ndarray:
 
 
 def positive_scalar(value, name: str) -> float:
+    """A positive finite number; a string (``"3"``) or a boolean is refused, as in the YAML."""
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise ConfigError(f"{name}: must be a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):

@@ -33,7 +33,6 @@ from typing import Mapping
 
 from twostage.config.common import API_PATHS, areas_spec, dynamics_spec, position_spec, weights_spec, x0_spec
 from twostage.config.loader import load_config
-from twostage.config.positions import warn_position
 from twostage.config.schema import Const, Either, Integer, Number, Schema, Section, Vector, check_problem, reprefix
 from twostage.defaults import CHOICES, TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError
@@ -113,8 +112,6 @@ def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[TimeCostlyProbl
     fields = SCHEMA.root.keys["solver"].keys
     options = {fields[k].field or k: val for k, val in solver.items()}
     extra = {"position": v["position"]} if "position" in v else {}
-    if extra:           # velocities given as positions of a kinematic-form model: a warning (result.json)
-        warn_position(dyn["system"].A, dyn["system"].B, extra["position"])
     try:
         time_cost = TimeCost.polynomial(v["time_cost"], "time_cost")
         problem = TimeCostlyProblem(system=dyn["system"], Q=weights["Q"], R=weights["R"], **areas, x0=v["x0"],

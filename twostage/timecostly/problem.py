@@ -22,6 +22,7 @@ import numpy as np
 
 from twostage import _validate as v
 from twostage.errors import ConfigError
+from twostage.config.positions import warn_position
 from twostage.linear.lti import LTISystem, is_reachable, position_indices
 from twostage.sets.areas import check_shorthand_size, ellipsoid_areas, format_point
 from twostage.sets.ellipsoid import Ellipsoid
@@ -223,6 +224,8 @@ class TimeCostlyProblem:
         n, m = self.system.n, self.system.m
         explicit = self.position is not None
         set_("position", position_indices(self.system.A, self.system.B, self.position))
+        if explicit:        # velocities given as positions of a kinematic-form model: a warning
+            warn_position(self.system.A, self.system.B, self.position, stacklevel=4)
         p = len(self.position)
         set_("Q", v.positive_semidefinite(_matrix_arg(self.Q, "Q", (n, n)), "Q"))
         set_("R", v.positive_definite(_matrix_arg(self.R, "R", (m, m)), "R"))
@@ -276,6 +279,15 @@ class TimeCostlyProblem:
             raise ConfigError(f"d1: too large (d1^2 overflows), got {self.d1:g}")
         set_("area", Ellipsoid(self.D_p, self.d1, name="area"))
         set_("target", Ellipsoid(self.D_p, self.d2, name="target"))
+
+    def __repr__(self) -> str:
+        from twostage.reprs import ellipsoid_text, problem_repr
+        tc = self.time_cost.coefficients
+        return problem_repr("TimeCostlyProblem", n=self.system.n, m=self.system.m, p=self.p, position=self.position,
+                            area=ellipsoid_text(self.area), target=ellipsoid_text(self.target), x0=self.x0,
+                            t0=None if self.t0_range is not None else self.t0,
+                            t0_range=None if self.t0_range is None else f"[{self.t0_range[0]:g}, {self.t0_range[1]:g}]",
+                            T=self.T, time_cost="custom" if tc is None else np.asarray(tc, dtype=float))
 
     # -- derived data
     @property
