@@ -200,3 +200,22 @@ def test_yaml_and_python_agree_and_bad_ranges_name_the_key():
     assert pr2.t0_range is None and "t0_range" not in pr2.to_dict()
     with pytest.raises(ConfigError, match=r"^t0_points: only for a free switching time"):
         solve_time_costly(pr2, **opts)
+
+
+def test_the_t0_map_figure_marks_the_optimum(solved):
+    from twostage.plotting.timecostly import FIGURES, figures_time_costly
+
+    _, _, res, _ = solved
+    d = res.to_dict()
+    figs = figures_time_costly(d)
+    assert FIGURES["t0_map"] in figs
+    left, right = [ax for ax in figs[FIGURES["t0_map"]].axes if ax.get_label() != "<colorbar>"][:2]
+    marks = {ln.get_label().split(":")[0]: (ln.get_xdata(), ln.get_ydata()) for ln in left.lines}
+    x, y = marks["optimum"]
+    assert x[0] == pytest.approx(d["t0"]) and y[0] == pytest.approx(d["tf"])
+    x, y = right.lines[0].get_xdata(), right.lines[0].get_ydata()
+    assert list(x) == d["t0_scan"]["t0"] and list(y) == d["t0_scan"]["cost"]
+    fixed = dict(d)
+    for k in ("t0_range", "t0_scan", "t0_search"):
+        fixed.pop(k)
+    assert FIGURES["t0_map"] not in figures_time_costly(fixed)

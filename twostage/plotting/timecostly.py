@@ -14,6 +14,7 @@ configuration (which carries the problem data under ``problem_data``), or a resu
 """
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any, Mapping
@@ -27,7 +28,7 @@ from twostage.plotting._geometry import (Area, areas_of, draw_ellipsoid, ellipse
 from twostage.plotting.series import FILE, figure_time_costly_series
 
 __all__ = ["FIGURES", "ellipse_points", "figure_bisection", "figure_objective", "figure_trajectory",
-           "figure_trajectory_3d", "figures_time_costly", "plot_time_costly", "projected_shape"]
+           "figure_trajectory_3d", "figure_t0_map", "figures_time_costly", "plot_time_costly", "projected_shape"]
 
 #: figure -> PNG file name (the keys of :func:`figures_time_costly`)
 FIGURES = {
@@ -36,6 +37,7 @@ FIGURES = {
     "objective": "fig4_4_objective.png",
     "bisection": "fig4_3_bisection.png",
     "time_series": FILE,
+    "t0_map": "t0_map.png",
 }
 
 
@@ -95,6 +97,27 @@ def _draw_plane(ax, data: Mapping) -> None:
     ax.legend(loc="best", fontsize=8, framealpha=0.9)
 
 
+def _draw_line(ax, data: Mapping) -> None:
+    """p = 1: the position against time, the area and the target as bands ``|y - c| <= r / sqrt(s)``."""
+    area, target = _areas(data)
+    t, xp, t0, pos = _trajectory(data)
+    outer, inner = _split(t, t0)
+    for a, color, name in ((area, OUTER_COLOR, "time-costly area"), (target, INNER_COLOR, "target area")):
+        half = float(a.radius) / math.sqrt(float(np.asarray(a.shape).reshape(-1)[0]))
+        c = float(np.asarray(a.center).reshape(-1)[0])
+        ax.axhspan(c - half, c + half, color=color, alpha=0.12, label=name)
+    ax.plot(t[outer], xp[outer, 0], "-", color=OUTER_COLOR, lw=2, label="outer stage")
+    ax.plot(t[inner], xp[inner, 0], "-", color=INNER_COLOR, lw=2, label="inner stage")
+    ax.plot(t0, float(np.asarray(data["switching_state"])[pos[0]]), "s", color=OUTER_COLOR, ms=8,
+            label=f"switching position (t0 = {t0:g})")
+    ax.plot(float(data["tf"]), float(np.asarray(data["terminal_state"])[pos[0]]), "^", color=INNER_COLOR, ms=9,
+            label=f"terminal position (tf = {data['tf']:.4g})")
+    ax.set_xlabel("time t")
+    ax.set_ylabel(position_label(pos, 0))
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8, framealpha=0.9)
+
+
 def figure_trajectory(result: Any) -> Figure:
     """Fig. 4.5: optimal trajectory in the position plane with the two area boundaries.
 
@@ -102,7 +125,8 @@ def figure_trajectory(result: Any) -> Figure:
     with its own shape, radius and centre: ``problem_data.area``/``target``, else ``D_p``, ``d1``, ``d2``
     at the origin); initial position a circle, switching position a square, terminal position a
     triangle, the centre of an off-centre area a plus. Positions are ``x[position]`` (default the first
-    p states). For p = 3 the x-y projection is drawn (the boundaries are the shadows of the ellipsoids).
+    p states). For p = 3 the x-y projection is drawn (the boundaries are the shadows of the ellipsoids);
+    for p = 1 the position against time, the area and the target as bands.
 
     Parameters
     ----------
@@ -118,7 +142,10 @@ def figure_trajectory(result: Any) -> Figure:
     data = result_dict(result)
     fig = Figure(figsize=(7, 6.5), layout="constrained")
     ax = fig.add_subplot()
-    _draw_plane(ax, data)
+    if len(_trajectory(data)[3]) == 1:
+        _draw_line(ax, data)
+    else:
+        _draw_plane(ax, data)
     ax.set_title(figure_title(data, "Optimal two-stage trajectory", 4, "4.5"))
     return fig
 
@@ -259,6 +286,58 @@ def figure_bisection(result: Any) -> Figure:
     return fig
 
 
+# ----------------------------------------------------------------------------- a free t0
+def figure_t0_map(result: Any) -> Figure:
+    """A free switching time: the cost map ``J*(t0, tf) + phi`` and ``min over tf`` against ``t0``.
+
+    Parameters
+    ----------
+    result : mapping or result
+        The ``result.json`` dict of a ``time_costly`` solve with ``t0_range`` (``t0_scan``, ``t0_search.map``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Left: filled contours of the objective over ``(t0, tf)`` on the scanned grid (NaN where (EP2) failed;
+        the colour range clipped like Fig. 4.4 since the cost blows up as ``tf -> t0``), the best ``tf`` per
+        ``t0`` and the optimum marked.  Right: ``J*(t0) = min over tf`` with the Brent refinements and the optimum.
+    """
+    data = result_dict(result)
+    sc, ts = data["t0_scan"], data["t0_search"]
+    t0 = np.asarray(sc["t0"], dtype=float)
+    tau = np.asarray(ts["map"]["tau"], dtype=float)
+    C = np.array(ts["map"]["cost"], dtype=float)
+    TF = t0[:, None] + tau[None, :]
+    T0 = np.repeat(t0[:, None], len(tau), axis=1)
+    best = float(data["cost_total"])
+    finite = C[np.isfinite(C)]
+    lo, hi = float(min(np.min(finite), best)), _objective_ylim(finite, [best])[1]
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    ax, ax2 = fig.subplots(1, 2, width_ratios=[1.3, 1])
+    levels = np.linspace(lo, hi, 25)
+    cs = ax.contourf(T0, TF, np.clip(C, lo, hi), levels=levels, cmap="viridis")
+    fig.colorbar(cs, ax=ax, label="total cost of (P)")
+    ax.plot(t0, sc["tf"], ".-", color="w", lw=1, ms=4, label="best $t_f$ per $t_0$")
+    ax.plot(data["t0"], data["tf"], "x", color=INNER_COLOR, ms=12, mew=3,
+            label=f"optimum: $t_0$ = {data['t0']:.4f}, $t_f$ = {data['tf']:.4f}")
+    ax.set_xlabel("switching time $t_0$")
+    ax.set_ylabel("terminal time $t_f$")
+    ax.set_title("Cost over $(t_0, t_f)$ (free switching time)")
+    ax.legend(loc="upper left", fontsize=8)
+    ref = ts.get("refined", [])
+    ax2.plot(t0, sc["cost"], "o-", color="k", ms=4, label="best cost over $t_f$, on the $t_0$ grid")
+    if ref:
+        ax2.plot([r["t0"] for r in ref], [r["cost"] for r in ref], ".", color=OUTER_COLOR, ms=6,
+                 label="refinement (Brent)")
+    ax2.plot(data["t0"], best, "x", color=INNER_COLOR, ms=12, mew=3, label=f"optimum, cost {best:.4f}")
+    ax2.set_xlabel("switching time $t_0$")
+    ax2.set_ylabel("best total cost over $t_f$")
+    ax2.set_title("When to enter: " + ("proven" if ts.get("proven") else "global over $t_0$ not proven"))
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(loc="best", fontsize=8)
+    return fig
+
+
 # ----------------------------------------------------------------------------- all
 def figures_time_costly(result: Any) -> dict[str, Figure]:
     """Every Chapter 4 figure of a result, keyed by its PNG file name.
@@ -273,7 +352,8 @@ def figures_time_costly(result: Any) -> dict[str, Figure]:
     dict of str to matplotlib.figure.Figure
         ``fig4_5_trajectory.png``, ``fig4_5_trajectory_3d.png`` (only for p = 3),
         ``fig4_4_objective.png``, ``fig4_3_bisection.png``, ``time_series.png``
-        (:func:`twostage.plotting.series.figure_time_costly_series`), in that order.
+        (:func:`twostage.plotting.series.figure_time_costly_series`), in that order, and ``t0_map.png``
+        (:func:`figure_t0_map`) for a free switching time.
     """
     data = result_dict(result)
     figs = {FIGURES["trajectory"]: figure_trajectory(data)}
@@ -282,6 +362,8 @@ def figures_time_costly(result: Any) -> dict[str, Figure]:
     figs[FIGURES["objective"]] = figure_objective(data)
     figs[FIGURES["bisection"]] = figure_bisection(data)
     figs[FIGURES["time_series"]] = figure_time_costly_series(data)
+    if data.get("t0_range"):
+        figs[FIGURES["t0_map"]] = figure_t0_map(data)
     return figs
 
 
