@@ -19,6 +19,7 @@ import numpy as np
 
 from twostage.campaign.spec import canonical, format_value
 from twostage.campaign.store import MANIFEST_FILE, ROWS_FILE, TrialStore, latest_rows
+from twostage.definitions import DEFINITIONS
 from twostage.errors import ConfigError
 from twostage.jsonio import to_jsonable
 
@@ -212,6 +213,10 @@ def _num(x: float, fmt: str = ".4g") -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
+#: The rate columns of the table, labelled and defined by :data:`twostage.definitions.DEFINITIONS`.
+_RATE_COLUMNS = ("success", "near_boundary", "proper_switch", "target_reached")
+
+
 def format_summary(s: CampaignSummary | Mapping) -> str:
     """The per-cell table (one line per group, then the total when there are several groups).
 
@@ -235,16 +240,15 @@ def format_summary(s: CampaignSummary | Mapping) -> str:
         names, groups, total = list(s["axes"]), s["groups"], s["total"]
     widths = [max([len(n)] + [len(g["labels"][n]) for g in groups]) for n in names]
     head = "  ".join(f"{n:<{w}}" for n, w in zip(names, widths))
-    cols = (f"{'trials':>9} {'success':>8} {'near+tgt':>8} {'proper':>8} {'target':>8} {'errors':>6} "
-            f"{'cost med':>9} {'solve ms':>9}")
+    cols = (f"{'trials':>9} " + " ".join(f"{DEFINITIONS[k].label:>8}" for k in _RATE_COLUMNS)
+            + f" {'errors':>6} {'cost med':>9} {'solve ms':>9}")
     lines = [(head + "  " if head else "") + cols]
     lines.append("-" * len(lines[0]))
 
     def line(lbl: str, st: dict) -> str:
         tr = f"{st['finished']}/{st['planned']}"
-        return (f"{lbl}{tr:>9} {_pct(st['success_rate']):>8} {_pct(st.get('near_boundary_rate')):>8} "
-                f"{_pct(st['proper_switch_rate']):>8} "
-                f"{_pct(st['target_rate']):>8} {st['errors']:>6} {_num(st['cost_median']):>9} "
+        rates = " ".join(f"{_pct(st.get(DEFINITIONS[k].rate)):>8}" for k in _RATE_COLUMNS)
+        return (f"{lbl}{tr:>9} {rates} {st['errors']:>6} {_num(st['cost_median']):>9} "
                 f"{_num(st['solve_ms_median'], '.3g'):>9}")
 
     for g in groups:

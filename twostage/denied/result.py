@@ -285,21 +285,23 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
           f"{_fmt_vec(a['center'], 3)}, r = {a['radius']:g}; target c = {_fmt_vec(t['center'], 3)}, "
           f"r = {t['radius']:g}\n")
     nv = len(W["vertices"]) if W.get("vertices") is not None else W.get("num_vertices")
+    # the norms of the outcome definitions (twostage.definitions): the shorthand's, or the ellipsoids' own
+    dist, term = ("|x_s,p|", "|x_N,p|") if concentric else ("|y_s - c|_S", "|y_N - c_t|_S_t")
     w(f"  W: {wdesc}, {nv} vertices\n")
     w(f"  Monte Carlo: {sim['trials']} trials per run, seed {sim['seed']}, {sim['workers']} worker(s), "
-      f"near boundary: d1 <= |x_s,p| <= d1 + {sim['switch_margin']:g}\n")
+      f"proper switch: d1 <= {dist} <= d1 + {sim['switch_margin']:g}\n")
     for run in data["runs"]:
         s, tm = run["summary"], run["timing"]
         w(f"\n{run['controller']['label']} / {run['sampler_detail']}: {s['trials']} trials, {tm['wall_s']:.1f} s\n")
         w(f"  success (outside + target) {_pct(s['success_rate'])}   near boundary + target "
           f"{_pct(s['near_boundary_rate'])}\n")
-        w(f"  switched outside {_pct(s['outside_rate'])}   near boundary {_pct(s['proper_switch_rate'])}   "
+        w(f"  switched outside {_pct(s['outside_rate'])}   proper switch {_pct(s['proper_switch_rate'])}   "
           f"target {_pct(s['target_rate'])}\n")
         hist = ", ".join(f"{k}: {v}" for k, v in s["switch_step"].items())
         w(f"  switching step    {hist}\n")
         sd, tn, c = s["switch_distance"], s["terminal_norm"], s["cost"]
-        w(f"  switch distance   |x_s,p| - d1: median {_num(sd['median'], '.3f')}, min {_num(sd['min'], '.3f')}, "
-          f"max {_num(sd['max'], '.3f')}; terminal |x_N,p|: max {_num(tn['max'], '.3f')} "
+        w(f"  switch distance   {dist} - d1: median {_num(sd['median'], '.3f')}, min {_num(sd['min'], '.3f')}, "
+          f"max {_num(sd['max'], '.3f')}; terminal {term}: max {_num(tn['max'], '.3f')} "
           f"({'d2' if concentric else 'target radius'} = {pd['target']['radius'] if pd.get('area') else pd['d2']:g})\n")
         w(f"  cost              median {_num(c['median'], '.2f')} (min {_num(c['min'], '.2f')}, "
           f"max {_num(c['max'], '.2f')})\n")

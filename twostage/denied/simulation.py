@@ -47,6 +47,7 @@ from scipy.optimize import linprog
 
 from twostage import _validate as v
 from twostage import parallel
+from twostage.definitions import outcome_flags
 from twostage.defaults import LIMITS, SWITCH_MARGIN
 from twostage.errors import ConfigError, SolverError
 from twostage.sets import Polytope
@@ -447,8 +448,7 @@ def simulate_trial(problem, controller_factory: Callable | None, sampler: Callab
     return TrialRecord(
         index=int(index), controller=getattr(controller, "name", type(controller).__name__),
         sampler=sampler.describe() if hasattr(sampler, "describe") else type(sampler).__name__,
-        success=outside and target, proper_switch=proper, target_reached=target, switched_outside=outside,
-        near_boundary=proper and target,
+        **outcome_flags(switched_outside=outside, proper_switch=proper, target_reached=target),
         switch_step=s,
         switch_reason=f"solver failure: {error}" if error else str(controller.switch_reason),
         switch_distance=float(dist), terminal_norm=float(term),
