@@ -233,7 +233,7 @@ class TimeCostlySolver:
         self._red_omin = float(pr.x0 @ fe.Fm @ pr.x0)
         self._red_CF = CF
 
-    def reduced_data(self, tf: float):
+    def reduced_data(self, tf: float, escale: str = "q0"):
         """(EP2) reduced to the positions: the variables ``v = (y0, e) / u`` (``2p`` of them, ``u`` the area's
         radius), ``y0 = C r0`` the switching position and ``e`` the standardised deviation of the terminal
         position ``yf = C rf`` from its best value given ``y0``.
@@ -249,6 +249,8 @@ class TimeCostlySolver:
         conditional covariance, a sum of PSD terms), ``a = C Phi m0 - K C m0``.  The objective matrix is
         ``blkdiag((2 S00)^-1, I)`` (``p x p`` blocks): (EP2) has ``2p`` unknowns whatever ``n``, and its
         conditioning is that of the positions, not of ``Xi3`` (e.g. ``cond Xi3 = 5e10`` at n = 40).
+        ``e = u s v1`` with ``s`` a power of two: ``escale="q0"`` gives both blocks of the objective one size,
+        ``"T"`` the target constraint a unit coefficient in ``v1`` (:meth:`_solve_reduced` tries both).
 
         Returns
         -------
@@ -281,7 +283,11 @@ class TimeCostlySolver:
         Z = np.zeros((p, p))
         # e = u s v1 with s^2 a power of two near the mean diagonal of W00: both blocks of Q0 of one size (the
         # outer and inner cost scales differ by 1e12 at t0 = 1e-4)
-        s = float(2.0 ** round(0.5 * math.log2(float(np.mean(np.diag(W00))))))
+        # escale "T": e = u s v1 with sqrt(2) s Lc of unit size (the target constraint unit-scaled in v1)
+        if escale == "q0":
+            s = float(2.0 ** round(0.5 * math.log2(float(np.mean(np.diag(W00))))))
+        else:
+            s = float(2.0 ** round(-math.log2(math.sqrt(2.0) * float(np.max(np.abs(np.diag(Lc)))))))
         Q0 = u * u * np.block([[W00, Z], [Z, s * s * np.eye(p)]])
         b0 = np.concatenate([-u * (W00 @ mu0), np.zeros(p)])
         const = float(mu0 @ W00 @ mu0) + self._red_omin
@@ -289,7 +295,7 @@ class TimeCostlySolver:
         T = np.hstack([u * K, np.sqrt(2.0) * u * s * Lc])
         S2, cc = np.asarray(pr.target.shape, dtype=float), np.asarray(pr.target.center, dtype=float) - a
         Q2, b2, c2 = T.T @ S2 @ T, -T.T @ (S2 @ cc), float(cc @ S2 @ cc) - pr.target.radius ** 2
-        aux = {"Phi": Phi, "Fd": Fd, "CFd": CFd, "Lc": Lc, "K": K, "mu0": mu0, "u": u, "s": s}
+        aux = {"Phi": Phi, "Fd": Fd, "CFd": CFd, "Lc": Lc, "K": K, "mu0": mu0, "u": u, "s": s, "escale": escale}
         return (Q0, b0, Q1, b1, c1, Q2, b2, c2), const, aux
 
     def _recover_reduced(self, v: np.ndarray, aux: dict):
@@ -436,18 +442,29 @@ class TimeCostlySolver:
         """(EP2) at ``tf`` in the reduced form of :meth:`reduced_data` (``path`` ``"reduced"``, or
         ``"reduced_fallback"`` when the IPOPT multi-start answered)."""
         pr, sysm = self.problem, self.problem.system
-        try:
-            data, const, aux = self.reduced_data(tf)
-        except np.linalg.LinAlgError as exc:
-            raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}): the covariance of the terminal "
-                              f"position is singular in double precision ({exc}): check the scale of R and T"
+        first_error, res, aux, const = None, None, None, 0.0
+        for escale in ("q0", "T"):   # the second scaling of v1 only when the first is not certified
+            try:
+                data, c_, a_ = self.reduced_data(tf, escale)
+            except np.linalg.LinAlgError as exc:
+                raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}): the covariance of the "
+                                  f"terminal position is singular in double precision ({exc}): check the scale of R "
+                                  "and T") from None
+            try:
+                r_ = solve_qc2qp_boundary(*data, scales=(pr.area.radius ** 2, pr.target.radius ** 2),
+                                          solver=self.qc2qp_solver, fast=self.fast,
+                                          warm_start=self._last_mu_red if escale == "q0" else None)
+            except (SolverError, ConfigError) as exc:
+                first_error = first_error or exc
+                continue
+            if res is None or (r_.strong_duality and not res.strong_duality):
+                res, aux, const = r_, a_, c_
+            if res.strong_duality:
+                break
+        if res is None:
+            raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}, reduced form): {first_error}"
                               ) from None
-        try:
-            res = solve_qc2qp_boundary(*data, scales=(pr.area.radius ** 2, pr.target.radius ** 2),
-                                       solver=self.qc2qp_solver, fast=self.fast, warm_start=self._last_mu_red)
-        except (SolverError, ConfigError) as exc:
-            raise SolverError(f"(EP2) at tf = {tf:.9g} (tf - t0 = {tf - pr.t0:.3g}, reduced form): {exc}") from None
-        if res.method == "dual_newton":
+        if res.method == "dual_newton" and aux["escale"] == "q0":
             self._last_mu_red = res.dual_multipliers  # the reduced form's own (other variables, other scale)
         r0, rf, cost_outer, cost_inner, nu, g = self._recover_reduced(res.y, aux)
         dcost = float(nu @ sysm.A @ rf - 0.5 * nu @ self.G @ nu)
@@ -630,6 +647,11 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
     SolverError
         (EP2) failed at every scan point, or the simulation of the optimal controls failed.
     """
+    if problem.x_ref is not None:      # a reference state: the same problem in the deviation x - x_ref
+        from twostage.timecostly.reference import solve_with_reference
+        return solve_with_reference(problem, solve_time_costly, tolerance=tolerance, scan_points=scan_points,
+                                    qc2qp_solver=qc2qp_solver, tf_rtol=tf_rtol, tf_budget=tf_budget,
+                                    t0_points=t0_points)
     if problem.t0_range is not None:   # a free switching time: the (t0, tf) search of free_t0
         from twostage.timecostly.free_t0 import solve_free_t0
         return solve_free_t0(problem, tolerance=tolerance, scan_points=scan_points, qc2qp_solver=qc2qp_solver,
