@@ -19,6 +19,7 @@ import numpy as np
 from twostage import _validate as v
 from twostage.defaults import TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError, SolverError
+from twostage.options import check_option, check_options
 from twostage.linear.lq import (OuterCost, free_end_matrices, gramian_factor, gramian_psd_factor,
                                gramian_psd_factor_scaled, hamiltonian_matrix, outer_cost_matrices,
                                reachability_gramian, transition_matrix)
@@ -66,7 +67,7 @@ class TimeCostlySolver:
         if ep2_form not in ("auto", "qc2qp", "reduced"):
             raise ConfigError(f"ep2_form: must be 'auto', 'qc2qp' or 'reduced', got {ep2_form!r}")
         self.problem = problem
-        self.qc2qp_solver = qc2qp_solver
+        self.qc2qp_solver = check_option("qc2qp_solver", qc2qp_solver)
         self.general = ep2_form == "qc2qp" or not problem.p4_structure
         self.fast = bool(fast)
         sysm = problem.system
@@ -659,12 +660,11 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
                              **({} if t0_points is None else {"t0_points": t0_points}))
     if t0_points is not None:
         raise ConfigError("t0_points: only for a free switching time (t0 given as a range (min, max))")
-    if scan_points < 2:
-        raise ConfigError(f"scan_points: must be at least 2, got {scan_points}")
-    tol = v.positive_scalar(tolerance, "tolerance")
-    tf_rtol = v.positive_scalar(tf_rtol, "tf_rtol")
-    if isinstance(tf_budget, bool) or not isinstance(tf_budget, (int, np.integer)) or tf_budget < 0:
-        raise ConfigError(f"tf_budget: must be a non-negative integer, got {tf_budget!r}")
+    # every option checked before any work, by the same check as the YAML's solver section (twostage.options)
+    opts = check_options(tolerance=tolerance, scan_points=scan_points, qc2qp_solver=qc2qp_solver, tf_rtol=tf_rtol,
+                         tf_budget=tf_budget)
+    tol, scan_points, qc2qp_solver = opts["tolerance"], opts["scan_points"], opts["qc2qp_solver"]
+    tf_rtol, tf_budget = opts["tf_rtol"], opts["tf_budget"]
     t_start = time.perf_counter()
     solver = TimeCostlySolver(problem, qc2qp_solver=qc2qp_solver)
     sysm = problem.system
