@@ -47,3 +47,53 @@ def test_limit_is_configurable(monkeypatch):
 def test_the_example_fits():
     kw, options = parse_settings(_ch6())
     assert kw["facets"] >= 3 and options["trials"] >= 1
+
+
+# ----------------------------------------------------------------------------- the same estimates from Python
+@pytest.mark.parametrize("field, value, key", [
+    ("facets", 10_000_000, "facets"),
+    ("ident_duration", 1e9, "ident_duration"),
+])
+def test_python_constructor_refuses_before_work(field, value, key, monkeypatch):
+    import dataclasses
+
+    from twostage.quadrotor import problem as qp
+    from twostage.quadrotor.settings import ExperimentSettings
+
+    monkeypatch.setattr(qp.QuadrotorDeniedAreaProblem, "_identify",
+                        lambda self: (_ for _ in ()).throw(AssertionError("identification started")))
+    st = dataclasses.replace(ExperimentSettings(), **{field: value})
+    with pytest.raises(ts.ConfigError, match=rf"^{key}: the run would need about .* over the limit"):
+        ts.QuadrotorDeniedAreaProblem(st)
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(trials=10 ** 9), r"^trials: must be at most 1000000, got 1000000000$"),
+    (dict(trials=0), r"^trials: must be at least 1, got 0$"),
+    (dict(seed=-1), r"^seed: must be at least 0, got -1$"),
+    (dict(workers=10 ** 5), r"^workers: must be at most 1024"),
+])
+def test_python_flights_refused_before_any_flight(kw, message, monkeypatch):
+    """The counts of solve_quadrotor_denied_area as the YAML's simulation keys, before any flight (a problem
+    object without its built parts: nothing else of it is read before the checks)."""
+    from twostage.quadrotor import experiment
+    from twostage.quadrotor.settings import ExperimentSettings
+
+    monkeypatch.setattr(experiment, "run_tasks", lambda *a, **k: (_ for _ in ()).throw(AssertionError("flew")))
+    pr = object.__new__(ts.QuadrotorDeniedAreaProblem)
+    pr.settings = ExperimentSettings()
+    with pytest.raises(ts.ConfigError, match=message):
+        ts.solve_quadrotor_denied_area(pr, **kw)
+
+
+def test_python_flight_logs_estimate(monkeypatch):
+    import dataclasses
+
+    from twostage.quadrotor import experiment
+    from twostage.quadrotor.settings import ExperimentSettings
+
+    monkeypatch.setattr(experiment, "run_tasks", lambda *a, **k: (_ for _ in ()).throw(AssertionError("flew")))
+    pr = object.__new__(ts.QuadrotorDeniedAreaProblem)
+    pr.settings = dataclasses.replace(ExperimentSettings(), hold_time=1e5)   # 5e6 samples per flight
+    with pytest.raises(ts.ConfigError, match=r"^Ts: the run would need about .*5e\+06 samples per flight x 100 flights"):
+        ts.solve_quadrotor_denied_area(pr, trials=100)

@@ -17,7 +17,7 @@ from twostage.config.schema import (Choice, Const, Either, Flag, Integer, Matrix
                                     check_problem)
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
-from twostage.workload import check_memory
+from twostage.workload import check_quadrotor
 from twostage.quadrotor.p9 import BACKENDS
 from twostage.quadrotor.problem import QuadrotorDeniedAreaProblem
 from twostage.quadrotor.settings import NOISE_FIELDS, PROBLEM, SIMULATION, ExperimentSettings
@@ -226,20 +226,14 @@ def parse_settings(cfg: Mapping) -> tuple[dict, dict]:
     return kw, options
 
 
+#: ExperimentSettings field -> the key path the estimates name (twostage.workload.check_quadrotor)
+_WORK_KEYS = {"facets": "inner.facets", "Ts": "timing.Ts", "ident_duration": "model.identification.duration",
+              "trials": "simulation.trials"}
+
+
 def _check_work(kw: dict, options: dict, Ns: int, N: int) -> None:
-    """Estimates of the memory before any work (:mod:`twostage.workload`): the dense (P9) of ``2 (N - Ns)``
-    unknowns and ``facets`` rows with its generated code (~40 bytes per stored number), the flight logs (~64
-    numbers per sample and flight), the five identification flights (~200 numbers per 0.02 s sample)."""
-    unknowns = 2 * (N - Ns)
-    hessian, rows = float(unknowns) ** 2, float(kw["facets"]) * unknowns
-    key = "inner.facets" if rows > hessian else "timing.Ts"
-    check_memory(key, 40.0 * (hessian + rows), f"(P9) with {unknowns} unknowns and {kw['facets']} facet rows")
-    samples = (kw["terminal_time"] + kw["hold_time"]) / kw["Ts"]
-    check_memory("timing.Ts", 8.0 * 64 * samples * options["trials"],
-                 f"{samples:.3g} samples per flight x {options['trials']} flights")
-    if kw["model_source"] == "identified":
-        check_memory("model.identification.duration", 8.0 * 200 * 5 * kw["ident_duration"] / 0.02,
-                     f"five identification flights of {kw['ident_duration']:g} s")
+    """Estimates of the memory before any work (:func:`twostage.workload.check_quadrotor`)."""
+    check_quadrotor(kw, trials=options["trials"], keys=_WORK_KEYS)
 
 
 def build_quadrotor_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[QuadrotorDeniedAreaProblem, dict]:

@@ -11,18 +11,21 @@ Its configuration (``problem: quadrotor_denied_area``) is read by :mod:`twostage
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any
 
 import numpy as np
 
 from twostage.errors import ConfigError
+from twostage.options import check_option
 from twostage.parallel import ExecutorError, Interrupted, Setup, run_tasks
 from twostage.quadrotor.p9_timing import time_solves
 from twostage.quadrotor.problem import QuadrotorDeniedAreaProblem, TrialRecord
 from twostage.quadrotor.result import QuadrotorDeniedAreaResult
 from twostage.quadrotor.settings import SIMULATION
 from twostage.results import PartialResult
+from twostage.workload import check_quadrotor
 
 __all__ = ["solve_quadrotor_denied_area"]
 
@@ -78,10 +81,10 @@ def solve_quadrotor_denied_area(problem: QuadrotorDeniedAreaProblem, *, trials: 
     """
     if not isinstance(problem, QuadrotorDeniedAreaProblem):
         raise ConfigError("problem: must be a QuadrotorDeniedAreaProblem (see build_quadrotor_denied_area)")
-    for key, val, lo in (("trials", trials, 1), ("seed", seed, 0), ("workers", workers, 1)):
-        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
-            raise ConfigError(f"{key}: must be an integer >= {lo}, got {val!r}")
-    trials, seed, workers = int(trials), int(seed), int(workers)
+    # the counts checked as the YAML's simulation keys, and the flight logs' memory, before any flight
+    trials, seed, workers = (check_option(k, val) for k, val in (("trials", trials), ("seed", seed),
+                                                                 ("workers", workers)))
+    check_quadrotor(dataclasses.asdict(problem.settings), trials=trials)
     tasks = list(enumerate(np.random.SeedSequence(seed).spawn(trials)))
     start, finish = getattr(progress, "start", None), getattr(progress, "finish", None)
     if start is not None:

@@ -122,6 +122,7 @@ API
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -133,6 +134,7 @@ from twostage.errors import ConfigError, SolverError
 from twostage.jsonio import to_jsonable
 from twostage.linear import DiscreteLQ
 from twostage.qc2qp import solve_p4
+from twostage.workload import check_quadrotor
 from twostage.quadrotor import sysid
 from twostage.quadrotor.controllers import PositionGains, Vehicle, ardrone
 from twostage.quadrotor.flight import FlightLog, simulate_flight, two_stage_reference
@@ -384,6 +386,7 @@ class QuadrotorDeniedAreaProblem:
         if not isinstance(settings, ExperimentSettings):
             raise ConfigError(f"settings: must be an ExperimentSettings, got {type(settings).__name__}")
         self.settings = st = settings
+        check_quadrotor(dataclasses.asdict(st))       # the memory estimates before anything is built
         t0 = time.perf_counter()
         self.noise = st.sensor_noise()
         self._identify()
