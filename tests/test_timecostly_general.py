@@ -221,7 +221,7 @@ def test_velocity_first_state_order_gives_the_thesis_numbers(results):
     assert np.allclose(res.solution.r0[perm], ref.r0, atol=1e-8)
     assert np.allclose(res.solution.rf[perm], ref.rf, atol=1e-8)
     assert res.to_dict()["problem_data"]["position"] == [2, 3]
-    assert "p = 2 position coordinates (states 2, 3)" in res.summary()
+    assert "p = 2 position coordinates y = (x2, x3)" in res.summary()
 
 
 # ----------------------------------------------------------------------------- (EP2) at fixed tf

@@ -277,7 +277,8 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
     concentric = pd.get("d1") is not None
     radii = (f"d1 = {pd['d1']:g}, d2 = {pd['d2']:g}" if concentric else
              f"area radius {pd['area']['radius']:g}, target radius {pd['target']['radius']:g}")
-    w(f"  n = {pd['n']}, p = {pd['p']}, Ts = {pd['Ts']:g}, {radii}, "
+    used = ", ".join(f"x{i}" for i in pd.get("position", range(pd["p"])))
+    w(f"  n = {pd['n']}, p = {pd['p']} (y = ({used})), Ts = {pd['Ts']:g}, {radii}, "
       f"Ns_max = {pd['Ns_max']}, inner_steps = {pd['inner_steps']}, x0 = {_fmt_vec(pd['x0'], 3)}\n")
     if not concentric or list(pd.get("position", range(pd["p"]))) != list(range(pd["p"])):
         a, t = pd["area"], pd["target"]

@@ -315,8 +315,8 @@ def summarize_time_costly(data: Mapping, out: TextIO) -> None:
     pos = pd.get("position")
     p = len(pos) if pos else n // 2
     if T is not None:
-        which = "" if not pos or list(pos) == list(range(n // 2)) and n == 2 * p else \
-            f" (states {', '.join(str(i) for i in pos)})"
+        used = pos if pos else range(p)          # the position coordinates y = C x, by state index
+        which = f" y = ({', '.join(f'x{i}' for i in used)})"
         w(f"  n = {n} states, p = {p} position coordinates{which}, switching time t0 = {t0:g}, "
           f"tf in ({t0:g}, {t0 + float(T):g}]\n")
     if pd.get("D_p") is None and pd.get("area") and pd.get("target"):
