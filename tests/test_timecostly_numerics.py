@@ -105,15 +105,24 @@ def two_stage_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int) 
     n, m = B.shape
     C = pr.selector
     p = C.shape[0]
-    Ad1, Bd1, M1 = _interval_matrices(A, B, Q, R, pr.t0 / N1)
-    Ad2, Bd2, M2 = _interval_matrices(A, B, np.zeros_like(Q), R, (tf - pr.t0) / N2)
+    if np.ndim(N1) == 0:  # uniform meshes
+        h1, h2 = np.full(N1, pr.t0 / N1), np.full(N2, (tf - pr.t0) / N2)
+    else:                 # the interval lengths of each stage (graded meshes for stiff data)
+        h1, h2 = np.asarray(N1, dtype=float), np.asarray(N2, dtype=float)
+    N1, N2 = len(h1), len(h2)
+    mats = {}
+    for h, Qs in [(h, Q) for h in h1] + [(h, np.zeros_like(Q)) for h in h2]:
+        key = (float(h), bool(np.any(Qs)))
+        if key not in mats:
+            mats[key] = _interval_matrices(A, B, Qs, R, h)
+    steps = [mats[(float(h), bool(np.any(Q)))] for h in h1] + [mats[(float(h), False)] for h in h2]
     N = N1 + N2
     blk = n + m
     nz = (N + 1) * n + N * m
-    Hs = sp.block_diag([sp.csr_matrix(M1)] * N1 + [sp.csr_matrix(M2)] * N2 + [sp.csr_matrix((n, n))], format="csr")
+    Hs = sp.block_diag([sp.csr_matrix(st[2]) for st in steps] + [sp.csr_matrix((n, n))], format="csr")
     rows, cols, vals = [], [], []
     for k in range(N):
-        Ad, Bd = (Ad1, Bd1) if k < N1 else (Ad2, Bd2)
+        Ad, Bd = steps[k][0], steps[k][1]
         step = np.hstack([-Ad, -Bd, np.eye(n)])       # x_{k+1} - Ad x_k - Bd u_k = 0
         r_i, c_j = np.nonzero(np.ones_like(step))
         rows.append(k * n + r_i)
@@ -143,7 +152,11 @@ def ep2_by_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int, gri
     Returns ``(J*, y0)`` (the cost without the time term, and the best switching position)."""
     from scipy.optimize import minimize_scalar
 
-    T1, T2 = two_stage_transcription(pr, tf, N1, N2), two_stage_transcription(pr, tf, 2 * N1, 2 * N2)
+    if np.ndim(N1) == 0:
+        T1, T2 = two_stage_transcription(pr, tf, N1, N2), two_stage_transcription(pr, tf, 2 * N1, 2 * N2)
+    else:                 # every interval halved
+        T1 = two_stage_transcription(pr, tf, N1, N2)
+        T2 = two_stage_transcription(pr, tf, np.repeat(np.asarray(N1) / 2, 2), np.repeat(np.asarray(N2) / 2, 2))
     T = (4 * T2 - T1) / 3
     n, p = pr.system.n, pr.p
     x0 = np.asarray(pr.x0, dtype=float)
@@ -175,6 +188,12 @@ def ep2_by_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int, gri
                 lo, hi = (mid, hi) if out(yf_of(mid)) > 0 else (lo, mid)
             yf = yf_of(hi)
         return base + float(yf @ H @ yf + 2 * g @ yf)
+
+    if p == 1:  # the boundary is two points
+        pts = [a.center + a.radius * La @ [sg] for sg in (-1.0, 1.0)]
+        vals = [inner(y) for y in pts]
+        k = int(np.argmin(vals))
+        return vals[k], pts[k]
 
     def val(th):
         return inner(a.center + a.radius * La @ [np.cos(th), np.sin(th)])
@@ -264,3 +283,138 @@ def test_propagation_check_catches_a_wrong_switching_state(n40_result):
     sol = dc_replace(res.solution, r0=res.solution.r0 + 1e-4)
     tr = propagate(res.problem, sol)
     assert tr.switch_error > 1e-6
+
+
+def riccati_reference(pr: TimeCostlyProblem, tf: float, grid: int = 120) -> float:
+    """``J*(tf)`` with the outer-stage matrices of the Riccati route (4.33) (CVODES, independent of the
+    exponential, ARE and free-end routes) and the switching position scanned over the area's boundary (each
+    switching position: the rest convex, solved exactly)."""
+    from scipy.optimize import minimize_scalar
+    from test_timecostly_general import _convex_given_switch
+    from twostage.linear.riccati import riccati_outer_cost_matrices
+
+    s = TimeCostlySolver(pr, ep2_form="qc2qp")
+    s.outer = riccati_outer_cost_matrices(pr.system.A, pr.system.B, pr.Q, pr.R, pr.t0)
+    (Q0, b0, _, _, _, Q2, b2, c2), _, _ = s.ep2_data(tf)
+    a, idx = pr.area, np.array(pr.position)
+    La = np.linalg.inv(np.linalg.cholesky(a.shape)).T
+
+    def val(th):
+        return _convex_given_switch(Q0, b0, Q2, b2, c2, idx, a.center + a.radius * La @ [np.cos(th), np.sin(th)])
+
+    ths = np.linspace(0.0, 2 * np.pi, grid, endpoint=False)
+    vals = [val(t) for t in ths]
+    k, h = int(np.argmin(vals)), ths[1] - ths[0]
+    r = minimize_scalar(val, bounds=(ths[k] - h, ths[k] + h), method="bounded", options={"xatol": 1e-12})
+    x0 = np.asarray(pr.x0, dtype=float)
+    return min(float(r.fun), vals[k]) + float(x0 @ s.outer.Xi1 @ x0)
+
+
+def graded_mesh(length: float, h_min: float, ratio: float = 1.1, h_max: float | None = None) -> np.ndarray:
+    """Interval lengths over ``[0, length]`` growing geometrically from ``h_min`` at both ends (boundary layers
+    of stiff optimal arcs) up to ``h_max``."""
+    h_max = length / 100 if h_max is None else h_max
+    side, h = [], h_min
+    while sum(side) + h < 0.5 * length and h < h_max:
+        side.append(h)
+        h *= ratio
+    mid = length - 2 * sum(side)
+    k = max(1, int(np.ceil(mid / h_max)))
+    return np.concatenate([side, np.full(k, mid / k), side[::-1]])
+
+
+def thesis_problem(**over) -> TimeCostlyProblem:
+    """The thesis's Chapter 4 problem (double integrator in the plane), with overrides."""
+    from test_timecostly_general import double_integrator
+    kw = dict(system=double_integrator(2), Q=1, R=1, D_p=1, d1=4.0, d2=1.0, x0=[8.0, -3.0, 0.0, 2.0], t0=3.0, T=2.0,
+              time_cost=[0, 200])
+    kw.update(over)
+    return TimeCostlyProblem(**kw)
+
+
+def chain_problem(n: int = 10) -> TimeCostlyProblem:
+    A = np.diag(np.ones(n - 1), 1)
+    B = np.zeros((n, 1))
+    B[-1, 0] = 1.0
+    return thesis_problem(system=LTISystem(A, B), position=[0], x0=[8.0] + [0.0] * (n - 1))
+
+
+#: The issue's numerical-range cases: the problem and the smallest interval of the transcription's graded mesh.
+RANGE_CASES = {
+    "R1e-8": (lambda: thesis_problem(R=1e-8), 1e-6),
+    "Q1e12": (lambda: thesis_problem(Q=1e12), 1e-8),
+    "t0_1e-4": (lambda: thesis_problem(t0=1e-4), 1e-8),
+    "chain10": (chain_problem, 1e-3),
+}
+
+
+def geometry_problem(eps: float = 1e-6) -> TimeCostlyProblem:
+    return thesis_problem(d1=4.0 * eps, d2=1.0 * eps, x0=[8.0 * eps, -3.0 * eps, 0.0, 2.0 * eps])
+
+
+def transcription_at(pr: TimeCostlyProblem, tf: float, h_min: float) -> float:
+    """``J*(tf)`` by the graded-mesh direct transcription (every interval halved for Richardson)."""
+    tau = tf - pr.t0
+    m1 = graded_mesh(pr.t0, min(h_min, pr.t0 / 1000), 1.1, min(pr.t0 / 50, 0.015))
+    m2 = graded_mesh(tau, min(h_min, tau / 1000), 1.1, min(tau / 50, 0.015))
+    return ep2_by_transcription(pr, tf, m1, m2, grid=72)[0]
+
+
+@pytest.fixture(scope="module")
+def range_results():
+    """The full solves of the numerical-range cases (a small search: the proof is tested elsewhere), shared."""
+    return {k: solve_time_costly(make(), scan_points=32, tf_budget=0) for k, (make, _) in RANGE_CASES.items()}
+
+
+@pytest.mark.parametrize("case", list(RANGE_CASES))
+def test_numerical_range_answers_against_a_graded_transcription(case, range_results):
+    """R = 1e-8 (Hamiltonian rates 1e4), Q = 1e12 (1e6), t0 = 1e-4 (outer and inner cost scales 1e12 apart), a
+    chain of 10 integrators (gramian condition > 1e30): each answered, certified at the reported tf, its checks
+    pass (the exact propagation where CVODES cannot follow), and its cost equals a direct transcription on a
+    graded mesh (boundary layers of the stiff arcs resolved; reached 4.5e-10, 5.4e-10, 1.2e-9, 2e-8)."""
+    res = range_results[case]
+    ch = res.checks()
+    assert ch["ok"], ch
+    assert res.strong_duality
+    ref = transcription_at(res.problem, res.tf, RANGE_CASES[case][1])
+    assert res.solution.cost == pytest.approx(ref, rel=1e-7)
+
+
+def test_stiff_weights_are_checked_by_the_exact_propagation(range_results):
+    """R = 1e-8: the CVODES simulation of the controls cannot follow (it was the old 'needs a milder ratio of Q
+    and R' error); the check used is the matrix-exponential propagation, and the summary says so."""
+    res = range_results["R1e-8"]
+    assert res.checks()["simulation"] == "expm"
+    assert "matrix-exponential propagation" in res.summary()
+
+
+@pytest.mark.parametrize("eps", [1e-6, 1e3])
+def test_geometry_scale_invariance(eps):
+    """States and areas scaled by eps: J*(tf) scales by eps^2 exactly (a linear problem), at fixed tf."""
+    base, scaled = thesis_problem(), thesis_problem(d1=4.0 * eps, d2=1.0 * eps,
+                                                   x0=[8.0 * eps, -3.0 * eps, 0.0, 2.0 * eps])
+    for tf in (3.001, 3.3, 4.5):
+        a, b = TimeCostlySolver(base).solve(tf), TimeCostlySolver(scaled).solve(tf)
+        assert b.p4.strong_duality
+        assert b.cost == pytest.approx(eps * eps * a.cost, rel=1e-9)
+        assert np.allclose(b.r0, eps * a.r0, rtol=1e-5, atol=1e-9 * eps)   # tf = 3.001: r0 to ~1e-7
+
+
+def test_weight_scale_invariance():
+    """Q and R scaled by c: J*(tf) scales by c (c = 1e12: the outer and inner stage both stiff-free)."""
+    c = 1e12
+    for tf in (3.2, 4.0):
+        a, b = TimeCostlySolver(thesis_problem()).solve(tf), TimeCostlySolver(thesis_problem(Q=c, R=c)).solve(tf)
+        assert b.p4.strong_duality and b.cost == pytest.approx(c * a.cost, rel=1e-9)
+
+
+def test_scaled_geometry_at_its_optimum_against_a_graded_transcription():
+    """The geometry scaled by 1e-6 (equivalently: the time cost 2e14 times dearer): the optimum is 1.25e-3 after
+    t0 (found by the full search: tf = 3.00125, cost 0.2500054); (EP2) there is certified in the reduced form
+    and equals the transcription.  (A point with cost 0.00697 once reported as 'proven' was an infeasible IPOPT
+    answer: such points are no longer upper bounds.)"""
+    pr = geometry_problem()
+    sol = TimeCostlySolver(pr).solve(3.00125)
+    assert sol.p4.strong_duality
+    assert sol.cost == pytest.approx(transcription_at(pr, 3.00125, 1e-7), rel=1e-7)
+    assert sol.objective == pytest.approx(0.2500054, rel=1e-6)

@@ -26,7 +26,7 @@ from twostage.linear.outer_cost import FreeEndCost, OuterCost
 from twostage.linear.riccati import riccati_outer_cost_matrices, riccati_solution
 
 __all__ = ["OuterCost", "FreeEndCost", "MAX_E12_CONDITION", "transition_matrix", "reachability_gramian", "gramian_factor",
-           "gramian_psd_factor", "gramian_psd_factor_scaled", "free_end_matrices",
+           "gramian_psd_factor", "gramian_psd_factor_scaled", "closed_loop_gramian_factor", "free_end_matrices",
            "hamiltonian_matrix",
            "outer_cost_matrices", "outer_cost_matrices_closed_form", "outer_cost_matrices_are", "MAX_RICCATI_N", "outer_cost_matrices_grid", "outer_costate0",
            "outer_feedback_gains", "inner_cost", "inner_control"]
@@ -245,6 +245,40 @@ def outer_cost_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarr
     return riccati_outer_cost_matrices(A, B, Q, R, t0)
 
 
+def closed_loop_gramian_factor(Acl: np.ndarray, B: np.ndarray, R: np.ndarray, t0: float,
+                               Phi: np.ndarray) -> np.ndarray:
+    """A factor ``L`` (``Gamma = L L^T``) of the gramian of a stable ``(Acl, B, R)`` over ``t0``, ``Phi = expm(Acl t0)``.
+
+    For moderate ``|Acl| t0`` :func:`gramian_factor` (Van Loan, equilibrated); for stiff ones (``|Acl| t0 > 30``,
+    where that exponential overflows) ``Gamma = Gamma_inf - Phi Gamma_inf Phi^T`` with the Lyapunov solution
+    ``Gamma_inf`` computed in equilibrated coordinates: a Bartels-Stewart solution is accurate relative to the
+    largest entry only, and the entries of a stiff closed loop's gramian span many orders (e.g. 5e-13 and 5e-7 for
+    the double integrator with ``Q = 1e12``: the small one was 2e-5 off without the rescaling).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        ``Gamma`` is not numerically positive definite.
+    """
+    if np.linalg.norm(Acl, 2) * t0 <= 30.0:
+        return gramian_factor(Acl, B, R, t0)
+    n = Acl.shape[0]
+    G = B @ np.linalg.solve(R, B.T)
+    sc = np.ones(n)
+    Gi = _sym(sla.solve_continuous_lyapunov(Acl, -G))
+    for _ in range(_EQUILIBRATION_STEPS):
+        d = np.diag(Gi)
+        if np.all(np.abs(d - 1.0) < 0.5) or not np.all(np.isfinite(d)):
+            break
+        sc = sc * np.sqrt(np.maximum(np.abs(d), np.finfo(float).tiny / np.finfo(float).eps))
+        Gi = _sym(sla.solve_continuous_lyapunov(Acl * (1.0 / sc)[:, None] * sc[None, :], -G / np.outer(sc, sc)))
+    Phib = Phi * (1.0 / sc)[:, None] * sc[None, :]
+    Gam = _sym(Gi - Phib @ Gi @ Phib.T)
+    d = np.sqrt(np.abs(np.diag(Gam)))
+    d[d == 0] = 1.0
+    return (sc * d)[:, None] * np.linalg.cholesky(Gam / np.outer(d, d))
+
+
 def outer_cost_matrices_are(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
                             t0: float) -> OuterCost | str:
     """``Xi1, Xi2, Xi3`` of (4.31) through the stabilising solution ``X`` of the algebraic Riccati equation.
@@ -287,14 +321,7 @@ def outer_cost_matrices_are(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.n
     try:
         with np.errstate(all="ignore"):
             Phi = sla.expm(Acl * t0)
-            if np.linalg.norm(Acl, 2) * t0 <= 30.0:
-                L = gramian_factor(Acl, B, R, t0)
-            else:
-                Ginf = sla.solve_continuous_lyapunov(Acl, -G)
-                Gam = _sym(Ginf - Phi @ Ginf @ Phi.T)
-                d = np.sqrt(np.abs(np.diag(Gam)))
-                d[d == 0] = 1.0
-                L = d[:, None] * np.linalg.cholesky(Gam / np.outer(d, d))
+            L = closed_loop_gramian_factor(Acl, B, R, t0, Phi)
     except (np.linalg.LinAlgError, ValueError):
         return (f"the gramian of (A, B) over t0 = {t0:g} has a condition number beyond 1e16 (some directions of the "
                 "state cost over 1e16 times more than others to reach): the model (A, B) or t0 is beyond double "
@@ -350,14 +377,7 @@ def free_end_matrices(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray
             if not (np.all(np.isfinite(X)) and np.max(np.linalg.eigvals(Acl).real) < 0):
                 raise ValueError("no stabilising solution")
             Phi = sla.expm(Acl * t0)
-            if np.linalg.norm(Acl, 2) * t0 <= 30.0:
-                L = gramian_factor(Acl, B, R, t0)
-            else:
-                Ginf = sla.solve_continuous_lyapunov(Acl, -G)
-                Gam = _sym(Ginf - Phi @ Ginf @ Phi.T)
-                d = np.sqrt(np.abs(np.diag(Gam)))
-                d[d == 0] = 1.0
-                L = d[:, None] * np.linalg.cholesky(Gam / np.outer(d, d))
+            L = closed_loop_gramian_factor(Acl, B, R, t0, Phi)
             U = np.linalg.cholesky(_sym(np.eye(n) - L.T @ X @ L))
             F = sla.solve_triangular(U, L.T, lower=True).T          # L U^-T
             N = np.linalg.solve(np.eye(n) - L @ (L.T @ X), Phi)

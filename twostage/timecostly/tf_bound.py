@@ -452,8 +452,12 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
             return -math.inf
         # the certified bound in the units of F: the objective less the (EP2) gap (value - dual bound), the
         # same for the full (P4), the general QC2QP and the reduced form (whose constants differ)
-        gap = s.p4.value - s.p4.dual_bound
-        lo = s.objective - max(gap, 0.0) if np.isfinite(s.p4.dual_bound) else -math.inf
+        if not np.isfinite(s.p4.dual_bound):
+            lo = -math.inf
+        elif s.path.startswith("reduced"):     # its value and bound include its constant
+            lo = s.objective - max(s.p4.value - s.p4.dual_bound, 0.0)
+        else:                                  # (P4)/QC2QP: the bound without the constant |x0|^2_Xi1
+            lo = s.p4.dual_bound + bounds.c0 + s.cost_time
         lo = min(lo, s.objective)
         lows[t] = lo - _SLACK * abs(lo)
         return lows[t]
