@@ -23,7 +23,7 @@
       inner_steps: 5             # N - Ns (default 5)
       Ns: 19                     # nominal / robust_plan only: fixed switching time (default: best plan)
       switch_rule: planned       # robust_mpc only: planned (default) | definition-5.2
-      solver: ipopt              # robust_mpc only: ipopt (default) | fast (batched interior point)
+      solver: fast               # robust_mpc only: fast (default, batched interior point) | ipopt
       feedback: true             # nominal only: (5.5a) with the measured state (default) or open loop
     simulation:                  # optional
       trials: 100                # Monte Carlo trials per run (default 100)
