@@ -7,10 +7,12 @@ and the terminal position in the target as constraints, solved by IPOPT from a g
 ``(t0, tau)`` (its best local optimum is the reference).  Nothing of the package's closed forms, (EP2) or
 search is used by it.
 
-Asserted on two problems of our own (a 1-D double integrator with the thesis's concentric areas; a 2-D drag
-vehicle with off-centre areas, i.e. the general QC2QP path): the package's t0*, tf* and cost agree with the
-transcription's (cost within 1e-4 relative; never above it by more), and the free-t0 result records what it
-did (``t0_range``, ``t0_scan``, "global over (t0, tf): not proven").  The configuration side: ``t0: {min,
+Asserted on three problems of our own (a 1-D double integrator with the thesis's concentric areas; a 2-D drag
+vehicle with off-centre areas, i.e. the general QC2QP path; the same pulled towards a reference state
+``x_ref``): the package's t0*, tf* and cost agree with the transcription's (cost within 1e-4 relative; never
+above it by more), and the free-t0 result records what it did (``t0_range``, ``t0_scan``, "global over (t0,
+tf): not proven").  Translating every position (x0, the areas, the position part of x_ref) by 50 or 1e4 gives
+the same t0, tf and cost.  The configuration side: ``t0: {min,
 max}`` in YAML equals ``t0=(min, max)`` in Python; bad ranges name ``t0.min``/``t0.max``; ``t0_points`` with a
 fixed ``t0`` is refused.
 """
@@ -52,6 +54,7 @@ def transcription(pr: TimeCostlyProblem, starts, *, intervals: int = 24) -> dict
     """min over (t0, tau, u) of (P) by collocation; the best of IPOPT runs from ``starts`` = [(t0, tau), ...]."""
     A, Bm, Q, R = pr.system.A, pr.system.B, pr.Q, pr.R
     n, m = Bm.shape
+    x_ref = ca.DM(np.zeros(n) if pr.x_ref is None else pr.x_ref)
     (a, b), T = pr.t0_range, pr.T
     Cm, Dm, Bq = _colloc_matrices()
     d = 3
@@ -75,7 +78,8 @@ def transcription(pr: TimeCostlyProblem, starts, *, intervals: int = 24) -> dict
                 opti.subject_to(xp == h * f)
                 run = ca.bilin(R, Uc[j - 1], Uc[j - 1])
                 if stage == 0:
-                    run = run + ca.bilin(Q, pts[j], pts[j])
+                    dev = pts[j] - x_ref
+                    run = run + ca.bilin(Q, dev, dev)
                 J = J + 0.5 * Bq[j] * run * h
             x_end = sum(Dm[r] * pts[r] for r in range(d + 1))
             xk = opti.variable(n)
@@ -97,8 +101,8 @@ def transcription(pr: TimeCostlyProblem, starts, *, intervals: int = 24) -> dict
     for t0_s, tau_s in starts:
         opti.set_initial(t0, t0_s)
         opti.set_initial(tau, tau_s)
-        for v in X_all:                                   # straight line from x0 to the origin
-            opti.set_initial(v, 0.5 * np.asarray(pr.x0))
+        for v in X_all:                                   # halfway between x0 and the target's centre
+            opti.set_initial(v, 0.5 * (np.asarray(pr.x0) + pr.selector.T @ pr.target.center))
         for v in U_all:
             opti.set_initial(v, 0.0)
         try:
@@ -127,9 +131,23 @@ def problem_drag() -> dict:
             "solver": {"t0_points": 9}}
 
 
-@pytest.fixture(scope="module", params=["1d", "drag"])
+def problem_drag_ref(shift=(0.0, 0.0)) -> dict:
+    """The drag vehicle pulled towards x_ref = (2, 1) (positions weighted by Q), everything moved by ``shift``."""
+    cfg = problem_drag()
+    s = np.asarray(shift, dtype=float)
+    cfg["x0"] = [8 + s[0], -3 + s[1], 0, 2]
+    cfg["weights"]["x_ref"] = [2 + s[0], 1 + s[1], 0, 0]
+    for key in ("area", "target"):
+        cfg["areas"][key]["center"] = (np.asarray(cfg["areas"][key]["center"]) + s).tolist()
+    return cfg
+
+
+CASES = {"1d": problem_1d, "drag": problem_drag, "drag_ref": problem_drag_ref}
+
+
+@pytest.fixture(scope="module", params=list(CASES))
 def solved(request):
-    cfg = problem_1d() if request.param == "1d" else problem_drag()
+    cfg = CASES[request.param]()
     pr, opts = build_time_costly(cfg)
     res = solve_time_costly(pr, **opts)
     a, b = pr.t0_range
@@ -219,3 +237,49 @@ def test_the_t0_map_figure_marks_the_optimum(solved):
     for k in ("t0_range", "t0_scan", "t0_search"):
         fixed.pop(k)
     assert FIGURES["t0_map"] not in figures_time_costly(fixed)
+
+
+@pytest.mark.parametrize("shift", [(50.0, -50.0), (1e4, 1e4)])
+def test_translating_every_position_keeps_the_answer(solved, shift):
+    """With Q weighting the positions from x_ref, moving x0, both areas and x_ref by one vector changes nothing:
+    t0, tf and the cost agree, the states move by the vector (free t0 for 1e4, fixed t0 for 50)."""
+    name, pr, res, _ = solved
+    if name != "drag_ref":
+        pytest.skip("the reference-state problem only")
+    cfg = problem_drag_ref(shift)
+    s = np.array([shift[0], shift[1], 0, 0])
+    if shift[0] == 50.0:                                  # fixed t0 (cheap): at the free optimum's t0
+        cfg["t0"] = res.problem.t0
+        cfg["solver"].pop("t0_points")
+    moved, opts = build_time_costly(cfg)
+    got = solve_time_costly(moved, **opts)
+    assert got.problem.t0 == pytest.approx(res.problem.t0, rel=1e-9, abs=1e-9)
+    assert got.tf == pytest.approx(res.tf, rel=1e-9)
+    assert got.cost_total == pytest.approx(res.cost_total, rel=1e-9)
+    np.testing.assert_allclose(got.solution.r0 - s, res.solution.r0, atol=1e-9 * max(1.0, abs(shift[0])))
+    assert got.checks()["ok"] and got.to_dict()["problem_data"]["x_ref"] == cfg["weights"]["x_ref"]
+
+
+def test_x_ref_that_is_not_an_equilibrium_is_refused():
+    cfg = problem_drag_ref()
+    cfg["weights"]["x_ref"] = [2, 1, 0.5, 0]                # a velocity: A x_ref != 0 for this model
+    with pytest.raises(ConfigError, match=r"^weights\.x_ref: must be an equilibrium of the free dynamics"):
+        build_time_costly(cfg)
+
+
+def test_the_outer_cost_is_measured_from_x_ref(solved):
+    """The documented cost (docs/concepts.md) recomputed from the returned trajectory of the x_ref problem in
+    the user's coordinates: outer = 1/2 int_0^t0 (x - x_ref)'Q(x - x_ref) + u'Ru dt (Simpson's rule)."""
+    from scipy.integrate import simpson
+
+    name, pr, res, _ = solved
+    if name != "drag_ref":
+        pytest.skip("the reference-state problem only")
+    d = res.to_dict()
+    t, x, u = (np.asarray(d["trajectory"][k], dtype=float) for k in ("t", "x", "u"))
+    k0 = int(np.argmin(np.abs(t - d["t0"])))
+    e = x[:k0 + 1] - np.asarray(d["problem_data"]["x_ref"])
+    Q = np.asarray(d["problem_data"]["Q"])
+    outer = 0.5 * simpson(np.einsum("ki,ij,kj->k", e, Q, e) + np.sum(u[:k0 + 1] ** 2, axis=1), x=t[:k0 + 1])
+    assert outer == pytest.approx(d["cost_terms"]["outer"], rel=1e-4)
+    assert np.linalg.norm(x[0] - pr.x0) <= 1e-9 * np.linalg.norm(pr.x0)          # starts at the user's x0

@@ -42,6 +42,7 @@ API_PATHS = {
     "Ts": "dynamics.Ts",
     "Q": "weights.Q",
     "R": "weights.R",
+    "x_ref": "weights.x_ref",
     "D_p": "areas.D_p",
     "d1": "areas.d1",
     "d2": "areas.d2",
@@ -258,11 +259,12 @@ def _same_size_as_position(value: Any, key: str, ctx: dict) -> None:
 
 
 # ----------------------------------------------------------------------------- weights, areas, x0
-def weights_spec(*, sampled: bool, discrete: bool = False) -> Section | Forms:
+def weights_spec(*, sampled: bool, discrete: bool = False, reference: bool = False) -> Section | Forms:
     """``weights: {Q, R}`` (their definiteness is checked by the problem); with ``discrete`` also the
-    discrete weights ``{Qd, Rd}`` used as given (a :class:`Forms`)."""
+    discrete weights ``{Qd, Rd}`` used as given (a :class:`Forms`); with ``reference`` the optional reference
+    state ``x_ref`` of the outer-stage cost."""
     scale = " (Q^D = Ts Q)" if sampled else ""
-    continuous = _weights_section(sampled, scale)
+    continuous = _weights_section(sampled, scale, reference)
     if not discrete:
         return continuous
     given = Section("the discrete weights Q^D, R^D of (5.3), used as given", {
@@ -278,14 +280,21 @@ def weights_spec(*, sampled: bool, discrete: bool = False) -> Section | Forms:
                  mixed="give either Q and R or the discrete Qd and Rd, not both (got {got})", required=True)
 
 
-def _weights_section(sampled: bool, scale: str) -> Section:
-    return Section("cost weights (4.10)-(4.11)" + (", discretised Q^D = Ts Q, R^D = Ts R" if sampled else ""), {
-        "Q": Matrix("state weight, symmetric positive semidefinite" + scale + "; x^T Q x is measured from the "
-                    "origin of the state, wherever the areas are", shape=("n", "n"),
+def _weights_section(sampled: bool, scale: str, reference: bool = False) -> Section:
+    origin = ("; (x - x_ref)^T Q (x - x_ref) is measured from x_ref (default the origin of the state)" if reference
+              else "; x^T Q x is measured from the origin of the state, wherever the areas are")
+    keys = {
+        "Q": Matrix("state weight, symmetric positive semidefinite" + scale + origin, shape=("n", "n"),
                     what=" (n = {n} states)", required=True),
         "R": Matrix("input weight, symmetric positive definite", shape=("m", "m"), what=" (m = {m} inputs)",
                     required=True),
-    }, required=True)
+    }
+    if reference:
+        keys["x_ref"] = Vector("reference state of the outer-stage cost (x - x_ref)^T Q (x - x_ref): an equilibrium "
+                               "of the free dynamics (A x_ref = 0, e.g. positions with zero velocities), solved "
+                               "exactly in x - x_ref; default: the origin", size="n", what=" (n = {n} states)")
+    return Section("cost weights (4.10)-(4.11)" + (", discretised Q^D = Ts Q, R^D = Ts R" if sampled else ""),
+                   keys, required=True)
 
 
 def _build_ellipsoid(values: dict, key: str, ctx: dict) -> Ellipsoid:

@@ -5,7 +5,7 @@
     problem: time_costly
     dynamics: {A: matrix, B: list of rows}   # or {preset: double_integrator, dim: 2 | 3}
     position: [i, j]             # indices in x of the positions y = C x (inferred for x = [x_p; x_v] only)
-    weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD)}
+    weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD), x_ref: [n numbers]}   # x_ref optional, A x_ref = 0
     areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # d1 > d2 > 0, both centred at the origin
     # or areas: {area: {shape, radius, center}, target: {shape, radius, center}}   # (y - c)^T S (y - c) <= r^2
     x0: [n numbers]              # outside the time-costly area
@@ -54,7 +54,7 @@ SCHEMA = Schema(NAME, "thesis Chapter 4: reach a target inside a time-costly are
         "problem": Const(NAME, "the problem type", required=True),
         "dynamics": dynamics_spec(sampled=False),
         "position": position_spec(),
-        "weights": weights_spec(sampled=False),
+        "weights": weights_spec(sampled=False, reference=True),
         "areas": areas_spec(area=_AREA),
         "x0": x0_spec(area=_AREA),
         "t0": Either("switching time (s): a number (fixed), or {min, max} (free in [min, max]: the optimum over "
@@ -112,6 +112,8 @@ def build_time_costly(cfg: Mapping | str | os.PathLike) -> tuple[TimeCostlyProbl
     fields = SCHEMA.root.keys["solver"].keys
     options = {fields[k].field or k: val for k, val in solver.items()}
     extra = {"position": v["position"]} if "position" in v else {}
+    if "x_ref" in weights:
+        extra["x_ref"] = weights["x_ref"]
     try:
         time_cost = TimeCost.polynomial(v["time_cost"], "time_cost")
         problem = TimeCostlyProblem(system=dyn["system"], Q=weights["Q"], R=weights["R"], **areas, x0=v["x0"],

@@ -1,9 +1,12 @@
 """Problem (P) of Chapter 4: the data of the time-costly two-stage problem and its elapsed-time cost.
 
-Steer ``x' = A x + B u`` from ``x0`` to the boundary of the time-costly area at the fixed switching time
-``t0`` and then into the target at a free terminal time ``tf in (t0, t0 + T]``, minimising
+Steer ``x' = A x + B u`` from ``x0`` to the boundary of the time-costly area at the switching time ``t0``
+(fixed, or free in a range: :mod:`twostage.timecostly.free_t0`) and then into the target at a free terminal
+time ``tf in (t0, t0 + T]``, minimising
 
-    1/2 int_0^t0 |u|_R^2 + |x|_Q^2 dt + 1/2 int_t0^tf |u|_R^2 dt + phi(tf - t0).
+    1/2 int_0^t0 |u|_R^2 + |x - x_ref|_Q^2 dt + 1/2 int_t0^tf |u|_R^2 dt + phi(tf - t0)
+
+(``x_ref = 0`` by default: the thesis's cost; :mod:`twostage.timecostly.reference`).
 
 The area and the target are ellipsoids ``{y : (y - c)^T S (y - c) <= r^2}`` of the positions ``y = C x``
 (:class:`twostage.sets.Ellipsoid`, :func:`twostage.linear.position_selector`); the thesis's
@@ -26,6 +29,7 @@ from twostage.config.positions import warn_position
 from twostage.linear.lti import LTISystem, is_reachable, position_indices
 from twostage.sets.areas import check_shorthand_size, ellipsoid_areas, format_point
 from twostage.sets.ellipsoid import Ellipsoid
+from twostage.timecostly.reference import check_reference
 from twostage.values import kind_of, parse_matrix, parse_vector
 
 __all__ = ["TimeCost", "TimeCostlyProblem"]
@@ -165,8 +169,8 @@ class TimeCostlyProblem:
     shape, radius and centre) or as the thesis's concentric shorthand ``D_p, d1, d2`` (then
     ``area = Ellipsoid(D_p, d1)``, ``target = Ellipsoid(D_p, d2)``, both centred at the origin).
 
-    The outer-stage cost ``|x|_Q^2`` is measured from the origin of the *state*, whatever the areas' centres:
-    put the origin where the outer stage should pull.
+    The outer-stage cost ``|x - x_ref|_Q^2`` is measured from ``x_ref`` (default the origin of the *state*),
+    whatever the areas' centres: give ``x_ref`` where the outer stage should pull.
 
     Parameters
     ----------
@@ -174,6 +178,9 @@ class TimeCostlyProblem:
     Q : (n, n) PSD state weight of the outer stage; a number ``s`` means ``s I``, a flat list a diagonal.
     R : (m, m) PD input weight (same shortcuts).
     x0 : (n,) initial state, its position outside the time-costly area.
+    x_ref : (n,) reference state of the outer-stage cost ``|x - x_ref|_Q^2`` (default: the origin), an
+        equilibrium of the free dynamics (``A x_ref = 0``): solved exactly in the deviation ``x - x_ref``
+        (:mod:`twostage.timecostly.reference`).
     t0 : switching time (> 0); a pair ``(a, b)`` with ``0 < a < b`` (or a mapping ``{min: a, max: b}``) makes it
         free in ``[a, b]`` (:func:`~twostage.timecostly.free_t0.solve_free_t0`): then ``t0_range = (a, b)``
         and ``t0`` holds ``a``.
@@ -217,6 +224,7 @@ class TimeCostlyProblem:
     area: Ellipsoid | None = None
     target: Ellipsoid | None = None
     t0_range: tuple[float, float] | None = None
+    x_ref: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731 (frozen dataclass)
@@ -231,6 +239,8 @@ class TimeCostlyProblem:
         set_("R", v.positive_definite(_matrix_arg(self.R, "R", (m, m)), "R"))
         self._set_areas(p, explicit)
         set_("x0", v.vector(self.x0, "x0", n))
+        if self.x_ref is not None:
+            set_("x_ref", check_reference(self.system.A, v.vector(self.x_ref, "x_ref", n)))
         set_("t0_range", _t0_range(self.t0, self.t0_range))
         set_("t0", self.t0_range[0] if self.t0_range is not None else v.positive_scalar(self.t0, "t0"))
         set_("T", v.positive_scalar(self.T, "T"))
@@ -354,4 +364,5 @@ class TimeCostlyProblem:
             "area": self.area.to_dict(),
             "target": self.target.to_dict(),
             **({"t0_range": list(self.t0_range)} if self.t0_range is not None else {}),
+            **({"x_ref": np.asarray(self.x_ref).tolist()} if self.x_ref is not None else {}),
         }
