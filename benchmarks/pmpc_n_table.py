@@ -29,8 +29,8 @@ def one(n: int) -> dict:
         A[2 + i % 2, 4 + i] = 0.2
         B[4 + i, 2 + i] = 1.0
     x0 = np.r_[10.0, 0.0, 2.0, -5.0, np.zeros(n - 4)]
-    pr = denied.DeniedAreaProblem(A, B, 0.1, 1, 1, 1, 4.0, 2.0, x0, [0.1] * 4 + [0.02] * (n - 4), position=[0, 1],
-                                  Ns_max=30)
+    pr = denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=x0,
+                                  W=[0.1] * 4 + [0.02] * (n - 4), position=[0, 1], Ns_max=30)
     t_prob = time.perf_counter() - t0
     t0 = time.perf_counter()
     c = denied.RobustMPCController(pr, switch_rule="planned", solver="fast", build=False)

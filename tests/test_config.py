@@ -529,8 +529,8 @@ def test_yaml_discrete_model_and_weights_build_the_api_problem(dynamics, weights
     else:
         Q, R = np.eye(4), np.eye(2)
     got, settings = build_denied_area(cfg)
-    want = DeniedAreaProblem(A, B, Ts, Q, R, np.eye(2), 4.0, 2.0, np.array([10.0, 0, 2, -5]),
-                             Polytope.box(np.full(4, 0.1)), Ns_max=30, inner_steps=5, **kw)
+    want = DeniedAreaProblem(A=A, B=B, Ts=Ts, Q=Q, R=R, D_p=np.eye(2), d1=4.0, d2=2.0, x0=np.array([10.0, 0, 2, -5]),
+                             W=Polytope.box(np.full(4, 0.1)), Ns_max=30, inner_steps=5, **kw)
     assert got.to_dict() == want.to_dict()
     continuous, _ = build_denied_area(example_path("thesis-ch5"))
     for name in ("Ad", "Bd", "QD", "RD"):

@@ -80,16 +80,17 @@ def test_problem_accepts_the_configuration_shortcuts():
     """Q=1, flat-list diagonals, D_p=1 and W as a box half-width mean what they mean in a YAML file."""
     A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 4))]])
     B = np.vstack([np.zeros((2, 2)), np.eye(2)])
-    full = DeniedAreaProblem(A, B, 0.1, np.diag([1.0, 2, 3, 4]), 2 * np.eye(2), np.eye(2), 4.0, 2.0, [10.0, 0, 2, -5],
-                             Polytope.box([0.1, 0.1, 0.05, 0.05]), Ns_max=12)
-    short = DeniedAreaProblem(A.tolist(), B.tolist(), 0.1, [1, 2, 3, 4], 2, 1, 4, 2, [10, 0, 2, -5],
-                              [0.1, 0.1, 0.05, 0.05], Ns_max=12.0)
+    full = DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=np.diag([1.0, 2, 3, 4]), R=2 * np.eye(2), D_p=np.eye(2), d1=4.0,
+                             d2=2.0, x0=[10.0, 0, 2, -5], W=Polytope.box([0.1, 0.1, 0.05, 0.05]), Ns_max=12)
+    short = DeniedAreaProblem(A=A.tolist(), B=B.tolist(), Ts=0.1, Q=[1, 2, 3, 4], R=2, D_p=1, d1=4, d2=2,
+                              x0=[10, 0, 2, -5], W=[0.1, 0.1, 0.05, 0.05], Ns_max=12.0)
     assert short.to_dict() == full.to_dict()
     box = Polytope.box([0.1] * 4)
-    ref = DeniedAreaProblem(A, B, 0.1, np.eye(4), np.eye(2), np.eye(2), 4.0, 2.0, [10.0, 0, 2, -5], box, Ns_max=12)
+    ref = DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=np.eye(4), R=np.eye(2), D_p=np.eye(2), d1=4.0, d2=2.0,
+                            x0=[10.0, 0, 2, -5], W=box, Ns_max=12)
     for W in (0.1, [0.1] * 4, np.full(4, 0.1), {"box": 0.1}, {"vertices": box.vertices},
               {"G": box.H[0], "g": box.H[1]}):
-        pr = DeniedAreaProblem(A, B, 0.1, 1, 1, 1, 4, 2, [10, 0, 2, -5], W, Ns_max=12)
+        pr = DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=1, R=1, D_p=1, d1=4, d2=2, x0=[10, 0, 2, -5], W=W, Ns_max=12)
         assert pr.W.box_bounds is not None
         np.testing.assert_allclose(pr.W.box_bounds, ref.W.box_bounds, atol=1e-15)
         assert pr.to_dict()["horizons"] == ref.to_dict()["horizons"]

@@ -64,10 +64,11 @@ def _level(y, ell):
 
 # ============================================================================ (a) velocity first
 def test_velocity_first_model_gives_the_permuted_trials():
-    base = DeniedAreaProblem(A_DI, B_DI, TS, 1, 1, 1, 4.0, 2.0, X0, W_HALF)
+    base = DeniedAreaProblem(A=A_DI, B=B_DI, Ts=TS, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=W_HALF)
     perm = [2, 3, 0, 1]                            # x' = [vx, vy, px, py] = P x
     P = np.eye(4)[perm]
-    vf = DeniedAreaProblem(P @ A_DI @ P.T, P @ B_DI, TS, 1, 1, 1, 4.0, 2.0, P @ X0, W_HALF, position=[2, 3])
+    vf = DeniedAreaProblem(A=P @ A_DI @ P.T, B=P @ B_DI, Ts=TS, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=P @ X0, W=W_HALF,
+                           position=[2, 3])
     assert vf.position == (2, 3) and np.array_equal(vf.C, np.eye(4)[[2, 3]]) and vf.concentric
     np.testing.assert_allclose(vf.Ad, P @ base.Ad @ P.T, atol=1e-15)
     # the position projections of W^o / W^i are the same sets
@@ -91,9 +92,9 @@ def _interleaved_problem(**kw):
     perm = [0, 2, 1, 3]
     P = np.eye(4)[perm]
     Ad, Bd = _zoh(A_DI, B_DI, TS)
-    return DeniedAreaProblem(None, None, TS, None, None, None, None, None, P @ X0, W_HALF, Ad=P @ Ad @ P.T,
-                             Bd=P @ Bd, Qd=TS * np.eye(4), Rd=TS * np.eye(2), position=[0, 2], area=AREA,
-                             target=TARGET, **kw), P @ Ad @ P.T, P @ Bd
+    return DeniedAreaProblem(A=None, B=None, Ts=TS, Q=None, R=None, D_p=None, d1=None, d2=None, x0=P @ X0, W=W_HALF,
+                             Ad=P @ Ad @ P.T, Bd=P @ Bd, Qd=TS * np.eye(4), Rd=TS * np.eye(2), position=[0, 2],
+                             area=AREA, target=TARGET, **kw), P @ Ad @ P.T, P @ Bd
 
 
 def test_off_centre_discrete_monte_carlo_rechecked_from_the_states():

@@ -88,8 +88,9 @@ def pair():
     data = thesis_data()
     cont = DeniedAreaProblem(**data)
     Ad, Bd = van_loan_zoh(data["A"], data["B"], data["Ts"])
-    disc = DeniedAreaProblem(None, None, data["Ts"], None, None, data["D_p"], data["d1"], data["d2"], data["x0"],
-                             data["W"], Ad=Ad, Bd=Bd, Qd=data["Ts"] * data["Q"], Rd=data["Ts"] * data["R"])
+    disc = DeniedAreaProblem(A=None, B=None, Ts=data["Ts"], Q=None, R=None, D_p=data["D_p"], d1=data["d1"],
+                             d2=data["d2"], x0=data["x0"], W=data["W"], Ad=Ad, Bd=Bd, Qd=data["Ts"] * data["Q"],
+                             Rd=data["Ts"] * data["R"])
     return cont, disc, Ad, Bd
 
 
@@ -107,8 +108,8 @@ def test_discrete_model_is_used_as_given(pair):
     assert "Qd" not in cont.to_dict()
     assert disc.horizons == cont.horizons and disc.c == cont.c
     # the discrete model with the continuous weights Q, R (then Q^D = Ts Q as for a ZOH model)
-    mixed = DeniedAreaProblem(None, None, 0.1, np.eye(4), np.eye(2), np.eye(2), 4.0, 2.0, [10.0, 0.0, 2.0, -5.0],
-                              0.1, Ad=Ad, Bd=Bd)
+    mixed = DeniedAreaProblem(A=None, B=None, Ts=0.1, Q=np.eye(4), R=np.eye(2), D_p=np.eye(2), d1=4.0, d2=2.0,
+                              x0=[10.0, 0.0, 2.0, -5.0], W=0.1, Ad=Ad, Bd=Bd)
     np.testing.assert_allclose(mixed.QD, 0.1 * np.eye(4), rtol=1e-15)
 
 

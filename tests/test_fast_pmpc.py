@@ -138,11 +138,11 @@ def _other_problems():
     V = np.array([[a, b, c, d] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1) for d in (-1, 1)]) * 0.07 @ Q.T
     return {
         "3-D": denied.example_3d(Ns_max=8),
-        "polytope W": denied.DeniedAreaProblem(A, B, 0.1, np.eye(4), np.eye(2), np.eye(2), 4.0, 2.0,
-                                               [10.0, 0.0, 2.0, -5.0], Polytope(V), Ns_max=12),
-        "ellipse D_p": denied.DeniedAreaProblem(A, B, 0.1, np.diag([1, 2, 0.5, 0.5]), np.eye(2),
-                                                [[1.0, 0.3], [0.3, 0.6]], 4.0, 2.0, [9.0, 3.0, 1.0, -4.0], 0.08,
-                                                Ns_max=12),
+        "polytope W": denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=np.eye(4), R=np.eye(2), D_p=np.eye(2), d1=4.0,
+                                               d2=2.0, x0=[10.0, 0.0, 2.0, -5.0], W=Polytope(V), Ns_max=12),
+        "ellipse D_p": denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=np.diag([1, 2, 0.5, 0.5]), R=np.eye(2),
+                                                D_p=[[1.0, 0.3], [0.3, 0.6]], d1=4.0, d2=2.0, x0=[9.0, 3.0, 1.0, -4.0],
+                                                W=0.08, Ns_max=12),
     }
 
 

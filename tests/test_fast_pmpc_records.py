@@ -30,7 +30,7 @@ X0 = np.array([10.0, 0.0, 2.0, -5.0])
 # ---------------------------------------------------------------- loud builds
 def test_generated_solver_builds_where_a_compiler_exists():
     """With a compiler the generated (P-MPC) solver must build: a failure fails here, it does not skip."""
-    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=6)
+    pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=6)
     S = FastPMPCSolver(pr)
     if codegen.find_compiler() is None:
         assert S.ipm_solver.status == "no C compiler" and S.backend_name == "numpy"
@@ -42,7 +42,7 @@ def test_generated_pmpc_source_compiles_with_warnings_as_errors(tmp_path):
     cc = codegen.find_compiler()
     if cc is None:
         pytest.skip("no C compiler")
-    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=6)
+    pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=6)
     src = tmp_path / "pmpc.c"
     src.write_text(FastPMPCSolver(pr).model.model.source())
     # CasADi's generated functions leave parameters unused (-Wextra); the driver is clean under -Wextra too
@@ -58,7 +58,7 @@ def test_compile_error_is_a_warning_with_the_first_error_line(monkeypatch):
     broken = ipm.DRIVER_SOURCE.replace("static double ipm_merit(", "static double ipm_merit(int oops oops,", 1)
     monkeypatch.setattr(ipm, "DRIVER_SOURCE", broken)
     monkeypatch.setattr(ipm, "_LIBS", {})
-    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=6)
+    pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=6)
     with pytest.warns(ipm.IPMBuildWarning, match=r"compile error: .*error.*; using the numpy backend"):
         S = FastPMPCSolver(pr)
         status = S.ipm_solver.status
@@ -78,7 +78,7 @@ def _independent_fallbacks(run: dict) -> int:
 
 def test_records_say_which_path_answered_and_warn_on_fallbacks():
     # positions-first: the fast path, backend recorded, the fallbacks counted
-    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=10)
+    pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=10)
     with warnings.catch_warnings():
         warnings.simplefilter("error", FallbackWarning)
         res = run_study(pr, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
@@ -89,8 +89,8 @@ def test_records_say_which_path_answered_and_warn_on_fallbacks():
     assert run["summary"]["solve_outcomes"]["fast"] > 0
     # the velocity-first order: on the fast path too (issue 20), recorded as such
     P = np.eye(4)[[2, 3, 0, 1]]
-    vf = denied.DeniedAreaProblem(P @ A_DI @ P.T, P @ B_DI, 0.1, 1, 1, 1, 4.0, 2.0, P @ X0, 0.1, position=[2, 3],
-                                  Ns_max=10)
+    vf = denied.DeniedAreaProblem(A=P @ A_DI @ P.T, B=P @ B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=P @ X0,
+                                  W=0.1, position=[2, 3], Ns_max=10)
     assert FastPMPCSolver(vf).supported
     with warnings.catch_warnings():
         warnings.simplefilter("error", FallbackWarning)
@@ -103,7 +103,7 @@ def test_records_say_which_path_answered_and_warn_on_fallbacks():
 def test_fallbacks_are_counted_printed_and_warned(monkeypatch):
     """A batch that never converges (max_iter 0): every sub-problem after the first step goes to IPOPT."""
     monkeypatch.setitem(ipm.IPM_OPTIONS, "max_iter", 0)
-    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, X0, 0.1, Ns_max=10)
+    pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=10)
     with pytest.warns(FallbackWarning, match=r"fell back from the fast path to IPOPT"):
         res = run_study(pr, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
     run = res["runs"][0]
@@ -131,7 +131,8 @@ def _first_step(pr, solver, **kw):
 
 def test_controller_options_act_on_the_fast_path():
     # near the area: the first step has a confirmed infeasible horizon, so early_stop matters
-    pr = denied.DeniedAreaProblem(A_DI, B_DI, 0.1, 1, 1, 1, 4.0, 2.0, [4.3, 0.0, -1.0, 1.0], 0.1, Ns_max=8)
+    pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=[4.3, 0.0, -1.0, 1.0],
+                                  W=0.1, Ns_max=8)
     for kw in ({"early_stop": False, "n_starts": 2}, {"early_stop": True, "n_starts": 2},
                {"seed_starts": False, "n_starts": 2}):
         ref, fast = _first_step(pr, "ipopt", **kw), _first_step(pr, "fast", **kw)

@@ -101,8 +101,8 @@ def test_planner_certified_and_lands_on_its_states(built):
         np.testing.assert_allclose(plan.inner_states[-1], plan.r_N, atol=1e-6)
         # the same (EP5) through DeniedAreaProblem's own cast into (P4)
         W = {"vertices": np.vstack([np.zeros(4), 1e-8 * np.eye(4), -1e-8 * np.eye(4)])}
-        ref = DeniedAreaProblem(problem.A, problem.B, st.Ts, st.Q_matrix(), st.R_matrix(), np.eye(2),
-                                problem.d1_plan, st.target_radius, s0, W, Ns_max=st.Ns,
+        ref = DeniedAreaProblem(A=problem.A, B=problem.B, Ts=st.Ts, Q=st.Q_matrix(), R=st.R_matrix(), D_p=np.eye(2),
+                                d1=problem.d1_plan, d2=st.target_radius, x0=s0, W=W, Ns_max=st.Ns,
                                 inner_steps=st.inner_steps).nominal_plan(st.Ns)
         np.testing.assert_allclose(plan.r_Ns, ref.r_Ns, atol=1e-5)
         np.testing.assert_allclose(plan.r_N, ref.r_N, atol=1e-5)

@@ -150,8 +150,8 @@ def test_a_20_state_problem_builds_and_records_the_vertex_count():
         A[2 + i % 2, 4 + i] = 0.2
         B[4 + i, 2 + i] = 1.0
     x0 = np.r_[10.0, 0.0, 2.0, -5.0, np.zeros(n - 4)]
-    pr = denied.DeniedAreaProblem(A, B, 0.1, 1, 1, 1, 4.0, 2.0, x0, [0.1] * 4 + [0.02] * (n - 4), position=[0, 1],
-                                  Ns_max=10)
+    pr = denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=x0,
+                                  W=[0.1] * 4 + [0.02] * (n - 4), position=[0, 1], Ns_max=10)
     W = pr.to_dict()["W"]
     assert W["vertices"] is None and W["num_vertices"] == 2 ** n
     # its shadows against the enumeration of the 16 position-velocity corners (the other generators map to

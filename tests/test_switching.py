@@ -158,8 +158,9 @@ def test_problem_oracle_off_centre_matches_the_loop(rho_scale):
     B = np.vstack([np.zeros((2, 2)), np.eye(2)])
     centre = np.array([3.0, -2.0])
     S = np.array([[1.0, 0.3], [0.3, 0.6]])
-    pr = denied.DeniedAreaProblem(A, B, 0.1, np.eye(4), np.eye(2), None, None, None, [12.0, 1.0, 1.0, -3.0], 0.08,
-                                  Ns_max=8, area=Ellipsoid(S, 4.0, centre), target=Ellipsoid(S, 2.0, centre))
+    pr = denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=np.eye(4), R=np.eye(2), D_p=None, d1=None, d2=None,
+                                  x0=[12.0, 1.0, 1.0, -3.0], W=0.08, Ns_max=8, area=Ellipsoid(S, 4.0, centre),
+                                  target=Ellipsoid(S, 2.0, centre))
     for h in pr.horizons:
         d = np.array([np.cos(h), np.sin(h)])
         y = centre + rho_scale * 4.0 * d / np.sqrt(d @ S @ d)      # just outside the area along d

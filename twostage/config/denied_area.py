@@ -242,8 +242,9 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
     if "area" in areas:                                # the ellipsoids, each with its shape and centre
         extra.update(area=areas["area"], target=areas["target"])
     try:
-        problem = DeniedAreaProblem(A, B, Ts, Q, R, areas.get("D_p"), areas.get("d1"), areas.get("d2"), v["x0"], W,
-                                    Ns_max=controller["Ns_max"], inner_steps=controller["inner_steps"], **extra)
+        problem = DeniedAreaProblem(A=A, B=B, Ts=Ts, Q=Q, R=R, D_p=areas.get("D_p"), d1=areas.get("d1"),
+                                    d2=areas.get("d2"), x0=v["x0"], W=W, Ns_max=controller["Ns_max"],
+                                    inner_steps=controller["inner_steps"], **extra)
     except ConfigError as err:
         raise reprefix(err, API_PATHS) from None
     if "Ns" in controller:

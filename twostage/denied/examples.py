@@ -32,8 +32,8 @@ def thesis_example(*, Ts: float = 0.1, Ns_max: int = DENIED_CONTROLLER["Ns_max"]
     B = np.vstack([np.zeros((2, 2)), np.eye(2)])
     G = np.vstack([np.eye(4), -np.eye(4)])[[0, 4, 1, 5, 2, 6, 3, 7]]          # (5.63) row order
     g = np.full(8, 0.1)
-    return DeniedAreaProblem(A, B, Ts, np.eye(4), np.eye(2), np.eye(2), 4.0, 2.0, [10.0, 0.0, 2.0, -5.0],
-                             (G, g), Ns_max=Ns_max, inner_steps=inner_steps, **kwargs)
+    return DeniedAreaProblem(A=A, B=B, Ts=Ts, Q=np.eye(4), R=np.eye(2), D_p=np.eye(2), d1=4.0, d2=2.0,
+                             x0=[10.0, 0.0, 2.0, -5.0], W=(G, g), Ns_max=Ns_max, inner_steps=inner_steps, **kwargs)
 
 
 def example_3d(*, Ts: float = 0.1, Ns_max: int = 20, inner_steps: int = DENIED_CONTROLLER["inner_steps"],
@@ -54,6 +54,6 @@ def example_3d(*, Ts: float = 0.1, Ns_max: int = 20, inner_steps: int = DENIED_C
     Z, I = np.zeros((3, 3)), np.eye(3)
     A = np.block([[Z, I], [Z, Z]])
     B = np.vstack([Z, I])
-    return DeniedAreaProblem(A, B, Ts, np.eye(6), np.eye(3), np.eye(3), 4.0, 2.0,
-                             [8.0, 0.0, 1.0, 1.0, -3.0, 0.0], Polytope.box([0.05] * 6),
+    return DeniedAreaProblem(A=A, B=B, Ts=Ts, Q=np.eye(6), R=np.eye(3), D_p=np.eye(3), d1=4.0, d2=2.0,
+                             x0=[8.0, 0.0, 1.0, 1.0, -3.0, 0.0], W=Polytope.box([0.05] * 6),
                              Ns_max=Ns_max, inner_steps=inner_steps, **kwargs)

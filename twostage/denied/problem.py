@@ -351,14 +351,16 @@ def _controllability_index(Ad: np.ndarray, Bd: np.ndarray) -> int | None:
     return None
 
 
-@dataclass(eq=False, repr=False)
+@dataclass(eq=False, repr=False, kw_only=True)
 class DeniedAreaProblem:
     """Problem data of Chapter 5 and everything precomputed once.
 
     The values are read like the keys of a ``denied_area`` configuration (:mod:`twostage.values`):
     a matrix is a list of rows, a number ``s`` (``s I``) or a flat list (a diagonal), so
     ``Q=1, R=1, D_p=1`` is the thesis example's weighting.  Errors are :class:`twostage.ConfigError`
-    with a one-line message starting with the argument's name.
+    with a one-line message starting with the argument's name.  Every argument is a keyword (give only
+    those used: ``DeniedAreaProblem(Ad=..., Bd=..., Ts=..., Qd=..., Rd=..., area=..., target=..., x0=...,
+    W=...)``); ``Ts``, ``x0`` and ``W`` are required.
 
     Parameters
     ----------
