@@ -21,10 +21,10 @@ from typing import Any, Mapping
 from twostage import __version__
 from twostage.config import registry
 from twostage.config.loader import load_config as _load_config
-from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
 from twostage.examples import example_description, example_path
 from twostage.examples import list_examples as _names
+from twostage.options import check_option
 from twostage.parallel import ExecutorError
 from twostage.progress import as_progress
 from twostage.results import PartialResult, Result
@@ -224,17 +224,8 @@ def solve(config: Any, *, trials: int | None = None, seed: int | None = None, wo
 
 def _overrides(kind: Any, options: dict, given: dict) -> dict:
     """Apply ``trials/seed/workers/scheduler`` to a Monte Carlo problem type's options (checked)."""
-    for key, val in given.items():
-        if key == "scheduler":
-            continue
-        if isinstance(val, bool) or not isinstance(val, int):
-            raise ConfigError(f"{key}: must be an integer, got {val!r}")
-        lo = 0 if key == "seed" else 1
-        if val < lo:
-            raise ConfigError(f"{key}: must be at least {lo}, got {val}")
-        top = LIMITS.get(key)
-        if top is not None and val > top:
-            raise ConfigError(f"{key}: must be at most {top}, got {val}")
+    given = {key: val if key == "scheduler" else check_option(key, val)     # as simulation.<key> is checked
+             for key, val in given.items()}
     return kind.overrides(options, given)
 
 
