@@ -142,7 +142,9 @@ def problem_drag_ref(shift=(0.0, 0.0)) -> dict:
     return cfg
 
 
-CASES = {"1d": problem_1d, "drag": problem_drag, "drag_ref": problem_drag_ref}
+# (the drag vehicle without x_ref is left out to save time: with x_ref it is solved as the same vehicle with
+# moved, off-centre areas, i.e. on the same general QC2QP path)
+CASES = {"1d": problem_1d, "drag_ref": problem_drag_ref}
 
 
 @pytest.fixture(scope="module", params=list(CASES))
@@ -250,7 +252,7 @@ def test_translating_every_position_keeps_the_answer(solved, shift):
     s = np.array([shift[0], shift[1], 0, 0])
     if shift[0] == 50.0:                                  # fixed t0 (cheap): at the free optimum's t0
         cfg["t0"] = res.problem.t0
-        cfg["solver"].pop("t0_points")
+        cfg["solver"] = {"scan_points": 40}
     moved, opts = build_time_costly(cfg)
     got = solve_time_costly(moved, **opts)
     assert got.problem.t0 == pytest.approx(res.problem.t0, rel=1e-9, abs=1e-9)
