@@ -252,7 +252,7 @@ def test_translating_every_position_keeps_the_answer(solved, shift):
     s = np.array([shift[0], shift[1], 0, 0])
     if shift[0] == 50.0:                                  # fixed t0 (cheap): at the free optimum's t0
         cfg["t0"] = res.problem.t0
-        cfg["solver"] = {"scan_points": 40}
+        cfg["solver"].pop("t0_points")                  # the free solve's final grid: the same tf to rounding
     moved, opts = build_time_costly(cfg)
     got = solve_time_costly(moved, **opts)
     assert got.problem.t0 == pytest.approx(res.problem.t0, rel=1e-9, abs=1e-9)
