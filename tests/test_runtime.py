@@ -197,18 +197,17 @@ def test_thread_variables_only_in_the_workers(pool):
         parallel.PoolExecutor(2, mp_context="forkserver")
 
 
-def test_sweep_worker_sigkill_ends_in_one_line(tmp_path):
-    cfg = tmp_path / "camp.yaml"
-    cfg.write_text(yaml.safe_dump(campaign_config(replicates=20)))
-    out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "twostage", "sweep", str(cfg), "--out", str(out), "--workers", "2",
-                             "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def _kill_a_worker_when(args: list, ready) -> tuple:
+    """Run ``python -m twostage ARGS``; once ``ready(pid)`` holds (within 90 s) SIGKILL one of its 2 workers.
+    Returns ``(returncode, stdout, stderr, seconds from the kill to the exit, the workers)``."""
+    proc = subprocess.Popen([sys.executable, "-m", "twostage", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
     try:
         t0 = time.time()
-        while time.time() - t0 < 90 and proc.poll() is None and len(_rows(out / cp.ROWS_FILE)) < 2:
+        while time.time() - t0 < 90 and proc.poll() is None and not ready(proc.pid):
             time.sleep(0.05)
         workers = _workers(proc.pid)
-        assert proc.poll() is None and len(workers) == 2, "the campaign ended before a worker could be killed"
+        assert proc.poll() is None and len(workers) == 2, "the run ended before a worker could be killed"
         t_kill = time.time()
         workers[0].kill()
         stdout, stderr = proc.communicate(timeout=30)
@@ -216,7 +215,17 @@ def test_sweep_worker_sigkill_ends_in_one_line(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert took < 20 and proc.returncode == 3, (took, proc.returncode, stderr)
+    return proc.returncode, stdout, stderr, took, workers
+
+
+def test_sweep_worker_sigkill_ends_in_one_line(tmp_path):
+    cfg = tmp_path / "camp.yaml"
+    cfg.write_text(yaml.safe_dump(campaign_config(replicates=20)))
+    out = tmp_path / "out"
+    code, stdout, stderr, took, workers = _kill_a_worker_when(
+        ["sweep", str(cfg), "--out", str(out), "--workers", "2", "--no-plots"],
+        lambda pid: len(_rows(out / cp.ROWS_FILE)) >= 2)
+    assert took < 20 and code == 3, (took, code, stderr)
     assert "Traceback" not in stderr and len(stderr.strip().splitlines()) == 1, stderr
     assert "a worker process died" in stderr and "continue with: twostage sweep" in stderr
     rows = _rows(out / cp.ROWS_FILE)
@@ -233,24 +242,10 @@ def test_solve_worker_sigkill_saves_the_finished_trials(tmp_path):
     cfg = tmp_path / "mc.yaml"
     cfg.write_text(yaml.safe_dump(tiny_config(trials=2000)))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "twostage", "solve", str(cfg), "--out", str(out), "--workers", "2",
-                             "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        t0 = time.time()
-        while time.time() - t0 < 90 and proc.poll() is None and len(_workers(proc.pid)) < 2:
-            time.sleep(0.05)
-        while time.time() - t0 < 90 and proc.poll() is None and _busy(_workers(proc.pid)) < 4:
-            time.sleep(0.1)                                        # trials finish (a trial: ~0.1 s busy)
-        workers = _workers(proc.pid)
-        assert proc.poll() is None and len(workers) == 2, "the study ended before a worker could be killed"
-        t_kill = time.time()
-        workers[0].kill()
-        stdout, stderr = proc.communicate(timeout=30)
-        took = time.time() - t_kill
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert took < 20 and proc.returncode == 3, (took, proc.returncode, stderr)
+    code, stdout, stderr, took, workers = _kill_a_worker_when(       # trials finish (a trial: ~0.1 s busy)
+        ["solve", str(cfg), "--out", str(out), "--workers", "2", "--no-plots"],
+        lambda pid: len(_workers(pid)) == 2 and _busy(_workers(pid)) >= 4)
+    assert took < 20 and code == 3, (took, code, stderr)
     line = [ln for ln in stderr.splitlines() if ln.startswith("twostage:")]
     assert "Traceback" not in stderr and len(line) == 1, stderr
     assert "a worker process died" in line[0] and "(marked partial)" in line[0], line
