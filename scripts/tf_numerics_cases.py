@@ -8,7 +8,10 @@ Cases: the thesis problem with ``R = 1e-8``, ``Q = 1e12``, ``t0 = 1e-4`` and the
 ``n = 3`` with ``position``; a chain of 10 integrators; mechanical models ``q'' = -K q - 0.2 q' + u``
 with ``n = 30, 40, 60`` (``n/2``, 6 and 10 actuated coordinates) and ``n = 30`` with 2 (its gramian is
 beyond double precision). Each row: exit (0 solved, 2 refused: ConfigError, 3 SolverError), seconds,
-tf, cost, whether tf is proven global, and the first line of the message.
+tf, cost, whether tf is proven global, and the first line of the message (for a solve: the check of the
+controls, ``cvodes`` or ``expm`` (the exact propagation), and the (EP2) form at tf: ``p4``, ``qc2qp``,
+``reduced``, ...).  Small matrices: run with ``OPENBLAS_NUM_THREADS=1`` on a shared machine (see
+benchmarks/README.md).
 """
 from __future__ import annotations
 
@@ -76,8 +79,9 @@ def main(names: list[str]) -> None:
             tf, cost = f"{res.tf:.6f}", f"{res.cost_total:.9g}"
             proof = "proven to 1e-6" if tc["proven"] else "NOT proven: " + tc["reason"]
             ch = res.checks()
-            msg = "checks ok" if ch["ok"] else "CHECK FAILED"
-            msg += "" if res.strong_duality else "; (EP2) not certified at tf"
+            msg = ("checks ok" if ch["ok"] else "CHECK FAILED") + f" ({ch.get('simulation', 'cvodes')})"
+            msg += f"; (EP2) {res.solution.path}" + ("" if res.strong_duality else ", not certified at tf")
+            msg += f"; {res.timing['ep2_solves']} solves"
         except ConfigError as exc:
             code, msg = 2, str(exc).splitlines()[0]
         except SolverError as exc:

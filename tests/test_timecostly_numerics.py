@@ -418,3 +418,44 @@ def test_scaled_geometry_at_its_optimum_against_a_graded_transcription():
     assert sol.p4.strong_duality
     assert sol.cost == pytest.approx(transcription_at(pr, 3.00125, 1e-7), rel=1e-7)
     assert sol.objective == pytest.approx(0.2500054, rel=1e-6)
+
+
+def test_far_frame_is_solved_at_the_area_centre():
+    """The layout translated to (1e4, 1e4) with the outer cost on the velocities only (so the translation is a
+    symmetry: A e = 0, Q e = 0): the same tf, cost and proof as centred (before: cost 2e-7 off and the proof lost
+    to the 600 s limit, the bounds not being translation-free); the answer is in the user's frame.  With Q on
+    the positions the translation changes the problem and is not applied."""
+    Q = np.diag([0.0, 0.0, 1.0, 1.0])
+    c = [1e4, 1e4]
+    far = thesis_problem(Q=Q, D_p=None, d1=None, d2=None, area={"radius": 4.0, "center": c},
+                         target={"radius": 1.0, "center": c}, x0=[8 + 1e4, -3 + 1e4, 0, 2])
+    from twostage.timecostly.solver import frame_translation
+    assert np.allclose(frame_translation(far), [1e4, 1e4, 0, 0])
+    assert frame_translation(thesis_problem(D_p=None, d1=None, d2=None, area={"radius": 4.0, "center": c},
+                                            target={"radius": 1.0, "center": c})) is None
+    a, b = solve_time_costly(thesis_problem(Q=Q), tf_budget=400), solve_time_costly(far, tf_budget=400)
+    assert b.problem is far and b.tf == pytest.approx(a.tf, abs=1e-9)
+    assert b.cost_total == pytest.approx(a.cost_total, rel=1e-12)
+    assert a.tf_certificate["proven"] and b.tf_certificate["proven"]
+    assert np.allclose(b.solution.r0, a.solution.r0 + [1e4, 1e4, 0, 0], rtol=0, atol=1e-8)
+    assert b.checks()["ok"] and b.checks()["geometry"]["switch_on_area_boundary"] < 1e-9
+
+
+def test_reduced_curvature_bound_against_finite_differences():
+    """The semiconcavity constant of the reduced form (the branch and bound's proof at n = 40: proven to 1e-6,
+    436 solves) is above the curvature of J* measured by central differences of certified solves, and finite
+    away from t0 (near t0 it is infinite until the interval is split)."""
+    from twostage.timecostly.tf_bound import TfBounds
+
+    pr = mechanical_problem(40, 6)
+    s = TimeCostlySolver(pr)
+    b = TfBounds(s)
+    assert b.reduced
+    for a in (3.8, 4.5):
+        M = b.curvature_reduced(a, a + 0.01)
+        assert np.isfinite(M)
+        h = 1e-3
+        J = [s.solve(a + 0.005 + k * h).objective for k in (-1, 0, 1)]
+        assert all(s.solve(a + 0.005 + k * h).p4.strong_duality for k in (-1, 0, 1))
+        assert (J[0] - 2 * J[1] + J[2]) / h ** 2 <= M
+    assert not np.isfinite(b.curvature_reduced(3.05, 3.06))

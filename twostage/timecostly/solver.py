@@ -29,7 +29,7 @@ from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyRes
 from twostage.timecostly.simulation import propagate, simulate
 from twostage.timecostly.tf_bound import MAX_GRID, TF_BUDGET, TF_RTOL, certify_tf, feasible, mode_resolution
 
-__all__ = ["TimeCostlySolver", "bisection_search", "global_scan", "solve_time_costly"]
+__all__ = ["TimeCostlySolver", "bisection_search", "frame_translation", "global_scan", "solve_time_costly"]
 
 
 #: Spread of ``diag(Xi3)`` above which (EP2) is solved with ``r0`` rescaled to a unit-diagonal ``Xi3``.
@@ -105,6 +105,7 @@ class TimeCostlySolver:
         self.free_end = None
         self._red_sc = None      # the gramian's equilibration of the last tf (a warm start for the next)
         self._last_mu_red: tuple[float, float] | None = None
+        self._red_mats: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         if self.reduced:
             self._init_reduced()
         self._cache: dict[float, EP2Solution] = {}
@@ -268,6 +269,7 @@ class TimeCostlySolver:
             Fd, self._red_sc = gramian_psd_factor_scaled(sysm.A, sysm.B, pr.R, tau, sc0=self._red_sc)
         else:
             Phi, Fd = self._inner("Phi", tau), self._inner("psd_factor", tau)
+        self._red_mats[float(tf)] = (Phi, Fd)   # reused by the bounds of twostage.timecostly.tf_bound
         CFd, CPhi = C @ Fd, C @ Phi
         Rq = np.linalg.qr(np.hstack([CFd, CPhi @ self._red_G0]).T, mode="r")
         Lc = Rq[:p, :p].T                                           # Lc Lc^T = Sigma_c
@@ -345,7 +347,8 @@ class TimeCostlySolver:
             sol = self._solve_full(tf)
         except SolverError as exc:
             alt = self._retry_reduced(key)
-            if alt is None:
+            if alt is None or not alt.p4.strong_duality:  # only a certified answer replaces the error
+                self._cache.pop(key, None)
                 raise exc from None
             return alt
         if not sol.p4.strong_duality:
@@ -610,6 +613,30 @@ def _polish(solver: TimeCostlySolver, tf: float, *, xtol: float = 1e-7) -> float
 
 
 # ----------------------------------------------------------------------------- (P)
+#: Relative size of ``A e`` and ``Q e`` below which the translation ``e`` to the area's centre is a symmetry.
+FRAME_RTOL = 1e-14
+
+
+def frame_translation(problem: TimeCostlyProblem) -> np.ndarray | None:
+    """The state ``e`` (positions at the area's centre, other coordinates zero) when translating the problem by
+    ``-e`` changes nothing but the frame (``A e = 0``: an equilibrium, e.g. any position of a kinematic model;
+    ``Q e = 0``: the outer cost does not weight those positions), else None.  Then (P) is solved about the
+    area's centre (:func:`~twostage.timecostly.reference.solve_with_reference`) and its answer mapped back: a
+    frame at 1e4 costs no accuracy (its outer cost would otherwise be ``|x0|^2 Xi`` terms of 1e8 cancelling to
+    ~100) and keeps the bounds of the branch and bound translation-free."""
+    c = np.asarray(problem.area.center, dtype=float)
+    if not np.any(c):
+        return None
+    e = problem.selector.T @ c
+    A, Q = problem.system.A, np.asarray(problem.Q, dtype=float)
+    ne = float(np.linalg.norm(e))
+    if float(np.linalg.norm(A @ e)) > FRAME_RTOL * float(np.linalg.norm(A, 2)) * ne:
+        return None
+    if float(np.linalg.norm(Q @ e)) > FRAME_RTOL * max(float(np.linalg.norm(Q, 2)), 1e-300) * ne:
+        return None
+    return e
+
+
 def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COSTLY_SOLVER["tolerance"],
                       scan_points: int = TIME_COSTLY_SOLVER["scan_points"],
                       qc2qp_solver: str = TIME_COSTLY_SOLVER["qc2qp_solver"], tf_rtol: float = TF_RTOL,
@@ -653,6 +680,20 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
         return solve_with_reference(problem, solve_time_costly, tolerance=tolerance, scan_points=scan_points,
                                     qc2qp_solver=qc2qp_solver, tf_rtol=tf_rtol, tf_budget=tf_budget,
                                     t0_points=t0_points)
+    shift = frame_translation(problem)
+    if shift is not None:              # a far frame that is a symmetry: solved at the area's centre, mapped back
+        import copy
+
+        from twostage.timecostly.reference import solve_with_reference
+        moved = copy.copy(problem)
+        object.__setattr__(moved, "x_ref", shift)   # |x - shift|_Q = |x|_Q and A shift = 0: the same problem
+        res = solve_with_reference(moved, solve_time_costly, tolerance=tolerance, scan_points=scan_points,
+                                   qc2qp_solver=qc2qp_solver, tf_rtol=tf_rtol, tf_budget=tf_budget,
+                                   t0_points=t0_points)
+        res.problem = problem if problem.t0_range is None else res.problem
+        if problem.t0_range is not None:
+            object.__setattr__(res.problem, "x_ref", None)
+        return res
     if problem.t0_range is not None:   # a free switching time: the (t0, tf) search of free_t0
         from twostage.timecostly.free_t0 import solve_free_t0
         return solve_free_t0(problem, tolerance=tolerance, scan_points=scan_points, qc2qp_solver=qc2qp_solver,

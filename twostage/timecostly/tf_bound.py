@@ -46,7 +46,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from twostage.errors import SolverError
-from twostage.linear.lq import gramian_factor, reachability_gramian, transition_matrix
+from twostage.linear.lq import gramian_factor, gramian_psd_factor, reachability_gramian, transition_matrix
 
 __all__ = ["TfCertificate", "TfBounds", "certify_tf", "feasible", "mode_resolution", "TF_RTOL", "TF_BUDGET", "MAX_GRID"]
 
@@ -203,6 +203,96 @@ class TfBounds:
         self.coeffs = pr.time_cost.coefficients
         self.n = n
         self._cache: dict[float, dict] = {}
+        self.reduced = bool(getattr(solver, "reduced", False)) and fe is not None
+        if self.reduced:
+            self._init_reduced(fe)
+
+    # ------------------------------------------------------------------ the reduced form's curvature bound
+    def _init_reduced(self, fe) -> None:
+        """Constants of :meth:`curvature_reduced` (unbalanced coordinates)."""
+        pr = self.problem
+        A = pr.system.A
+        C = pr.selector
+        self.rS0 = fe.F @ fe.F.T
+        self.rm0 = fe.N @ pr.x0
+        self.rmu0 = C @ self.rm0
+        self.rnA = _norm(A)
+        self.rnC = _norm(C)
+        self.rnCA = _norm(C @ A)
+        self.rnCA2 = _norm(C @ A @ A)
+        G = pr.system.B @ np.linalg.solve(pr.R, pr.system.B.T)
+        self.rnG = _norm(G)
+
+        def reach(e, q):  # max |y - q| over the ellipsoid e
+            w = np.linalg.eigvalsh(np.asarray(e.shape, dtype=float))
+            return float(np.linalg.norm(np.asarray(e.center, dtype=float) - q)) + e.radius / math.sqrt(float(w[0]))
+
+        self._reach = reach
+        self.rD0 = reach(pr.area, self.rmu0)
+
+    def _rpoint(self, tau: float) -> dict:
+        """``Sigma_yy(tau)`` of the reduced form (its smallest eigenvalue), ``mu_f``, ``|Phi m0|``, ``|Phi S0 C^T|``
+        and ``|Sigma_x|`` (``Sigma_x = Phi S0 Phi^T + Delta``), cached."""
+        key = ("r", tau)
+        d = self._cache.get(key)
+        if d is not None:
+            return d
+        pr = self.problem
+        A, C = pr.system.A, pr.selector
+        known = getattr(self.solver, "_red_mats", {}).get(pr.t0 + tau)   # Phi, Delta's factor of a solve
+        if known is not None:
+            Phi, Fd = known
+        else:
+            Phi = transition_matrix(A, tau)
+            Fd = gramian_psd_factor(A, pr.system.B, pr.R, tau)
+        PS = Phi @ self.rS0
+        Sx = PS @ Phi.T + Fd @ Fd.T
+        Syy = np.block([[C @ self.rS0 @ C.T, (C @ PS @ C.T).T], [C @ PS @ C.T, C @ Sx @ C.T]])
+        G = pr.system.B @ np.linalg.solve(pr.R, pr.system.B.T)
+        Sxd = A @ Sx + Sx @ A.T + G                       # Sigma_x' (exact at tau)
+        Syd = np.block([[np.zeros((len(self.rmu0),) * 2), (C @ A @ PS @ C.T).T], [C @ A @ PS @ C.T, C @ Sxd @ C.T]])
+        d = {"lmin": float(np.min(np.linalg.eigvalsh(0.5 * (Syy + Syy.T)))), "muf": C @ (Phi @ self.rm0),
+             "pm": float(np.linalg.norm(Phi @ self.rm0)), "ps": _norm(PS @ C.T), "sx": _norm(Sx),
+             "sxd": _norm(Sxd), "syd": _norm(Syd), "dmuf": float(np.linalg.norm(C @ A @ Phi @ self.rm0))}
+        self._cache[key] = d
+        return d
+
+    def curvature_reduced(self, a: float, b: float) -> float:
+        """``M >= sup f_tt + sup phi''`` on ``[a, b]`` for the reduced form ``f(t, y) = Omin + 1/2 (y - mu)^T
+        Sigma_yy^-1 (y - mu)`` (positions ``y`` on the area's boundary and in the target: a bounded set, no level
+        set needed).  With ``P = Sigma_yy^-1``: ``f_tt = mu'^T P mu' - 2 d^T P' mu' - d^T P mu'' + 1/2 d^T P'' d``,
+        ``P' = -P S' P``, ``P'' = 2 P S' P S' P - P S'' P``; over the interval ``|Phi(s)| <= |Phi(a)| e^{|A| h}``,
+        ``Sigma_x(s) = Phi(s - a) Sigma_x(a) Phi(s - a)^T + Delta(s - a)``, ``Sigma_x' = A Sigma_x + Sigma_x A^T + G``
+        and ``lambda_min(Sigma_yy(s)) >= lambda_min(Sigma_yy(a or b)) - h sup |Sigma_yy'|`` (``inf`` when not
+        positive: near ``t0``)."""
+        pr = self.problem
+        ta, tb = a - pr.t0, b - pr.t0
+        h = b - a
+        mphi = _poly_curvature(self.coeffs, ta, tb)
+        if mphi is None:
+            return math.inf
+        pa, pb = self._rpoint(ta), self._rpoint(tb)
+        eA = _exp(self.rnA * h)
+        pm = eA * pa["pm"]
+        ps = eA * pa["ps"]
+        sx = eA * eA * (pa["sx"] + h * self.rnG)          # sup |Sigma_x| on [a, b]
+        sxd = min(2 * self.rnA * sx + self.rnG, pa["sxd"] + 2 * self.rnA * h * (2 * self.rnA * sx + self.rnG))
+        sxdd = 2 * self.rnA * sxd                         # sup |Sigma_x''|
+        ddmu = self.rnCA2 * pm                            # sup |mu_f''|
+        dmu = pa["dmuf"] + h * ddmu                       # sup |mu_f'|
+        ddS = self.rnCA2 * ps + self.rnC ** 2 * sxdd      # sup |Sigma_yy''|
+        dS = min(pa["syd"], pb["syd"]) + h * ddS          # sup |Sigma_yy'|
+        ell = max(pa["lmin"] - h * pa["syd"], pb["lmin"] - h * pb["syd"]) - 0.5 * h * h * ddS
+        if not ell > 0:
+            return math.inf
+        nP = 1.0 / ell
+        Df = self._reach(pr.target, pa["muf"]) + h * dmu
+        D = math.hypot(self.rD0, Df)
+        dP = nP * nP * dS
+        ddP = 2 * nP ** 3 * dS * dS + nP * nP * ddS
+        ftt = nP * dmu * dmu + 2 * D * dP * dmu + D * nP * ddmu + 0.5 * ddP * D * D
+        M = (ftt + mphi) * _SAFETY
+        return M if np.isfinite(M) else math.inf
 
     def _outer_on_area(self) -> float:
         """A lower bound of the outer cost over the switching states on the area's boundary (``>= Omin``).
@@ -310,7 +400,15 @@ class TfBounds:
 
     def curvature(self, a: float, b: float, U: float) -> float:
         """``M >= sup V'' + sup phi''`` on ``[a, b]`` over the pairs that can be optimal where ``F < U``
-        (``inf`` when no bound can be had, ``-1`` when ``F >= U`` on the whole interval)."""
+        (``inf`` when no bound can be had, ``-1`` when ``F >= U`` on the whole interval); for the reduced form
+        the smaller of this and :meth:`curvature_reduced`."""
+        if self.reduced:
+            Mr = self.curvature_reduced(a, b)
+            Mf = self._curvature_full(a, b, U) if self.ok else math.inf
+            return Mf if Mf < 0 else min(Mr, Mf)
+        return self._curvature_full(a, b, U)
+
+    def _curvature_full(self, a: float, b: float, U: float) -> float:
         if not self.ok:
             return math.inf  # no curvature bound without Xi3 > 0
         pr = self.problem
@@ -390,7 +488,7 @@ def _work_estimate(bounds: TfBounds, heap: list, lows: dict, U: float) -> tuple[
         if it.first or it.lb >= U:
             continue
         M = bounds.curvature(it.a, it.b, U)
-        if M <= 0:
+        if M <= 0 or (bounds.reduced and not np.isfinite(M)):  # reduced: finite once split (near t0)
             continue
         worst = max(worst, M)
         gap = max(min(lows[it.a], lows[it.b]) - U, 1e-3 * abs(U))
@@ -493,7 +591,8 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
     for a, b in zip(grid[:-1], grid[1:]):
         push(float(a), float(b))
     need, worst = _work_estimate(bounds, heap, lows, U)
-    if bounds.ok and need > _HOPELESS * max(max_evaluations, 1):
+    # (the reduced form's bounds near t0 are finite only once split: no early verdict, the budget decides)
+    if bounds.ok and not bounds.reduced and need > _HOPELESS * max(max_evaluations, 1):
         reason = (f"the lower bounds are too weak here: closing the bracket to 1e-3 alone would need about "
                   f"{need:.2g} (EP2) solves (curvature bound up to {worst:.2g}; budget {max_evaluations})")
         heap_lb = min([U] + [i.lb for i in heap])
