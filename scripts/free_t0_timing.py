@@ -17,7 +17,6 @@ from twostage.config.time_costly import build_time_costly
 from twostage.examples import example_path
 from twostage.config.loader import load_config
 from twostage.timecostly import solve_time_costly
-from twostage.timecostly.free_t0 import fixed_t0
 
 
 def main() -> None:
@@ -42,7 +41,7 @@ def main() -> None:
     opts = {key: val for key, val in opts.items() if key != "t0_points"}
     t = time.perf_counter()
     for t0 in pick:
-        solve_time_costly(fixed_t0(pr, t0), **opts)
+        solve_time_costly(pr.with_t0(t0), **opts)
     fixed = time.perf_counter() - t
     per = fixed / k
     print(f"{k} fixed-t0 solves: {fixed:.1f} s ({per:.2f} s each); the same number as evaluated: "

@@ -191,15 +191,16 @@ def test_free_t0_records_what_it_did(solved):
 
 def test_the_map_is_the_fixed_t0_objective():
     """One point of the (t0, tau) map against a fixed-t0 solver built independently of the shared cache."""
-    from twostage.timecostly.free_t0 import best_over_tf, fixed_t0
-    from twostage.timecostly.solver import TimeCostlySolver
+    from twostage.timecostly.free_t0 import best_over_tf
+    from twostage.timecostly.solver import TimeCostlySolver, _polish
 
     pr, _ = build_time_costly(problem_1d())
     tau = np.array([0.3, 0.9, 1.7])
     shared: dict = {}
-    best_over_tf(pr, 1.0, tau, qc2qp_solver="CLARABEL", inner=shared)      # fills the cache at another t0
-    row = best_over_tf(pr, 2.5, tau, qc2qp_solver="CLARABEL", inner=shared)
-    alone = TimeCostlySolver(fixed_t0(pr, 2.5))
+    kw = dict(make_solver=TimeCostlySolver, polish=_polish, qc2qp_solver="CLARABEL", inner=shared)
+    best_over_tf(pr, 1.0, tau, **kw)                                       # fills the cache at another t0
+    row = best_over_tf(pr, 2.5, tau, **kw)
+    alone = TimeCostlySolver(pr.with_t0(2.5))
     for j, s in enumerate(tau):
         assert row["scan"][j] == pytest.approx(alone.solve(2.5 + s).objective, rel=1e-12)
 

@@ -24,10 +24,9 @@ reported ``t0``.
 """
 from __future__ import annotations
 
-import copy
 import math
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -37,7 +36,7 @@ from twostage.linear.lq import hamiltonian_matrix
 from twostage.timecostly.problem import TimeCostlyProblem
 from twostage.timecostly.tf_bound import MAX_GRID, mode_resolution
 
-__all__ = ["T0_POINTS", "solve_free_t0", "fixed_t0", "t0_grid", "best_over_tf"]
+__all__ = ["T0_POINTS", "solve_free_t0", "t0_grid", "best_over_tf"]
 
 #: Least number of points of the ``t0`` grid (more when the outer stage's time scales need them).
 T0_POINTS = 41
@@ -45,14 +44,6 @@ T0_POINTS = 41
 REFINE = 3
 #: Largest ``t0`` grid.
 MAX_T0_GRID = 2000
-
-
-def fixed_t0(problem: TimeCostlyProblem, t0: float) -> TimeCostlyProblem:
-    """A copy of ``problem`` with the switching time fixed at ``t0`` (the checked data shared)."""
-    out = copy.copy(problem)
-    object.__setattr__(out, "t0", float(t0))
-    object.__setattr__(out, "t0_range", None)
-    return out
 
 
 def t0_grid(problem: TimeCostlyProblem, points: int = T0_POINTS) -> np.ndarray:
@@ -75,10 +66,12 @@ def _tau_grid(problem: TimeCostlyProblem) -> np.ndarray:
     return problem.T * np.arange(1, points + 1) / points
 
 
-def best_over_tf(problem: TimeCostlyProblem, t0: float, tau: np.ndarray, *, qc2qp_solver: str,
-                 inner: dict | None = None, polish: int = 3) -> dict:
+def best_over_tf(problem: TimeCostlyProblem, t0: float, tau: np.ndarray, *, make_solver: Callable,
+                 polish: Callable, qc2qp_solver: str, inner: dict | None = None, minima: int = 3) -> dict:
     """``min over tf`` of ``F(t0, tf)`` at one switching time: (EP2) on the grid ``t0 + tau``, then the exact
-    stationary point (4.45) next to each of the ``polish`` best local minima of the grid.
+    stationary point (4.45) next to each of the ``minima`` best local minima of the grid.  ``make_solver`` is
+    :class:`~twostage.timecostly.TimeCostlySolver` and ``polish`` its stationary-point refinement (given by
+    :func:`~twostage.timecostly.solve_time_costly`, which imports this module).
 
     Returns
     -------
@@ -87,12 +80,10 @@ def best_over_tf(problem: TimeCostlyProblem, t0: float, tau: np.ndarray, *, qc2q
         (the objective on ``t0 + tau``, NaN where (EP2) failed), ``evaluations`` and ``error`` (None, or why
         no point could be solved).
     """
-    from twostage.timecostly.solver import TimeCostlySolver, _polish
-
     out: dict[str, Any] = {"t0": float(t0), "tf": math.nan, "cost": math.inf, "scan": [math.nan] * len(tau),
                            "evaluations": 0, "error": None}
     try:
-        solver = TimeCostlySolver(fixed_t0(problem, t0), qc2qp_solver=qc2qp_solver)
+        solver = make_solver(problem.with_t0(t0), qc2qp_solver=qc2qp_solver)
     except SolverError as exc:
         out["error"] = str(exc)
         return out
@@ -110,8 +101,8 @@ def best_over_tf(problem: TimeCostlyProblem, t0: float, tau: np.ndarray, *, qc2q
         out["error"] = f"(EP2) failed at every tf of the grid for t0 = {t0:.9g}"
         return out
     loc = [int(i) for i in ok if (i == 0 or not F[i] > F[i - 1]) and (i == len(F) - 1 or not F[i] > F[i + 1])]
-    for i in sorted(loc, key=lambda i: F[i])[:polish]:
-        t = _polish(solver, float(grid[i]))
+    for i in sorted(loc, key=lambda i: F[i])[:minima]:
+        t = polish(solver, float(grid[i]))
         s = solver.solve(t)
         if s.objective < out["cost"]:
             out.update(tf=float(t), cost=float(s.objective))
@@ -119,13 +110,17 @@ def best_over_tf(problem: TimeCostlyProblem, t0: float, tau: np.ndarray, *, qc2q
     return out
 
 
-def solve_free_t0(problem: TimeCostlyProblem, *, t0_points: int = T0_POINTS, qc2qp_solver: str = "CLARABEL",
-                  scan_points: int = 200, xtol: float = 1e-7, **options: Any):
+def solve_free_t0(problem: TimeCostlyProblem, *, solve: Callable, make_solver: Callable, polish: Callable,
+                  t0_points: int = T0_POINTS, qc2qp_solver: str = "CLARABEL", scan_points: int = 200,
+                  xtol: float = 1e-7, **options: Any):
     """Solve (P) with a free switching time ``t0 in problem.t0_range`` (see the module docstring).
 
     Parameters
     ----------
     problem : TimeCostlyProblem with ``t0_range`` set.
+    solve, make_solver, polish : the fixed-``t0`` :func:`~twostage.timecostly.solve_time_costly`,
+        :class:`~twostage.timecostly.TimeCostlySolver` and its stationary-point refinement (passed in by
+        ``solve_time_costly``, the entry point for a free ``t0``: this module does not import the solver).
     t0_points : int >= 3, the least number of points of the ``t0`` grid.
     qc2qp_solver, scan_points : as for :func:`~twostage.timecostly.solve_time_costly` (the ``tau`` grid of
         the map has the fastest modes' resolution; ``scan_points`` applies to the final solve at ``t0*``).
@@ -141,8 +136,6 @@ def solve_free_t0(problem: TimeCostlyProblem, *, t0_points: int = T0_POINTS, qc2
         ``map`` (``tau`` and the objective on the ``(t0, tau)`` grid), ``refined`` (the Brent evaluations),
         ``evaluations`` ((EP2) solves) and ``inner_factors_shared``.
     """
-    from twostage.timecostly.solver import solve_time_costly
-
     if problem.t0_range is None:
         raise ConfigError("t0: is fixed (give t0 as a range (min, max) for a free switching time)")
     if isinstance(t0_points, bool) or not isinstance(t0_points, (int, np.integer)) or not 3 <= t0_points <= MAX_T0_GRID:
@@ -152,7 +145,8 @@ def solve_free_t0(problem: TimeCostlyProblem, *, t0_points: int = T0_POINTS, qc2
     grid = t0_grid(problem, int(t0_points))
     tau = _tau_grid(problem)
     inner: dict = {}
-    rows = [best_over_tf(problem, t, tau, inner=inner, qc2qp_solver=qc2qp_solver) for t in grid]
+    rows = [best_over_tf(problem, t, tau, make_solver=make_solver, polish=polish, inner=inner,
+                            qc2qp_solver=qc2qp_solver) for t in grid]
     costs = np.array([r["cost"] for r in rows])
     if not np.any(np.isfinite(costs)):
         raise SolverError(f"t0: no switching time of the grid over [{a:g}, {b:g}] could be solved; first: "
@@ -166,7 +160,8 @@ def solve_free_t0(problem: TimeCostlyProblem, *, t0_points: int = T0_POINTS, qc2
     def J(t: float) -> float:
         t = float(min(max(t, a), b))
         if t not in memo:
-            memo[t] = best_over_tf(problem, t, tau, inner=inner, qc2qp_solver=qc2qp_solver)
+            memo[t] = best_over_tf(problem, t, tau, make_solver=make_solver, polish=polish, inner=inner,
+                            qc2qp_solver=qc2qp_solver)
             refined.append(memo[t])
         return memo[t]["cost"]
 
@@ -175,8 +170,7 @@ def solve_free_t0(problem: TimeCostlyProblem, *, t0_points: int = T0_POINTS, qc2
         minimize_scalar(J, bounds=(lo, hi), method="bounded", options={"xatol": xtol * (b - a)})
     best = min((r for r in rows + refined if np.isfinite(r["cost"])), key=lambda r: r["cost"])
     t_refine = time.perf_counter()
-    result = solve_time_costly(fixed_t0(problem, best["t0"]), qc2qp_solver=qc2qp_solver, scan_points=scan_points,
-                               **options)
+    result = solve(problem.with_t0(best["t0"]), qc2qp_solver=qc2qp_solver, scan_points=scan_points, **options)
     at_end = best["t0"] in (a, b)
     result.t0_search = {
         "t0_range": [float(a), float(b)], "t0": float(best["t0"]), "at_bound": bool(at_end), "proven": False,

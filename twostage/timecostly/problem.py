@@ -18,6 +18,7 @@ mappings ``{shape, radius, center}``.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
@@ -298,6 +299,13 @@ class TimeCostlyProblem:
                             t0=None if self.t0_range is not None else self.t0,
                             t0_range=None if self.t0_range is None else f"[{self.t0_range[0]:g}, {self.t0_range[1]:g}]",
                             T=self.T, time_cost="custom" if tc is None else np.asarray(tc, dtype=float))
+
+    def with_t0(self, t0: float) -> "TimeCostlyProblem":
+        """A copy with the switching time fixed at ``t0`` (``t0_range`` None; the checked data shared)."""
+        out = copy.copy(self)
+        object.__setattr__(out, "t0", v.positive_scalar(t0, "t0"))
+        object.__setattr__(out, "t0_range", None)
+        return out
 
     # -- derived data
     @property

@@ -71,10 +71,6 @@ def solve_with_reference(problem: Any, solve: Callable[..., Any], **options: Any
     sol = res.solution
     res.solution = replace(sol, r0=sol.r0 + x_ref, rf=sol.rf + x_ref)
     res.trajectory = replace(res.trajectory, x=res.trajectory.x + x_ref)
-    if problem.t0_range is not None:     # a free t0: the user's problem with the switching time found
-        from twostage.timecostly.free_t0 import fixed_t0
-
-        res.problem = fixed_t0(problem, res.problem.t0)
-    else:
-        res.problem = problem
+    # a free t0: the user's problem with the switching time found
+    res.problem = problem.with_t0(res.problem.t0) if problem.t0_range is not None else problem
     return res

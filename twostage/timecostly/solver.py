@@ -696,7 +696,8 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
         return res
     if problem.t0_range is not None:   # a free switching time: the (t0, tf) search of free_t0
         from twostage.timecostly.free_t0 import solve_free_t0
-        return solve_free_t0(problem, tolerance=tolerance, scan_points=scan_points, qc2qp_solver=qc2qp_solver,
+        return solve_free_t0(problem, solve=solve_time_costly, make_solver=TimeCostlySolver, polish=_polish,
+                             tolerance=tolerance, scan_points=scan_points, qc2qp_solver=qc2qp_solver,
                              tf_rtol=tf_rtol, tf_budget=tf_budget,
                              **({} if t0_points is None else {"t0_points": t0_points}))
     if t0_points is not None:
