@@ -48,7 +48,7 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.optimize import minimize
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.defaults import DENIED_CONTROLLER, LIMITS
 from twostage.denied.layout import _fmt, _selected, discrete_position_indices
 from twostage.sets.areas import check_shorthand_size, ellipsoid_areas

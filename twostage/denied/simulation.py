@@ -45,7 +45,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from scipy.optimize import linprog
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage import parallel
 from twostage.definitions import outcome_flags
 from twostage.defaults import LIMITS, SWITCH_MARGIN

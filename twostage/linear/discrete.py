@@ -77,7 +77,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError, SolverError
 from twostage.linear.outer_cost import OuterCost
 from twostage.linear.lti import discretize_zoh

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.values import as_list, kind_of, parse_int
 

@@ -67,7 +67,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError, SolverError
 from twostage.linear.outer_cost import OuterCost
 

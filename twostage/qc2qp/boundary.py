@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs
 
-from twostage._validate import matrix, positive_definite, positive_scalar, positive_semidefinite, vector
+from twostage.values import matrix, positive_definite, positive_scalar, positive_semidefinite, vector
 from twostage.errors import ConfigError
 from twostage.qc2qp.frame import shifted_terms
 from twostage.qc2qp.p4 import P4_CHECK_TOLERANCES, P4Result, objective_unit, rescale_p4_result

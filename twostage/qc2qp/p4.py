@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dpotrf as potrf, dpotrs as potrs
 
-from twostage._validate import matrix, positive_definite, positive_scalar, positive_semidefinite, vector
+from twostage.values import matrix, positive_definite, positive_scalar, positive_semidefinite, vector
 from twostage.errors import ConfigError, SolverError
 from twostage.jsonio import to_jsonable as _plain
 from twostage.qc2qp.problem import _LOCK, _check_solver, _dual

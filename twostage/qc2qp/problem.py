@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from twostage._validate import matrix, symmetric, vector
+from twostage.values import matrix, symmetric, vector
 from twostage.errors import ConfigError, SolverError
 
 __all__ = ["DEFAULT_TOLERANCES", "QC2QPData", "homogenize", "dual_function"]

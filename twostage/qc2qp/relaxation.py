@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from twostage._validate import positive_scalar
+from twostage.values import positive_scalar
 from twostage.errors import ConfigError, SolverError
 from twostage.jsonio import to_jsonable as _plain
 from twostage.qc2qp.fallback import _nlp_multistart, _randomised_starts

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.quadrotor.integrate import closed_loop_block
 from twostage.quadrotor.models import (NX, QuadrotorParams, allocation_matrix, ardrone_params, dynamics,

@@ -45,7 +45,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.quadrotor.controllers import Vehicle, check_velocity_estimator
 from twostage.quadrotor.models import NX, hover_rotor_speed, hover_state

@@ -13,7 +13,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 
 __all__ = ["rk4_step", "rk4_substeps", "simulate", "closed_loop_block"]

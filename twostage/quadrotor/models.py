@@ -59,7 +59,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 
 __all__ = [

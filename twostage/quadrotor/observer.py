@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import place_poles
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.linear import discretize_zoh
 from twostage.quadrotor.models import NX, QuadrotorParams, hover_linearization

@@ -97,7 +97,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage import codegen
 from twostage.errors import ConfigError, SolverError
 from twostage.linear import discretize_zoh

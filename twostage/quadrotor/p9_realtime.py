@@ -47,7 +47,7 @@ import warnings
 
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage import codegen
 from twostage.errors import ConfigError, SolverError
 from twostage.quadrotor.p9_solution import DAQP_INFEASIBLE, P9Solution

@@ -85,7 +85,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.linear import LTISystem, discretize_zoh
 from twostage.sets import Polytope, polygon_minkowski_sum, propagated_inner_set

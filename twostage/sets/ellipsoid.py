@@ -16,7 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.values import as_list, check_keys, kind_of, parse_matrix, parse_number, parse_vector
 

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError, SolverError
 
 __all__ = ["polygon_minkowski_sum"]

@@ -9,7 +9,7 @@ import itertools
 import numpy as np
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError, SolverError
 from twostage.sets.geometry import _hull_2d, _linprog, _points, _projector, _ro, polygon_minkowski_sum
 

@@ -66,7 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.sets.geometry import _int, _projector, _ro, polygon_minkowski_sum
 from twostage.sets.polytope import Polytope

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.sets.geometry import _hull_2d, _lifted_distance_inf, _points, _projector, _ro, polygon_minkowski_sum
 from twostage.sets.polytope import Polytope

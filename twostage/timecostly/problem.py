@@ -24,7 +24,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.errors import ConfigError
 from twostage.config.positions import warn_position
 from twostage.linear.lti import LTISystem, is_reachable, position_indices

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from twostage import _validate as v
+from twostage import values as v
 from twostage.defaults import TIME_COSTLY_SOLVER
 from twostage.errors import ConfigError, SolverError
 from twostage.options import check_option, check_options

@@ -60,6 +60,8 @@ MAX_GRID = 20000
 #: The branch and bound is not started when a (coarse, pessimistic) estimate of the solves it needs exceeds
 #: this multiple of the budget (e.g. gramians with condition 1e30: the bounds are useless there).
 _HOPELESS = 100.0
+#: Consecutive split points whose (EP2) fails before the branch and bound stops (no bound can be had there).
+MAX_FAILED_SPLITS = 12
 #: Safety factor on the curvature bound and relative slack on the end-point bounds (rounding).
 _SAFETY = 1.0 + 1e-6
 _SLACK = 1e-12
@@ -257,14 +259,15 @@ class TfBounds:
         self._cache[key] = d
         return d
 
-    def curvature_reduced(self, a: float, b: float) -> float:
+    def curvature_reduced(self, a: float, b: float, limit: bool = False) -> float:
         """``M >= sup f_tt + sup phi''`` on ``[a, b]`` for the reduced form ``f(t, y) = Omin + 1/2 (y - mu)^T
         Sigma_yy^-1 (y - mu)`` (positions ``y`` on the area's boundary and in the target: a bounded set, no level
         set needed).  With ``P = Sigma_yy^-1``: ``f_tt = mu'^T P mu' - 2 d^T P' mu' - d^T P mu'' + 1/2 d^T P'' d``,
         ``P' = -P S' P``, ``P'' = 2 P S' P S' P - P S'' P``; over the interval ``|Phi(s)| <= |Phi(a)| e^{|A| h}``,
         ``Sigma_x(s) = Phi(s - a) Sigma_x(a) Phi(s - a)^T + Delta(s - a)``, ``Sigma_x' = A Sigma_x + Sigma_x A^T + G``
         and ``lambda_min(Sigma_yy(s)) >= lambda_min(Sigma_yy(a or b)) - h sup |Sigma_yy'|`` (``inf`` when not
-        positive: near ``t0``)."""
+        positive: near ``t0``).  ``limit``: the same with ``lambda_min`` at the ends only (what the constant
+        tends to once the interval is split; for the work estimate, not a bound)."""
         pr = self.problem
         ta, tb = a - pr.t0, b - pr.t0
         h = b - a
@@ -283,6 +286,8 @@ class TfBounds:
         ddS = self.rnCA2 * ps + self.rnC ** 2 * sxdd      # sup |Sigma_yy''|
         dS = min(pa["syd"], pb["syd"]) + h * ddS          # sup |Sigma_yy'|
         ell = max(pa["lmin"] - h * pa["syd"], pb["lmin"] - h * pb["syd"]) - 0.5 * h * h * ddS
+        if limit:
+            ell = max(pa["lmin"], pb["lmin"])
         if not ell > 0:
             return math.inf
         nP = 1.0 / ell
@@ -487,8 +492,9 @@ def _work_estimate(bounds: TfBounds, heap: list, lows: dict, U: float) -> tuple[
     for it in heap:
         if it.first or it.lb >= U:
             continue
-        M = bounds.curvature(it.a, it.b, U)
-        if M <= 0 or (bounds.reduced and not np.isfinite(M)):  # reduced: finite once split (near t0)
+        # the reduced form's constant near t0 is finite (and far smaller) only once split: its limit there
+        M = bounds.curvature(it.a, it.b, U) if not bounds.reduced else bounds.curvature_reduced(it.a, it.b, True)
+        if M <= 0 or not np.isfinite(M) and bounds.reduced:
             continue
         worst = max(worst, M)
         gap = max(min(lows[it.a], lows[it.b]) - U, 1e-3 * abs(U))
@@ -591,8 +597,7 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
     for a, b in zip(grid[:-1], grid[1:]):
         push(float(a), float(b))
     need, worst = _work_estimate(bounds, heap, lows, U)
-    # (the reduced form's bounds near t0 are finite only once split: no early verdict, the budget decides)
-    if bounds.ok and not bounds.reduced and need > _HOPELESS * max(max_evaluations, 1):
+    if bounds.ok and need > _HOPELESS * max(max_evaluations, 1):
         reason = (f"the lower bounds are too weak here: closing the bracket to 1e-3 alone would need about "
                   f"{need:.2g} (EP2) solves (curvature bound up to {worst:.2g}; budget {max_evaluations})")
         heap_lb = min([U] + [i.lb for i in heap])
@@ -603,6 +608,7 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
     smallest = float(np.min(np.diff(np.concatenate([[pr.t0], grid]))))
     resolution = smallest
     proven = False
+    fails = 0
     while heap:
         it = heap[0]
         if U - it.lb <= rtol * abs(U):
@@ -629,8 +635,18 @@ def certify_tf(solver, grid, *, rtol: float = 1e-6, max_evaluations: int = 4000,
             break
         smallest = min(smallest, it.b - it.a)
         point(mid)
-        if np.isinf(lows[mid]) and lows[mid] < 0 and not it.first:
-            reason = f"(EP2) failed at tf = {mid:.9g}: no bound on that interval"
+        if np.isinf(lows[mid]) and lows[mid] < 0:
+            fails += 1
+            if not it.first:
+                reason = f"(EP2) failed at tf = {mid:.9g}: no bound on that interval"
+            if fails >= MAX_FAILED_SPLITS:  # splitting where (EP2) fails gives no bound: stop and say where
+                reason = (f"(EP2) fails at {fails} consecutive split points, last at tf = {mid:.9g} (tf - t0 = "
+                          f"{mid - pr.t0:.3g}): no lower bound there")
+                push(it.a, mid, it.first)
+                push(mid, it.b)
+                break
+        else:
+            fails = 0
         tf_best, U = better(mid, (tf_best, U))
         push(it.a, mid, it.first)
         push(mid, it.b)
