@@ -24,7 +24,7 @@ __all__ = ["kind_of", "is_number", "parse_number", "parse_int", "parse_vector", 
            "positive_definite", "positive_semidefinite", "positive_scalar"]
 
 
-def _kind(value: Any) -> str:
+def kind_of(value: Any) -> str:
     """Human name of a YAML value's type, for error messages."""
     if value is None:
         return "nothing (null)"
@@ -41,14 +41,14 @@ def _kind(value: Any) -> str:
     return f"a {type(value).__name__}"
 
 
-def _is_number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
     return isinstance(value, (Real, np.number)) and not isinstance(value, (bool, np.bool_))
 
 
 def parse_number(value: Any, key: str) -> float:
     """A finite real number (ints and floats; not bools, strings or null)."""
-    if not _is_number(value):
-        raise ConfigError(f"{key}: must be a number, got {_kind(value)}")
+    if not is_number(value):
+        raise ConfigError(f"{key}: must be a number, got {kind_of(value)}")
     try:
         x = float(value)
     except OverflowError:  # a YAML integer beyond the float range
@@ -60,7 +60,7 @@ def parse_number(value: Any, key: str) -> float:
 
 def parse_int(value: Any, key: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
     """An integer (an integral float such as ``200.0`` is accepted; integers are kept exact)."""
-    if _is_number(value) and isinstance(value, (int, np.integer)):
+    if is_number(value) and isinstance(value, (int, np.integer)):
         x = int(value)
     else:
         f = parse_number(value, key)
@@ -75,7 +75,7 @@ def parse_int(value: Any, key: str, *, minimum: int | None = None, maximum: int 
     return x
 
 
-def _as_list(value: Any) -> Any:
+def as_list(value: Any) -> Any:
     """numpy arrays (API callers) are read like YAML lists."""
     return value.tolist() if isinstance(value, np.ndarray) else value
 
@@ -83,12 +83,12 @@ def _as_list(value: Any) -> Any:
 def parse_vector(value: Any, key: str, size: int | None = None, *, what: str = "") -> np.ndarray:
     """A flat list of finite numbers, optionally of a given length (``what`` explains it); a column (a list of
     one-entry rows, an (n, 1) array) is read as the same vector."""
-    value = _as_list(value)
+    value = as_list(value)
     if isinstance(value, (list, tuple)) and value and all(
-            isinstance(_as_list(x), (list, tuple)) and len(_as_list(x)) == 1 for x in value):
-        value = [_as_list(x)[0] for x in value]
+            isinstance(as_list(x), (list, tuple)) and len(as_list(x)) == 1 for x in value):
+        value = [as_list(x)[0] for x in value]
     if not isinstance(value, (list, tuple)):
-        raise ConfigError(f"{key}: must be a list of numbers, got {_kind(value)}")
+        raise ConfigError(f"{key}: must be a list of numbers, got {kind_of(value)}")
     if len(value) == 0:
         raise ConfigError(f"{key}: must not be empty")
     out = np.array([parse_number(x, f"{key}[{i}]") for i, x in enumerate(value)], dtype=float)
@@ -101,10 +101,10 @@ def _rows(value: list, key: str) -> np.ndarray:
     """A list of rows -> 2-D array; rejects ragged, empty and non-numeric rows."""
     rows = []
     for i, row in enumerate(value):
-        row = _as_list(row)
+        row = as_list(row)
         if not isinstance(row, (list, tuple)):
             raise ConfigError(
-                f"{key}: mixes numbers and lists (row {i} is {_kind(row)}); "
+                f"{key}: mixes numbers and lists (row {i} is {kind_of(row)}); "
                 "write a list of rows, a flat list (diagonal) or a number (multiple of I)"
             )
         if len(row) == 0:
@@ -131,9 +131,9 @@ def parse_matrix(value: Any, key: str, shape: tuple[int, int] | None = None, *, 
     >>> parse_matrix([1, 3], "D_p", (2, 2)).tolist()
     [[1.0, 0.0], [0.0, 3.0]]
     """
-    value = _as_list(value)
+    value = as_list(value)
     square = shape is None or shape[0] == shape[1]
-    if _is_number(value):
+    if is_number(value):
         if shape is None:
             raise ConfigError(f"{key}: a single number needs a known size here; write a list of rows")
         if not square:
@@ -142,11 +142,11 @@ def parse_matrix(value: Any, key: str, shape: tuple[int, int] | None = None, *, 
         return parse_number(value, key) * np.eye(shape[0])
     if not isinstance(value, (list, tuple)):
         raise ConfigError(
-            f"{key}: must be a number (multiple of I), a flat list (diagonal) or a list of rows, got {_kind(value)}"
+            f"{key}: must be a number (multiple of I), a flat list (diagonal) or a list of rows, got {kind_of(value)}"
         )
     if len(value) == 0:
         raise ConfigError(f"{key}: must not be empty")
-    if all(_is_number(_as_list(x)) for x in value):
+    if all(is_number(as_list(x)) for x in value):
         if not square:
             raise ConfigError(f"{key}: a flat list means a diagonal matrix, but {key} must be "
                               f"{shape[0]}x{shape[1]}; write a list of rows")
@@ -154,9 +154,9 @@ def parse_matrix(value: Any, key: str, shape: tuple[int, int] | None = None, *, 
         if shape is not None and diag.size != shape[0]:
             raise ConfigError(f"{key}: diagonal has {diag.size} entries, expected {shape[0]}{what}")
         return np.diag(diag)
-    if not any(isinstance(_as_list(x), (list, tuple)) for x in value):
+    if not any(isinstance(as_list(x), (list, tuple)) for x in value):
         # neither numbers nor rows: name the first offending entry
-        bad = next(i for i, x in enumerate(value) if not _is_number(x))
+        bad = next(i for i, x in enumerate(value) if not is_number(x))
         parse_number(value[bad], f"{key}[{bad}]")
     M = _rows(list(value), key)
     if shape is not None and M.shape != tuple(shape):
@@ -165,9 +165,9 @@ def parse_matrix(value: Any, key: str, shape: tuple[int, int] | None = None, *, 
 
 
 # ----------------------------------------------------------------------------- key checks
-def _section(cfg: Any, key: str) -> dict:
+def section(cfg: Any, key: str) -> dict:
     if not isinstance(cfg, Mapping):
-        raise ConfigError(f"{key}: must be a mapping of keys, got {_kind(cfg)}")
+        raise ConfigError(f"{key}: must be a mapping of keys, got {kind_of(cfg)}")
     return dict(cfg)
 
 
@@ -175,8 +175,10 @@ def _join(prefix: str, key: Any) -> str:
     return f"{prefix}.{key}" if prefix else str(key)
 
 
-def check_keys(cfg: Mapping, prefix: str, required: Iterable[str], optional: Iterable[str] = ()) -> None:
-    """Reject unknown keys (with a 'did you mean') and missing required keys of one section."""
+def check_keys(cfg: Mapping, prefix: str, required: Iterable[str], optional: Iterable[str] = (), *,
+               hint: Mapping[str, str] | None = None) -> None:
+    """Reject unknown keys (with a 'did you mean') and missing required keys of one section (a single missing
+    key ``k`` with ``hint[k]`` gets it appended in parentheses)."""
     required, optional = list(required), list(optional)
     allowed = required + optional
     unknown = [k for k in cfg if k not in allowed]
@@ -192,31 +194,25 @@ def check_keys(cfg: Mapping, prefix: str, required: Iterable[str], optional: Ite
     if missing:
         names = ", ".join(_join(prefix, k) for k in missing)
         noun = "missing required key" if len(missing) == 1 else "missing required keys"
-        raise ConfigError(f"{names}: {noun}")
+        extra = (hint or {}).get(missing[0], "") if len(missing) == 1 else ""
+        raise ConfigError(f"{names}: {noun}{f' ({extra})' if extra else ''}")
 
 
-def _choice(value: Any, key: str, choices: Iterable[str]) -> str:
+def choice(value: Any, key: str, choices: Iterable[str]) -> str:
     choices = list(choices)
     if not isinstance(value, str) or value not in choices:
-        shown = repr(value) if isinstance(value, str) else _kind(value)
+        shown = repr(value) if isinstance(value, str) else kind_of(value)
         close = difflib.get_close_matches(value, choices, n=1) if isinstance(value, str) else []
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got {shown}{hint}")
     return value
 
 
-def _flag(value: Any, key: str) -> bool:
+def flag(value: Any, key: str) -> bool:
     if not isinstance(value, (bool, np.bool_)):
-        raise ConfigError(f"{key}: must be true or false, got {_kind(value)}")
+        raise ConfigError(f"{key}: must be true or false, got {kind_of(value)}")
     return bool(value)
 
-
-kind_of = _kind
-is_number = _is_number
-as_list = _as_list
-section = _section
-choice = _choice
-flag = _flag
 
 
 # ----------------------------------------------------------------------------- arrays as given

@@ -177,8 +177,9 @@ def _record_position(idx: tuple, ctx: dict, explicit: bool) -> None:
 
 def _rekey(err: ConfigError, key: str) -> ConfigError:
     """``position...: x`` (the API's wording) as ``<key>...: x``."""
-    msg = str(err)
-    return ConfigError(key + msg[len("position"):]) if msg.startswith("position") and key != "position" else err
+    if err.path[:1] != ("position",) or key == "position":
+        return err
+    return ConfigError(key + str(err)[len("position"):])
 
 
 def _indices(raw: Any, key: str, ctx: dict) -> tuple:

@@ -32,9 +32,9 @@ import difflib
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from twostage.config.specs import (MISSING, Choice, Const, Either, Flag, Indices, Integer, Matrix, Number, Opaque, Spec,
-                                   Vector, When, _join)
+                                   Vector, When)
 from twostage.errors import ConfigError
-from twostage.values import check_keys, kind_of
+from twostage.values import _join, check_keys, kind_of, section
 
 __all__ = ["MISSING", "Spec", "Number", "Integer", "Vector", "Matrix", "Choice", "Const", "Flag", "Indices",
            "Section", "Forms", "Either", "Opaque", "When", "Schema", "walk", "reprefix", "check_problem",
@@ -80,14 +80,11 @@ class Section(Spec):
         return [k for k, s in keys if s.required] + [k for k, s in keys if not s.required]
 
     def check_structure(self, value: Any, key: str, ctx: dict) -> None:
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: must be a mapping of keys, got {kind_of(value)}")
-        check_keys(value, key, [], self.allowed())  # unknown keys (listing the allowed ones)
-        missing = [k for k, s in self.keys.items() if s.required and k not in value]
-        if missing:
-            hint = self.keys[missing[0]].missing if len(missing) == 1 else ""
-            noun = "missing required key" if len(missing) == 1 else "missing required keys"
-            raise ConfigError(f"{', '.join(_join(key, k) for k in missing)}: {noun}{f' ({hint})' if hint else ''}")
+        section(value, key)
+        allowed = self.allowed()
+        required = [k for k in allowed if self.keys[k].required]
+        check_keys(value, key, required, [k for k in allowed if k not in required],
+                   hint={k: self.keys[k].missing for k in required})
         if self.exactly_one:
             self._check_groups(value, key)
         for k, v in value.items():
@@ -187,8 +184,7 @@ class Forms(Spec):
         self.mixed = mixed
 
     def _form(self, value: Any, key: str) -> Section:
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: must be a mapping of keys, got {kind_of(value)}")
+        section(value, key)
         first = next(iter(self.forms.values()))
         for k in self.common:
             spec = first.keys[k]

@@ -17,8 +17,8 @@ import re
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from twostage.errors import ConfigError
-from twostage.values import (as_list, choice, flag, is_number, kind_of, parse_int, parse_matrix, parse_number,
-                             parse_vector)
+from twostage.values import (_join, as_list, choice, flag, is_number, kind_of, parse_int, parse_matrix, parse_number,
+                             parse_vector, section)
 
 __all__ = ["MISSING", "When", "Spec", "Number", "Integer", "Vector", "Matrix", "Choice", "Const", "Flag", "Indices",
            "Opaque", "Either"]
@@ -34,10 +34,6 @@ class _Missing:
 
 #: The default of a key that has none.
 MISSING: Any = _Missing()
-
-
-def _join(prefix: str, key: Any) -> str:
-    return f"{prefix}.{key}" if prefix else str(key)
 
 
 def _fmt(x: Any) -> str:
@@ -274,14 +270,10 @@ class Integer(Spec):
         self.ge, self.le, self.messages = ge, le, dict(messages or {})
 
     def _parse(self, value: Any, key: str, ctx: dict) -> int:
-        if not self.messages:
-            return parse_int(value, key, minimum=self.ge, maximum=self.le)
-        x = parse_int(value, key, minimum=None if "ge" in self.messages else self.ge,
-                      maximum=None if "le" in self.messages else self.le)
-        if self.ge is not None and x < self.ge:
-            raise ConfigError(f"{key}: " + self.messages["ge"].format(x=x, bound=self.ge))
-        if self.le is not None and x > self.le:
-            raise ConfigError(f"{key}: " + self.messages["le"].format(x=x, bound=self.le))
+        own = {b: getattr(self, b) if b in self.messages else None for b in ("ge", "le")}  # bounds worded here
+        x = parse_int(value, key, minimum=None if own["ge"] is not None else self.ge,
+                      maximum=None if own["le"] is not None else self.le)
+        _bound_checks(x, key, None, own["ge"], None, own["le"], self.messages)
         return x
 
     def matches(self, value: Any) -> bool:
@@ -529,8 +521,7 @@ class Opaque(Spec):
     kind = "mapping"
 
     def _parse(self, value: Any, key: str, ctx: dict) -> Any:
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: must be a mapping of keys, got {kind_of(value)}")
+        section(value, key)
         return value
 
     def matches(self, value: Any) -> bool:
