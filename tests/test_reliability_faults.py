@@ -232,8 +232,16 @@ def _no_fast_path(monkeypatch):
     monkeypatch.setattr(qmod, "_fast_p4", lambda *a, **k: None)   # every (EP2) through cvxpy
 
 
+def _no_reduced_retry(monkeypatch):
+    """No retry of a failed full (EP2) in the reduced form (which does not go through cvxpy)."""
+    from twostage.timecostly.solver import TimeCostlySolver
+
+    monkeypatch.setattr(TimeCostlySolver, "_retry_reduced", lambda self, tf: None)
+
+
 def test_cvxpy_fault_at_some_scan_points_is_reported(tmp_path, monkeypatch):
     _no_fast_path(monkeypatch)
+    _no_reduced_retry(monkeypatch)
     _cvxpy_fault(monkeypatch, "error", first=2)        # the first two (EP2) solves fail
     code, out, err, res = solve(tmp_path, rc.TC_BASE)
     assert code == 0 and err == ""
@@ -243,8 +251,22 @@ def test_cvxpy_fault_at_some_scan_points_is_reported(tmp_path, monkeypatch):
     assert res["certificate"]["strong_duality"] == res["certificate"]["details"]["verification"]["certified"]
 
 
+def test_cvxpy_fault_at_some_scan_points_is_answered_by_the_reduced_form(tmp_path, monkeypatch):
+    """The same faults with the retry: those two points are answered by the reduced (EP2), certified, and no
+    point is dropped; the answer is the one of the undisturbed solve."""
+    (tmp_path / "ref").mkdir()
+    code, _, _, ref = solve(tmp_path / "ref", rc.TC_BASE)
+    _no_fast_path(monkeypatch)
+    _cvxpy_fault(monkeypatch, "error", first=2)
+    code, out, err, res = solve(tmp_path, rc.TC_BASE)
+    assert code == 0 and err == "" and res["scan_certificates"]["failed"] == []
+    assert res["cost_total"] == pytest.approx(ref["cost_total"], rel=1e-9)
+    assert res["tf"] == pytest.approx(ref["tf"], rel=1e-6)
+
+
 def test_cvxpy_fault_everywhere_is_exit_3(tmp_path, monkeypatch):
     _no_fast_path(monkeypatch)
+    _no_reduced_retry(monkeypatch)
     _cvxpy_fault(monkeypatch, "inaccurate")
     code, out, err, res = solve(tmp_path, rc.TC_BASE)
     assert code == 3 and res is None
@@ -254,11 +276,7 @@ def test_cvxpy_fault_everywhere_is_exit_3(tmp_path, monkeypatch):
 
 
 # ----------------------------------------------------------------------------- time-costly simulation
-@pytest.mark.parametrize("mode, message", [
-    ("raise", "simulation of the optimal controls (CVODES) failed at tf ="),
-    ("nan", "simulation of the optimal controls (CVODES) returned non-finite values"),
-])
-def test_time_costly_simulation_faults(tmp_path, monkeypatch, mode, message):
+def _faulty_integrator(monkeypatch, mode):
     orig = tmod._arc_integrator
 
     def faulty(*a, **k):
@@ -274,9 +292,34 @@ def test_time_costly_simulation_faults(tmp_path, monkeypatch, mode, message):
         return call
 
     monkeypatch.setattr(tmod, "_arc_integrator", faulty)
+
+
+@pytest.mark.parametrize("mode", ["raise", "nan"])
+def test_time_costly_simulation_fault_is_checked_by_the_exact_propagation(tmp_path, monkeypatch, mode):
+    """A CVODES failure (an exception or NaN) does not turn the answer into an error: the optimal controls
+    are checked by the exact matrix-exponential propagation instead, and result.json and the summary say so."""
+    (tmp_path / "ref").mkdir()
+    code, _, _, ref = solve(tmp_path / "ref", rc.TC_BASE)
+    _faulty_integrator(monkeypatch, mode)
+    code, out, err, res = solve(tmp_path, rc.TC_BASE)
+    assert code == 0 and err == "", err
+    assert res["checks"]["simulation"] == "expm" and res["checks"]["ok"]
+    assert "exact matrix-exponential propagation" in out
+    assert res["cost_total"] == ref["cost_total"] and res["checks"]["cost_rel_error"] <= 1e-9
+
+
+@pytest.mark.parametrize("mode", ["raise", "nan"])
+def test_time_costly_check_faults_everywhere_are_exit_3(tmp_path, monkeypatch, mode):
+    """Neither check applies (CVODES fails and so does the propagation): exit 3, one line naming the check."""
+    _faulty_integrator(monkeypatch, mode)
+
+    def no_propagation(*a, **k):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr("twostage.timecostly.solver.propagate", no_propagation)
     code, out, err, res = solve(tmp_path, rc.TC_BASE)
     assert code == 3 and res is None
-    assert rc.one_line(err).startswith(f"twostage: solver error: {message}")
+    assert rc.one_line(err).startswith("twostage: solver error: check of the optimal controls at tf =")
 
 
 # ----------------------------------------------------------------------------- (P9) without a compiler
