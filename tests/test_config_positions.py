@@ -85,3 +85,21 @@ def test_denied_area_constructor_defaults_like_the_schema():
     with pytest.raises(ts.ConfigError, match="^W: missing required argument$") as err:
         ts.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4, d2=2, x0=[10, 0, 2, -5])
     assert err.value.path == ("W",)
+
+
+def test_a_single_integrator_next_to_a_chain_is_a_position():
+    """x0' = x1, x1' = u1, x2' = u2 (scripts/tf_numerics_cases.py's n = 3 model): states 0 and 2 are positions
+    (nothing integrates state 2), state 1 is the velocity of state 0."""
+    import warnings
+
+    import numpy as np
+
+    from twostage.config.positions import PositionWarning, position_warning, warn_position
+
+    A = np.array([[0, 1, 0], [0, 0, 0], [0, 0, 0.0]])
+    B = np.array([[0, 0], [1, 0], [0, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PositionWarning)
+        assert warn_position(A, B, (0, 2)) is None
+    msg = position_warning(A, B, (1, 2))
+    assert msg is not None and msg.startswith("position: state 1 is not an integrated coordinate") and "x0' = x1" in msg

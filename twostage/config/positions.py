@@ -4,8 +4,8 @@ On a model in kinematic form the structure of ``A`` shows which states are posit
 derivative is exactly one other state (``x_i' = a x_j``, ``B[i] = 0``) and that is itself no other state's
 derivative is an *integrated coordinate* (the top of an integrator chain: the positions of
 ``[px, py, vx, vy]`` are states 0 and 1; of a triple integrator ``[p, v, a]``, state 0). Given ``position``
-indices that are not among them (velocities treated as positions) solve without error but are rarely
-meant, so the problem constructors warn (:class:`PositionWarning`, recorded in ``result.json``'s
+indices that are another state's derivative (velocities treated as positions) solve without error but are
+rarely meant, so the problem constructors warn (:class:`PositionWarning`, recorded in ``result.json``'s
 ``warnings``). A model without such structure gives no warning (which states are positions is then the
 user's to say).
 
@@ -14,6 +14,8 @@ user's to say).
 >>> integrated_coordinates(A, B)
 (0, 1)
 >>> position_warning(A, B, (0, 1)) is None
+True
+>>> position_warning(np.diag([1.0, 0.0, 0.0], 1)[:3, :3], np.eye(3)[:, 1:], (0, 2)) is None   # x2' = u2: a position
 True
 >>> print(position_warning(A, B, (2, 3)))
 position: states 2, 3 are not integrated coordinates of the model: A shows x0' = x2, x1' = x3, so the positions are states 0, 1 (the areas are sets of the states given; give position: [0, 1] if that was meant)
@@ -86,16 +88,19 @@ def _states(idx: Sequence[int]) -> str:
 
 def position_warning(A: Any, B: Any, position: Sequence[int], *, tol: float = 0.0,
                      key: str = "position") -> str | None:
-    """The one-line warning when ``position`` names a state that is not an integrated coordinate of a model
-    that has some (None otherwise)."""
+    """The one-line warning when ``position`` names a state that is another state's derivative (a velocity) in
+    a model with integrator chains (None otherwise)."""
     A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     tops = integrated_coordinates(A, B, tol=tol)
     if not tops:
         return None
-    wrong = [int(i) for i in position if int(i) not in tops]
+    deriv = _derivative_of(A, B, tol)
+    # only a state that is another state's derivative (a velocity) contradicts the model: a state nothing
+    # integrates (e.g. x2' = u2 next to a double integrator) may well be a position
+    velocities = set(deriv.values())
+    wrong = [int(i) for i in position if int(i) in velocities]
     if not wrong:
         return None
-    deriv = _derivative_of(A, B, tol)
     chain = ", ".join(f"x{i}' = x{deriv[i]}" for i in tops)
     plural = len(wrong) > 1
     return (f"{key}: state{'s' if plural else ''} {_states(wrong)} {'are' if plural else 'is'} not "
