@@ -171,6 +171,15 @@ def test_time_costly_reports_the_verified_certificate(tmp_path, monkeypatch):
     assert res["certificate"]["strong_duality"] and res["certificate"]["details"]["verification"]["certified"]
     assert "strong duality: yes" in out
     _never_certified(monkeypatch)
+    # an uncertified full (P4) is retried in the reduced (EP2) form, whose certificate has its own verifier
+    (tmp_path / "retry").mkdir()
+    res, out = _solve(tmp_path / "retry", rc.TC_BASE)
+    assert res["certificate"]["path"].startswith("reduced")
+    assert res["certificate"]["strong_duality"] == res["certificate"]["details"]["verification"]["certified"]
+    # without the retry, the verifier's rejection is what the result reports
+    from twostage.timecostly.solver import TimeCostlySolver
+
+    monkeypatch.setattr(TimeCostlySolver, "_retry_reduced", lambda self, tf: None)
     res, out = _solve(tmp_path, rc.TC_BASE)
     assert res["certificate"]["strong_duality"] is False
     assert res["scan_certificates"]["certified"] == 0
