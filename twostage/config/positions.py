@@ -27,8 +27,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["PositionWarning", "integrated_coordinates", "position_warning", "warn_position",
-           "continuous_of_discrete"]
+from twostage.linear.lti import continuous_of_discrete
+
+__all__ = ["PositionWarning", "integrated_coordinates", "position_warning", "warn_position"]
 
 
 class PositionWarning(UserWarning):
@@ -59,27 +60,6 @@ def integrated_coordinates(A: Any, B: Any, *, tol: float = 0.0) -> tuple[int, ..
     deriv = _derivative_of(A, B, tol)
     derivatives = set(deriv.values())
     return tuple(i for i in sorted(deriv) if i not in derivatives)
-
-
-def continuous_of_discrete(Ad: Any, Bd: Any, Ts: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(A, B)`` whose zero-order hold with ``Ts`` is ``(Ad, Bd)`` (the principal logarithm), or None."""
-    from scipy.linalg import logm
-
-    Ad, Bd = np.asarray(Ad, dtype=float), np.asarray(Bd, dtype=float)
-    n, m = Bd.shape
-    if not (np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd))):
-        return None
-    E = np.block([[Ad, Bd], [np.zeros((m, n)), np.eye(m)]])
-    try:
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            L = np.asarray(logm(E), dtype=complex) / float(Ts)
-    except (ValueError, np.linalg.LinAlgError):     # pragma: no cover - logm of a singular matrix
-        return None
-    if not np.all(np.isfinite(L)) or float(np.max(np.abs(L.imag))) > 1e-9 * max(1.0, float(np.max(np.abs(L)))):
-        return None
-    L = L.real
-    return L[:n, :n], L[:n, n:]
 
 
 def _states(idx: Sequence[int]) -> str:

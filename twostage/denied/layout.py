@@ -12,6 +12,7 @@ import numpy as np
 
 from twostage.errors import ConfigError
 from twostage.linear import position_indices
+from twostage.linear.lti import continuous_of_discrete
 
 __all__ = ["discrete_position_indices"]
 
@@ -56,23 +57,14 @@ def discrete_position_indices(Ad, Bd, Ts: float, position=None) -> tuple[int, ..
         return position_indices(Ad, Bd, position)
     n, m = Bd.shape
     ok = False
-    if n % 2 == 0 and np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd)):
-        import warnings
-        from scipy.linalg import logm
-        E = np.block([[Ad, Bd], [np.zeros((m, n)), np.eye(m)]])
-        try:
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                L = np.asarray(logm(E), dtype=complex) / float(Ts)
-        except (ValueError, np.linalg.LinAlgError):      # pragma: no cover - logm of a singular matrix
-            L = None
-        if L is not None and np.all(np.isfinite(L)) and float(np.max(np.abs(L.imag))) <= 1e-9:
-            L = L.real
-            p = n // 2
-            tol = 1e-8 * max(1.0, float(np.max(np.abs(L))))
-            ok = bool(np.max(np.abs(L[:p, :p]), initial=0.0) <= tol
-                      and np.max(np.abs(L[:p, p:n] - np.eye(p)), initial=0.0) <= tol
-                      and np.max(np.abs(L[:p, n:]), initial=0.0) <= tol)
+    model = continuous_of_discrete(Ad, Bd, Ts) if n % 2 == 0 else None
+    if model is not None:
+        L = np.hstack(model)
+        p = n // 2
+        tol = 1e-8 * max(1.0, float(np.max(np.abs(L))))
+        ok = bool(np.max(np.abs(L[:p, :p]), initial=0.0) <= tol
+                  and np.max(np.abs(L[:p, p:n] - np.eye(p)), initial=0.0) <= tol
+                  and np.max(np.abs(L[:p, n:]), initial=0.0) <= tol)
     if not ok:
         raise ConfigError(
             f"position: missing: the discrete model (n = {n} states) is not the zero-order hold of the kinematic "

@@ -190,6 +190,29 @@ def discretize_zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray,
     return E[:n, :n], E[:n, n:]
 
 
+def continuous_of_discrete(Ad: np.ndarray, Bd: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The inverse of :func:`discretize_zoh`: ``(A, B)`` whose zero-order hold with ``Ts`` is ``(Ad, Bd)``, from
+    the principal logarithm of ``[[Ad, Bd], [0, I]]``; None when there is no real one (or the data are not
+    finite)."""
+    import warnings
+
+    Ad, Bd = np.asarray(Ad, dtype=float), np.asarray(Bd, dtype=float)
+    n, m = Bd.shape
+    if not (np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd))):
+        return None
+    E = np.block([[Ad, Bd], [np.zeros((m, n)), np.eye(m)]])
+    try:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            L = np.asarray(sla.logm(E), dtype=complex) / float(Ts)
+    except (ValueError, np.linalg.LinAlgError):     # pragma: no cover - logm of a singular matrix
+        return None
+    if not np.all(np.isfinite(L)) or float(np.max(np.abs(L.imag))) > 1e-9 * max(1.0, float(np.max(np.abs(L)))):
+        return None
+    L = L.real
+    return L[:n, :n], L[:n, n:]
+
+
 def _kinematic_form(A: np.ndarray, B: np.ndarray) -> bool:
     """``n = 2p`` and ``x_p' = x_v`` exactly: ``A[:p, :p] = 0``, ``A[:p, p:] = I``, ``B[:p] = 0``."""
     n = A.shape[0]
