@@ -187,6 +187,8 @@ def test_free_t0_records_what_it_did(solved):
     res._summarize(d, out)
     text = out.getvalue()
     assert f"t0* = {d['t0']:.6f}" in text and "global over (t0, tf): not proven" in text
+    assert f"switching time t0 = {d['t0']:g} (free in [{a:g}, {b:g}])" in text
+    assert ("outer-stage state cost measured from x_ref" in text) == (pr.x_ref is not None)
 
 
 def test_the_map_is_the_fixed_t0_objective():

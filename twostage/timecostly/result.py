@@ -317,8 +317,11 @@ def summarize_time_costly(data: Mapping, out: TextIO) -> None:
     if T is not None:
         used = pos if pos else range(p)          # the position coordinates y = C x, by state index
         which = f" y = ({', '.join(f'x{i}' for i in used)})"
-        w(f"  n = {n} states, p = {p} position coordinates{which}, switching time t0 = {t0:g}, "
+        free = (f" (free in [{data['t0_range'][0]:g}, {data['t0_range'][1]:g}])" if data.get("t0_range") else "")
+        w(f"  n = {n} states, p = {p} position coordinates{which}, switching time t0 = {t0:g}{free}, "
           f"tf in ({t0:g}, {t0 + float(T):g}]\n")
+    if pd.get("x_ref") is not None:
+        w(f"  outer-stage state cost measured from x_ref = {_fmt_vec(pd['x_ref'])}\n")
     if pd.get("D_p") is None and pd.get("area") and pd.get("target"):
         for label, e in (("time-costly area", pd["area"]), ("target", pd["target"])):
             w(f"  {label:17s} center {_fmt_vec(e['center'])}, radius {float(e['radius']):g}, "
