@@ -83,6 +83,20 @@ def test_denied_area_names_checked_before_any_controller(ch5, monkeypatch):
     assert err.value.path == ("controller", "solver")
 
 
+def test_controller_n_starts_checked_before_anything_is_built(ch5, monkeypatch):
+    """n_starts of the robust controllers: the table's bounds, named, before a solver is built."""
+    from twostage.denied import controllers
+
+    monkeypatch.setattr(controllers, "FastPMPCSolver", _tripwire)
+    monkeypatch.setattr(controllers, "PMPCSolver", _tripwire)
+    for bad, msg in ((0, "must be at least 1"), (LIMITS["n_starts"] + 1, f"must be at most {LIMITS['n_starts']}"),
+                     ("6", "must be a number")):
+        with pytest.raises(ts.ConfigError, match=rf"^n_starts: {msg}"):
+            ts.RobustMPCController(ch5, n_starts=bad)
+        with pytest.raises(ts.ConfigError, match=rf"^n_starts: {msg}"):
+            ts.RobustPlanController(ch5, n_starts=bad)
+
+
 def test_the_table_is_what_the_schemas_use():
     """Each schema key built from an option has the option's allowed values and bounds."""
     tc, da = registry.schema_for("time_costly"), registry.schema_for("denied_area")

@@ -41,6 +41,7 @@ from twostage.denied.fast_pmpc import FastPMPCSolver
 from twostage.denied.pmpc import PMPCSolver, SubproblemResult
 from twostage.denied.problem import DeniedAreaProblem, P7Result
 from twostage.errors import ConfigError
+from twostage.options import check_option
 from twostage.values import choice, flag, parse_vector
 
 __all__ = ["Controller", "NominalController", "RobustPlanController", "RobustMPCController", "StepPlan"]
@@ -234,7 +235,7 @@ class RobustPlanController(Controller):
     def __init__(self, problem: DeniedAreaProblem, Ns: int | None = None, *, n_starts: int = 6,
                  solver: PMPCSolver | None = None):
         self.Ns_fixed = Ns
-        self.n_starts = n_starts
+        self.n_starts = check_option("n_starts", n_starts)
         self.solver = solver or PMPCSolver(problem)
         self._cache: dict = {}
         super().__init__(problem)
@@ -370,6 +371,7 @@ class RobustMPCController(Controller):
                  n_starts: int = 6, early_stop: bool = True, build: bool = True, seed_starts: bool = True,
                  nlp_solver: str = "ipopt", solver: str | PMPCSolver = PMPC_SOLVER):
         switch_rule = choice(switch_rule, "switch_rule", SWITCH_RULES)
+        n_starts = check_option("n_starts", n_starts)             # before anything is built
         if isinstance(solver, (PMPCSolver, FastPMPCSolver)):      # a solver strategy object
             if solver.pr is not problem:
                 raise ConfigError("solver: the solver object is for another problem")
