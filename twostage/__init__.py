@@ -37,6 +37,8 @@ _EXPORTS = {
     "load_config": "twostage.api:load_config",
     "Result": "twostage.results:Result",
     "PartialResult": "twostage.results:PartialResult",
+    "ExecutorError": "twostage.parallel:ExecutorError",
+    "PositionWarning": "twostage.config.positions:PositionWarning",
     "strip_volatile": "twostage.jsonio:strip_volatile",
     "VOLATILE_KEYS": "twostage.jsonio:VOLATILE_KEYS",
     "defaults": "twostage.defaults",
@@ -99,6 +101,8 @@ if TYPE_CHECKING:  # what IDEs and type checkers see (the same names as _EXPORTS
     from twostage.api import load_config as load_config
     from twostage.results import Result as Result
     from twostage.results import PartialResult as PartialResult
+    from twostage.parallel import ExecutorError as ExecutorError
+    from twostage.config.positions import PositionWarning as PositionWarning
     from twostage.jsonio import strip_volatile as strip_volatile
     from twostage.jsonio import VOLATILE_KEYS as VOLATILE_KEYS
     from twostage import defaults as defaults
