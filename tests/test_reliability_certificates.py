@@ -172,8 +172,8 @@ def test_time_costly_reports_the_verified_certificate(tmp_path, monkeypatch):
     assert "strong duality: yes" in out
     _never_certified(monkeypatch)
     # an uncertified full (P4) is retried in the reduced (EP2) form, whose certificate has its own verifier
-    (tmp_path / "retry").mkdir()
-    res, out = _solve(tmp_path / "retry", rc.TC_BASE)
+    (tmp_path / "retry").mkdir()                   # (no branch and bound: every point is a reduced retry)
+    res, out = _solve(tmp_path / "retry", dict(rc.TC_BASE, solver=dict(rc.TC_BASE["solver"], tf_budget=0)))
     assert res["certificate"]["path"].startswith("reduced")
     assert res["certificate"]["strong_duality"] == res["certificate"]["details"]["verification"]["certified"]
     # without the retry, the verifier's rejection is what the result reports

@@ -253,12 +253,13 @@ def test_cvxpy_fault_at_some_scan_points_is_reported(tmp_path, monkeypatch):
 
 def test_cvxpy_fault_at_some_scan_points_is_answered_by_the_reduced_form(tmp_path, monkeypatch):
     """The same faults with the retry: those two points are answered by the reduced (EP2), certified, and no
-    point is dropped; the answer is the one of the undisturbed solve."""
+    point is dropped; the answer is the one of the undisturbed solve (both without the branch and bound)."""
+    cfg = dict(rc.TC_BASE, solver=dict(rc.TC_BASE["solver"], tf_budget=0))
     (tmp_path / "ref").mkdir()
-    code, _, _, ref = solve(tmp_path / "ref", rc.TC_BASE)
+    code, _, _, ref = solve(tmp_path / "ref", cfg)
     _no_fast_path(monkeypatch)
     _cvxpy_fault(monkeypatch, "error", first=2)
-    code, out, err, res = solve(tmp_path, rc.TC_BASE)
+    code, out, err, res = solve(tmp_path, cfg)
     assert code == 0 and err == "" and res["scan_certificates"]["failed"] == []
     assert res["cost_total"] == pytest.approx(ref["cost_total"], rel=1e-9)
     assert res["tf"] == pytest.approx(ref["tf"], rel=1e-6)
