@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 
 def one(n: int) -> dict:
@@ -19,18 +20,11 @@ def one(n: int) -> dict:
 
     from twostage import denied
 
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_sets_zonotope_shadows import coupled_vehicle
+
     t0 = time.perf_counter()
-    A = np.zeros((n, n))
-    A[0, 2] = A[1, 3] = 1.0
-    B = np.zeros((n, n - 2))
-    B[2, 0] = B[3, 1] = 1.0
-    for i in range(n - 4):
-        A[4 + i, 4 + i] = -0.5 - 0.02 * i
-        A[2 + i % 2, 4 + i] = 0.2
-        B[4 + i, 2 + i] = 1.0
-    x0 = np.r_[10.0, 0.0, 2.0, -5.0, np.zeros(n - 4)]
-    pr = denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=x0,
-                                  W=[0.1] * 4 + [0.02] * (n - 4), position=[0, 1], Ns_max=30)
+    pr = coupled_vehicle(n, 30)        # the vehicle of tests/test_sets_zonotope_shadows.py (one definition)
     t_prob = time.perf_counter() - t0
     t0 = time.perf_counter()
     c = denied.RobustMPCController(pr, switch_rule="planned", solver="fast", build=False)

@@ -139,8 +139,9 @@ def test_vertex_sampler_draws_the_same_vertices_without_the_list():
     assert np.all(np.abs(np.abs(w) - 0.1) == 0.0) and big.describe() == f"vertex ({2 ** 30} vertices)"
 
 
-def test_a_20_state_problem_builds_and_records_the_vertex_count():
-    n = 20
+def coupled_vehicle(n: int, Ns_max: int) -> "denied.DeniedAreaProblem":
+    """A planar vehicle with n - 4 stable states coupled into its velocities and a box W (n >= 4); also the
+    vehicle of benchmarks/pmpc_n_table.py."""
     A = np.zeros((n, n))
     A[0, 2] = A[1, 3] = 1.0
     B = np.zeros((n, n - 2))
@@ -150,8 +151,13 @@ def test_a_20_state_problem_builds_and_records_the_vertex_count():
         A[2 + i % 2, 4 + i] = 0.2
         B[4 + i, 2 + i] = 1.0
     x0 = np.r_[10.0, 0.0, 2.0, -5.0, np.zeros(n - 4)]
-    pr = denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=x0,
-                                  W=[0.1] * 4 + [0.02] * (n - 4), position=[0, 1], Ns_max=10)
+    return denied.DeniedAreaProblem(A=A, B=B, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=x0,
+                                    W=[0.1] * 4 + [0.02] * (n - 4), position=[0, 1], Ns_max=Ns_max)
+
+
+def test_a_20_state_problem_builds_and_records_the_vertex_count():
+    n = 20
+    pr = coupled_vehicle(n, 10)
     W = pr.to_dict()["W"]
     assert W["vertices"] is None and W["num_vertices"] == 2 ** n
     # its shadows against the enumeration of the 16 position-velocity corners (the other generators map to

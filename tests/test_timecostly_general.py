@@ -253,9 +253,11 @@ def _convex_given_switch(Q0, b0, Q2, b2, c2, fixed, value):
     return float(z @ Mz @ z + 2 * cz @ z + const)
 
 
-def reference_ep2(pr: TimeCostlyProblem, tf: float, grid: int = 180) -> float:
-    """(EP2) without the constant: scan the switching position on the area's boundary (p = 2)."""
-    (Q0, b0, _, _, _, Q2, b2, c2), _, _ = TimeCostlySolver(pr, ep2_form="qc2qp").ep2_data(tf)
+def reference_ep2(pr: TimeCostlyProblem, tf: float, grid: int = 180, solver: TimeCostlySolver | None = None) -> float:
+    """(EP2) without the constant: scan the switching position on the area's boundary (p = 2), on the QC2QP
+    data of ``solver`` (default: a ``TimeCostlySolver(pr, ep2_form="qc2qp")``)."""
+    solver = solver or TimeCostlySolver(pr, ep2_form="qc2qp")
+    (Q0, b0, _, _, _, Q2, b2, c2), _, _ = solver.ep2_data(tf)
     a, idx = pr.area, np.array(pr.position)
     Linv = np.linalg.inv(np.linalg.cholesky(a.shape)).T
 

@@ -285,31 +285,6 @@ def test_propagation_check_catches_a_wrong_switching_state(n40_result):
     assert tr.switch_error > 1e-6
 
 
-def riccati_reference(pr: TimeCostlyProblem, tf: float, grid: int = 120) -> float:
-    """``J*(tf)`` with the outer-stage matrices of the Riccati route (4.33) (CVODES, independent of the
-    exponential, ARE and free-end routes) and the switching position scanned over the area's boundary (each
-    switching position: the rest convex, solved exactly)."""
-    from scipy.optimize import minimize_scalar
-    from test_timecostly_general import _convex_given_switch
-    from twostage.linear.riccati import riccati_outer_cost_matrices
-
-    s = TimeCostlySolver(pr, ep2_form="qc2qp")
-    s.outer = riccati_outer_cost_matrices(pr.system.A, pr.system.B, pr.Q, pr.R, pr.t0)
-    (Q0, b0, _, _, _, Q2, b2, c2), _, _ = s.ep2_data(tf)
-    a, idx = pr.area, np.array(pr.position)
-    La = np.linalg.inv(np.linalg.cholesky(a.shape)).T
-
-    def val(th):
-        return _convex_given_switch(Q0, b0, Q2, b2, c2, idx, a.center + a.radius * La @ [np.cos(th), np.sin(th)])
-
-    ths = np.linspace(0.0, 2 * np.pi, grid, endpoint=False)
-    vals = [val(t) for t in ths]
-    k, h = int(np.argmin(vals)), ths[1] - ths[0]
-    r = minimize_scalar(val, bounds=(ths[k] - h, ths[k] + h), method="bounded", options={"xatol": 1e-12})
-    x0 = np.asarray(pr.x0, dtype=float)
-    return min(float(r.fun), vals[k]) + float(x0 @ s.outer.Xi1 @ x0)
-
-
 def graded_mesh(length: float, h_min: float, ratio: float = 1.1, h_max: float | None = None) -> np.ndarray:
     """Interval lengths over ``[0, length]`` growing geometrically from ``h_min`` at both ends (boundary layers
     of stiff optimal arcs) up to ``h_max``."""
