@@ -51,11 +51,12 @@ def _colloc_matrices(d: int = 3):
 
 
 def transcription(pr: TimeCostlyProblem, starts, *, intervals: int = 24) -> dict:
-    """min over (t0, tau, u) of (P) by collocation; the best of IPOPT runs from ``starts`` = [(t0, tau), ...]."""
+    """min over (t0, tau, u) of (P) by collocation; the best of IPOPT runs from ``starts`` = [(t0, tau), ...]
+    (a fixed ``t0``: the bounds ``t0 <= t0 <= t0``)."""
     A, Bm, Q, R = pr.system.A, pr.system.B, pr.Q, pr.R
     n, m = Bm.shape
     x_ref = ca.DM(np.zeros(n) if pr.x_ref is None else pr.x_ref)
-    (a, b), T = pr.t0_range, pr.T
+    (a, b), T = (pr.t0_range if pr.t0_range is not None else (pr.t0, pr.t0)), pr.T
     Cm, Dm, Bq = _colloc_matrices()
     d = 3
     opti = ca.Opti()

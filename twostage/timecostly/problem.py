@@ -30,7 +30,7 @@ from twostage.config.positions import warn_position
 from twostage.linear.lti import LTISystem, is_reachable, position_indices
 from twostage.sets.areas import check_shorthand_size, ellipsoid_areas, format_point
 from twostage.sets.ellipsoid import Ellipsoid
-from twostage.timecostly.reference import check_reference
+from twostage.timecostly.reference import check_reference, x_ref_form
 from twostage.values import kind_of, parse_matrix, parse_vector
 
 __all__ = ["TimeCost", "TimeCostlyProblem"]
@@ -179,9 +179,9 @@ class TimeCostlyProblem:
     Q : (n, n) PSD state weight of the outer stage; a number ``s`` means ``s I``, a flat list a diagonal.
     R : (m, m) PD input weight (same shortcuts).
     x0 : (n,) initial state, its position outside the time-costly area.
-    x_ref : (n,) reference state of the outer-stage cost ``|x - x_ref|_Q^2`` (default: the origin), an
-        equilibrium of the free dynamics (``A x_ref = 0``): solved exactly in the deviation ``x - x_ref``
-        (:mod:`twostage.timecostly.reference`).
+    x_ref : (n,) reference state of the outer-stage cost ``|x - x_ref|_Q^2`` (default: the origin), any state:
+        an equilibrium of the free dynamics (``A x_ref = 0``) is solved in the deviation ``x - x_ref``, any
+        other as an affine LQ about the cheapest steady state (both exact: :mod:`twostage.timecostly.reference`).
     t0 : switching time (> 0); a pair ``(a, b)`` with ``0 < a < b`` (or a mapping ``{min: a, max: b}``) makes it
         free in ``[a, b]`` (:func:`~twostage.timecostly.free_t0.solve_free_t0`): then ``t0_range = (a, b)``
         and ``t0`` holds ``a``.
@@ -372,5 +372,6 @@ class TimeCostlyProblem:
             "area": self.area.to_dict(),
             "target": self.target.to_dict(),
             **({"t0_range": list(self.t0_range)} if self.t0_range is not None else {}),
-            **({"x_ref": np.asarray(self.x_ref).tolist()} if self.x_ref is not None else {}),
+            **({"x_ref": np.asarray(self.x_ref).tolist(), "x_ref_form": x_ref_form(self)}
+               if self.x_ref is not None else {}),
         }

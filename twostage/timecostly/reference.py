@@ -1,76 +1,217 @@
 """A reference state ``x_ref`` for the outer-stage cost of (P) (issue 22).
 
 With ``weights: {Q, R, x_ref}`` the outer stage costs ``1/2 int_0^t0 |u|_R^2 + |x - x_ref|_Q^2 dt`` instead of
-``|x|_Q^2`` (``x_ref = 0``, the default, is the thesis's problem, solved bit for bit as before).
+``|x|_Q^2`` (``x_ref = 0``, the default, is the thesis's problem, solved bit for bit as before).  Both cases are
+exact; which one answered is recorded (``problem_data.x_ref_form`` of ``result.json``, the summary).
 
-**Exact, by a change of coordinates.**  For ``A x_ref = 0`` (``x_ref`` an equilibrium of the free dynamics:
-any position of a kinematic model ``x = [p; v]`` with zero velocity, e.g. "stay near this corridor"), the
-deviation ``e = x - x_ref`` obeys ``e' = A e + B u`` exactly, and (P) in ``e`` is (P) with ``x0 - x_ref``, the
-areas' centres moved by ``-C x_ref`` and ``Q`` weighting ``e`` from the origin.  :func:`solve_with_reference`
-solves that problem (the areas off-centre: the general QC2QP path, with its frame normalisation and
-certificate) and maps the answer back (``r0``, ``rf`` and the trajectory ``+ x_ref``; costs, times and
-certificates are invariant).  The result keeps the user's problem, so its geometry checks recheck the
-answer in the user's coordinates.
+**An equilibrium: a change of coordinates** (``x_ref_form = "translation"``).  For ``A x_ref = 0`` (``x_ref`` an
+equilibrium of the free dynamics: any position of a kinematic model ``x = [p; v]`` with zero velocity, e.g.
+"stay near this corridor"), the deviation ``e = x - x_ref`` obeys ``e' = A e + B u`` exactly, and (P) in ``e``
+is (P) with ``x0 - x_ref``, the areas' centres moved by ``-C x_ref`` and ``Q`` weighting ``e`` from the origin.
+:func:`solve_with_reference` solves that problem (the areas off-centre: the general QC2QP path, with its frame
+normalisation and certificate) and maps the answer back (``r0``, ``rf`` and the trajectory ``+ x_ref``; costs,
+times and certificates are invariant).  The result keeps the user's problem, so its geometry checks recheck
+the answer in the user's coordinates.
 
-A reference with ``A x_ref != 0`` makes the deviation dynamics affine (``e' = A e + A x_ref + B u``); that
-case is refused with one line (a ``ConfigError`` naming ``weights.x_ref``) rather than answered
-approximately.
+**Any other reference: an affine LQ** (``x_ref_form = "affine"``; e.g. a nonzero reference velocity of a drag
+vehicle).  The outer value becomes quadratic + linear + constant in the switching state ``r0 = x(t0)``, with
+the quadratic part the thesis's ``Xi`` (4.31) unchanged.  Let ``(x_s, u_s)`` be the cheapest steady state,
+``min 1/2 (|u_s|_R^2 + |x_s - x_ref|_Q^2)`` subject to ``A x_s + B u_s = 0``, with multiplier ``mu``
+(:func:`steady_state`: ``R u_s + B^T mu = 0``, ``Q (x_s - x_ref) + A^T mu = 0``; ``mu`` is unique for a
+reachable pair).  In ``e = x - x_s``, ``v = u - u_s`` the dynamics are ``e' = A e + B v`` and the running cost is
+``|v|_R^2 + |e|_Q^2 + 2 (u_s^T R v + (x_s - x_ref)^T Q e) + 2 c_s = |v|_R^2 + |e|_Q^2 - 2 mu^T e' + 2 c_s``: the
+linear terms integrate to a boundary term.  Hence, exactly (:class:`AffineOuter`)::
+
+    V(x0, r0) = V0(x0 - x_s, r0 - x_s) - mu^T (r0 - x0) + t0 c_s,    c_s = 1/2 (|u_s|_R^2 + |x_s - x_ref|_Q^2)
+
+with ``V0(a, b) = a^T Xi1 a + 2 a^T Xi2 b + b^T Xi3 b`` the outer cost of (4.31) (any of its routes:
+closed form, algebraic Riccati, Riccati integration).  As a function of ``r0`` it is ``r0^T Xi3 r0 + 2 h^T r0 +
+kappa``: (EP2) keeps its matrix and only its linear term changes (``h`` replaces ``Xi2^T x0``), so the (P4) /
+QC2QP solvers and their certificates see the whole objective; the reduced form gets the free-end optimum
+``m0 = x_s + N (x0 - x_s) + (2 Xi3)^-1 mu`` and its value.  ``A x_ref = 0`` gives ``x_s = x_ref``, ``u_s = 0``,
+``mu = 0``: the translation.  A far frame (the area's centre ``c`` with ``A C^T c = 0``) is first moved to the
+area's centre, keeping ``x_ref - C^T c`` (exact: ``|x - x_ref|_Q`` is invariant under the joint shift).
 """
 from __future__ import annotations
 
 import copy
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
 
-from twostage.errors import ConfigError
+from twostage.errors import SolverError
 from twostage.sets.ellipsoid import Ellipsoid
 
-__all__ = ["check_reference", "translated", "solve_with_reference"]
+__all__ = ["check_reference", "is_equilibrium", "steady_state", "SteadyState", "AffineOuter", "affine_frame",
+           "translated", "solve_with_reference"]
 
 #: Relative size of ``A x_ref`` (to ``|A| |x_ref|``) below which ``x_ref`` counts as an equilibrium.
 EQUILIBRIUM_RTOL = 1e-12
+#: Relative residual of the steady-state KKT system (:func:`steady_state`) above which it is refused.
+KKT_RTOL = 1e-9
+
+
+def is_equilibrium(A: np.ndarray, x: np.ndarray) -> bool:
+    """Whether ``A x = 0`` to :data:`EQUILIBRIUM_RTOL` relative to ``|A| |x|``."""
+    x = np.asarray(x, dtype=float)
+    r = float(np.linalg.norm(A @ x))
+    return r <= EQUILIBRIUM_RTOL * float(np.linalg.norm(A, 2) * np.linalg.norm(x))
 
 
 def check_reference(A: np.ndarray, x_ref: np.ndarray, name: str = "x_ref") -> np.ndarray | None:
-    """``x_ref`` as an (n,) array, None when it is zero; a ConfigError unless ``A x_ref = 0``."""
+    """``x_ref`` as an (n,) array, None when it is zero (the thesis's cost, bit for bit)."""
     x_ref = np.asarray(x_ref, dtype=float)
     if not np.any(x_ref):
         return None
-    r = float(np.linalg.norm(A @ x_ref))
-    scale = float(np.linalg.norm(A, 2) * np.linalg.norm(x_ref))
-    if r > EQUILIBRIUM_RTOL * scale:
-        raise ConfigError(f"{name}: must be an equilibrium of the free dynamics (A x_ref = 0; got |A x_ref| = "
-                          f"{r:.3g}): the deviation x - x_ref then follows x' = A x + B u exactly. For a kinematic "
-                          "model give positions with zero velocities")
     return x_ref
 
 
-def translated(problem: Any) -> Any:
-    """The problem in ``e = x - x_ref``: ``x0 - x_ref``, the areas moved by ``-C x_ref``, ``x_ref = 0``."""
-    x_ref = problem.x_ref
-    dy = problem.positions(x_ref)
+def x_ref_form(problem: Any) -> str | None:
+    """``"translation"`` (``A x_ref = 0``), ``"affine"`` or None (no reference state)."""
+    if getattr(problem, "x_ref", None) is None:
+        return None
+    return "translation" if is_equilibrium(problem.system.A, problem.x_ref) else "affine"
+
+
+# ----------------------------------------------------------------------------- the affine outer stage
+@dataclass(frozen=True)
+class SteadyState:
+    """The cheapest steady state of the outer stage (:func:`steady_state`).
+
+    Attributes
+    ----------
+    x, u : (n,), (m,) ``x_s``, ``u_s`` with ``A x_s + B u_s = 0``.
+    mu : (n,) the multiplier of ``A x + B u = 0``.
+    cost_rate : ``c_s = 1/2 (|u_s|_R^2 + |x_s - x_ref|_Q^2)``, the running cost at the steady state.
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    mu: np.ndarray
+    cost_rate: float
+
+
+def steady_state(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, x_ref: np.ndarray) -> SteadyState:
+    """``min 1/2 (|u|_R^2 + |x - x_ref|_Q^2)`` subject to ``A x + B u = 0`` by its KKT system
+    ``[[R, 0, B^T], [0, Q, A^T], [B, A, 0]] (u, x, mu) = (0, Q x_ref, 0)`` (least squares: ``x, u`` may be
+    non-unique where ``Q`` does not weight them, any solution serves; the system is always consistent).
+
+    Raises
+    ------
+    SolverError
+        The KKT system is not solved to :data:`KKT_RTOL` in double precision (one line).
+    """
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
+    n, m = B.shape
+    K = np.block([[R, np.zeros((m, n)), B.T], [np.zeros((n, m)), Q, A.T], [B, A, np.zeros((n, n))]])
+    rhs = np.concatenate([np.zeros(m), Q @ x_ref, np.zeros(n)])
+    sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+    res = float(np.linalg.norm(K @ sol - rhs))
+    scale = float(np.linalg.norm(K, 2) * max(np.linalg.norm(sol), 1e-300) + np.linalg.norm(rhs))
+    if not (np.all(np.isfinite(sol)) and res <= KKT_RTOL * scale):
+        raise SolverError(f"weights.x_ref: the steady state of the outer stage (A x + B u = 0 nearest x_ref) is "
+                          f"beyond double precision (KKT residual {res:.3g}): check the scale of Q, R and x_ref")
+    u, x, mu = sol[:m], sol[m:m + n], sol[m + n:]
+    d = x - x_ref
+    return SteadyState(x, u, mu, 0.5 * float(u @ R @ u + d @ Q @ d))
+
+
+class AffineOuter:
+    """The outer-stage value ``V(x0, r0) = V0(x0 - x_s, r0 - x_s) - mu^T (r0 - x0) + t0 c_s`` of a reference state
+    (module docstring), as ``r0^T Xi3 r0 + 2 h^T r0 + kappa`` for (EP2).
+
+    Parameters
+    ----------
+    outer : :class:`~twostage.linear.lq.OuterCost` (``Xi1, Xi2, Xi3`` over ``t0``).
+    steady : :class:`SteadyState`.
+    x0 : (n,) the initial state.
+    t0 : the outer-stage duration.
+
+    Attributes
+    ----------
+    lin : (n,) ``h = Xi2^T e0 - Xi3 x_s - mu / 2`` (``e0 = x0 - x_s``), the linear term in ``r0``.
+    const : ``kappa``, the value at ``r0 = 0``.
+    """
+
+    def __init__(self, outer: Any, steady: SteadyState, x0: np.ndarray, t0: float):
+        self.outer, self.steady, self.t0 = outer, steady, float(t0)
+        self.x0 = np.asarray(x0, dtype=float)
+        xs, mu = steady.x, steady.mu
+        e0 = self.x0 - xs
+        self.e0 = e0
+        self.offset = float(mu @ self.x0) + self.t0 * steady.cost_rate
+        self.lin = outer.Xi2.T @ e0 - outer.Xi3 @ xs - 0.5 * mu
+        self.const = float(e0 @ outer.Xi1 @ e0 - 2.0 * e0 @ outer.Xi2 @ xs + xs @ outer.Xi3 @ xs) + self.offset
+
+    def cost(self, r0: np.ndarray) -> float:
+        """``V(x0, r0)``, evaluated in the deviation from the steady state (no cancellation of ``kappa``)."""
+        r0 = np.asarray(r0, dtype=float)
+        return self.outer.cost(self.e0, r0 - self.steady.x) - float(self.steady.mu @ r0) + self.offset
+
+    def gradient(self, r0: np.ndarray) -> np.ndarray:
+        """``dV/dr0 = 2 (Xi3 r0 + h)``."""
+        return 2.0 * (self.outer.Xi3 @ np.asarray(r0, dtype=float) + self.lin)
+
+    def free_end(self, fe: Any) -> tuple[np.ndarray, float]:
+        """``(m0, Omin)``: the minimiser over ``r0`` and the minimum, from the free-end data ``fe``
+        (:class:`~twostage.linear.outer_cost.FreeEndCost` of ``V0``): ``m0 = x_s + N e0 + F F^T mu``,
+        ``Omin = e0^T Fm e0 - 1/2 |F^T mu|^2 - mu^T (x_s + N e0 - x0) + t0 c_s``."""
+        xs, mu = self.steady.x, self.steady.mu
+        Ne0 = fe.N @ self.e0
+        Ftm = fe.F.T @ mu
+        m0 = xs + Ne0 + fe.F @ Ftm
+        omin = float(self.e0 @ fe.Fm @ self.e0) - 0.5 * float(Ftm @ Ftm) - float(mu @ (xs + Ne0 - self.x0)) \
+            + self.t0 * self.steady.cost_rate
+        return m0, omin
+
+
+def cost_to_go_gradient(oc: Any, steady: SteadyState, x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``grad_x`` of the cost-to-go from ``x`` to ``r`` over the horizon of ``oc``: ``2 Xi1 (x - x_s) + 2 Xi2 (r -
+    x_s) + mu`` (the costate of the feedback law (4.35) with a reference state)."""
+    xs = steady.x
+    return 2.0 * (oc.Xi1 @ (x - xs) + oc.Xi2 @ (r - xs)) + steady.mu
+
+
+# ----------------------------------------------------------------------------- translations
+def affine_frame(problem: Any) -> np.ndarray | None:
+    """The state ``e = C^T c`` (``c`` the area's centre) when ``A e = 0`` and ``c != 0``, else None: the shift that
+    puts an affine-``x_ref`` problem at the area's centre (exact, ``x_ref`` moves with it)."""
+    c = np.asarray(problem.area.center, dtype=float)
+    if not np.any(c):
+        return None
+    e = problem.selector.T @ c
+    return e if is_equilibrium(problem.system.A, e) else None
+
+
+def translated(problem: Any, by: np.ndarray | None = None) -> Any:
+    """The problem in ``x - e`` for ``e = by`` (default ``x_ref``; ``A e = 0``): ``x0 - e``, the areas moved by
+    ``-C e``, ``x_ref - e`` (None when zero)."""
+    e = problem.x_ref if by is None else np.asarray(by, dtype=float)
+    dy = problem.positions(e)
     out = copy.copy(problem)
     set_ = lambda k, val: object.__setattr__(out, k, val)  # noqa: E731 (frozen dataclass)
-    set_("x_ref", None)
-    set_("x0", np.asarray(problem.x0, dtype=float) - x_ref)
+    x_ref = None if by is None else problem.x_ref - e
+    set_("x_ref", x_ref if x_ref is not None and np.any(x_ref) else None)
+    set_("x0", np.asarray(problem.x0, dtype=float) - e)
     for key in ("area", "target"):
-        e = getattr(problem, key)
-        set_(key, Ellipsoid(e.shape, e.radius, np.asarray(e.center, dtype=float) - dy, dim=problem.p, name=key))
+        el = getattr(problem, key)
+        set_(key, Ellipsoid(el.shape, el.radius, np.asarray(el.center, dtype=float) - dy, dim=problem.p, name=key))
     if np.any(dy):                       # the concentric shorthand no longer describes the moved areas
         for key in ("D_p", "d1", "d2"):
             set_(key, None)
     return out
 
 
-def solve_with_reference(problem: Any, solve: Callable[..., Any], **options: Any) -> Any:
-    """``solve(translated(problem), **options)`` with the answer mapped back to the user's coordinates."""
-    x_ref = problem.x_ref
-    res = solve(translated(problem), **options)
+def solve_with_reference(problem: Any, solve: Callable[..., Any], by: np.ndarray | None = None,
+                         **options: Any) -> Any:
+    """``solve(translated(problem, by), **options)`` with the answer mapped back to the user's coordinates."""
+    e = problem.x_ref if by is None else np.asarray(by, dtype=float)
+    res = solve(translated(problem, by), **options)
     sol = res.solution
-    res.solution = replace(sol, r0=sol.r0 + x_ref, rf=sol.rf + x_ref)
-    res.trajectory = replace(res.trajectory, x=res.trajectory.x + x_ref)
+    res.solution = replace(sol, r0=sol.r0 + e, rf=sol.rf + e)
+    res.trajectory = replace(res.trajectory, x=res.trajectory.x + e)
     # a free t0: the user's problem with the switching time found
     res.problem = problem.with_t0(res.problem.t0) if problem.t0_range is not None else problem
     return res

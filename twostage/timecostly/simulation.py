@@ -13,17 +13,18 @@ import scipy.linalg as sla
 
 from twostage.linear.lq import gramian_factor, outer_cost_matrices_grid, transition_matrix
 from twostage.timecostly.problem import TimeCostlyProblem
+from twostage.timecostly.reference import cost_to_go_gradient, steady_state
 from twostage.timecostly.result import EP2Solution, Trajectory
 
 __all__ = ["simulate", "propagate"]
 
 
-def _arc_integrator(A, B, Q, R, grid, *, hamiltonian: bool):
+def _arc_integrator(A, B, Q, R, grid, *, hamiltonian: bool, x_ref=None):
     """CasADi (CVODES) integrator of an optimal arc ``(x, lambda)`` with output on ``grid``.
 
-    Outer arc (hamiltonian=True): ``x' = A x + B u``, ``lambda' = -Q x - A^T lambda``; inner arc:
+    Outer arc (hamiltonian=True): ``x' = A x + B u``, ``lambda' = -Q (x - x_ref) - A^T lambda``; inner arc:
     ``lambda' = -A^T lambda`` (Q = 0 there). ``u = -R^-1 B^T lambda`` in both. The quadrature is the
-    stage cost ``1/2 (|u|_R^2 + |x|_Q^2)``.
+    stage cost ``1/2 (|u|_R^2 + |x - x_ref|_Q^2)`` (``x_ref`` None: the origin).
     """
     n = A.shape[0]
     z = ca.SX.sym("z", 2 * n)
@@ -34,8 +35,9 @@ def _arc_integrator(A, B, Q, R, grid, *, hamiltonian: bool):
     # entries far below the integrator's resolution (|Q_ij| < 1e-100) only stall CVODES (found by fuzzing:
     # Q = 1e-153 I gave CV_TOO_MUCH_WORK); they change nothing at tolerance 1e-12, so the simulation drops them
     Qa = np.where(np.abs(Qa) < 1e-100, 0.0, Qa)
-    ode = ca.vertcat(ca.mtimes(A, x) + ca.mtimes(B, u), -ca.mtimes(Qa, x) - ca.mtimes(A.T, lam))
-    quad = 0.5 * (ca.mtimes([u.T, R, u]) + ca.mtimes([x.T, Qa, x]))
+    dev = x if x_ref is None or not hamiltonian else x - ca.DM(np.asarray(x_ref, dtype=float))
+    ode = ca.vertcat(ca.mtimes(A, x) + ca.mtimes(B, u), -ca.mtimes(Qa, dev) - ca.mtimes(A.T, lam))
+    quad = 0.5 * (ca.mtimes([u.T, R, u]) + ca.mtimes([dev.T, Qa, dev]))
     return ca.integrator("arc", "cvodes", {"x": z, "ode": ode, "quad": quad}, 0.0, list(grid),
                          {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 200000, "disable_internal_warnings": True,
                           "show_eval_warnings": False})
@@ -47,7 +49,9 @@ def simulate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int 
 
     Outer stage: on each interval of a uniform grid the feedback law (4.35) is applied from the
     *current integrated state*: the costate is re-initialised as ``lambda = 2 (Xi1 x + Xi2 r*(t0))``
-    with the cost-to-go matrices of the remaining horizon, and the Hamiltonian system is integrated
+    with the cost-to-go matrices of the remaining horizon (with a reference state ``x_ref``: the gradient
+    ``2 Xi1 (x - x_s) + 2 Xi2 (r - x_s) + mu`` of :func:`~twostage.timecostly.reference.cost_to_go_gradient`,
+    the arc integrating ``|x - x_ref|_Q^2``), and the Hamiltonian system is integrated
     over the interval. This is the closed loop of (4.35) (exact along the optimal arc) and, unlike
     one forward integration of the Hamiltonian system, stays accurate on long or stiff horizons.
     Inner stage: the open-loop control (4.13) through its costate ``lambda' = -A^T lambda``.
@@ -72,7 +76,9 @@ def simulate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int 
     n, t0 = problem.system.n, problem.t0
     t_o = np.linspace(0.0, t0, points_outer)
     dt = t_o[1] - t_o[0]
-    F = _arc_integrator(A, B, Q, R, [0.0, dt], hamiltonian=True)
+    x_ref = problem.x_ref
+    steady = None if x_ref is None else steady_state(A, B, Q, R, x_ref)
+    F = _arc_integrator(A, B, Q, R, [0.0, dt], hamiltonian=True, x_ref=x_ref)
     costs = outer_cost_matrices_grid(A, B, Q, R, t0, t_o[:-1])
     RiBt = np.linalg.solve(R, B.T)
     x_o = np.empty((points_outer, n))
@@ -80,7 +86,10 @@ def simulate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int 
     x_o[0] = problem.x0
     c_o = 0.0
     for k, oc in enumerate(costs):
-        lam = 2.0 * (oc.Xi1 @ x_o[k] + oc.Xi2 @ sol.r0)  # costate = gradient of the cost-to-go
+        if steady is None:
+            lam = 2.0 * (oc.Xi1 @ x_o[k] + oc.Xi2 @ sol.r0)  # costate = gradient of the cost-to-go
+        else:
+            lam = cost_to_go_gradient(oc, steady, x_o[k], sol.r0)
         u_o[k] = -RiBt @ lam  # (4.35): u = -H x - L r with H = 2 R^-1 B^T Xi1, L = 2 R^-1 B^T Xi2
         out = F(x0=np.concatenate([x_o[k], lam]))
         x_o[k + 1] = np.array(out["xf"])[:n, -1]
@@ -139,6 +148,29 @@ def _exact_arc(Acl, G, W, xi_end, x_start, tau, points):
     return np.arange(N + 1)[keep] * h, x[keep], xi[keep], cost, x[N]
 
 
+def _exact_arc_reference(problem, sol, X, K, Acl, G, RiBt, points):
+    """The outer arc of :func:`propagate` with a reference state: in ``e = x - x_s``, ``v = u - u_s`` (the steady
+    state of :func:`~twostage.timecostly.reference.steady_state`) the arc is the homogeneous one, its costate
+    end ``grad V0 = grad_outer + mu`` plus ``X (r0 - x_s)``.  The state is augmented by a constant 1, so that the
+    exact integral of :func:`_exact_arc` gives the cost ``1/2 int |u|_R^2 + |x - x_ref|_Q^2`` of the control
+    actually applied, ``u = u_s - K e + R^-1 B^T xi`` (not the boundary-term identity of the solver)."""
+    A, B, Q, R = problem.system.A, problem.system.B, problem.Q, problem.R
+    n, m = B.shape
+    st = steady_state(A, B, Q, R, problem.x_ref)
+    Z1 = np.zeros((n, 1))
+    Acl_a = np.block([[Acl, Z1], [Z1.T, np.zeros((1, 1))]])
+    G_a = np.block([[G, Z1], [Z1.T, np.zeros((1, 1))]])
+    U = np.hstack([-K, st.u[:, None], RiBt, np.zeros((m, 1))])                     # u = U z
+    Xd = np.hstack([np.eye(n), (st.x - problem.x_ref)[:, None], np.zeros((n, n + 1))])   # x - x_ref = Xd z
+    W = 0.5 * (U.T @ R @ U + Xd.T @ Q @ Xd)
+    xi_end = np.append(sol.grad_outer + st.mu + X @ (sol.r0 - st.x), 0.0)
+    s_o, z_o, xi_o, c_o, zs = _exact_arc(Acl_a, G_a, W, xi_end, np.append(problem.x0 - st.x, 1.0),
+                                         problem.t0, points)
+    x_o = z_o[:, :n] + st.x
+    u_o = st.u[None, :] - (K @ z_o[:, :n].T).T + (RiBt @ xi_o[:, :n].T).T
+    return s_o, x_o, u_o, c_o, zs[:n] + st.x
+
+
 def propagate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int = 301,
               points_inner: int = 101) -> Trajectory:
     """The optimal controls of ``sol`` propagated exactly by matrix exponentials (``Trajectory.method`` ``"expm"``):
@@ -176,9 +208,12 @@ def propagate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int
         X = np.zeros((n, n))
     K = RiBt @ X
     Acl = A - B @ K
-    Wo = 0.5 * np.block([[Q + K.T @ R @ K, -K.T @ B.T], [-B @ K, G]])
-    s_o, x_o, xi_o, c_o, xs = _exact_arc(Acl, G, Wo, sol.grad_outer + X @ sol.r0, problem.x0, t0, points_outer)
-    u_o = -(K @ x_o.T).T + (RiBt @ xi_o.T).T
+    if problem.x_ref is None:
+        Wo = 0.5 * np.block([[Q + K.T @ R @ K, -K.T @ B.T], [-B @ K, G]])
+        s_o, x_o, xi_o, c_o, xs = _exact_arc(Acl, G, Wo, sol.grad_outer + X @ sol.r0, problem.x0, t0, points_outer)
+        u_o = -(K @ x_o.T).T + (RiBt @ xi_o.T).T
+    else:
+        s_o, x_o, u_o, c_o, xs = _exact_arc_reference(problem, sol, X, K, Acl, G, RiBt, points_outer)
     tau = sol.tf - t0
     Wi = 0.5 * np.block([[np.zeros((n, n)), np.zeros((n, n))], [np.zeros((n, n)), G]])
     s_i, x_i, xi_i, c_i, xe = _exact_arc(A, G, Wi, -sol.nu, xs, tau, points_inner)

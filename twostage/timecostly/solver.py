@@ -25,6 +25,7 @@ from twostage.linear.lq import (OuterCost, free_end_matrices, gramian_factor, gr
                                reachability_gramian, transition_matrix)
 from twostage.qc2qp import solve_p4, solve_qc2qp_boundary
 from twostage.timecostly.problem import TimeCostlyProblem
+from twostage.timecostly.reference import AffineOuter, steady_state
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
 from twostage.timecostly.simulation import propagate, simulate
 from twostage.timecostly.tf_bound import MAX_GRID, TF_BUDGET, TF_RTOL, certify_tf, feasible, mode_resolution
@@ -83,6 +84,16 @@ class TimeCostlySolver:
             raise SolverError(f"outer stage over [0, t0 = {problem.t0:.6g}]: the cost matrix Xi3 (4.31) is not "
                               f"positive definite in double precision (eigenvalues {w3[0]:.3g} .. {w3[-1]:.3g}): "
                               "t0 too short for the scale of Q and R?")
+        # a reference state that is not an equilibrium: the outer value gains a linear term and a constant in r0
+        # (twostage.timecostly.reference.AffineOuter); else the thesis's Xi2^T x0 and |x0|^2_Xi1
+        self.affine: AffineOuter | None = None
+        if problem.x_ref is not None:
+            self.affine = AffineOuter(self.outer, steady_state(sysm.A, sysm.B, problem.Q, problem.R, problem.x_ref),
+                                      problem.x0, problem.t0)
+        #: the linear term ``h`` of the outer cost ``r0^T Xi3 r0 + 2 h^T r0 + kappa`` and its constant ``kappa``
+        self.outer_lin = self.outer.Xi2.T @ problem.x0 if self.affine is None else self.affine.lin
+        self.outer_const = (float(problem.x0 @ self.outer.Xi1 @ problem.x0) if self.affine is None
+                            else self.affine.const)
         n = sysm.n
         D = problem.D
         self.D_target = problem.D_target
@@ -157,7 +168,7 @@ class TimeCostlySolver:
         M3 = 0.5 * np.linalg.inv(Delta)  # (4.37c)
         M = np.block([[M1, M2], [M2.T, M3]])
         M = 0.5 * (M + M.T)
-        q = np.concatenate([self.outer.Xi2.T @ pr.x0, np.zeros(sysm.n)])  # (4.36b): q^T y = x0^T Xi2 r0
+        q = np.concatenate([self.outer_lin, np.zeros(sysm.n)])  # (4.36b): q^T y = x0^T Xi2 r0 (x_ref = 0)
         return M, q, Phi, Delta
 
     def p4_data_deviation(self, tf: float):
@@ -185,7 +196,7 @@ class TimeCostlySolver:
         T = np.hstack([Phi, np.sqrt(2.0) * C])
         Z = np.zeros((n, n))
         M = np.block([[self.outer.Xi3, Z], [Z, np.eye(n)]])
-        q = np.concatenate([self.outer.Xi2.T @ pr.x0, np.zeros(n)])
+        q = np.concatenate([self.outer_lin, np.zeros(n)])
         return M, q, self.Gamma1, T.T @ self.D_target @ T, T, C
 
     def ep2_data(self, tf: float):
@@ -231,9 +242,17 @@ class TimeCostlySolver:
                               "Q, R") from None
         Qb = np.linalg.qr(CF.T)[0]                       # range of F^T C^T (n, p)
         self._red_G0 = fe.F - (fe.F @ Qb) @ Qb.T         # a factor of the covariance of r0 given C r0
-        self._red_m0 = fe.N @ pr.x0
-        self._red_omin = float(pr.x0 @ fe.Fm @ pr.x0)
+        self._red_m0, self._red_omin = self.free_end_point(fe)
         self._red_CF = CF
+
+    def free_end_point(self, fe=None) -> tuple[np.ndarray, float]:
+        """``(m0, Omin)``: the switching state minimising the outer cost and its value, from the free-end data
+        (``fe``, default :attr:`free_end`): ``N x0``, ``x0^T Fm x0``, or those of :meth:`AffineOuter.free_end`."""
+        fe = self.free_end if fe is None else fe
+        if self.affine is not None:
+            return self.affine.free_end(fe)
+        x0 = self.problem.x0
+        return fe.N @ x0, float(x0 @ fe.Fm @ x0)
 
     def reduced_data(self, tf: float, escale: str = "q0"):
         """(EP2) reduced to the positions: the variables ``v = (y0, e) / u`` (``2p`` of them, ``u`` the area's
@@ -411,7 +430,7 @@ class TimeCostlySolver:
         r0, et = y[:n], y[n:]
         rf = T @ res.y
         x0 = pr.x0
-        cost_outer = self.outer.cost(x0, r0)
+        cost_outer = self.outer.cost(x0, r0) if self.affine is None else self.affine.cost(r0)
         cost_inner = float(et @ et)
         # nu = Delta^-1 (Phi r0 - rf) = -sqrt(2) C^-T e~ = 2 lambda2 D rf  (4.44)
         nu = -np.sqrt(2.0) * np.linalg.solve(C.T, et)
@@ -437,7 +456,8 @@ class TimeCostlySolver:
             p4=res,
             path=path,
             nu=nu,
-            grad_outer=2.0 * (self.outer.Xi3 @ r0 + self.outer.Xi2.T @ x0),
+            grad_outer=(2.0 * (self.outer.Xi3 @ r0 + self.outer.Xi2.T @ x0) if self.affine is None
+                        else self.affine.gradient(r0)),
         )
         self._cache[key] = sol
         return sol
@@ -675,12 +695,16 @@ def solve_time_costly(problem: TimeCostlyProblem, *, tolerance: float = TIME_COS
     SolverError
         (EP2) failed at every scan point, or the simulation of the optimal controls failed.
     """
-    if problem.x_ref is not None:      # a reference state: the same problem in the deviation x - x_ref
-        from twostage.timecostly.reference import solve_with_reference
-        return solve_with_reference(problem, solve_time_costly, tolerance=tolerance, scan_points=scan_points,
-                                    qc2qp_solver=qc2qp_solver, tf_rtol=tf_rtol, tf_budget=tf_budget,
-                                    t0_points=t0_points)
-    shift = frame_translation(problem)
+    if problem.x_ref is not None:
+        from twostage.timecostly.reference import affine_frame, solve_with_reference, x_ref_form
+        opts = dict(tolerance=tolerance, scan_points=scan_points, qc2qp_solver=qc2qp_solver, tf_rtol=tf_rtol,
+                    tf_budget=tf_budget, t0_points=t0_points)
+        if x_ref_form(problem) == "translation":   # an equilibrium: the same problem in the deviation x - x_ref
+            return solve_with_reference(problem, solve_time_costly, **opts)
+        shift = affine_frame(problem)
+        if shift is not None:          # the affine LQ about the area's centre (x_ref moved with it), mapped back
+            return solve_with_reference(problem, solve_time_costly, by=shift, **opts)
+    shift = None if problem.x_ref is not None else frame_translation(problem)
     if shift is not None:              # a far frame that is a symmetry: solved at the area's centre, mapped back
         import copy
 

@@ -179,7 +179,8 @@ class TfBounds:
         x0 = pr.x0
         Xi3b = S @ oc.Xi3 @ S
         Xi2b = oc.Xi2 @ S
-        self.c0 = float(x0 @ oc.Xi1 @ x0)
+        affine = getattr(solver, "affine", None) is not None      # a reference state x_ref (A x_ref != 0)
+        self.c0 = float(x0 @ oc.Xi1 @ x0) if not affine else solver.outer_const
         lam3 = float(np.min(np.linalg.eigvalsh(0.5 * (Xi3b + Xi3b.T))))
         self.ok = lam3 > 0 and np.isfinite(lam3)
         self.reason = "" if self.ok else "the outer-stage matrix Xi3 is not positive definite"
@@ -191,13 +192,14 @@ class TfBounds:
             self.ok = bool(np.isfinite(lam3) and lam3 > 0)
             self.reason = "" if self.ok else "the outer-stage matrix Xi3 is not positive definite"
             if self.ok:
-                self.r0s_norm = float(np.linalg.norm(Si @ (fe.N @ x0)))
-                self.Omin = float(x0 @ fe.Fm @ x0)
+                m0, self.Omin = solver.free_end_point(fe)
+                self.r0s_norm = float(np.linalg.norm(Si @ m0))
                 self.lam3 = lam3 / _SAFETY
         elif self.ok:
-            r0s = -np.linalg.solve(Xi3b, Xi2b.T @ x0)
+            linb = Xi2b.T @ x0 if not affine else S @ solver.outer_lin     # the linear term in balanced r0
+            r0s = -np.linalg.solve(Xi3b, linb)
             self.r0s_norm = float(np.linalg.norm(r0s))
-            self.Omin = self.c0 + float(x0 @ Xi2b @ r0s)
+            self.Omin = self.c0 + (float(x0 @ Xi2b @ r0s) if not affine else float(linb @ r0s))
             self.lam3 = lam3
         self.Cb = pr.selector @ S
         self.Oarea = self._outer_on_area() if self.ok else -math.inf
@@ -216,7 +218,7 @@ class TfBounds:
         A = pr.system.A
         C = pr.selector
         self.rS0 = fe.F @ fe.F.T
-        self.rm0 = fe.N @ pr.x0
+        self.rm0 = self.solver.free_end_point(fe)[0]
         self.rmu0 = C @ self.rm0
         self.rnA = _norm(A)
         self.rnC = _norm(C)
@@ -311,14 +313,14 @@ class TfBounds:
         pos = list(pr.position)
         oth = [i for i in range(n) if i not in pos]
         X3 = 0.5 * (oc.Xi3 + oc.Xi3.T)
-        lin = oc.Xi2.T @ x0                          # outer = c0 + 2 lin^T r0 + r0^T X3 r0
+        lin = self.solver.outer_lin                  # outer = c0 + 2 lin^T r0 + r0^T X3 r0
         Hy, gy = X3[np.ix_(pos, pos)], lin[pos]
         k = self.c0
         fe = getattr(self.solver, "free_end", None)
         if fe is not None:  # outer = Omin + (y - mu0)^T (2 S00)^-1 (y - mu0) over the positions y (reduced form)
             CF = pr.selector @ fe.F
             Hy = 0.5 * np.linalg.inv(CF @ CF.T)
-            mu0 = pr.selector @ (fe.N @ x0)
+            mu0 = pr.selector @ self.solver.free_end_point(fe)[0]
             gy, k = -Hy @ mu0, self.Omin + float(mu0 @ Hy @ mu0)
         elif oth:
             Xoo = X3[np.ix_(oth, oth)]
