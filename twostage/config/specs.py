@@ -1,24 +1,22 @@
 """The key specs of the configuration schema (:mod:`twostage.config.schema`): one class per kind of value.
 
-:class:`Spec` is the base (one-line ``doc``, ``default``, ``required``, ``when``, ``check`` ...);
-:class:`Number`, :class:`Integer`, :class:`Vector`, :class:`Matrix`, :class:`Choice`, :class:`Const`,
-:class:`Flag`, :class:`Indices` (distinct indices, e.g. the state indices of the positions),
-:class:`Opaque` (a mapping owned by someone else) and :class:`Either` (a value of one of several kinds)
-are the leaves; the sections (:class:`~twostage.config.schema.Section`,
-:class:`~twostage.config.schema.Forms`) and the walker are in :mod:`twostage.config.schema`, which
-re-exports these names. Every spec parses a value into a checked one (errors are one-line
-:class:`twostage.ConfigError` messages starting with the key path) and describes itself for the key
-reference (:meth:`Spec.type_text`, :meth:`Spec.default_text`) and the JSON Schema (:meth:`Spec.json`).
+:class:`Spec` is the base; :class:`Number`, :class:`Integer`, :class:`Vector`, :class:`Matrix`,
+:class:`Choice`, :class:`Const`, :class:`Flag`, :class:`Indices`, :class:`Opaque` (a mapping owned by
+someone else) and :class:`Either` (a value of one of several kinds) are the leaves. Every spec parses a
+value into a checked one (one-line :class:`twostage.ConfigError` messages starting with the key path) and
+describes itself for the key reference (:meth:`Spec.type_text`, :meth:`Spec.default_text`) and the JSON
+Schema (:meth:`Spec.json`).
 """
 from __future__ import annotations
 
 import math
+import operator
 import re
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from twostage.errors import ConfigError
-from twostage.values import (_join, as_list, choice, flag, is_number, kind_of, parse_int, parse_matrix, parse_number,
-                             parse_vector, section)
+from twostage.values import as_list, choice, flag, is_number, kind_of, parse_int, parse_matrix, parse_number, \
+    parse_vector, section
 
 __all__ = ["MISSING", "When", "Spec", "Number", "Integer", "Vector", "Matrix", "Choice", "Const", "Flag", "Indices",
            "Opaque", "Either"]
@@ -48,11 +46,8 @@ def _fmt(x: Any) -> str:
 
 
 class When:
-    """A key allowed only when a sibling key's (parsed) value is one of ``values``.
-
-    Outside the condition the key must be absent (``message``, formatted with ``{value}``, the
-    sibling's value) and gets no default.
-    """
+    """A key allowed only when a sibling key's (parsed) value is one of ``values``; outside the condition the
+    key must be absent (``message``, formatted with ``{value}``, the sibling's value) and gets no default."""
 
     def __init__(self, sibling: str, values: Iterable[Any], message: str):
         self.sibling, self.values, self.message = sibling, tuple(values), message
@@ -64,41 +59,26 @@ class When:
         return f"only when {self.sibling} is {' or '.join(_fmt(v) for v in self.values)}"
 
 
-# ============================================================================ specs
+def _json_default(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_json_default(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value if isinstance(value, (str, int, float, bool, list)) or value is None else None
+
+
 class Spec:
     """Base of the key specs.
 
-    Parameters
-    ----------
-    doc : str
-        One line: what the key means (thesis references welcome).
-    default : object, optional
-        The value used when the key is absent (:data:`MISSING`: none).
-    required : bool
-        The key must be given.
-    when : When, optional
-        The key is allowed only under this condition on a sibling.
-    check : callable, optional
-        ``check(value, key, ctx)`` after parsing: raises :class:`ConfigError` for values the type and
-        bounds cannot express.
-    missing : str, optional
-        A hint appended to the "missing required key" message.
-    field : str, optional
-        The name the builder gives the value (a keyword argument), when it differs from the key.
-    listed : bool
-        False: a key the builder handles before the walk (``sweep``: refused by ``twostage solve``), left
-        out of the "allowed" lists of the error messages (still in the reference and the JSON Schema).
-    shown : str, optional
-        How the reference shows a default that depends on the problem (``"identity"``, ``"origin"``,
-        ``"inferred"``); the builder or the problem fills it in (the JSON Schema gives no default).
-    precheck : callable, optional
-        ``precheck(value, key, ctx)`` before parsing: raises :class:`ConfigError` (naming the key at
-        fault first) when the raw value contradicts a key parsed earlier (a matrix of another size than
-        ``position`` has indices).
-    absent : callable, optional
-        ``absent(key, ctx)`` when the key is not given (and has no default): may record in the context
-        what the key would have recorded (``position`` inferred from the model) or raise; returns the
-        value to store, or :data:`MISSING` for none.
+    ``doc`` (one line: what the key means), ``default`` (:data:`MISSING`: none), ``required``, ``when``
+    (allowed only under a condition on a sibling), ``missing`` (a hint appended to "missing required key"),
+    ``field`` (the builder's keyword for the value, when it differs from the key). ``listed=False``: a key
+    the builder handles before the walk (``sweep``), left out of the "allowed" lists of the errors.
+    ``shown``: how the reference shows a default that depends on the problem (``"identity"``, ``"origin"``).
+    The hooks, each raising :class:`ConfigError`: ``precheck(value, key, ctx)`` before parsing (a raw value
+    that contradicts a key parsed earlier), ``check(value, key, ctx)`` after parsing (what the type and bounds
+    cannot express), ``absent(key, ctx)`` when the key is not given and has no default (returns the value to
+    store or :data:`MISSING`; e.g. ``position`` inferred from the model).
     """
 
     #: the type's name in the reference
@@ -113,7 +93,6 @@ class Spec:
         self.check, self.missing, self.field, self.listed = check, missing, field, listed
         self.shown, self.precheck, self.absent = shown, precheck, absent
 
-    # -- walking
     def parse(self, value: Any, key: str, ctx: dict) -> Any:
         if self.precheck is not None:
             self.precheck(value, key, ctx)
@@ -126,23 +105,16 @@ class Spec:
         raise NotImplementedError
 
     def check_structure(self, value: Any, key: str, ctx: dict) -> None:
-        """Phase 1 of :func:`walk`: the keys of the sections inside ``value`` (nothing for plain values)."""
+        """Phase 1 of :func:`~twostage.config.schema.walk`: the keys of the sections inside ``value``."""
 
     def matches(self, value: Any) -> bool:
         """Whether ``value`` is of this spec's kind (used by :class:`Either` to pick an alternative)."""
         return True
 
     def validate(self, value: Any, key: str) -> Any:
-        """Check a value on its own (no context: shapes that depend on the problem are not checked).
-
-        Returns
-        -------
-        object
-            The parsed value.
-        """
+        """The parsed value, checked on its own (no context: shapes that depend on the problem are not checked)."""
         return self.parse(value, key, {})
 
-    # -- describing
     def type_text(self) -> str:
         """The type, bounds and shape as the reference shows them (``number > 0``)."""
         return self.kind
@@ -152,9 +124,7 @@ class Spec:
             return "required"
         if self.shown is not None:
             return self.shown
-        if self.default is MISSING:
-            return "-"
-        return _fmt(self.default)
+        return "-" if self.default is MISSING else _fmt(self.default)
 
     def json(self) -> dict:
         """This spec as a JSON Schema (draft 2020-12) fragment."""
@@ -173,58 +143,15 @@ class Spec:
         return iter(())
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, tuple):
-        return [_json_default(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, (str, int, float, bool, list)) or value is None:
-        return value
-    return None
-
-
-def _bound_checks(x: float, key: str, gt, ge, lt, le, messages: Mapping[str, str]) -> None:
-    for name, bound, bad, default_msg in (
-            ("gt", gt, lambda b: not x > b, "must be positive, got {x:g}" if gt == 0 else
-             "must be greater than {bound:g}, got {x:g}"),
-            ("ge", ge, lambda b: x < b, "must be non-negative, got {x:g}" if ge == 0 else
-             "must be at least {bound:g}, got {x:g}"),
-            ("lt", lt, lambda b: not x < b, "must be less than {bound:g}, got {x:g}"),
-            ("le", le, lambda b: x > b, "must be at most {bound:g}, got {x:g}")):
-        if bound is not None and bad(bound):
-            raise ConfigError(f"{key}: " + messages.get(name, default_msg).format(x=x, bound=bound))
-
-
-def _bounds_text(gt, ge, lt, le) -> str:
-    """``> 0``, ``>= 1``, ``in [0, 0.5)`` (the tighter of two lower bounds)."""
-    lo = hi = None
-    if ge is not None and (gt is None or ge > gt):
-        lo = ("[", ">=", ge)
-    elif gt is not None:
-        lo = ("(", ">", gt)
-    if le is not None and (lt is None or le < lt):
-        hi = ("]", "<=", le)
-    elif lt is not None:
-        hi = (")", "<", lt)
-    if lo and hi:
-        return f"in {lo[0]}{_fmt(lo[2])}, {_fmt(hi[2])}{hi[0]}"
-    if lo or hi:
-        b = lo or hi
-        return f"{b[1]} {_fmt(b[2])}"
-    return ""
-
-
-def _bounds_json(gt, ge, lt, le) -> dict:
-    out = {}
-    if gt is not None:
-        out["exclusiveMinimum"] = gt
-    if ge is not None:
-        out["minimum"] = ge
-    if lt is not None:
-        out["exclusiveMaximum"] = lt
-    if le is not None:
-        out["maximum"] = le
-    return out
+#: bound -> (test that x passes it, reference symbol, interval bracket, JSON Schema keyword, default wording)
+_BOUNDS = {
+    "gt": (operator.gt, ">", "(", "exclusiveMinimum", ("must be greater than {bound:g}, got {x:g}",
+                                                       "must be positive, got {x:g}")),
+    "ge": (operator.ge, ">=", "[", "minimum", ("must be at least {bound:g}, got {x:g}",
+                                               "must be non-negative, got {x:g}")),
+    "lt": (operator.lt, "<", ")", "exclusiveMaximum", ("must be less than {bound:g}, got {x:g}",) * 2),
+    "le": (operator.le, "<=", "]", "maximum", ("must be at most {bound:g}, got {x:g}",) * 2),
+}
 
 
 class Number(Spec):
@@ -240,60 +167,62 @@ class Number(Spec):
                  le: float | None = None, messages: Mapping[str, str] | None = None, enforce: bool = True, **kw):
         super().__init__(doc, **kw)
         self.gt, self.ge, self.lt, self.le = gt, ge, lt, le
+        self.bounds = {b: v for b, v in (("gt", gt), ("ge", ge), ("lt", lt), ("le", le)) if v is not None}
         self.messages, self.enforce = dict(messages or {}), enforce
+
+    def _check_bounds(self, x: float, key: str, names: Iterable[str]) -> None:
+        for name in names:
+            bound = self.bounds.get(name)
+            passes, *_, wording = _BOUNDS[name]
+            if bound is not None and not passes(x, bound):
+                msg = self.messages.get(name, wording[bound == 0])
+                raise ConfigError(f"{key}: " + msg.format(x=x, bound=bound))
 
     def _parse(self, value: Any, key: str, ctx: dict) -> float:
         x = parse_number(value, key)
         if self.enforce:
-            _bound_checks(x, key, self.gt, self.ge, self.lt, self.le, self.messages)
+            self._check_bounds(x, key, _BOUNDS)
         return x
 
     def matches(self, value: Any) -> bool:
         return is_number(value)
 
     def type_text(self) -> str:
-        b = _bounds_text(self.gt, self.ge, self.lt, self.le)
-        return f"number {b}" if b else "number"
+        """``number > 0``, ``integer >= 1``, ``number in [0, 0.5)`` (the tighter of two lower bounds)."""
+        b = self.bounds
+        lo = "ge" if "ge" in b and ("gt" not in b or b["ge"] > b["gt"]) else "gt" if "gt" in b else None
+        hi = "le" if "le" in b and ("lt" not in b or b["le"] < b["lt"]) else "lt" if "lt" in b else None
+        if lo and hi:
+            return f"{self.kind} in {_BOUNDS[lo][2]}{_fmt(b[lo])}, {_fmt(b[hi])}{_BOUNDS[hi][2]}"
+        if lo or hi:
+            return f"{self.kind} {_BOUNDS[lo or hi][1]} {_fmt(b[lo or hi])}"
+        return self.kind
 
     def _json(self) -> dict:
-        return {"type": "number", **_bounds_json(self.gt, self.ge, self.lt, self.le)}
+        return {"type": self.kind, **{_BOUNDS[name][3]: v for name, v in self.bounds.items()}}
 
 
-class Integer(Spec):
+class Integer(Number):
     """An integer (an integral float such as ``200.0`` is accepted) with optional bounds ``ge/le``."""
 
     kind = "integer"
 
     def __init__(self, doc: str = "", *, ge: int | None = None, le: int | None = None,
                  messages: Mapping[str, str] | None = None, **kw):
-        super().__init__(doc, **kw)
-        self.ge, self.le, self.messages = ge, le, dict(messages or {})
+        super().__init__(doc, ge=ge, le=le, messages=messages, **kw)
 
     def _parse(self, value: Any, key: str, ctx: dict) -> int:
-        own = {b: getattr(self, b) if b in self.messages else None for b in ("ge", "le")}  # bounds worded here
-        x = parse_int(value, key, minimum=None if own["ge"] is not None else self.ge,
-                      maximum=None if own["le"] is not None else self.le)
-        _bound_checks(x, key, None, own["ge"], None, own["le"], self.messages)
+        plain = {b: None if b in self.messages else self.bounds.get(b) for b in ("ge", "le")}  # parse_int's wording
+        x = parse_int(value, key, minimum=plain["ge"], maximum=plain["le"])
+        self._check_bounds(x, key, self.messages)
         return x
-
-    def matches(self, value: Any) -> bool:
-        return is_number(value)
-
-    def type_text(self) -> str:
-        b = _bounds_text(None, self.ge, None, self.le)
-        return f"integer {b}" if b else "integer"
-
-    def _json(self) -> dict:
-        return {"type": "integer", **_bounds_json(None, self.ge, None, self.le)}
 
 
 def _size(rule: Any, ctx: dict) -> int | None:
     """A size rule: an int, a context name (``"n"``), a callable of the context, or None (any)."""
     if rule is None or isinstance(rule, int):
         return rule
-    if callable(rule):
-        return rule(ctx)
-    return ctx.get(rule)
+    return rule(ctx) if callable(rule) else ctx.get(rule)
 
 
 def _size_text(rule: Any) -> str:
@@ -309,6 +238,10 @@ def _what(what: str, ctx: dict, **sizes: Any) -> str:
         return what.format(**ctx, **sizes)
     except (KeyError, IndexError, ValueError):
         return ""
+
+
+def _is_list(value: Any) -> bool:
+    return isinstance(as_list(value), (list, tuple))
 
 
 _NUMBERS = {"type": "array", "items": {"type": "number"}, "minItems": 1}
@@ -328,8 +261,7 @@ class Vector(Spec):
         size = _size(self.size, ctx)
         return parse_vector(value, key, size, what=_what(self.what, ctx, size=size))
 
-    def matches(self, value: Any) -> bool:
-        return isinstance(as_list(value), (list, tuple))
+    matches = staticmethod(_is_list)
 
     def type_text(self) -> str:
         if self.size is None:
@@ -364,15 +296,12 @@ class Matrix(Spec):
             raw = as_list(value)
             if is_number(raw) or (isinstance(raw, (list, tuple)) and raw and all(is_number(x) for x in raw)):
                 raise ConfigError(f"{key}: {self.rows_message}")
-        shape, rows, cols = None, None, None
-        if self.shape is not None:
-            rows, cols = (_size(s, ctx) for s in self.shape)
-            shape = None if rows is None or cols is None else (rows, cols)
+        rows, cols = (None, None) if self.shape is None else (_size(s, ctx) for s in self.shape)
+        shape = None if rows is None or cols is None else (rows, cols)
         return parse_matrix(value, key, shape, what=_what(self.what, ctx, rows=rows, cols=cols))
 
     def matches(self, value: Any) -> bool:
-        v = as_list(value)
-        return is_number(v) or isinstance(v, (list, tuple))
+        return is_number(as_list(value)) or _is_list(value)
 
     def _square(self) -> bool:
         return self.shape is not None and self.shape[0] == self.shape[1]
@@ -387,10 +316,7 @@ class Matrix(Spec):
         rows = {"type": "array", "items": dict(_NUMBERS), "minItems": 1}
         if self.rows_only or (self.shape is not None and not self._square()):
             return rows
-        forms = [rows, dict(_NUMBERS)]
-        if self._square():
-            forms.append({"type": "number"})
-        return {"anyOf": forms}
+        return {"anyOf": [rows, dict(_NUMBERS)] + ([{"type": "number"}] if self._square() else [])}
 
 
 class Choice(Spec):
@@ -406,8 +332,7 @@ class Choice(Spec):
         self.choices, self.upper, self.message = tuple(choices), upper, message
 
     def _parse(self, value: Any, key: str, ctx: dict) -> str:
-        ok = isinstance(value, str) and (value.upper() if self.upper else value) in self.choices
-        if ok:
+        if isinstance(value, str) and (value.upper() if self.upper else value) in self.choices:
             return value.upper() if self.upper else value
         if self.message is None:
             return choice(value, key, self.choices)
@@ -439,7 +364,7 @@ class Const(Spec):
         self.value = value
 
     def _parse(self, value: Any, key: str, ctx: dict) -> Any:
-        if value != self.value or type(value) is not type(self.value):
+        if not self.matches(value):
             raise ConfigError(f"{key}: must be {_fmt(self.value)}, got {kind_of(value)}")
         return value
 
@@ -487,10 +412,9 @@ class Indices(Spec):
         self.bound, self.what, self.parser = bound, what, parser
 
     def _parse(self, value: Any, key: str, ctx: dict) -> tuple:
-        if self.parser is not None:
-            out = self.parser(value, key, ctx)
-            if out is not None:
-                return out
+        out = None if self.parser is None else self.parser(value, key, ctx)
+        if out is not None:
+            return out
         value = as_list(value)
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{key}: must be a list of {self.what} (e.g. [0, 1]), got {kind_of(value)}")
@@ -505,8 +429,7 @@ class Indices(Spec):
                 raise ConfigError(f"{key}: index {k} appears more than once")
         return out
 
-    def matches(self, value: Any) -> bool:
-        return isinstance(as_list(value), (list, tuple))
+    matches = staticmethod(_is_list)
 
     def type_text(self) -> str:
         return f"list of distinct {self.what} in [0, {_size_text(self.bound)})"
@@ -549,25 +472,22 @@ class Either(Spec):
         super().__init__(doc, **kw)
         self.alternatives, self.fallback, self.mismatch = tuple(alternatives), fallback, mismatch
 
-    def _pick(self, value: Any, key: str) -> Spec:
-        for alt in self.alternatives:
-            if alt.matches(value):
-                return alt
-        if self.fallback is not None:
-            return self.alternatives[self.fallback]
-        raise ConfigError(f"{key}: " + self.mismatch.format(kind=kind_of(value)))
+    def _pick(self, value: Any) -> Spec | None:
+        return next((alt for alt in self.alternatives if alt.matches(value)), None)
 
     def _parse(self, value: Any, key: str, ctx: dict) -> Any:
-        return self._pick(value, key).parse(value, key, ctx)
+        alt = self._pick(value)
+        if alt is None and self.fallback is None:
+            raise ConfigError(f"{key}: " + self.mismatch.format(kind=kind_of(value)))
+        return (alt or self.alternatives[self.fallback]).parse(value, key, ctx)
 
     def check_structure(self, value: Any, key: str, ctx: dict) -> None:
-        for alt in self.alternatives:
-            if alt.matches(value):
-                alt.check_structure(value, key, ctx)
-                return
+        alt = self._pick(value)
+        if alt is not None:
+            alt.check_structure(value, key, ctx)
 
     def matches(self, value: Any) -> bool:
-        return any(alt.matches(value) for alt in self.alternatives)
+        return self._pick(value) is not None
 
     def type_text(self) -> str:
         return " or ".join(alt.type_text() for alt in self.alternatives)
