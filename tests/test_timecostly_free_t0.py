@@ -266,11 +266,13 @@ def test_translating_every_position_keeps_the_answer(solved, shift):
     assert got.checks()["ok"] and got.to_dict()["problem_data"]["x_ref"] == cfg["weights"]["x_ref"]
 
 
-def test_x_ref_that_is_not_an_equilibrium_is_refused():
+def test_x_ref_records_how_it_was_solved():
+    """An equilibrium x_ref is solved by translation, any other as the affine LQ (tests/test_timecostly_reference.py
+    checks those answers against the transcription); result.json's problem record says which."""
     cfg = problem_drag_ref()
+    assert build_time_costly(cfg)[0].to_dict()["x_ref_form"] == "translation"
     cfg["weights"]["x_ref"] = [2, 1, 0.5, 0]                # a velocity: A x_ref != 0 for this model
-    with pytest.raises(ConfigError, match=r"^weights\.x_ref: must be an equilibrium of the free dynamics"):
-        build_time_costly(cfg)
+    assert build_time_costly(cfg)[0].to_dict()["x_ref_form"] == "affine"
 
 
 def test_the_outer_cost_is_measured_from_x_ref(solved):

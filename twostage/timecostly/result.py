@@ -321,7 +321,10 @@ def summarize_time_costly(data: Mapping, out: TextIO) -> None:
         w(f"  n = {n} states, p = {p} position coordinates{which}, switching time t0 = {t0:g}{free}, "
           f"tf in ({t0:g}, {t0 + float(T):g}]\n")
     if pd.get("x_ref") is not None:
-        w(f"  outer-stage state cost measured from x_ref = {_fmt_vec(pd['x_ref'])}\n")
+        form = {"translation": " (A x_ref = 0: solved in the deviation x - x_ref)",
+                "affine": " (A x_ref != 0: solved as an affine LQ about the cheapest steady state)"}
+        w(f"  outer-stage state cost measured from x_ref = {_fmt_vec(pd['x_ref'])}"
+          f"{form.get(pd.get('x_ref_form'), '')}\n")
     if pd.get("D_p") is None and pd.get("area") and pd.get("target"):
         for label, e in (("time-costly area", pd["area"]), ("target", pd["target"])):
             w(f"  {label:17s} center {_fmt_vec(e['center'])}, radius {float(e['radius']):g}, "
