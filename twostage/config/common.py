@@ -291,9 +291,11 @@ def _weights_section(sampled: bool, scale: str, reference: bool = False) -> Sect
                     required=True),
     }
     if reference:
-        keys["x_ref"] = Vector("reference state of the outer-stage cost (x - x_ref)^T Q (x - x_ref): an equilibrium "
-                               "of the free dynamics (A x_ref = 0, e.g. positions with zero velocities), solved "
-                               "exactly in x - x_ref; default: the origin", size="n", what=" (n = {n} states)")
+        keys["x_ref"] = Vector("reference state of the outer-stage cost (x - x_ref)^T Q (x - x_ref), any state: an "
+                               "equilibrium of the free dynamics (A x_ref = 0, e.g. positions with zero velocities) "
+                               "is solved exactly in x - x_ref, any other (e.g. a nonzero reference velocity) "
+                               "exactly as an affine LQ about the cheapest steady state; default: the origin",
+                               size="n", what=" (n = {n} states)")
     return Section("cost weights (4.10)-(4.11)" + (", discretised Q^D = Ts Q, R^D = Ts R" if sampled else ""),
                    keys, required=True)
 

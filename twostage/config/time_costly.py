@@ -5,7 +5,7 @@
     problem: time_costly
     dynamics: {A: matrix, B: list of rows}   # or {preset: double_integrator, dim: 2 | 3}
     position: [i, j]             # indices in x of the positions y = C x (inferred for x = [x_p; x_v] only)
-    weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD), x_ref: [n numbers]}   # x_ref optional, A x_ref = 0
+    weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD), x_ref: [n numbers]}   # x_ref optional (default 0)
     areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # d1 > d2 > 0, both centred at the origin
     # or areas: {area: {shape, radius, center}, target: {shape, radius, center}}   # (y - c)^T S (y - c) <= r^2
     x0: [n numbers]              # outside the time-costly area
@@ -22,8 +22,9 @@
 
 Matrices may be written as a list of rows, a number ``s`` (``s I``) or a flat list (a diagonal). An
 ellipsoid's ``shape`` defaults to the identity and its ``center`` to the origin; the target must lie
-inside the area. The outer-stage cost ``x^T Q x`` is measured from the origin of the state, wherever
-the areas are: put the origin where the outer stage should pull.
+inside the area. The outer-stage cost ``(x - x_ref)^T Q (x - x_ref)`` is measured from ``weights.x_ref``
+(default the origin of the state), wherever the areas are: put ``x_ref`` where the outer stage should pull
+(any state; :mod:`twostage.timecostly.reference`).
 ``twostage schema time_costly`` prints every key with its type, default and meaning.
 """
 from __future__ import annotations
