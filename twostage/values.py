@@ -41,6 +41,10 @@ def kind_of(value: Any) -> str:
     return f"a {type(value).__name__}"
 
 
+def is_mapping(value: Any) -> bool:
+    return isinstance(value, Mapping)
+
+
 def is_number(value: Any) -> bool:
     return isinstance(value, (Real, np.number)) and not isinstance(value, (bool, np.bool_))
 

@@ -1,27 +1,17 @@
 """The declarative configuration schema: one table per problem type, one walker.
 
-A schema is a tree of specs. A :class:`Section` is a mapping of keys, each key a spec: :class:`Number`,
-:class:`Integer`, :class:`Vector`, :class:`Matrix`, :class:`Choice`, :class:`Const`, :class:`Flag`,
-:class:`Indices` (distinct indices: the state indices of the positions), a nested :class:`Section`,
-:class:`Forms` (a section written in one of several forms, e.g. ``dynamics``: a preset or ``A`` and
-``B``; ``areas``: the shorthand or two ellipsoids), :class:`Either` (a value of one of several kinds, e.g. ``"auto"`` or an
-integer) or :class:`Opaque` (a mapping owned by someone else, e.g. the ``sweep`` section). Every spec
-carries its one-line ``doc``, its ``default`` and its bounds; a key may be ``required`` and may be
-allowed only ``when`` a sibling has some value. The leaf specs live in :mod:`twostage.config.specs`
-and are re-exported here; this module holds the sections, the walker and the :class:`Schema`.
+A schema is a tree of specs (the leaves in :mod:`twostage.config.specs`, re-exported here): a
+:class:`Section` maps keys to specs, a :class:`Forms` section is written in one of several forms
+(``dynamics``: a preset or ``A`` and ``B``). Every spec carries its one-line ``doc``, its ``default`` and its
+bounds; a key may be ``required`` and may be allowed only ``when`` a sibling has some value.
 
-:func:`walk` turns a configuration mapping into checked values in two phases:
-
-1. the *structure*: every section's keys, recursively (unknown keys with a "did you mean", missing
-   required keys, exactly-one-of groups), before any value is parsed, so that a missing key is
-   reported at once even next to a 2000 x 2000 matrix;
-2. the *values*, key by key in the declared order, each with its bounds and its ``check``; a section's
-   ``build`` hook turns its values into an object (``dynamics`` -> an ``LTISystem``) and may record
-   sizes in the context (``n``, ``m``, ``p``) that later shapes refer to (``Matrix(shape=("n", "n"))``).
-
-Every error is a :class:`twostage.ConfigError` whose one-line message starts with the key path
-(``weights.R: must be ...``). Rules that relate keys of different sections, or the built problem, stay
-as code in the builders after the walk.
+:func:`walk` checks a configuration in two phases: first the *structure* (every section's keys,
+recursively: unknown keys with a "did you mean", missing required keys, exactly-one-of groups), so that a
+missing key is reported at once even next to a 2000 x 2000 matrix; then the *values*, key by key in the
+declared order, each with its bounds and ``check``. A section's ``build`` hook turns its values into an
+object (``dynamics`` -> an ``LTISystem``) and may record sizes in the context (``n``, ``m``, ``p``) that later
+shapes refer to (``Matrix(shape=("n", "n"))``). Every error is a :class:`twostage.ConfigError` whose one-line
+message starts with the key path; rules between sections stay as code in the builders.
 
 :meth:`Schema.lookup` gives the spec of a key path (``areas.d1``), :meth:`Schema.json_schema` a JSON
 Schema (draft 2020-12) and :meth:`Schema.reference` the key reference that ``twostage schema`` prints.
@@ -34,7 +24,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 from twostage.config.specs import (MISSING, Choice, Const, Either, Flag, Indices, Integer, Matrix, Number, Opaque, Spec,
                                    Vector, When)
 from twostage.errors import ConfigError
-from twostage.values import _join, check_keys, kind_of, section
+from twostage.values import _join, check_keys, is_mapping, kind_of, section
 
 __all__ = ["MISSING", "Spec", "Number", "Integer", "Vector", "Matrix", "Choice", "Const", "Flag", "Indices",
            "Section", "Forms", "Either", "Opaque", "When", "Schema", "walk", "reprefix", "check_problem",
@@ -46,20 +36,11 @@ JSON_SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
 class Section(Spec):
     """A mapping of keys (``keys``: name -> spec, in the order of the "allowed" lists and of parsing).
 
-    Parameters
-    ----------
-    keys : dict
-        The keys and their specs.
-    fill_defaults : bool
-        Absent keys with a default get it in the walked values (else only the keys given appear).
-    build : callable, optional
-        ``build(values, key, ctx) -> object``: the section's object from its walked values (it may record
-        sizes in ``ctx``).
-    order : sequence of str, optional
-        Parse the keys in this order (when a shape depends on a later key, e.g. ``A`` on ``B``).
-    exactly_one : sequence of tuples, optional
-        Groups of keys of which exactly one must be given (``[("box",), ("G", "g"), ("vertices",)]``);
-        every key of the chosen group is then required (``group_hint`` says so).
+    ``fill_defaults``: absent keys with a default get it in the walked values; ``build(values, key, ctx)``:
+    the section's object from its walked values (it may record sizes in ``ctx``); ``order``: parse the keys
+    in this order (a shape that depends on a later key, ``A`` on ``B``); ``exactly_one``: groups of keys of
+    which exactly one must be given (``[("box",), ("G", "g"), ("vertices",)]``, ``exactly_one_message``),
+    every key of the chosen group then required (``group_hint`` says so).
     """
 
     kind = "section"
@@ -114,9 +95,7 @@ class Section(Spec):
                 ctx["siblings"] = outer
         if self.order:  # the declared order again
             values = {k: values[k] for k in self.keys if k in values}
-        if self.build is not None:
-            return self.build(values, key, ctx)
-        return values
+        return values if self.build is None else self.build(values, key, ctx)
 
     def _parse_keys(self, value: Mapping, key: str, ctx: dict, values: dict) -> None:
         for k in (self.order or self.keys):
@@ -137,8 +116,7 @@ class Section(Spec):
                 if out is not MISSING:
                     values[k] = out
 
-    def matches(self, value: Any) -> bool:
-        return isinstance(value, Mapping)
+    matches = staticmethod(is_mapping)
 
     def type_text(self) -> str:
         return "section"
@@ -207,19 +185,17 @@ class Forms(Spec):
     def _parse(self, value: Any, key: str, ctx: dict) -> Any:
         return self._form(value, key).parse(value, key, ctx)
 
-    def matches(self, value: Any) -> bool:
-        return isinstance(value, Mapping)
+    matches = staticmethod(is_mapping)
 
     def type_text(self) -> str:
         return "section: " + " | ".join(self.forms)
 
     def children(self) -> Iterator[tuple[str, Spec]]:
-        seen = set()
+        merged: dict = {}
         for form in self.forms.values():
             for k, s in form.keys.items():
-                if k not in seen:
-                    seen.add(k)
-                    yield k, s
+                merged.setdefault(k, s)
+        yield from merged.items()
 
     def _json(self) -> dict:
         return {"type": "object", "oneOf": [{"title": name, **form.json()} for name, form in self.forms.items()]}
@@ -233,18 +209,12 @@ class Schema:
         self.name, self.description, self.root = name, description, root
 
     def walk(self, cfg: Mapping, ctx: dict | None = None) -> Any:
-        """Check ``cfg`` against the schema; returns the walked values (see :func:`walk`)."""
+        """The walked values of ``cfg`` (:func:`walk`)."""
         return walk(self.root, cfg, ctx)
 
     def lookup(self, path: str) -> Spec:
-        """The spec of a dotted key path (``"areas.d1"``, ``"controller.switch_rule"``).
-
-        Raises
-        ------
-        KeyError
-            ``path`` is not a key of this problem type (the message lists the keys at the level where it
-            went wrong, with a "did you mean").
-        """
+        """The spec of a dotted key path (``"areas.d1"``); a KeyError (the keys at the level where it went
+        wrong, with a "did you mean") for a path that is not a key of this problem type."""
         spec: Spec = self.root
         done = []
         for part in path.split("."):
@@ -287,11 +257,8 @@ class Schema:
         return notes
 
     def json_schema(self) -> dict:
-        """A JSON Schema (draft 2020-12) of this problem type's configuration (for editors and validators).
-
-        Shapes that depend on the problem (``n x n``) and rules between keys of different sections are
-        checked by the builders only.
-        """
+        """A JSON Schema (draft 2020-12) of this configuration (for editors and validators); shapes that depend
+        on the problem (``n x n``) and rules between sections are checked by the builders only."""
         body = self.root.json()
         body.pop("description", None)
         return {"$schema": JSON_SCHEMA_DRAFT, "$id": f"https://twostage.invalid/schema/{self.name}.json",
@@ -314,27 +281,11 @@ class Schema:
 
 
 def walk(root: Spec, cfg: Any, ctx: dict | None = None) -> Any:
-    """Check a configuration against ``root``: first the keys of every section, then the values.
-
-    Parameters
-    ----------
-    root : Spec
-        Usually a problem type's top-level :class:`Section`.
-    cfg : mapping
-        The configuration (as loaded from YAML, or given from Python).
-    ctx : dict, optional
-        Sizes and objects known beforehand (the walk adds what the ``build`` hooks record).
-
-    Returns
-    -------
-    dict
-        The checked values, key by key (sections as dicts, or the objects their ``build`` hooks made),
-        defaults filled in where the section does so.
-
-    Raises
-    ------
-    ConfigError
-        One line starting with the key path.
+    """Check a configuration (a mapping) against ``root`` (usually a problem type's top-level
+    :class:`Section`): first the keys of every section, then the values. ``ctx``: sizes and objects known
+    beforehand (the ``build`` hooks add theirs). Returns the checked values (sections as dicts or the objects
+    their ``build`` hooks made, defaults filled in); raises :class:`ConfigError`, one line starting with the
+    key path.
     """
     ctx = {} if ctx is None else ctx
     root.check_structure(cfg, "", ctx)
@@ -342,12 +293,15 @@ def walk(root: Spec, cfg: Any, ctx: dict | None = None) -> Any:
 
 
 def reprefix(err: ConfigError, paths: Mapping[str, str]) -> ConfigError:
-    """Rewrite a ``"name: problem"`` message of the API (argument names) to ``"key.path: problem"``."""
+    """An error of the API named by an argument (``err.path``: ``("A",)``, ``("area", "shape")``) re-keyed to the
+    configuration's key path (``paths``: argument -> key path, ``"dynamics.A: ..."``)."""
     msg = str(err)
-    head, sep, rest = msg.partition(":")
-    if sep and head in paths:
-        return ConfigError(f"{paths[head]}{sep}{rest}")
-    return ConfigError(msg)
+    # a group of arguments ("A, B: ...") is no key path: its name is the message's prefix
+    name = ".".join(map(str, err.path)) if err.path else msg.partition(":")[0]
+    if name not in paths:
+        return ConfigError(msg, expected=err.expected)
+    rest = msg[len(name):] if msg.startswith(name) else f": {msg}"
+    return ConfigError(paths[name] + rest, expected=err.expected)
 
 
 def check_problem(cfg: Mapping, known: Iterable[str]) -> str:

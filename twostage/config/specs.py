@@ -15,7 +15,7 @@ import re
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from twostage.errors import ConfigError
-from twostage.values import as_list, choice, flag, is_number, kind_of, parse_int, parse_matrix, parse_number, \
+from twostage.values import as_list, choice, flag, is_mapping, is_number, kind_of, parse_int, parse_matrix, parse_number, \
     parse_vector, section
 
 __all__ = ["MISSING", "When", "Spec", "Number", "Integer", "Vector", "Matrix", "Choice", "Const", "Flag", "Indices",
@@ -447,8 +447,7 @@ class Opaque(Spec):
         section(value, key)
         return value
 
-    def matches(self, value: Any) -> bool:
-        return isinstance(value, Mapping)
+    matches = staticmethod(is_mapping)
 
     def type_text(self) -> str:
         return "mapping (see its documentation)"
