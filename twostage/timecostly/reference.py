@@ -92,10 +92,16 @@ class SteadyState:
     cost_rate: float
 
 
-def steady_state(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, x_ref: np.ndarray) -> SteadyState:
+def steady_state(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, x_ref: np.ndarray, *,
+                 discrete: bool = False) -> SteadyState:
     """``min 1/2 (|u|_R^2 + |x - x_ref|_Q^2)`` subject to ``A x + B u = 0`` by its KKT system
     ``[[R, 0, B^T], [0, Q, A^T], [B, A, 0]] (u, x, mu) = (0, Q x_ref, 0)`` (least squares: ``x, u`` may be
     non-unique where ``Q`` does not weight them, any solution serves; the system is always consistent).
+
+    ``discrete=True``: the steady state of ``x+ = A x + B u`` (``(A - I) x + B u = 0``).  Then, for the stage
+    cost ``1/2 (|u_k|_R^2 + |x_k - x_ref|_Q^2)`` summed over ``h`` steps from ``x`` to ``x_h = r``, the linear terms
+    telescope (``-mu^T (e_(k+1) - e_k)``) and :class:`AffineOuter` with ``t0 = h`` and the ``Xi`` of the discrete
+    outer stage is its exact value (tests/test_denied_x_ref.py checks it against the direct QP).
 
     Raises
     ------
@@ -105,6 +111,8 @@ def steady_state(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, x_r
     A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     Q, R = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
     n, m = B.shape
+    if discrete:
+        A = A - np.eye(n)
     K = np.block([[R, np.zeros((m, n)), B.T], [np.zeros((n, m)), Q, A.T], [B, A, np.zeros((n, n))]])
     rhs = np.concatenate([np.zeros(m), Q @ x_ref, np.zeros(n)])
     sol = np.linalg.lstsq(K, rhs, rcond=None)[0]

@@ -1,0 +1,65 @@
+"""Groundwork for a reference state x_ref in the denied area (issue 22, part 2; not wired into the P-MPC yet).
+
+The discrete outer stage of (5.3) with the stage cost ``1/2 (|u_k|^2_{R^D} + |x_k - x_ref|^2_{Q^D})`` over ``h``
+steps from ``x`` to ``x_h = r`` has the exact value ``V0(x - x_s, r - x_s) - mu^T (r - x) + h c_s`` with the
+discrete steady state ``(A^D - I) x_s + B^D u_s = 0`` (:func:`twostage.timecostly.reference.steady_state` with
+``discrete=True``, :class:`~twostage.timecostly.reference.AffineOuter` with ``t0 = h``) and ``V0`` the thesis's
+``Xi^D`` of :class:`twostage.linear.discrete.DiscreteLQ`; the optimal controls are the thesis's feedback
+(5.27) about the steady state, ``u_k = u_s - H_k (x_k - x_s) - L_k (r - x_s)``.  Both are checked here against
+the equality-constrained QP of the same problem written out directly (the controls as unknowns, solved by its
+KKT system), on a ZOH drag vehicle with a reference velocity (not a steady state) and with one that is.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from twostage.linear.discrete import DiscreteLQ
+from twostage.linear.lti import discretize_zoh
+from twostage.timecostly.reference import AffineOuter, steady_state
+
+TS = 0.2
+A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -0.5, 0], [0, 0, 0, -0.5]], dtype=float)
+B = np.array([[0, 0], [0, 0], [1, 0], [0, 1]], dtype=float)
+
+
+def direct_qp(Ad, Bd, QD, RD, x0, r, h, x_ref):
+    """min 1/2 sum_{k<h} |u_k|^2_RD + |x_k - x_ref|^2_QD  s.t. x_h = r, the controls as unknowns (KKT)."""
+    n, m = Bd.shape
+    # x_k = Ak x0 + Gk U (U stacked controls)
+    Ak = [np.linalg.matrix_power(Ad, k) for k in range(h + 1)]
+    G = [np.hstack([Ak[k - 1 - j] @ Bd if j < k else np.zeros((n, m)) for j in range(h)]) for k in range(h + 1)]
+    Hq = np.kron(np.eye(h), RD) + sum(G[k].T @ QD @ G[k] for k in range(h))
+    g = sum(G[k].T @ QD @ (Ak[k] @ x0 - x_ref) for k in range(h))
+    c = 0.5 * sum((Ak[k] @ x0 - x_ref) @ QD @ (Ak[k] @ x0 - x_ref) for k in range(h))
+    K = np.block([[Hq, G[h].T], [G[h], np.zeros((n, n))]])
+    sol = np.linalg.solve(K, np.concatenate([-g, r - Ak[h] @ x0]))
+    U = sol[:h * m]
+    return float(0.5 * U @ Hq @ U + g @ U + c), U.reshape(h, m)
+
+
+@pytest.mark.parametrize("x_ref", [[2.0, 1.0, 0.5, -0.3], [2.0, 1.0, 0.0, 0.0]])
+@pytest.mark.parametrize("h", [3, 7, 15])
+def test_discrete_affine_outer_value_and_controls(x_ref, h):
+    Ad, Bd = discretize_zoh(A, B, TS)
+    QD, RD = TS * np.diag([1, 1, 0.2, 0.2]), TS * np.eye(2)
+    lq = DiscreteLQ(Ad, Bd, QD, RD, 20)
+    x_ref = np.array(x_ref)
+    st = steady_state(Ad, Bd, QD, RD, x_ref, discrete=True)
+    np.testing.assert_allclose(Ad @ st.x + Bd @ st.u, st.x, atol=1e-12)
+    x0 = np.array([8.0, -3.0, 0.0, 2.0])
+    rng = np.random.default_rng(h)
+    aff = AffineOuter(lq.outer_cost(h), st, x0, h)
+    for r in [np.array([4.0, 0.5, -1.0, 1.0]), *rng.normal(scale=3.0, size=(3, 4))]:
+        value, U = direct_qp(Ad, Bd, QD, RD, x0, r, h, x_ref)
+        assert aff.cost(r) == pytest.approx(value, rel=1e-9, abs=1e-9)
+        # the quadratic + linear + constant form of (EP5): r^T Xi3 r + 2 h^T r + kappa
+        assert float(r @ lq.outer_cost(h).Xi3 @ r + 2 * aff.lin @ r + aff.const) == pytest.approx(value, rel=1e-9)
+        # the feedback (5.27) about the steady state gives the QP's controls and reaches r
+        Hs, Ls = lq.gains(h)
+        x = x0.copy()
+        for k in range(h):
+            u = st.u - Hs[k] @ (x - st.x) - Ls[k] @ (r - st.x)
+            np.testing.assert_allclose(u, U[k], atol=1e-8 * max(1.0, np.abs(U).max()))
+            x = Ad @ x + Bd @ u
+        np.testing.assert_allclose(x, r, atol=1e-8)
