@@ -91,7 +91,8 @@ def test_reduced_rows_are_the_definition_in_the_ipopt_layout(solver):
         out = S.model.model.f_eval(z, par)
         f, g = float(out[0]), np.array(out[2]).ravel()
         Hq = par[S.model.par.slices["Hf"]].reshape(S.nz, S.nz)          # the quad term of NLPModel
-        f += 0.5 * z @ Hq @ z
+        Lq = par[S.model.par.slices["Lf"]].reshape(S.nz, pr.n).T          # the lsq term (column-major)
+        f += 0.5 * z @ Hq @ z + 0.5 * np.sum((Lq @ z) ** 2)
         sols, viol, value = S._check([H], x, z[None, :])
         r, s, r0, rN, wq = (sols[k][0] for k in ("r", "s", "r0", "rN", "wq"))
         q = S.q

@@ -84,7 +84,8 @@ class _Horizon:
     umask: np.ndarray        # (n,) 1 on the padding of u
     wmask: np.ndarray        # (q,) 1 on the padding blocks of w
     NT: np.ndarray           # (n, n) reachability rows N^T padded with zero rows (zero for h >= c)
-    Hf: np.ndarray           # (nz, nz) the cost's Hessian in z (ReducedModel.cost_coefficients)
+    Hf: np.ndarray           # (nz, nz) the cost's Hessian in z without the terminal error (ReducedModel.cost_coefficients)
+    Lf: np.ndarray           # (n, nz) the terminal error's factor: the cost's Hessian in z is Hf + Lf^T Lf
     Gzx: np.ndarray          # (nz, n): the cost's gradient at z = 0 is Gzx @ x
     Fxx: np.ndarray          # (n, n): the cost at z = 0 is x^T Fxx x / 2
     X1: np.ndarray           # the outer cost terms (OuterTerms.Xi1..3), for the value
@@ -332,9 +333,9 @@ class FastPMPCSolver:
         Vex = np.asarray(pr.outer_vertices(h), float)
         Vex = np.vstack([Vex, np.repeat(Vex[:1], self.mex - len(Vex), axis=0)])
         Mq = Mq if q else np.zeros((n, 1))
-        Hf, Gzx, Fxx = self.model.cost_coefficients(Ax=Ax, Y=Y, M=Mq, Xi1=t.Xi1, Xi2=t.Xi2, Xi3=t.Xi3, umask=umask,
+        Hf, Lf, Gzx, Fxx = self.model.cost_coefficients(Ax=Ax, Y=Y, M=Mq, Xi1=t.Xi1, Xi2=t.Xi2, Xi3=t.Xi3, umask=umask,
                                                     wmask=wmask)
-        H = _Horizon(h, nu, blocks, Y, Ax, Mq, pr.sets.padded_outer(h), umask, wmask, NT, Hf, Gzx, Fxx,
+        H = _Horizon(h, nu, blocks, Y, Ax, Mq, pr.sets.padded_outer(h), umask, wmask, NT, Hf, Lf, Gzx, Fxx,
                      t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None)
         self._h[h] = H
         return H
@@ -546,7 +547,7 @@ class FastPMPCSolver:
             return {k: a[:len(key)] for k, a in full.items()}
         st = self._stacks.get(key)
         if st is None:
-            names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "Hf", "Gzx", "Fxx", "X1", "X2", "X3", "Vex")
+            names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "Hf", "Lf", "Gzx", "Fxx", "X1", "X2", "X3", "Vex")
             st = {k: np.ascontiguousarray(np.stack([getattr(H, k) for H in hs])) for k in names}
             self._stacks[key] = st
         return st
@@ -556,7 +557,7 @@ class FastPMPCSolver:
         st = self._stacked(hs)
         B = len(hs)
         return self.model.par.pack(B, {"x": np.tile(x, (B, 1)), "a": st["Ax"] @ x, "Y": st["Y"], "Vo": st["Vo"],
-                                       "Hf": st["Hf"], "gf": st["Gzx"] @ x,
+                                       "Hf": st["Hf"], "Lf": st["Lf"], "gf": st["Gzx"] @ x,
                                        "f0": 0.5 * ((st["Fxx"] @ x) @ x)[:, None]})
 
     def _shift(self, Ho: _Horizon, Hn: _Horizon, z: np.ndarray, x) -> np.ndarray:

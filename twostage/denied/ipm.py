@@ -12,9 +12,13 @@ variable normalised to unit length).  No derivative is written by hand, and the 
 nothing about any particular problem.
 
 The method: slacks ``t`` and multipliers ``lam``; Newton on the perturbed KKT conditions condensed to
-``(W + diag(prox) + J^T diag(lam/t) J) dz = rhs`` (``W`` the Hessian of the Lagrangian, ``prox``
-per-variable proximal weights of the model); the condensed matrix is Jacobi-scaled and factorised by
-Cholesky, shifted when the factorisation fails; Mehrotra predictor-corrector with the complementarity
+``(W + diag(prox) + J^T diag(lam/t) J + F^T F) dz = rhs`` (``W`` the Hessian of the Lagrangian, ``prox``
+per-variable proximal weights of the model, ``F`` an optional least-squares factor of the cost); the
+condensed matrix is Jacobi-scaled and factorised by Cholesky in two blocks found once from the
+structure CasADi reports (the Hessian's, the Jacobian's and the cost's): the variables whose rows are
+diagonal are eliminated first (with ``F^T F`` a rank-``k`` update of that diagonal block, Woodbury) and
+the Schur complement on the rest is factorised densely; the matrix is shifted when the factorisation
+fails; Mehrotra predictor-corrector with the complementarity
 target falling at most superlinearly (``mu^1.5``) and not below ``tol / 10``, the corrector's
 second-order term dropped when it makes the direction an ascent direction of the merit (on a
 nonconvex problem far from the central path: the plain centred direction is a descent direction
@@ -119,6 +123,14 @@ class NLPModel:
         The offset in ``p`` of a symmetric (nz, nz) matrix ``H``: the cost is ``f + z^T H z / 2``, the
         quadratic part evaluated by the method itself (``H`` added to the Hessian, ``H z`` to the
         gradient) instead of being expanded into the generated code.
+    quad_sparsity : (nz, nz) bool array or casadi.Sparsity, optional
+        The structural nonzeros of ``H`` (default: dense).  ``H`` must vanish outside them.
+    lsq : (int, int), optional
+        ``(offset, k)``: a (k, nz) matrix ``F`` in ``p`` at ``offset`` (column-major, as CasADi stores it):
+        the cost gets ``|F z|^2 / 2``, evaluated by the method, whose Newton systems treat ``F^T F`` as a
+        rank-``k`` update (Woodbury) - a least-squares term that couples many variables (e.g. a terminal
+        error through every perturbation block) keeps the variables with diagonal rows out of the dense
+        factorisation.
     hess_extra : callable, optional
         ``hess_extra(z, p, lam) -> SX (nz, nz)`` added to the Hessian of the Lagrangian (e.g. curvature
         along a direction the problem does not see).
@@ -127,7 +139,7 @@ class NLPModel:
     """
 
     def __init__(self, z, p, f, g, *, proj=None, prox=None, hess_extra=None, quad: int | None = None,
-                 name: str = "ipm_nlp"):
+                 quad_sparsity=None, lsq: tuple[int, int] | None = None, name: str = "ipm_nlp"):
         import casadi as ca
         if not name.isidentifier():
             raise ValueError(f"name: must be a C identifier, got {name!r}")
@@ -161,6 +173,27 @@ class NLPModel:
         self.quad = -1 if quad is None else int(quad)
         if self.quad >= 0 and self.quad + self.nz * self.nz > self.np_:
             raise ValueError("quad: H (nz x nz) does not fit in p at that offset")
+        self.lsq_offset, self.lsq_k = (-1, 0) if lsq is None else (int(lsq[0]), int(lsq[1]))
+        if self.lsq_k < 0 or (self.lsq_k and (self.lsq_offset < 0 or self.lsq_offset + self.lsq_k * self.nz > self.np_)):
+            raise ValueError("lsq: F (k x nz) does not fit in p at that offset")
+        # the structure of the condensed matrix without F^T F: the Hessian's, J^T J's, H's and the diagonal
+        pat = np.eye(self.nz, dtype=bool)
+        pat[self.hess_rows, self.hess_cols] = True
+        for j in range(self.m):
+            cols = self.jac_cols[self.jac_rowptr[j]:self.jac_rowptr[j + 1]]
+            pat[np.ix_(cols, cols)] = True
+        qs = np.zeros((self.nz, self.nz), dtype=bool)
+        if self.quad >= 0:
+            qs = (np.ones_like(qs) if quad_sparsity is None else np.array(quad_sparsity, dtype=bool)
+                  if not hasattr(quad_sparsity, "row") else _sparsity_mask(quad_sparsity)).reshape(self.nz, self.nz)
+            pat |= qs
+        #: the structural nonzeros of the cost's H (its lower triangle, row by row)
+        self.quad_rows, self.quad_cols = (a.astype(np.intc) for a in np.nonzero(np.tril(qs | qs.T)))
+        pat = pat | pat.T
+        #: the variables whose rows of the condensed matrix are diagonal (eliminated first) and the rest
+        diag = pat.sum(axis=1) == 1
+        self.diag_vars = np.flatnonzero(diag).astype(np.intc)
+        self.rest_vars = np.flatnonzero(~diag).astype(np.intc)
 
     def hessian(self, z, p, lam) -> np.ndarray:
         """The generated Hessian of the Lagrangian (with ``hess_extra``, without ``prox`` and ``quad``) as a
@@ -180,6 +213,13 @@ class NLPModel:
         pattern = (f"#define IPM_HESS_NNZ {hnz}\n"
                    f"static const int ipm_hess_row[{max(hnz, 1)}] = {{{', '.join(map(str, self.hess_rows)) or '0'}}};\n"
                    f"static const int ipm_hess_col[{max(hnz, 1)}] = {{{', '.join(map(str, self.hess_cols)) or '0'}}};\n")
+        qr, qc = self.quad_rows, self.quad_cols
+        pattern += (f"#define IPM_QUAD_NNZ {len(qr)}\n"
+                    f"static const int ipm_quad_row[{max(len(qr), 1)}] = {{{', '.join(map(str, qr)) or '0'}}};\n"
+                    f"static const int ipm_quad_col[{max(len(qc), 1)}] = {{{', '.join(map(str, qc)) or '0'}}};\n")
+        pattern += f"#define IPM_NR {len(self.rest_vars)}\n#define IPM_ND {len(self.diag_vars)}\n" + "".join(
+            f"static const int {name}[{max(len(a), 1)}] = {{{', '.join(map(str, a)) or '0'}}};\n"
+            for name, a in (("ipm_ridx", self.rest_vars), ("ipm_didx", self.diag_vars)))
         return cg.dump() + "\n" + macros + pattern + DRIVER_SOURCE
 
 
@@ -198,6 +238,7 @@ typedef struct {
 
 typedef struct {
   int nz, m, quad;                      /* quad: offset in p of the cost's H (nz x nz), or -1 */
+  int lsq, k;                           /* lsq: offset in p of the cost's F (k x nz, column-major), k >= 0 */
   const double *p, *prox;
   const int *rp, *ci;                   /* structure of J: row j has the columns ci[rp[j] .. rp[j+1]) */
   double *hv;                           /* the Hessian's nonzeros (IPM_HESS_NNZ) */
@@ -211,15 +252,28 @@ static int ipm_eval(ipm_prob_t *P, const double *z, double *f, double *grad, dou
   P->arg[0] = z; P->arg[1] = P->p;
   P->res[0] = f; P->res[1] = grad; P->res[2] = G; P->res[3] = J;
   if (IPM_EVAL(P->arg, P->res, P->iw, P->w, 0)) return 1;
-  if (P->quad >= 0) {                   /* f += z^T H z / 2, grad += H z */
+  if (P->quad >= 0) {                   /* f += z^T H z / 2, grad += H z (H's structural nonzeros) */
     const double *H = P->p + P->quad;
-    int i, j, nz = P->nz;
+    int i, nz = P->nz;
     double q = 0.0;
-    for (i = 0; i < nz; ++i) {
+    for (i = 0; i < IPM_QUAD_NNZ; ++i) {
+      int r = ipm_quad_row[i], c = ipm_quad_col[i];
+      double h = H[r * nz + c];
+      grad[r] += h * z[c];
+      if (r != c) { grad[c] += h * z[r]; q += 2.0 * h * z[r] * z[c]; }
+      else q += h * z[r] * z[r];
+    }
+    *f += 0.5 * q;
+  }
+  if (P->k > 0) {                       /* f += |F z|^2 / 2, grad += F^T F z */
+    const double *F = P->p + P->lsq;
+    int r, c, k = P->k, nz = P->nz;
+    double q = 0.0;
+    for (r = 0; r < k; ++r) {
       double s = 0.0;
-      for (j = 0; j < nz; ++j) s += H[i * nz + j] * z[j];
-      grad[i] += s;
-      q += z[i] * s;
+      for (c = 0; c < nz; ++c) s += F[r + c * k] * z[c];
+      q += s * s;
+      for (c = 0; c < nz; ++c) grad[c] += F[r + c * k] * s;
     }
     *f += 0.5 * q;
   }
@@ -240,7 +294,11 @@ static int ipm_hess(ipm_prob_t *P, const double *z, const double *lam, double *W
   for (i = 0; i < nz; ++i) W[i * nz + i] += P->prox[i];
   if (P->quad >= 0) {
     const double *H = P->p + P->quad;
-    for (i = 0; i < nz * nz; ++i) W[i] += H[i];
+    for (i = 0; i < IPM_QUAD_NNZ; ++i) {
+      int r = ipm_quad_row[i], c = ipm_quad_col[i];
+      W[r * nz + c] += H[r * nz + c];
+      if (r != c) W[c * nz + r] += H[r * nz + c];
+    }
   }
   return 0;
 }
@@ -294,37 +352,122 @@ static double ipm_to_boundary(const double *x, const double *dx, int m, double t
   return a;
 }
 
-static int ipm_cholesky(double *R, int nz) {
-  for (int j = 0; j < nz; ++j) {
-    double s = R[j * nz + j];
-    for (int k = 0; k < j; ++k) s -= R[j * nz + k] * R[j * nz + k];
+/* dense Cholesky R R^T of the (n x n) lower triangle of R, in place (the Woodbury capacitance matrix) */
+static int ipm_cholesky(double *R, int n) {
+  for (int j = 0; j < n; ++j) {
+    double s = R[j * n + j];
+    for (int k = 0; k < j; ++k) s -= R[j * n + k] * R[j * n + k];
     if (!(s > 0.0)) return -1;
     s = sqrt(s);
-    R[j * nz + j] = s;
-    for (int i = j + 1; i < nz; ++i) {
-      double a = R[i * nz + j];
-      for (int k = 0; k < j; ++k) a -= R[i * nz + k] * R[j * nz + k];
-      R[i * nz + j] = a / s;
+    R[j * n + j] = s;
+    for (int i = j + 1; i < n; ++i) {
+      double a = R[i * n + j];
+      for (int k = 0; k < j; ++k) a -= R[i * n + k] * R[j * n + k];
+      R[i * n + j] = a / s;
     }
   }
   return 0;
 }
 
-static void ipm_chol_solve(const double *R, const double *d, int nz, const double *rhs, double *x, double *y) {
-  for (int i = 0; i < nz; ++i) {
-    double s = rhs[i] * d[i];
-    for (int k = 0; k < i; ++k) s -= R[i * nz + k] * y[k];
-    y[i] = s / R[i * nz + i];
-  }
-  for (int i = nz - 1; i >= 0; --i) {
+static void ipm_dense_solve(const double *R, int n, double *y) {      /* y <- (R R^T)^-1 y */
+  for (int i = 0; i < n; ++i) {
     double s = y[i];
-    for (int k = i + 1; k < nz; ++k) s -= R[k * nz + i] * x[k];
-    x[i] = s / R[i * nz + i];
+    for (int k = 0; k < i; ++k) s -= R[i * n + k] * y[k];
+    y[i] = s / R[i * n + i];
   }
-  for (int i = 0; i < nz; ++i) x[i] *= d[i];
+  for (int i = n - 1; i >= 0; --i) {
+    double s = y[i];
+    for (int k = i + 1; k < n; ++k) s -= R[k * n + i] * y[k];
+    y[i] = s / R[i * n + i];
+  }
 }
 
-static void ipm_direction(const ipm_prob_t *P, const double *J, const double *K, const double *d,
+/* The condensed matrix K + F^T F (Jacobi-scaled, shifted) in two blocks: the variables whose rows of K
+   are diagonal (ipm_didx: e.g. perturbation variables seen by bound rows only; the cost couples them
+   through F alone) and the rest (ipm_ridx).  With Dg the diagonal block and C = I + F_D Dg^-1 F_D^T
+   (k x k), the Schur complement of the diagonal block is S = K_RR + F_R^T C^-1 F_R (push-through
+   identity): the rest's block, dense.  K + F^T F is positive definite iff Dg > 0 and S is. */
+typedef struct { double *S, *dg, *idg, *C, *FR, *FD, *FDi, *M, *tk, *tk2; const double *d; int k; } ipm_fac_t;
+
+static int ipm_factor(ipm_fac_t *S, const double *K, const double *F, int nz, double shift) {
+  int a, b, r, c, k = S->k, nr = IPM_NR, nd = IPM_ND;
+  const double *d = S->d;
+  for (a = 0; a < nd; ++a) {
+    int i = ipm_didx[a];
+    double v = K[i * nz + i] * (d[i] * d[i]) + shift;
+    if (!(v > 0.0)) return -1;
+    S->dg[a] = v;
+    S->idg[a] = 1.0 / v;
+  }
+  if (k > 0) {
+    for (r = 0; r < k; ++r) {
+      for (a = 0; a < nr; ++a) S->FR[r * nr + a] = F[r + ipm_ridx[a] * k] * d[ipm_ridx[a]];
+      for (a = 0; a < nd; ++a) S->FD[r * nd + a] = F[r + ipm_didx[a] * k] * d[ipm_didx[a]];
+    }
+    for (r = 0; r < k; ++r)                             /* FDi = F_D Dg^-1 */
+      for (a = 0; a < nd; ++a) S->FDi[r * nd + a] = S->FD[r * nd + a] * S->idg[a];
+    for (r = 0; r < k; ++r)
+      for (c = 0; c <= r; ++c) {
+        double v = r == c ? 1.0 : 0.0;
+        const double *fr = S->FDi + (size_t)r * nd, *fc = S->FD + (size_t)c * nd;
+        for (a = 0; a < nd; ++a) v += fr[a] * fc[a];
+        S->C[r * k + c] = v;
+      }
+    if (ipm_cholesky(S->C, k)) return -1;
+    for (a = 0; a < nr; ++a) {                          /* M = C^-1 F_R, column by column */
+      for (r = 0; r < k; ++r) S->tk[r] = S->FR[r * nr + a];
+      ipm_dense_solve(S->C, k, S->tk);
+      for (r = 0; r < k; ++r) S->M[r * nr + a] = S->tk[r];
+    }
+  }
+  for (a = 0; a < nr; ++a)
+    for (b = 0; b <= a; ++b) {
+      double v = K[ipm_ridx[a] * nz + ipm_ridx[b]] * (d[ipm_ridx[a]] * d[ipm_ridx[b]]);
+      if (a == b) v += shift;
+      for (r = 0; r < k; ++r) v += S->FR[r * nr + a] * S->M[r * nr + b];
+      S->S[a * nr + b] = v;
+    }
+  return ipm_cholesky(S->S, nr);
+}
+
+/* x = (K + F^T F)^-1 rhs (the factorised, scaled, shifted matrix); y (nz) is workspace */
+static void ipm_ksolve(const ipm_fac_t *S, int nz, const double *rhs, double *x, double *y) {
+  int a, r, k = S->k, nr = IPM_NR, nd = IPM_ND;
+  const double *d = S->d;
+  double *yR = y, *yD = y + nr;
+  (void)nz;
+  for (a = 0; a < nd; ++a) yD[a] = rhs[ipm_didx[a]] * d[ipm_didx[a]] * S->idg[a];
+  for (a = 0; a < nr; ++a) yR[a] = rhs[ipm_ridx[a]] * d[ipm_ridx[a]];
+  if (k > 0) {                                          /* s = C^-1 F_D Dg^-1 b_D; b_R -= F_R^T s */
+    for (r = 0; r < k; ++r) {
+      double v = 0.0;
+      for (a = 0; a < nd; ++a) v += S->FD[r * nd + a] * yD[a];
+      S->tk[r] = v;
+    }
+    ipm_dense_solve(S->C, k, S->tk);
+    for (a = 0; a < nr; ++a)
+      for (r = 0; r < k; ++r) yR[a] -= S->FR[r * nr + a] * S->tk[r];
+  }
+  ipm_dense_solve(S->S, nr, yR);                        /* x_R = S^-1 (b_R - F_R^T s) */
+  if (k > 0) {                                          /* x_D = Dg^-1 (b_D - F_D^T (s + C^-1 F_R x_R)) */
+    for (r = 0; r < k; ++r) {
+      double v = 0.0;
+      for (a = 0; a < nr; ++a) v += S->FR[r * nr + a] * yR[a];
+      S->tk2[r] = v;
+    }
+    ipm_dense_solve(S->C, k, S->tk2);
+    for (r = 0; r < k; ++r) S->tk[r] += S->tk2[r];
+    for (a = 0; a < nd; ++a) {
+      double v = 0.0;
+      for (r = 0; r < k; ++r) v += S->FDi[r * nd + a] * S->tk[r];
+      yD[a] -= v;
+    }
+  }
+  for (a = 0; a < nr; ++a) x[ipm_ridx[a]] = yR[a] * d[ipm_ridx[a]];
+  for (a = 0; a < nd; ++a) x[ipm_didx[a]] = yD[a] * d[ipm_didx[a]];
+}
+
+static void ipm_direction(const ipm_prob_t *P, const double *J, const ipm_fac_t *S,
                           const double *base, const double *t, const double *Sig, const double *rp,
                           const double *rc, double *rhs, double *y, double *dz, double *dt, double *dl) {
   int nz = P->nz, m = P->m, i, j, k;
@@ -333,7 +476,7 @@ static void ipm_direction(const ipm_prob_t *P, const double *J, const double *K,
     double a = rc[j] / t[j];
     for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rhs[P->ci[k]] -= J[k] * a;
   }
-  ipm_chol_solve(K, d, nz, rhs, dz, y);
+  ipm_ksolve(S, nz, rhs, dz, y);
   for (j = 0; j < m; ++j) {
     double s = rp[j];
     for (k = P->rp[j]; k < P->rp[j + 1]; ++k) s += J[k] * dz[P->ci[k]];
@@ -351,7 +494,10 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
   double *rd = gradn + nz, *rp = rd + nz, *K = rp + m, *Ks = K + zz, *d = Ks + zz;
   double *base = d + nz, *rhs = base + nz, *dz = rhs + nz, *dt = dz + nz, *dl = dt + m, *y = dl + m;
   double *zn = y + nz, *tn = zn + nz, *ln = tn + m, *rdn = ln + m, *Sig = rdn + nz, *rc = Sig + m;
-  double *tmp = rc + m;
+  double *tmp = rc + m, *dg = tmp + nz, *idg = dg + nz, *Ck = idg + nz, *FR = Ck + (size_t)P->k * P->k;
+  double *FD = FR + (size_t)P->k * nz, *FDi = FD + (size_t)P->k * nz, *Mk = FDi + (size_t)P->k * nz;
+  double *tk = Mk + (size_t)P->k * nz;
+  ipm_fac_t S = {Ks, dg, idg, Ck, FR, FD, FDi, Mk, tk, tk + P->k, d, P->k};
   double f, fn, err = INFINITY;
   int i, j, k, a, it, iters = 0, cold = !(ipm_finite(lam, m) && ipm_finite(t, m));
   if (ipm_proj(P, z, tmp) || ipm_eval(P, z, &f, grad, G, J)) return -1;
@@ -366,7 +512,7 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
     double mu = 0.0;
     for (j = 0; j < m; ++j) { rp[j] = G[j] - t[j]; Sig[j] = lam[j] / t[j]; mu += t[j] * lam[j]; }
     mu /= m;
-    /* condensed matrix, Jacobi scaling, Cholesky (shifted on failure) */
+    /* condensed matrix, Jacobi scaling, block Cholesky of K + F^T F (shifted on failure) */
     if (ipm_hess(P, z, lam, K)) return -1;
     for (j = 0; j < m; ++j) {
       for (a = P->rp[j]; a < P->rp[j + 1]; ++a) {
@@ -376,15 +522,18 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
         for (k = P->rp[j]; k < P->rp[j + 1]; ++k) K[ia * nz + P->ci[k]] += s * J[k];
       }
     }
-    for (i = 0; i < nz; ++i) { double s = fabs(K[i * nz + i]); d[i] = 1.0 / sqrt(s > 1e-300 ? s : 1e-300); }
-    for (i = 0; i < nz; ++i)
-      for (k = 0; k < nz; ++k) K[i * nz + k] *= d[i] * d[k];
     {
+      const double *F = P->p + P->lsq;
+      int r, kk = P->k;
+      for (i = 0; i < nz; ++i) {
+        double s = K[i * nz + i];
+        for (r = 0; r < kk; ++r) s += F[r + i * kk] * F[r + i * kk];
+        s = fabs(s);
+        d[i] = 1.0 / sqrt(s > 1e-300 ? s : 1e-300);
+      }
       double shift = 0.0;
       for (int tries = 0; tries < 40; ++tries) {
-        memcpy(Ks, K, sizeof(double) * zz);
-        for (i = 0; i < nz; ++i) Ks[i * nz + i] += shift;
-        if (ipm_cholesky(Ks, nz) == 0) break;
+        if (ipm_factor(&S, K, F, nz, shift) == 0) break;
         shift = shift == 0.0 ? 1e-10 : 10.0 * shift;
       }
     }
@@ -395,7 +544,7 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
     }
     /* predictor */
     for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j];
-    ipm_direction(P, J, Ks, d, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
+    ipm_direction(P, J, &S, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
     double ap = ipm_to_boundary(t, dt, m, 1.0), ad = ipm_to_boundary(lam, dl, m, 1.0), mu_aff = 0.0;
     for (j = 0; j < m; ++j) mu_aff += (t[j] + ap * dt[j]) * (lam[j] + ad * dl[j]);
     mu_aff /= m;
@@ -408,7 +557,7 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
     if (mu_t < 0.1 * o->tol) mu_t = 0.1 * o->tol;
     /* corrector */
     for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j] + dt[j] * dl[j] - mu_t;
-    ipm_direction(P, J, Ks, d, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
+    ipm_direction(P, J, &S, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
     ap = ipm_to_boundary(t, dt, m, o->tau);
     ad = ipm_to_boundary(lam, dl, m, o->tau);
     double nu = 1.0, phi0 = 0.0, dphi = 0.0;
@@ -425,7 +574,7 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
          problem far from the central path, e.g. a warm start from another active set): the plain
          centred direction, a descent direction whenever the condensed matrix is positive definite */
       for (j = 0; j < m; ++j) rc[j] = t[j] * lam[j] - mu_t;
-      ipm_direction(P, J, Ks, d, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
+      ipm_direction(P, J, &S, base, t, Sig, rp, rc, rhs, y, dz, dt, dl);
       ap = ipm_to_boundary(t, dt, m, o->tau);
       ad = ipm_to_boundary(lam, dl, m, o->tau);
     }
@@ -463,22 +612,24 @@ static void ipm_work_max(casadi_int *sz, casadi_int a, casadi_int r, casadi_int 
   if (w > sz[3]) sz[3] = w;
 }
 
-/* dims = nz, m, np, B, quad; opt in the order of ipm._ORDER; par (B x np); z (B x nz); lam, t (B x m) */
+/* dims = nz, m, np, B, quad, lsq, k; opt in the order of ipm._ORDER; par (B x np); z (B x nz); lam, t (B x m) */
 int ipm_solve(const int *dims, const double *opt, const double *prox, const int *rp, const int *ci,
               const double *par, double *z, double *lam, double *t, int *iters, double *err) {
   ipm_prob_t P;
   ipm_opts_t o;
   int nz = dims[0], m = dims[1], np = dims[2], B = dims[3], b, code = 0;
-  P.quad = dims[4];
+  P.quad = dims[4]; P.lsq = dims[5]; P.k = dims[6];
   casadi_int sz[4] = {0, 0, 0, 0}, a, r, i, w;
-  if (nz < 1 || m < 1 || np < 0 || B < 0) return -2;
+  if (nz < 1 || m < 1 || np < 0 || B < 0 || P.k < 0) return -2;
   IPM_EVAL_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
   IPM_HESS_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
   IPM_PROJ_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
   o.tol = opt[0]; o.dual_tol = opt[1]; o.acceptable = opt[2]; o.tau = opt[3]; o.warm_push = opt[4];
   o.primal_push = opt[5]; o.primal_lam = opt[6]; o.backtracks = (int)opt[7]; o.max_iter = (int)opt[8];
   size_t mz = (size_t)rp[m], zz = (size_t)nz * nz;       /* mz: the nonzeros of J */
-  double *wk = (double *)malloc(sizeof(double) * (2 * mz + 2 * zz + 14 * (size_t)nz + 12 * (size_t)m + 16));
+  size_t kz = (size_t)P.k * nz;
+  double *wk = (double *)malloc(sizeof(double) * (2 * mz + 2 * zz + 16 * (size_t)nz + 12 * (size_t)m + 4 * kz
+                                                  + (size_t)P.k * P.k + 2 * (size_t)P.k + 16));
   double *hv = (double *)malloc(sizeof(double) * (IPM_HESS_NNZ + 1));
   const casadi_real **arg = (const casadi_real **)malloc(sizeof(casadi_real *) * (size_t)(sz[0] + 1));
   casadi_real **res = (casadi_real **)malloc(sizeof(casadi_real *) * (size_t)(sz[1] + 1));
@@ -570,7 +721,7 @@ class GeneratedIPM:
         z, lam, t = z.copy(), lam.copy(), t.copy()
         iters = np.zeros(B, np.intc)
         err = np.zeros(B)
-        dims = np.array([mdl.nz, mdl.m, mdl.np_, B, mdl.quad], np.intc)
+        dims = np.array([mdl.nz, mdl.m, mdl.np_, B, mdl.quad, mdl.lsq_offset, mdl.lsq_k], np.intc)
         opt = np.array([float(o[k]) for k in _ORDER])
         arrays = [dims, opt, _c(mdl.prox, (mdl.nz,), "prox"), _c(mdl.jac_rowptr, (mdl.m + 1,), "rowptr", np.intc),
                   _c(mdl.jac_cols, (len(mdl.jac_cols),), "cols", np.intc), par, z, lam, t, iters, err]
@@ -597,6 +748,11 @@ class GeneratedIPM:
         q, nz = self.model.quad, self.model.nz
         return None if q < 0 else np.asarray(p[q:q + nz * nz]).reshape(nz, nz)
 
+    def _F(self, p):
+        """The least-squares factor F (k, nz) (column-major in ``p``; (0, nz) without one)."""
+        o, k, nz = self.model.lsq_offset, self.model.lsq_k, self.model.nz
+        return np.asarray(p[o:o + k * nz]).reshape(nz, k).T if k else np.zeros((0, nz))
+
     def _ev(self, z, p):
         f, g, G, JT = self.model.f_eval(z, p)
         f, g = float(f), np.array(g).ravel()
@@ -604,6 +760,10 @@ class GeneratedIPM:
         if H is not None:
             Hz = H @ z
             f, g = f + 0.5 * float(z @ Hz), g + Hz
+        F = self._F(p)
+        if F.shape[0]:
+            Fz = F @ z
+            f, g = f + 0.5 * float(Fz @ Fz), g + F.T @ Fz
         return f, g, np.array(G).ravel(), np.array(JT).T
 
     def _one(self, p, z, lam, t, o):
@@ -634,11 +794,17 @@ class GeneratedIPM:
             K = mdl.hessian(z, p, lam) + np.diag(mdl.prox) + J.T @ (Sig[:, None] * J)
             if self._H(p) is not None:
                 K = K + self._H(p)
-            d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(K)), 1e-300))
-            Ks = K * d[:, None] * d[None, :]
+            F = self._F(p)
+            d = 1.0 / np.sqrt(np.maximum(np.abs(np.diag(K) + (F * F).sum(axis=0)), 1e-300))
+            Ks = K * (d[:, None] * d[None, :])
+            Gs = F * d[None, :]
+            Ks = Ks + Gs.T @ Gs
+            dv = np.diag(Ks)[mdl.diag_vars] - np.sum(Gs[:, mdl.diag_vars] ** 2, axis=0)
             shift = 0.0
-            for _ in range(40):
+            for _ in range(40):         # as the C driver: the diagonal block's entries positive, the whole PD
                 try:
+                    if np.any(~(dv + shift > 0)):
+                        raise np.linalg.LinAlgError
                     R = np.linalg.cholesky(Ks + shift * np.eye(nz))
                     break
                 except np.linalg.LinAlgError:
@@ -682,6 +848,13 @@ class GeneratedIPM:
             z, t, lam, f, grad, G, J = zn, tn, ln, fn, gradn, Gn, Jn
         return z, lam, t, iters, err
 
+
+
+def _sparsity_mask(sp) -> np.ndarray:
+    """A CasADi sparsity as a dense boolean array."""
+    mask = np.zeros((sp.size1(), sp.size2()), dtype=bool)
+    mask[np.asarray(sp.row(), int), np.asarray(sp.get_col(), int)] = True
+    return mask
 
 
 def _to_boundary(x, dx, tau) -> float:

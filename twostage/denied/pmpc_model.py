@@ -35,10 +35,16 @@ GROUPS = ("sep", "sphere", "ball", "psts", "memb", "W", "reach")
 
 @dataclass
 class Rows:
-    """The cost ``f`` and the rows of each group (lists of scalar CasADi expressions, see :data:`GROUPS`)."""
+    """The cost ``f`` and the rows of each group (lists of scalar CasADi expressions, see :data:`GROUPS`).
+
+    ``f = f_rest + e^T Delta_inv e / 2`` with ``lsq = (e, Delta_inv)``: the inner stage's terminal
+    error ``e`` (it couples every perturbation block; the batched solver keeps it as a least-squares
+    factor instead of a dense Hessian)."""
 
     f: object
     groups: dict = field(default_factory=dict)
+    f_rest: object = None
+    lsq: tuple | None = None
 
     def all(self) -> list:
         return [g for name in GROUPS for g in self.groups.get(name, [])]
@@ -93,9 +99,8 @@ def definition(pr: DeniedAreaProblem, *, r, s, r0, rN, w, x, Xi1, Xi2, Xi3, Vo, 
     c1 = None if pr.area.is_centered else ca.DM(pr.area.center)
     c2 = None if pr.target.is_centered else ca.DM(pr.target.center)
     e = ca.mtimes(ca.DM(pr.A_inner), r0) - rN
-    f = (ca.mtimes([x.T, Xi1, x]) + 2 * ca.mtimes([x.T, Xi2, r]) + ca.mtimes([r.T, Xi3, r])
-         + 0.5 * ca.mtimes([e.T, ca.DM(pr.Delta_inv), e]))
-    out = Rows(f)
+    f_rest = ca.mtimes([x.T, Xi1, x]) + 2 * ca.mtimes([x.T, Xi2, r]) + ca.mtimes([r.T, Xi3, r])
+    out = Rows(f_rest + 0.5 * ca.mtimes([e.T, ca.DM(pr.Delta_inv), e]), f_rest=f_rest, lsq=(e, pr.Delta_inv))
     # positions about the area's centre c_1 (s is the absolute boundary point r_s)
     cpos = sel(r) if c1 is None else sel(r) - c1
     sc = s if c1 is None else s - c1
@@ -172,11 +177,14 @@ class ReducedModel:
     structure ``(n, p, q, mo, mi, W)``.
 
     The cost of :func:`definition` is a quadratic form in ``(z, x_j)`` (padding variables get
-    ``1/2 |.|^2``); its coefficients ``H = d2f/dz2``, ``G = d2f/dz dx``, ``F = d2f/dx2`` are computed once
-    per horizon by CasADi's AD of the definition (:meth:`cost_coefficients`) and enter the generated
-    solver as the parameters ``Hf = H``, ``gf = G x_j``, ``f0 = x_j^T F x_j / 2``: the generated code
-    stays small however many perturbation blocks there are (the quadratic part ``z^T Hf z / 2`` is the
-    ``quad`` term of :class:`~twostage.denied.ipm.NLPModel`, evaluated by the method).
+    ``1/2 |.|^2``); its coefficients are computed once per horizon by CasADi's AD of the definition
+    (:meth:`cost_coefficients`): ``Hf`` the Hessian in ``z`` of the cost without the terminal error,
+    ``Lf = Lc^T de/dz`` the factor of the terminal error's ``e^T Delta_inv e / 2`` (``Delta_inv = Lc Lc^T``),
+    ``gf = G x_j`` and ``f0 = x_j^T F x_j / 2`` from the whole cost (``G = d2f/dz dx``, ``F = d2f/dx2``).
+    The quadratic part ``z^T Hf z / 2 + |Lf z|^2 / 2`` is the ``quad`` and ``lsq`` term of
+    :class:`~twostage.denied.ipm.NLPModel`, evaluated by the method: the generated code stays small however
+    many perturbation blocks there are, and the Newton systems keep their sparsity (``Hf`` is structurally
+    sparse - the switching state's block and the padding -, the terminal error a rank-``n`` update).
 
     For the generic method: ``proj`` normalises ``v``; the Hessian gets the curvature
     ``(1 + |sum lam_(5.41)|) u_s u_s^T`` along ``v`` (the rows see ``v`` through its direction only) and
@@ -193,7 +201,7 @@ class ReducedModel:
         self.mw = Gw.shape[0]
         nz = 2 * n + p + q * n
         self.par = _Params({"x": (n,), "a": (n,), "Y": (n, n), "Vo": (mo, p), "gf": (nz,), "f0": (1,),
-                            "Hf": (nz, nz)})
+                            "Hf": (nz, nz), "Lf": (n, nz)})
         P = self.par.blocks
         u, v, w, rN = ca.SX.sym("u", n), ca.SX.sym("v", p), ca.SX.sym("w", q * n), ca.SX.sym("rN", n)
         z = ca.vertcat(u, v, w, rN)
@@ -215,7 +223,7 @@ class ReducedModel:
              + [(gk - lo["ball"][0]) / (2 * rho) for gk in rows.groups["ball"]]
              + [(gk - lo["psts"][0]) / (2 * pr.d2) for gk in rows.groups["psts"]]
              + [-gk for gk in rows.groups.get("W", [])])
-        f = P["f0"][0] + ca.dot(P["gf"], z)          # + z^T Hf z / 2, evaluated by the method (quad)
+        f = P["f0"][0] + ca.dot(P["gf"], z)   # + z^T Hf z / 2 + |Lf z|^2 / 2, evaluated by the method (quad, lsq)
         # the cost's coefficients, by AD of the definition's cost in (z, x)
         x = ca.SX.sym("x", n)
         Ax, Y, M = ca.SX.sym("Ax", n, n), ca.SX.sym("Y", n, n), ca.SX.sym("M", n, max(q * n, 1))
@@ -224,16 +232,20 @@ class ReducedModel:
         rc = ca.mtimes(Ax, x) + ca.mtimes(Y, u)
         Mq = M[:, :q * n] if q else None
         r0c = rc + ca.mtimes(Mq, w) if q else rc
-        cost = definition(pr, r=rc, s=s, r0=r0c, rN=rN, w=w, x=x, Xi1=X1, Xi2=X2, Xi3=X3, Vo=P["Vo"], Vi=Vi, M=Mq,
-                          q=q, ball=False, sphere=False).f
-        cost = cost + 0.5 * ca.dot(um, u * u)
+        full = definition(pr, r=rc, s=s, r0=r0c, rN=rN, w=w, x=x, Xi1=X1, Xi2=X2, Xi3=X3, Vo=P["Vo"], Vi=Vi, M=Mq,
+                          q=q, ball=False, sphere=False)
+        pad = 0.5 * ca.dot(um, u * u)
         for b in range(q):
-            cost = cost + 0.5 * wm[b] * ca.sumsqr(w[b * n:(b + 1) * n])
-        Hz, gz = ca.hessian(cost, z)
+            pad = pad + 0.5 * wm[b] * ca.sumsqr(w[b * n:(b + 1) * n])
+        cost = full.f + pad
+        e, Dinv = full.lsq
+        ev, V = np.linalg.eigh(0.5 * (Dinv + Dinv.T))          # Delta_inv = Lc Lc^T, Lc^T = diag(sqrt ev) V^T
+        Lf = ca.mtimes(ca.DM(np.sqrt(np.maximum(ev, 0.0))[:, None] * V.T), ca.jacobian(e, z))
+        Hrest = ca.hessian(full.f_rest + pad, z)[0]
         Hx, gx = ca.hessian(cost, x)
-        Gzx = ca.jacobian(gz, x)
-        self.cost_fn = ca.Function("pmpc_cost", [Ax, Y, M, X1, X2, X3, um, wm], [Hz, Gzx, Hx],
-                                   ["Ax", "Y", "M", "Xi1", "Xi2", "Xi3", "umask", "wmask"], ["H", "G", "F"])
+        Gzx = ca.jacobian(ca.gradient(cost, z), x)
+        self.cost_fn = ca.Function("pmpc_cost", [Ax, Y, M, X1, X2, X3, um, wm], [Hrest, Lf, Gzx, Hx],
+                                   ["Ax", "Y", "M", "Xi1", "Xi2", "Xi3", "umask", "wmask"], ["H", "L", "G", "F"])
         proj = ca.vertcat(u, us, w, rN)
         prox = np.zeros(z.numel())
         prox[n:n + p] = v_prox
@@ -247,17 +259,19 @@ class ReducedModel:
 
         key = f"pmpc_n{n}p{p}q{q}mo{mo}mi{self.mi}mw{self.mw}"
         self.model = NLPModel(z, self.par.sym, f, ca.vertcat(*g), proj=proj, prox=prox, hess_extra=curvature,
-                              quad=self.par.slices["Hf"].start, name=key)
+                              quad=self.par.slices["Hf"].start, quad_sparsity=Hrest.sparsity(),
+                              lsq=(self.par.slices["Lf"].start, n), name=key)
         self.nz, self.m = self.model.nz, self.model.m
         self.iu, self.iv = slice(0, n), slice(n, n + p)
         self.iw, self.ir = slice(n + p, n + p + q * n), slice(n + p + q * n, 2 * n + p + q * n)
 
-    def cost_coefficients(self, **data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(H, G, F)`` of one horizon (``Ax, Y, M, Xi1, Xi2, Xi3, umask, wmask``): the cost is
-        ``z^T H z / 2 + x^T G^T z + x^T F x / 2``."""
+    def cost_coefficients(self, **data) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(H, L, G, F)`` of one horizon (``Ax, Y, M, Xi1, Xi2, Xi3, umask, wmask``): the cost is
+        ``z^T (H + L^T L) z / 2 + x^T G^T z + x^T F x / 2`` (``H`` structurally sparse, ``L`` (n, nz) the
+        terminal error's factor)."""
         out = self.cost_fn(**data)
-        H, G, F = (np.array(out[k], float) for k in ("H", "G", "F"))
-        return 0.5 * (H + H.T), G, 0.5 * (F + F.T)
+        H, L, G, F = (np.array(out[k], float) for k in ("H", "L", "G", "F"))
+        return 0.5 * (H + H.T), L, G, 0.5 * (F + F.T)
 
 
 class CheckModel:
