@@ -91,32 +91,22 @@ def _construct_mapping(loader: Any, node: MappingNode, deep: bool = False) -> di
 
 if getattr(yaml, "__with_libyaml__", False):  # libyaml scans and parses (fast); composing stays guarded
     from yaml._yaml import CParser
-
-    class _Loader(_GuardedComposer, CParser, SafeConstructor, Resolver):
-        """libyaml parser, the guarded composer, SafeConstructor; rejects duplicate keys, reads ``1e-4``
-        as a float (YAML 1.2)."""
-
-        def __init__(self, stream: Any):
-            CParser.__init__(self, stream)
-            Composer.__init__(self)
-            SafeConstructor.__init__(self)
-            Resolver.__init__(self)
+    _PARSING: tuple = (CParser,)
 else:  # pragma: no cover - PyYAML without libyaml
     from yaml.parser import Parser
     from yaml.reader import Reader
     from yaml.scanner import Scanner
+    _PARSING = (Reader, Scanner, Parser)
 
-    class _Loader(Reader, Scanner, Parser, _GuardedComposer, SafeConstructor, Resolver):  # type: ignore[no-redef]
-        """Pure-Python SafeLoader with the guarded composer; rejects duplicate keys, reads ``1e-4`` as a
-        float (YAML 1.2)."""
 
-        def __init__(self, stream: Any):
-            Reader.__init__(self, stream)
-            Scanner.__init__(self)
-            Parser.__init__(self)
-            Composer.__init__(self)
-            SafeConstructor.__init__(self)
-            Resolver.__init__(self)
+class _Loader(_GuardedComposer, *_PARSING, SafeConstructor, Resolver):  # type: ignore[misc]
+    """libyaml's parser (else PyYAML's), the guarded composer, SafeConstructor; rejects duplicate keys, reads
+    ``1e-4`` as a float (YAML 1.2)."""
+
+    def __init__(self, stream: Any):
+        _PARSING[0].__init__(self, stream)
+        for base in (*_PARSING[1:], Composer, SafeConstructor, Resolver):
+            base.__init__(self)
 
 
 _Loader.add_implicit_resolver(
@@ -161,14 +151,8 @@ def _is_scalar(x: Any) -> bool:
 
 def check_nesting(data: Any, label: str = "config", *, max_values: int | None = None) -> None:
     """Refuse ``data`` nested deeper than ``CONFIG_MAX_DEPTH`` or containing itself, and (``max_values``,
-    for YAML: through aliases) larger than that many values once shared sub-structures are expanded.
-
-    Shared sub-structures are measured once, so the check is linear in the distinct objects.
-
-    Raises
-    ------
-    ConfigError
-        ``"<label>: <key path>: nested deeper than ..."`` and the like, one line.
+    for YAML: through aliases) larger than that many values once shared sub-structures are expanded (each
+    measured once: linear in the distinct objects). The error: ``"<label>: <key path>: nested deeper ..."``.
     """
     heights: dict[int, tuple[int, int]] = {}   # id -> (height, expanded count) of finished sub-structures
     path: list[Any] = []                         # keys and indices down to the node being visited
@@ -240,25 +224,12 @@ def _read_limited(resource: Any, label: str) -> str:
 
 
 def load_config(source: str | os.PathLike | Mapping | Any) -> dict:
-    """Read a configuration: a YAML file path, a ``Traversable`` resource, or a mapping.
+    """The top-level mapping of a configuration: a YAML file path, a ``Traversable`` resource, or a mapping
+    (returned as a shallow ``dict`` copy after the nesting check).
 
-    Parameters
-    ----------
-    source : str, os.PathLike, importlib Traversable or mapping
-        The YAML file, or the configuration itself (returned as a shallow ``dict`` copy after the
-        nesting check).
-
-    Returns
-    -------
-    dict
-        The top-level mapping.
-
-    Raises
-    ------
-    ConfigError
-        One line naming the file: missing, unreadable, not UTF-8, larger than ``CONFIG_MAX_BYTES``
-        (refused before reading), invalid YAML (with line and column), duplicate keys, nesting deeper
-        than ``CONFIG_MAX_DEPTH``, empty, or a top level that is not a mapping.
+    A :class:`ConfigError` is one line naming the file: missing, unreadable, not UTF-8, larger than
+    ``CONFIG_MAX_BYTES`` (refused before reading), invalid YAML (with line and column), duplicate keys,
+    nesting deeper than ``CONFIG_MAX_DEPTH``, empty, or a top level that is not a mapping.
     """
     if isinstance(source, Mapping):
         check_nesting(source)

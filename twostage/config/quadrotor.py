@@ -36,14 +36,13 @@ def _choice(doc: str, choices, field: str, **kw) -> Choice:
     return Choice(doc, choices=choices, default=_D[field], message=_CHOICE, field=field, **kw)
 
 
-def _check_Q(Q: np.ndarray, key: str, ctx: dict) -> None:
-    if not np.allclose(Q, Q.T) or np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() < -1e-12:
-        raise ConfigError(f"{key}: must be symmetric positive semidefinite")
-
-
-def _check_R(R: np.ndarray, key: str, ctx: dict) -> None:
-    if not np.allclose(R, R.T) or np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0:
-        raise ConfigError(f"{key}: must be symmetric positive definite")
+def _definite(strict: bool):
+    """The check of a weight: symmetric positive definite (``strict``) or semidefinite."""
+    def check(M: np.ndarray, key: str, ctx: dict) -> None:
+        low = np.linalg.eigvalsh(0.5 * (M + M.T)).min()
+        if not np.allclose(M, M.T) or (low <= 0 if strict else low < -1e-12):
+            raise ConfigError(f"{key}: must be symmetric positive {'definite' if strict else 'semidefinite'}")
+    return check
 
 
 _noise_fields = {k: Number(f"standard deviation of the {k.replace('_', ' ')} noise", ge=0) for k in NOISE_FIELDS}
@@ -68,9 +67,9 @@ SCHEMA = Schema(NAME, "thesis Section 6.4.7: the simulated Ar.Drone reaches a ta
         }, required=True),
         "weights": Section("cost weights (6.43); Q^D = Ts Q, R^D = Ts R", {
             "Q": Matrix("state weight on (x, y, x', y'), symmetric positive semidefinite", shape=(4, 4),
-                        what=" (state (x, y, x', y'))", check=_check_Q, required=True),
+                        what=" (state (x, y, x', y'))", check=_definite(False), required=True),
             "R": Matrix("input weight on (phi_des, theta_des), symmetric positive definite", shape=(2, 2),
-                        what=" (input (phi_des, theta_des))", check=_check_R, required=True),
+                        what=" (input (phi_des, theta_des))", check=_definite(True), required=True),
         }, required=True),
         "model": Section("the planner model (6.39)-(6.41) of (EP5) and (P9)", {
             "source": _choice("identified (fitted on a hover flight of the simulated truth) | thesis (the preset "
@@ -165,20 +164,9 @@ def _settings_keywords(values: dict, section: Section) -> dict:
 
 
 def parse_settings(cfg: Mapping) -> tuple[dict, dict]:
-    """A configuration -> ``(ExperimentSettings keywords, {"trials", "seed", "workers"})``, every rule checked.
-
-    Parameters
-    ----------
-    cfg : mapping
-        A ``quadrotor_denied_area`` configuration.
-
-    Returns
-    -------
-    settings : dict
-        Keyword arguments of :class:`~twostage.quadrotor.settings.ExperimentSettings`.
-    options : dict
-        The Monte Carlo options of :func:`~twostage.quadrotor.experiment.solve_quadrotor_denied_area`.
-    """
+    """A ``quadrotor_denied_area`` configuration -> ``(settings, options)``, every rule checked: the keywords of
+    :class:`~twostage.quadrotor.settings.ExperimentSettings` and the Monte Carlo options (``trials``, ``seed``,
+    ``workers``) of :func:`~twostage.quadrotor.experiment.solve_quadrotor_denied_area`."""
     check_problem(cfg, [NAME])
     v = SCHEMA.walk(cfg)
     v.pop("problem")
@@ -222,7 +210,7 @@ def parse_settings(cfg: Mapping) -> tuple[dict, dict]:
         raise ConfigError("simulation.start_radius: required when areas.denied_radius + planner.switch_margin >= 2.5")
     if isinstance(kw["noise"], dict):
         kw["noise"] = tuple(sorted(kw["noise"].items()))
-    _check_work(kw, options, Ns, N)
+    check_quadrotor(kw, trials=options["trials"], keys=_WORK_KEYS)   # the estimates of the work, before any
     return kw, options
 
 
@@ -231,53 +219,19 @@ _WORK_KEYS = {"facets": "inner.facets", "Ts": "timing.Ts", "ident_duration": "mo
               "trials": "simulation.trials"}
 
 
-def _check_work(kw: dict, options: dict, Ns: int, N: int) -> None:
-    """Estimates of the memory before any work (:func:`twostage.workload.check_quadrotor`)."""
-    check_quadrotor(kw, trials=options["trials"], keys=_WORK_KEYS)
-
-
 def build_quadrotor_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[QuadrotorDeniedAreaProblem, dict]:
-    """Configuration (mapping or YAML path) -> ``(problem, {"trials", "seed", "workers"})``.
-
-    Builds the problem (identification flights, sets, (P9) compilation): a few seconds.
-
-    Parameters
-    ----------
-    cfg : mapping, str or path
-        A ``quadrotor_denied_area`` configuration.
-
-    Returns
-    -------
-    problem : QuadrotorDeniedAreaProblem
-    options : dict
-        Keyword arguments of :func:`~twostage.quadrotor.experiment.solve_quadrotor_denied_area`.
-
-    Raises
-    ------
-    ConfigError
-        One line naming the key path of every bad, unknown or missing key.
-    """
+    """Configuration (mapping or YAML path) -> ``(problem, options)``, the options (``trials``, ``seed``,
+    ``workers``) of :func:`~twostage.quadrotor.experiment.solve_quadrotor_denied_area`. Builds the problem
+    (identification flights, sets, (P9) compilation): a few seconds. A bad, unknown or missing key is a
+    :class:`ConfigError` naming its key path."""
     cfg = load_config(cfg)
     kw, options = parse_settings(cfg)
     return QuadrotorDeniedAreaProblem(ExperimentSettings(**kw)), options
 
 
 def override_quadrotor_denied_area(options: dict, given: Mapping[str, Any]) -> dict:
-    """The command line's ``--trials/--seed/--workers`` (and the API's ``scheduler``) over the
-    configuration's ``simulation`` values.
-
-    Parameters
-    ----------
-    options : dict
-        ``{"trials", "seed", "workers"}`` of :func:`build_quadrotor_denied_area`.
-    given : mapping
-        The values given (None or absent: not given).
-
-    Returns
-    -------
-    dict
-        New options.
-    """
+    """New options: the command line's ``--trials/--seed/--workers`` (and the API's ``scheduler``) in ``given``
+    (None or absent: not given) over the ``options`` of :func:`build_quadrotor_denied_area`."""
     out = dict(options)
     for key in ("trials", "seed", "workers"):
         if given.get(key) is not None:
