@@ -63,10 +63,15 @@ def test_build_timeout_is_a_warning_naming_it_and_leaves_no_process(tmp_path, mo
     script, pidfile = _fake_compiler(tmp_path)
     monkeypatch.setattr(codegen, "COMPILE_TIMEOUT_S", 1)
     codegen.reset_warnings()
+    codegen._compiler_version.cache_clear()
+    t0 = time.monotonic()
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         info = codegen.build_shared_library("int f(void) { return 0; }\n", "timeout_probe",
                                             compiler=str(script), cache_dir=tmp_path / "cache")
+    # the version probe (``fakecc --version`` hangs too) is bounded by the compile timeout as well:
+    # it had waited 30 s and left its ``sleep`` child behind
+    assert time.monotonic() - t0 < 20
     assert info is None
     msgs = [str(w.message) for w in rec if issubclass(w.category, codegen.CodegenWarning)]
     assert len(msgs) == 1 and "timed out after 1 s" in msgs[0], msgs

@@ -322,8 +322,10 @@ def find_compiler() -> str | None:
 
 @lru_cache(maxsize=None)
 def _compiler_version(cc: str) -> str:
+    # in the compiler's own process group, like a compile (a hung ``cc --version`` leaves no child
+    # behind) and never waiting longer than a compile may take
     try:
-        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
+        out = run_compiler([cc, "--version"], timeout=min(30, COMPILE_TIMEOUT_S))
         return out.stdout.strip().splitlines()[0] if out.stdout.strip() else ""
     except (OSError, subprocess.SubprocessError):
         return ""
