@@ -63,3 +63,77 @@ def test_discrete_affine_outer_value_and_controls(x_ref, h):
             np.testing.assert_allclose(u, U[k], atol=1e-8 * max(1.0, np.abs(U).max()))
             x = Ad @ x + Bd @ u
         np.testing.assert_allclose(x, r, atol=1e-8)
+
+
+# ------------------------------------------------------------------------------- x_ref in the denied area
+X_REF = [2.0, -1.0, 0.5, -0.5]          # a position and a velocity: not a steady state of the double integrator
+
+
+@pytest.fixture(scope="module")
+def problems():
+    from twostage.denied.examples import thesis_example
+    return thesis_example(Ns_max=20, x_ref=X_REF), thesis_example(Ns_max=20)
+
+
+def _rollout_cost(pr, x, h, r_Ns):
+    """The documented outer cost 1/2 sum_{k<h} |u_k|^2_RD + |x_k - x_ref|^2_QD along the feedback (5.27) from x."""
+    xs = pr.outer_trajectory(x, h, r_Ns)
+    us = [pr.outer_control(xs[k], h - k, r_Ns) for k in range(h)]
+    d = xs[:h] - pr.x_ref
+    return 0.5 * sum(u @ pr.RD @ u + e @ pr.QD @ e for u, e in zip(us, d)), xs[-1]
+
+
+def test_nominal_plan_with_x_ref(problems):
+    """(EP5) with the affine outer stage: certified, its value is the realised cost of its own noiseless controls
+    (the documented formula with x_ref), which reach r_Ns and r_N; x_ref changes the answer."""
+    pr, base = problems
+    pl, pb = pr.nominal_plan(15), base.nominal_plan(15)
+    assert pl.p4.strong_duality and pl.path == "p4"
+    assert pl.value == pytest.approx(pr.realized_cost(pl.x, pl.u, 15), rel=1e-10)
+    np.testing.assert_allclose(pl.x[15], pl.r_Ns, atol=1e-10)
+    np.testing.assert_allclose(pl.x[-1], pl.r_N, atol=1e-10)
+    assert abs(pl.value - pb.value) > 1.0
+    assert pr.to_dict()["x_ref"] == X_REF and "x_ref" not in base.to_dict()
+
+
+@pytest.mark.parametrize("h", [12, 15])
+def test_pmpc_ipopt_path_with_x_ref(problems, h):
+    """One (P-MPC(Ns)) by IPOPT at x0: feasible; its value is the documented cost of its plan (the feedback rolled
+    out to r_Ns plus the inner cost); the definition's objective is that value less the constant h c_s."""
+    import casadi as ca
+
+    from twostage.denied import pmpc_model
+    from twostage.denied.pmpc import PMPCSolver
+
+    pr, _ = problems
+    x = np.asarray(pr.x0, float)
+    res = PMPCSolver(pr).solve(h, x)
+    assert res.feasible and res.violation <= 1e-6
+    outer, reached = _rollout_cost(pr, x, h, res.r_Ns)
+    np.testing.assert_allclose(reached, res.r_Ns, atol=1e-10)
+    assert res.value == pytest.approx(outer + pr.inner_cost_value(res.r0i, res.r_N), rel=1e-9)
+    t = pr.outer_terms(h)
+    D = lambda a: ca.DM(np.asarray(a, float))                                       # noqa: E731
+    rows = pmpc_model.definition(pr, r=D(res.r_Ns), s=D(res.r_s), r0=D(res.r0i), rN=D(res.r_N), w=ca.DM.zeros(0),
+                                 x=D(x), Xi1=D(t.Xi1), Xi2=D(t.Xi2), Xi3=D(t.Xi3), Vo=D(pr.outer_vertices(h)),
+                                 Vi=D(pr.inner_vertices), M=None, q=0, ball=True)
+    assert float(rows.f) == pytest.approx(res.value - h * pr.steady.cost_rate, rel=1e-9)
+
+
+def test_the_batched_solver_refuses_x_ref_and_the_config_takes_it(problems):
+    from twostage import ConfigError
+    from twostage.config.denied_area import build_denied_area
+    from twostage.denied.controllers import RobustMPCController
+    from twostage.examples import example_path
+
+    pr, _ = problems
+    with pytest.raises(ConfigError, match=r"^weights\.x_ref: the batched \(P-MPC\) solver"):
+        RobustMPCController(pr)
+    RobustMPCController(pr, solver="ipopt")                     # the IPOPT path takes it
+    import yaml
+    cfg = yaml.safe_load(example_path("thesis-ch5").read_text())
+    cfg["weights"]["x_ref"] = X_REF
+    built, _ = build_denied_area(cfg)
+    assert list(built.x_ref) == X_REF and built.to_dict()["x_ref"] == X_REF
+    cfg["weights"]["x_ref"] = [0, 0, 0, 0]                   # zero: the thesis's problem
+    assert build_denied_area(cfg)[0].x_ref is None

@@ -268,17 +268,23 @@ def weights_spec(*, sampled: bool, discrete: bool = False, reference: bool = Fal
     continuous = _weights_section(sampled, scale, reference)
     if not discrete:
         return continuous
-    given = Section("the discrete weights Q^D, R^D of (5.3), used as given", {
-        "Qd": Matrix("discrete state weight Q^D, symmetric positive semidefinite; x^T Q^D x is measured from the "
-                     "origin of the state", shape=("n", "n"), what=" (n = {n} states)", required=True),
+    keys = {
+        "Qd": Matrix("discrete state weight Q^D, symmetric positive semidefinite; " + (
+                     "(x - x_ref)^T Q^D (x - x_ref) is measured from x_ref (default the origin of the state)"
+                     if reference else "x^T Q^D x is measured from the origin of the state"),
+                     shape=("n", "n"), what=" (n = {n} states)", required=True),
         "Rd": Matrix("discrete input weight R^D, symmetric positive definite", shape=("m", "m"),
                      what=" (m = {m} inputs)", required=True),
-    })
+    }
+    if reference:
+        keys["x_ref"] = _x_ref_spec(discrete=True)
+    given = Section("the discrete weights Q^D, R^D of (5.3), used as given", keys)
     return Forms("cost weights: Q, R (4.10)-(4.11), discretised Q^D = Ts Q, R^D = Ts R, or the discrete Qd, Rd",
                  forms={"continuous": continuous, "discrete": given},
                  select=lambda keys: "discrete" if keys & {"Qd", "Rd"} else "continuous",
                  empty="give Q and R, or the discrete Qd and Rd",
-                 mixed="give either Q and R or the discrete Qd and Rd, not both (got {got})", required=True)
+                 mixed="give either Q and R or the discrete Qd and Rd, not both (got {got})",
+                 common=("x_ref",) if reference else (), required=True)
 
 
 def _weights_section(sampled: bool, scale: str, reference: bool = False) -> Section:
@@ -291,13 +297,24 @@ def _weights_section(sampled: bool, scale: str, reference: bool = False) -> Sect
                     required=True),
     }
     if reference:
-        keys["x_ref"] = Vector("reference state of the outer-stage cost (x - x_ref)^T Q (x - x_ref), any state: an "
-                               "equilibrium of the free dynamics (A x_ref = 0, e.g. positions with zero velocities) "
-                               "is solved exactly in x - x_ref, any other (e.g. a nonzero reference velocity) "
-                               "exactly as an affine LQ about the cheapest steady state; default: the origin",
-                               size="n", what=" (n = {n} states)")
+        keys["x_ref"] = _x_ref_spec(discrete=sampled)
     return Section("cost weights (4.10)-(4.11)" + (", discretised Q^D = Ts Q, R^D = Ts R" if sampled else ""),
                    keys, required=True)
+
+
+def _x_ref_spec(*, discrete: bool) -> Vector:
+    """``weights.x_ref``: the reference state of the outer-stage cost (time_costly; denied_area, ``discrete``)."""
+    if not discrete:
+        doc = ("reference state of the outer-stage cost (x - x_ref)^T Q (x - x_ref), any state: an equilibrium of the "
+               "free dynamics (A x_ref = 0, e.g. positions with zero velocities) is solved exactly in x - x_ref, any "
+               "other (e.g. a nonzero reference velocity) exactly as an affine LQ about the cheapest steady state; "
+               "default: the origin")
+    else:
+        doc = ("reference state of the outer stage's cost (x_k - x_ref)^T Q^D (x_k - x_ref), any state, wherever Q^D "
+               "enters ((EP5), (P-MPC), (P8), the feedback (5.27), the realised cost): exact, about the discrete "
+               "steady state nearest x_ref; needs controller.solver: ipopt for robust_mpc (the batched solver "
+               "refuses it); default: the origin")
+    return Vector(doc, size="n", what=" (n = {n} states)")
 
 
 def _build_ellipsoid(values: dict, key: str, ctx: dict) -> Ellipsoid:

@@ -10,6 +10,7 @@
                                  # kinematic form x = [x_p; x_v] (a discrete model: its exact ZOH), else required
     weights: {Q: matrix (n x n, PSD), R: matrix (m x m, PD)}   # Q^D = Ts Q, R^D = Ts R
                                  # or {Qd: matrix, Rd: matrix}: the discrete Q^D, R^D as given
+                                 # optional x_ref: [n numbers]: the cost |x_k - x_ref|^2_Q^D (default 0)
     areas: {D_p: matrix (p x p, PD), d1: number, d2: number}   # denied |y|_D_p <= d1, target <= d2
     # or areas: {area: {shape, radius, center}, target: {shape, radius, center}}   # (y - c)^T S (y - c) <= r^2
     x0: [n numbers]              # outside the denied area
@@ -36,8 +37,9 @@
       compare_rules: false       # robust_mpc: also run the other switching rule (Fig. 5.9)
 
 An ellipsoid's ``shape`` defaults to the identity and its ``center`` to the origin; the target must lie
-inside the area (checked exactly). The outer-stage cost ``x^T Q x`` is measured from the origin of the
-state, wherever the areas are: put the origin where the outer stage should pull.
+inside the area (checked exactly). The outer-stage cost ``(x - x_ref)^T Q (x - x_ref)`` is measured from
+``weights.x_ref`` (default the origin of the state), wherever the areas are (``robust_mpc`` with ``x_ref``
+needs ``solver: ipopt``).
 
 A ``sweep`` section makes the configuration a campaign (``twostage sweep``, :mod:`twostage.campaign`).
 ``twostage schema denied_area`` prints every key with its type, default and meaning.
@@ -121,7 +123,7 @@ SCHEMA = Schema(NAME, "thesis Chapter 5: reach a target inside a denied area und
         "problem": Const(NAME, "the problem type", required=True),
         "dynamics": _dynamics,
         "position": position_spec(),
-        "weights": weights_spec(sampled=True, discrete=True),
+        "weights": weights_spec(sampled=True, discrete=True, reference=True),
         "areas": areas_spec(area=_AREA),
         "x0": x0_spec(area=_AREA),
         "perturbation": Section("the polytope W of (5.7) that every w_k lies in; exactly one form", {
@@ -239,6 +241,8 @@ def build_denied_area(cfg: Mapping | str | os.PathLike) -> tuple[DeniedAreaProbl
         extra.update(Qd=weights["Qd"], Rd=weights["Rd"])
     if "position" in v:
         extra["position"] = v["position"]
+    if "x_ref" in weights:
+        extra["x_ref"] = weights["x_ref"]
     if "area" in areas:                                # the ellipsoids, each with its shape and centre
         extra.update(area=areas["area"], target=areas["target"])
     try:

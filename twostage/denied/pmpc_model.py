@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twostage.denied.problem import BACKOFF, DeniedAreaProblem
+from twostage.errors import ConfigError
 
 __all__ = ["Rows", "definition", "bounds", "ReducedModel", "CheckModel", "GROUPS"]
 
@@ -99,7 +100,14 @@ def definition(pr: DeniedAreaProblem, *, r, s, r0, rN, w, x, Xi1, Xi2, Xi3, Vo, 
     c1 = None if pr.area.is_centered else ca.DM(pr.area.center)
     c2 = None if pr.target.is_centered else ca.DM(pr.target.center)
     e = ca.mtimes(ca.DM(pr.A_inner), r0) - rN
-    f_rest = ca.mtimes([x.T, Xi1, x]) + 2 * ca.mtimes([x.T, Xi2, r]) + ca.mtimes([r.T, Xi3, r])
+    steady = getattr(pr, "steady", None)
+    if steady is None:
+        f_rest = ca.mtimes([x.T, Xi1, x]) + 2 * ca.mtimes([x.T, Xi2, r]) + ca.mtimes([r.T, Xi3, r])
+    else:   # a reference state: V0(x - x_s, r - x_s) - mu^T (r - x) (DeniedAreaProblem.outer_cost_value adds h c_s)
+        xs, mu = ca.DM(steady.x), ca.DM(steady.mu)
+        dx, dr = x - xs, r - xs
+        f_rest = (ca.mtimes([dx.T, Xi1, dx]) + 2 * ca.mtimes([dx.T, Xi2, dr]) + ca.mtimes([dr.T, Xi3, dr])
+                  - ca.dot(mu, r - x))
     out = Rows(f_rest + 0.5 * ca.mtimes([e.T, ca.DM(pr.Delta_inv), e]), f_rest=f_rest, lsq=(e, pr.Delta_inv))
     # positions about the area's centre c_1 (s is the absolute boundary point r_s)
     cpos = sel(r) if c1 is None else sel(r) - c1
@@ -194,6 +202,9 @@ class ReducedModel:
     def __init__(self, pr: DeniedAreaProblem, *, q: int, mo: int, v_prox: float = 1e-3):
         import casadi as ca
         from twostage.denied.ipm import NLPModel
+        if getattr(pr, "x_ref", None) is not None:     # cost_coefficients carry no linear term of the cost
+            raise ConfigError("weights.x_ref: the batched (P-MPC) solver (solver: fast) does not take a reference "
+                              "state yet; use solver: ipopt (or the nominal controller)")
         n, p = pr.n, pr.p
         Gw, gw = pr.W.H
         self.n, self.p, self.q, self.mo = n, p, q, mo

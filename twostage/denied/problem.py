@@ -56,6 +56,7 @@ from twostage.errors import ConfigError, SolverError
 from twostage.config.positions import warn_position
 from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable, position_indices
 from twostage.qc2qp import P4Result, solve_p4, solve_qc2qp_boundary
+from twostage.timecostly.reference import AffineOuter, steady_state
 from twostage.sets import (Ellipsoid, Polytope, PropagatedSets, closed_loop_steps_to_go, image_shadow,
                            inner_transition_maps, outer_transition_maps)
 from twostage.values import as_list, is_number, kind_of, parse_int, parse_matrix, parse_number, parse_vector
@@ -403,8 +404,15 @@ class DeniedAreaProblem:
         a discrete model: its exact ZOH, :func:`discrete_position_indices`), otherwise a ConfigError asks for them.
     area, target : Ellipsoid or mapping ``{shape, radius, center}``, optional
         The denied area ``{y : (y - c_1)^T S_1 (y - c_1) <= r_1^2}`` and the target (inside the area, checked
-        exactly by :meth:`twostage.sets.Ellipsoid.containment`), instead of ``D_p, d1, d2``.  The outer
-        stage's cost ``x^T Q x`` stays measured from the origin of the state.
+        exactly by :meth:`twostage.sets.Ellipsoid.containment`), instead of ``D_p, d1, d2``.
+    x_ref : array_like, optional
+        (n,) reference state of the outer stage's cost: ``|x_k - x_ref|^2_{Q^D}`` instead of ``|x_k|^2_{Q^D}``
+        wherever ``Q^D`` enters ((EP5), (P-MPC(Ns)), (P8), the feedback (5.27), the realised cost); default the
+        origin (``None`` or zero: the thesis's problem, bit for bit).  Any state: with the discrete steady state
+        ``(x_s, u_s)`` nearest ``x_ref`` (multiplier ``mu``, cost rate ``c_s``;
+        :func:`twostage.timecostly.reference.steady_state`) the outer value over ``h`` steps is exactly
+        ``V0(x - x_s, r - x_s) - mu^T (r - x) + h c_s`` and the feedback ``u = u_s - H (x - x_s) - L (r - x_s)``.
+        Answered by IPOPT (``solver: ipopt``) and the nominal controller; the batched solver refuses it.
 
     Attributes
     ----------
@@ -444,6 +452,7 @@ class DeniedAreaProblem:
     position: Any = None
     area: Any = None
     target: Any = None
+    x_ref: Any = None
 
     def __post_init__(self) -> None:
         for name in ("Ts", "x0", "W"):
@@ -532,6 +541,11 @@ class DeniedAreaProblem:
             raise ConfigError(f"{a}, {b}: the discrete LQ recursions (5.4) fail numerically over Ns_max = {Ns_max} "
                               f"steps ({' '.join(str(exc).split())}); {size}") from None
         self.Ad, self.Bd, self.QD, self.RD = self.lq.Ad, self.lq.Bd, self.lq.QD, self.lq.RD
+        x_ref = None if self.x_ref is None else parse_vector(self.x_ref, "x_ref", n, what=f" (n = {n} states)")
+        self.x_ref = x_ref if x_ref is not None and np.any(x_ref) else None
+        #: the discrete steady state of the reference state (None without one): the affine outer stage
+        self.steady = (None if self.x_ref is None else
+                       steady_state(self.Ad, self.Bd, self.QD, self.RD, self.x_ref, discrete=True))
         c = self.lq.min_horizon
         if c is None:       # no invertible P within Ns_max steps: the index of (Ad, Bd) from the Krylov ranks
             c = _controllability_index(self.Ad, self.Bd)
@@ -651,6 +665,8 @@ class DeniedAreaProblem:
             "area": self.area.to_dict(),
             "target": self.target.to_dict(),
         }
+        if self.x_ref is not None:
+            d["x_ref"] = self.x_ref.tolist()
         if self.discrete_weights:                 # the weights as given (Q, R are None)
             d["Qd"], d["Rd"] = self.QD.tolist(), self.RD.tolist()
         return d
@@ -705,8 +721,12 @@ class DeniedAreaProblem:
         return self.lq.H[k], self.lq.L[k]
 
     def outer_control(self, x, steps_to_go: int, r_Ns) -> np.ndarray:
-        """(5.27)/(5.59): ``u = -H_{k[Ns]} x - L_{k[Ns]} r_Ns`` with ``Ns - k = steps_to_go``."""
+        """(5.27)/(5.59): ``u = -H_{k[Ns]} x - L_{k[Ns]} r_Ns`` with ``Ns - k = steps_to_go`` (with ``x_ref``: about
+        the steady state, ``u_s - H (x - x_s) - L (r_Ns - x_s)``)."""
         H, L = self.gains_at(steps_to_go)
+        if self.steady is not None:
+            xs = self.steady.x
+            return self.steady.u - H @ (np.asarray(x, dtype=float) - xs) - L @ (np.asarray(r_Ns, dtype=float) - xs)
         return -H @ np.asarray(x, dtype=float) - L @ np.asarray(r_Ns, dtype=float)
 
     def outer_trajectory(self, x, h: int, r_Ns) -> np.ndarray:
@@ -728,10 +748,20 @@ class DeniedAreaProblem:
             self._outer_terms[h] = OuterTerms.build(self.lq, h, self.C)
         return self._outer_terms[h]
 
+    def outer_affine(self, x, h: int, oc=None) -> AffineOuter | None:
+        """The outer value from ``x`` over ``h`` steps with the reference state as ``r^T Xi3 r + 2 lin^T r + const``
+        (:class:`~twostage.timecostly.reference.AffineOuter`; ``oc`` the cost terms, default :meth:`outer_terms`);
+        None without ``x_ref``."""
+        if self.steady is None:
+            return None
+        return AffineOuter(self.outer_terms(h) if oc is None else oc, self.steady, np.asarray(x, float), h)
+
     def outer_cost_value(self, x, h: int, r_Ns) -> float:
         oc = self.outer_terms(h)
         x = np.asarray(x, float)
         r = np.asarray(r_Ns, float)
+        if self.steady is not None:
+            return self.outer_affine(x, h, oc).cost(r)
         return float(x @ oc.Xi1 @ x + 2 * x @ oc.Xi2 @ r + r @ oc.Xi3 @ r)
 
     def inner_cost_value(self, x0i, r_N) -> float:
@@ -741,7 +771,7 @@ class DeniedAreaProblem:
     def realized_cost(self, x: np.ndarray, u: np.ndarray, switch_step: int) -> float:
         """The (P5) cost of a realised trajectory.
 
-        ``1/2 sum_{k<Ns} (|u_k|^2_{R^D} + |x_k|^2_{Q^D}) + 1/2 sum_{k>=Ns} |u_k|^2_{R^D}``.
+        ``1/2 sum_{k<Ns} (|u_k|^2_{R^D} + |x_k - x_ref|^2_{Q^D}) + 1/2 sum_{k>=Ns} |u_k|^2_{R^D}``.
 
         Parameters
         ----------
@@ -757,6 +787,8 @@ class DeniedAreaProblem:
         float
         """
         s = int(switch_step)
+        if self.x_ref is not None:
+            x = np.asarray(x, float) - self.x_ref
         outer = sum(u[k] @ self.RD @ u[k] + x[k] @ self.QD @ x[k] for k in range(s))
         inner = sum(u[k] @ self.RD @ u[k] for k in range(s, len(u)))
         return 0.5 * float(outer + inner)
@@ -771,7 +803,8 @@ class DeniedAreaProblem:
         M2 = -0.5 * Ap.T @ Dinv
         M3 = 0.5 * Dinv
         M = _sym(np.block([[M1, M2], [M2.T, M3]]))
-        q = np.concatenate([oc.Xi2.T @ self.x0, np.zeros(n)])
+        aff = self.outer_affine(self.x0, Ns, oc)
+        q = np.concatenate([oc.Xi2.T @ self.x0 if aff is None else aff.lin, np.zeros(n)])
         Z = np.zeros((n, n))
         G1 = np.block([[self.D, Z], [Z, Z]])
         G2 = np.block([[Z, Z], [Z, self.D_target]])
@@ -822,12 +855,17 @@ class DeniedAreaProblem:
             path = "fallback" if res.method == "nlp_fallback" else "qc2qp"
         n = self.n
         r_Ns, r_N = res.y[:n].copy(), res.y[n:].copy()
-        uo, xo = self.lq.outer_controls(self.x0, Ns, r_Ns)
+        if self.steady is None:
+            uo, xo = self.lq.outer_controls(self.x0, Ns, r_Ns)
+        else:                                   # the feedback (5.27) about the steady state
+            xo = self.outer_trajectory(self.x0, Ns, r_Ns)
+            uo = np.array([self.outer_control(xo[k], Ns - k, r_Ns) for k in range(Ns)])
         ui, xi = self.inner_controls(xo[-1], r_N)
         outer = self.outer_cost_value(self.x0, Ns, r_Ns)
         inner = self.inner_cost_value(r_Ns, r_N)
-        plan = NominalPlan(Ns, Ns + self.inner_steps, r_Ns, r_N, float(self.x0 @ self.lq.outer_cost(Ns).Xi1 @ self.x0
-                                                                        + res.value),
+        const = (float(self.x0 @ self.lq.outer_cost(Ns).Xi1 @ self.x0) if self.steady is None
+                 else self.outer_affine(self.x0, Ns, self.lq.outer_cost(Ns)).const)
+        plan = NominalPlan(Ns, Ns + self.inner_steps, r_Ns, r_N, float(const + res.value),
                            outer, inner, np.vstack([uo, ui]), np.vstack([xo, xi[1:]]), res, path)
         self._nominal_cache[Ns] = plan
         return plan

@@ -280,6 +280,8 @@ def summarize_denied_area(data: Mapping, out: TextIO) -> None:
     used = ", ".join(f"x{i}" for i in pd.get("position", range(pd["p"])))
     w(f"  n = {pd['n']}, p = {pd['p']} (y = ({used})), Ts = {pd['Ts']:g}, {radii}, "
       f"Ns_max = {pd['Ns_max']}, inner_steps = {pd['inner_steps']}, x0 = {_fmt_vec(pd['x0'], 3)}\n")
+    if pd.get("x_ref") is not None:
+        w(f"  outer-stage state cost measured from x_ref = {_fmt_vec(pd['x_ref'], 3)}\n")
     if not concentric or list(pd.get("position", range(pd["p"]))) != list(range(pd["p"])):
         a, t = pd["area"], pd["target"]
         w(f"  positions y = x{list(pd['position'])}; denied area (y - c)^T S (y - c) <= r^2 with c = "

@@ -156,7 +156,9 @@ class AffineOuter:
     def cost(self, r0: np.ndarray) -> float:
         """``V(x0, r0)``, evaluated in the deviation from the steady state (no cancellation of ``kappa``)."""
         r0 = np.asarray(r0, dtype=float)
-        return self.outer.cost(self.e0, r0 - self.steady.x) - float(self.steady.mu @ r0) + self.offset
+        oc, a, b = self.outer, self.e0, r0 - self.steady.x
+        v0 = float(a @ oc.Xi1 @ a + 2 * a @ oc.Xi2 @ b + b @ oc.Xi3 @ b)     # V0 (any object with Xi1..Xi3)
+        return v0 - float(self.steady.mu @ r0) + self.offset
 
     def gradient(self, r0: np.ndarray) -> np.ndarray:
         """``dV/dr0 = 2 (Xi3 r0 + h)``."""
