@@ -20,7 +20,7 @@ import numpy as np
 from twostage.errors import ConfigError
 
 __all__ = ["kind_of", "is_number", "parse_number", "parse_int", "parse_vector", "parse_matrix", "section",
-           "check_keys", "choice", "flag", "as_list", "finite_array", "matrix", "vector", "symmetric",
+           "check_keys", "parse_indices", "choice", "flag", "as_list", "finite_array", "matrix", "vector", "symmetric",
            "positive_definite", "positive_semidefinite", "positive_scalar"]
 
 
@@ -200,6 +200,27 @@ def check_keys(cfg: Mapping, prefix: str, required: Iterable[str], optional: Ite
         noun = "missing required key" if len(missing) == 1 else "missing required keys"
         extra = (hint or {}).get(missing[0], "") if len(missing) == 1 else ""
         raise ConfigError(f"{names}: {noun}{f' ({extra})' if extra else ''}")
+
+
+def parse_indices(value: Any, key: str, n: int | None = None, *, what: str = "indices", minimum: int | None = 0,
+                  empty: str = "", out_of_range: str = " (n = {n})", repeated: str = "") -> tuple[int, ...]:
+    """A non-empty list of distinct integers in ``[0, n)`` (``n`` None: any); ``empty``, ``out_of_range``
+    (formatted with ``n`` and ``last = n - 1``) and ``repeated`` end the messages."""
+    value = as_list(value)
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{key}: must be a list of {what} (e.g. [0, 1]), got {kind_of(value)}")
+    if not value:
+        raise ConfigError(f"{key}: must not be empty{empty}")
+    out = tuple(parse_int(x, f"{key}[{i}]", minimum=minimum) for i, x in enumerate(value))
+    for i, k in enumerate(out):
+        if n is not None and not 0 <= k < n:
+            raise ConfigError(f"{key}: index {k} (entry {i}) is out of range{out_of_range.format(n=n, last=n - 1)}")
+    seen: set = set()
+    for k in out:
+        if k in seen:
+            raise ConfigError(f"{key}: index {k} appears more than once{repeated}")
+        seen.add(k)
+    return out
 
 
 def choice(value: Any, key: str, choices: Iterable[str]) -> str:

@@ -32,25 +32,11 @@ __all__ = ["ProblemType", "PROBLEMS", "get", "problem_name", "schema_for", "buil
 
 @dataclass(frozen=True)
 class ProblemType:
-    """One ``problem:`` type.
-
-    Attributes
-    ----------
-    name : str
-        The ``problem:`` value.
-    description : str
-        One line (thesis chapter and what is solved).
-    schema : Schema
-        Its keys, types, bounds, defaults and docs.
-    build : callable
-        ``build(cfg) -> (problem, options)``: a configuration (mapping or YAML path) to the problem
-        object and the keyword options of ``solve``.
-    solve : callable
-        ``solve(problem, progress=None, **options) -> Result``.
-    overrides : callable or None
-        ``overrides(options, given) -> options``: the command line's ``--trials/--seed/--workers`` (and the
-        API's ``scheduler``) in ``given`` (None values: not given) applied to the options; None when the
-        problem type takes none of them.
+    """One ``problem:`` type: its ``name`` (the ``problem:`` value), a one-line ``description``, its ``schema``;
+    ``build(cfg) -> (problem, options)`` (a mapping or YAML path to the problem object and the keyword options
+    of ``solve``); ``solve(problem, progress=None, **options) -> Result``; ``overrides(options, given) ->
+    options``: the command line's ``--trials/--seed/--workers`` (and the API's ``scheduler``) in ``given``
+    (None values: not given) applied to the options, None when the problem type takes none of them.
     """
 
     name: str
@@ -61,29 +47,18 @@ class ProblemType:
     overrides: Callable[[dict, Mapping], dict] | None = None
 
 
-def _takes_scheduler(solve: Callable) -> bool:
-    try:
-        return "scheduler" in inspect.signature(solve).parameters
-    except (TypeError, ValueError):  # pragma: no cover - builtins
-        return False
-
-
-def _checked_overrides(name: str, apply: Callable[[dict, Mapping], dict], solve: Callable):
-    """``apply`` with a one-line error for a ``scheduler`` that the solve function cannot use."""
+def _entry(module: Any, build: Callable, solve: Callable, apply: Callable | None) -> ProblemType:
+    """The type of a config module (its ``SCHEMA``); ``apply`` refuses a ``scheduler`` that ``solve`` cannot use."""
+    schema: Schema = module.SCHEMA
 
     def overrides(options: dict, given: Mapping) -> dict:
-        if given.get("scheduler") is not None and not _takes_scheduler(solve):
-            raise ConfigError(f"scheduler: {name} runs its trials in worker processes only (use workers)")
+        if given.get("scheduler") is not None and "scheduler" not in inspect.signature(solve).parameters:
+            raise ConfigError(f"scheduler: {schema.name} runs its trials in worker processes only (use workers)")
         return apply(options, given)
 
-    overrides.__doc__ = apply.__doc__
-    return overrides
-
-
-def _entry(module: Any, build: Callable, solve: Callable, apply: Callable | None) -> ProblemType:
-    schema: Schema = module.SCHEMA
-    over = None if apply is None else _checked_overrides(schema.name, apply, solve)
-    return ProblemType(schema.name, schema.description, schema, build, solve, over)
+    if apply is not None:
+        overrides.__doc__ = apply.__doc__
+    return ProblemType(schema.name, schema.description, schema, build, solve, None if apply is None else overrides)
 
 
 #: ``problem:`` name -> :class:`ProblemType`.
@@ -98,24 +73,14 @@ PROBLEMS: dict[str, ProblemType] = {
 
 
 def problem_name(cfg: Mapping, known: Any = None) -> str:
-    """The ``problem`` key of ``cfg``, checked against the registered types (or the names ``known``).
-
-    Raises
-    ------
-    ConfigError
-        ``problem: missing required key``, not a name, or an unknown type (with a "did you mean").
-    """
+    """The ``problem`` key of ``cfg``, checked against the registered types (or the names ``known``): a
+    ConfigError ``problem: missing required key``, not a name, or an unknown type (with a "did you mean")."""
     return check_problem(cfg, PROBLEMS if known is None else known)
 
 
 def get(name_or_cfg: str | Mapping) -> ProblemType:
-    """The registered problem type of a name or of a configuration's ``problem`` key.
-
-    Raises
-    ------
-    ConfigError
-        An unknown or missing problem type (one line starting with ``problem:``).
-    """
+    """The registered problem type of a name or of a configuration's ``problem`` key (an unknown or missing
+    one: a ConfigError ``problem: ...``)."""
     cfg = {"problem": name_or_cfg} if isinstance(name_or_cfg, str) else name_or_cfg
     return PROBLEMS[problem_name(cfg)]
 

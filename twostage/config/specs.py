@@ -15,8 +15,8 @@ import re
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 from twostage.errors import ConfigError
-from twostage.values import as_list, choice, flag, is_mapping, is_number, kind_of, parse_int, parse_matrix, parse_number, \
-    parse_vector, section
+from twostage.values import (as_list, choice, flag, is_mapping, is_number, kind_of, parse_indices, parse_int,
+                             parse_matrix, parse_number, parse_vector, section)
 
 __all__ = ["MISSING", "When", "Spec", "Number", "Integer", "Vector", "Matrix", "Choice", "Const", "Flag", "Indices",
            "Opaque", "Either"]
@@ -415,19 +415,8 @@ class Indices(Spec):
         out = None if self.parser is None else self.parser(value, key, ctx)
         if out is not None:
             return out
-        value = as_list(value)
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key}: must be a list of {self.what} (e.g. [0, 1]), got {kind_of(value)}")
-        if not value:
-            raise ConfigError(f"{key}: must not be empty")
-        bound = _size(self.bound, ctx)
-        out = tuple(parse_int(x, f"{key}[{i}]", minimum=0) for i, x in enumerate(value))
-        for i, k in enumerate(out):
-            if bound is not None and k >= bound:
-                raise ConfigError(f"{key}: index {k} (entry {i}) is out of range ({self.bound} = {bound})")
-            if k in out[:i]:
-                raise ConfigError(f"{key}: index {k} appears more than once")
-        return out
+        return parse_indices(value, key, _size(self.bound, ctx), what=self.what,
+                             out_of_range=f" ({self.bound} = {{n}})")
 
     matches = staticmethod(_is_list)
 

@@ -14,7 +14,7 @@ import scipy.linalg as sla
 
 from twostage import values as v
 from twostage.errors import ConfigError
-from twostage.values import as_list, kind_of, parse_int
+from twostage.values import parse_indices
 
 
 @dataclass(frozen=True)
@@ -252,23 +252,10 @@ def position_indices(A, B, position=None) -> tuple[int, ...]:
                 "velocities] (n = 2p, A[:p, :p] = 0, A[:p, p:] = I, B[:p] = 0), so which states are positions "
                 "is unknown; give their indices in x, e.g. position: [0, 1]")
         return tuple(range(n // 2))
-    value = as_list(position)
-    if not isinstance(value, (list, tuple)):
-        raise ConfigError(f"position: must be a list of state indices (e.g. [0, 1]), got {kind_of(value)}")
-    if len(value) == 0:
-        raise ConfigError("position: must not be empty (the indices of the position coordinates in x)")
-    idx = [parse_int(k, f"position[{i}]") for i, k in enumerate(value)]
-    for i, k in enumerate(idx):
-        if not 0 <= k < n:
-            raise ConfigError(f"position: index {k} (entry {i}) is out of range for n = {n} states "
-                              f"(indices 0..{n - 1})")
-    seen = set()
-    for k in idx:
-        if k in seen:
-            raise ConfigError(f"position: index {k} appears more than once; each position coordinate is a "
-                              "different state")
-        seen.add(k)
-    return tuple(idx)
+    return parse_indices(position, "position", n, what="state indices", minimum=None,
+                         empty=" (the indices of the position coordinates in x)",
+                         out_of_range=" for n = {n} states (indices 0..{last})",
+                         repeated="; each position coordinate is a different state")
 
 
 def position_selector(A, B, position=None) -> np.ndarray:

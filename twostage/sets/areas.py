@@ -14,8 +14,9 @@ import numpy as np
 
 from twostage.errors import ConfigError
 from twostage.sets.ellipsoid import Ellipsoid
+from twostage.values import as_list, is_number
 
-__all__ = ["area_arg", "stated_size", "ellipsoid_areas", "check_shorthand_size", "format_point"]
+__all__ = ["area_arg", "stated_size", "check_stated_size", "ellipsoid_areas", "check_shorthand_size", "format_point"]
 
 
 def format_point(y: Any) -> str:
@@ -23,13 +24,25 @@ def format_point(y: Any) -> str:
     return "[" + ", ".join(f"{float(t):.4g}" for t in np.asarray(y).ravel()) + "]"
 
 
-def stated_size(shape: Any) -> int | None:
-    """The size a shape value states by itself (rows or a flat diagonal), None for a number."""
-    if isinstance(shape, np.ndarray):
-        return int(shape.shape[0]) if shape.ndim >= 1 else None
-    if isinstance(shape, (list, tuple)):
-        return len(shape)
-    return None
+def stated_size(value: Any) -> int | None:
+    """``k`` when a matrix value states its size by itself (``k`` rows of ``k``, or a flat diagonal of ``k``),
+    else None (a number, rows of another length)."""
+    value = as_list(value)
+    if not isinstance(value, (list, tuple)) or not value:
+        return None
+    if all(is_number(x) for x in value):
+        return len(value)
+    rows = [as_list(r) for r in value]
+    return len(value) if all(isinstance(r, (list, tuple)) and len(r) == len(value) for r in rows) else None
+
+
+def check_stated_size(value: Any, key: str, p: int, explicit_position: bool) -> None:
+    """With an explicit ``position`` (``p`` indices), a ``p x p`` matrix of the areas (``D_p``, a shape) that
+    states another size is blamed on ``position`` (the two disagree on p): the one check of the YAML and the API."""
+    k = stated_size(value) if explicit_position else None
+    if k is not None and k != p:
+        raise ConfigError(f"position: has {p} {'index' if p == 1 else 'indices'} but {key} is {k}x{k}; give one index "
+                          f"per position coordinate (or a {p}x{p} {key})")
 
 
 def area_arg(value: Any, name: str, p: int, explicit_position: bool) -> Ellipsoid:
@@ -38,13 +51,8 @@ def area_arg(value: Any, name: str, p: int, explicit_position: bool) -> Ellipsoi
     When ``position`` was given and the shape states another size, the error names ``position`` (the two
     disagree on p); otherwise the shape is checked against p.
     """
-    if explicit_position:
-        shape = value.shape if isinstance(value, Ellipsoid) else (value.get("shape") if isinstance(value, Mapping)
-                                                                  else None)
-        k = stated_size(shape)
-        if k is not None and k != p:
-            raise ConfigError(f"position: has {p} indices but {name}.shape is {k}x{k}; give one index per "
-                              "position coordinate")
+    shape = value.shape if isinstance(value, Ellipsoid) else value.get("shape") if isinstance(value, Mapping) else None
+    check_stated_size(shape, f"{name}.shape", p, explicit_position)
     return Ellipsoid.from_value(value, name, p)
 
 
@@ -91,8 +99,4 @@ def ellipsoid_areas(area: Any, target: Any, shorthand: list[str], p: int,
 
 def check_shorthand_size(D_p: Any, p: int, explicit_position: bool) -> None:
     """With an explicit ``position``, a ``D_p`` that states another size than ``p`` is blamed on ``position``."""
-    if explicit_position:
-        k = stated_size(D_p)
-        if k is not None and k != p:
-            raise ConfigError(f"position: has {p} indices but D_p is {k}x{k}; give one index per position "
-                              "coordinate")
+    check_stated_size(D_p, "D_p", p, explicit_position)
