@@ -1,12 +1,8 @@
-"""Values as configurations write them, checked and converted: numbers, integers, vectors, matrices
-(a list of rows, a number ``s`` for ``s I``, or a flat list for a diagonal), choices and flags.
-
-The same functions serve the YAML loader, the configuration schema and the constructors of the public
-API, so ``Q=1`` means the same in a file and in Python. Every error is a :class:`twostage.ConfigError`
-whose one-line message starts with the key path it was given (``weights.R: must be ...``).
-
-The array checks at the end (:func:`matrix`, :func:`vector`, :func:`positive_definite` ...) take arrays as
-the numerical classes receive them (no shortcuts) and serve the classes that are not configuration keys.
+"""The one module of value checks. Values as configurations write them: numbers, integers, indices, vectors,
+matrices (a list of rows, a number ``s`` for ``s I``, or a flat list for a diagonal), choices and flags, for
+the YAML, the schema and the API's constructors alike (``Q=1`` means the same in a file and in Python); at
+the end, arrays as the numerical classes receive them (:func:`matrix`, :func:`positive_definite` ...). Every
+error is a one-line :class:`twostage.ConfigError` starting with the key path it was given (``weights.R: ...``).
 """
 from __future__ import annotations
 
@@ -242,11 +238,9 @@ def flag(value: Any, key: str) -> bool:
 
 # ----------------------------------------------------------------------------- arrays as given
 def _is_complex(value) -> bool:
-    if np.iscomplexobj(value):
-        return True
     if isinstance(value, (list, tuple)):
         return any(_is_complex(v) for v in value)
-    return isinstance(value, complex)
+    return np.iscomplexobj(value) or isinstance(value, complex)
 
 
 def finite_array(value, name: str, *, ndim: int | None = None) -> np.ndarray:
@@ -299,27 +293,25 @@ def _eigvalsh(M: np.ndarray, name: str) -> np.ndarray:
     try:
         with np.errstate(over="ignore", invalid="ignore"):
             eig = np.linalg.eigvalsh(M)
-    except np.linalg.LinAlgError:
+    except np.linalg.LinAlgError:   # pragma: no cover - LAPACK's failure: reported as too large
         eig = np.array([np.nan])
     if not np.all(np.isfinite(eig)):
         raise ConfigError(f"{name}: entries too large for an eigenvalue test (max |entry| {np.max(np.abs(M)):.3g})")
     return eig
 
 
-def positive_definite(M: np.ndarray, name: str) -> np.ndarray:
+def positive_definite(M: np.ndarray, name: str, *, semi: bool = False) -> np.ndarray:
+    """The symmetric part of ``M``, checked positive definite (``semi``: semidefinite), scale-free."""
     M = symmetric(M, name)
     eig = _eigvalsh(M, name)
-    if eig[0] <= 1e-12 * abs(eig[-1]):
-        raise ConfigError(f"{name}: must be positive definite (smallest eigenvalue {eig[0]:.3g})")
+    if (eig[0] < -1e-10 * abs(eig[-1])) if semi else (eig[0] <= 1e-12 * abs(eig[-1])):
+        raise ConfigError(f"{name}: must be positive {'semi' if semi else ''}definite (smallest eigenvalue "
+                          f"{eig[0]:.3g})")
     return M
 
 
 def positive_semidefinite(M: np.ndarray, name: str) -> np.ndarray:
-    M = symmetric(M, name)
-    eig = _eigvalsh(M, name)
-    if eig[0] < -1e-10 * abs(eig[-1]):
-        raise ConfigError(f"{name}: must be positive semidefinite (smallest eigenvalue {eig[0]:.3g})")
-    return M
+    return positive_definite(M, name, semi=True)
 
 
 def positive_scalar(value, name: str) -> float:

@@ -118,9 +118,6 @@ class Section(Spec):
 
     matches = staticmethod(is_mapping)
 
-    def type_text(self) -> str:
-        return "section"
-
     def children(self) -> Iterator[tuple[str, Spec]]:
         yield from self.keys.items()
 

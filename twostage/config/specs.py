@@ -81,8 +81,8 @@ class Spec:
     store or :data:`MISSING`; e.g. ``position`` inferred from the model).
     """
 
-    #: the type's name in the reference
-    kind = "value"
+    #: the type's name in the reference, and its JSON Schema
+    kind, schema = "value", {}
 
     def __init__(self, doc: str = "", *, default: Any = MISSING, required: bool = False, when: When | None = None,
                  check: Callable[[Any, str, dict], None] | None = None, missing: str = "", field: str | None = None,
@@ -136,7 +136,7 @@ class Spec:
         return out
 
     def _json(self) -> dict:
-        return {}
+        return dict(self.schema)
 
     def children(self) -> Iterator[tuple[str, "Spec"]]:
         """``(relative key path, spec)`` of the keys inside (sections only)."""
@@ -381,19 +381,13 @@ class Const(Spec):
 class Flag(Spec):
     """``true`` or ``false``."""
 
-    kind = "flag"
+    kind, schema = "flag (true | false)", {"type": "boolean"}
 
     def _parse(self, value: Any, key: str, ctx: dict) -> bool:
         return flag(value, key)
 
     def matches(self, value: Any) -> bool:
         return isinstance(value, bool)
-
-    def type_text(self) -> str:
-        return "flag (true | false)"
-
-    def _json(self) -> dict:
-        return {"type": "boolean"}
 
 
 class Indices(Spec):
@@ -430,19 +424,13 @@ class Indices(Spec):
 class Opaque(Spec):
     """A mapping this schema does not describe (e.g. ``sweep``, checked by the campaign layer)."""
 
-    kind = "mapping"
+    kind, schema = "mapping (see its documentation)", {"type": "object"}
 
     def _parse(self, value: Any, key: str, ctx: dict) -> Any:
         section(value, key)
         return value
 
     matches = staticmethod(is_mapping)
-
-    def type_text(self) -> str:
-        return "mapping (see its documentation)"
-
-    def _json(self) -> dict:
-        return {"type": "object"}
 
 
 class Either(Spec):
