@@ -33,8 +33,10 @@ def direct_qp(Ad, Bd, QD, RD, x0, r, h, x_ref):
     g = sum(G[k].T @ QD @ (Ak[k] @ x0 - x_ref) for k in range(h))
     c = 0.5 * sum((Ak[k] @ x0 - x_ref) @ QD @ (Ak[k] @ x0 - x_ref) for k in range(h))
     K = np.block([[Hq, G[h].T], [G[h], np.zeros((n, n))]])
-    sol = np.linalg.solve(K, np.concatenate([-g, r - Ak[h] @ x0]))
+    # least squares: below the controllability index the multiplier is not unique (r must be reachable)
+    sol = np.linalg.lstsq(K, np.concatenate([-g, r - Ak[h] @ x0]), rcond=None)[0]
     U = sol[:h * m]
+    assert np.abs(G[h] @ U + Ak[h] @ x0 - r).max() <= 1e-9 * max(1.0, np.abs(r).max())
     return float(0.5 * U @ Hq @ U + g @ U + c), U.reshape(h, m)
 
 
@@ -63,6 +65,29 @@ def test_discrete_affine_outer_value_and_controls(x_ref, h):
             np.testing.assert_allclose(u, U[k], atol=1e-8 * max(1.0, np.abs(U).max()))
             x = Ad @ x + Bd @ u
         np.testing.assert_allclose(x, r, atol=1e-8)
+
+
+@pytest.mark.parametrize("h", [2, 3])
+def test_short_horizons_below_the_controllability_index(h):
+    """h < c (a single-input chain, c = 4): on the reachable switching states the pseudo-inverse terms of
+    OuterTerms with the steady state give the direct QP's value."""
+    from twostage.denied.problem import OuterTerms
+
+    Ad, Bd = discretize_zoh(np.diag(np.ones(3), 1), np.array([[0], [0], [0], [1.0]]), 0.3)
+    QD, RD = 0.3 * np.diag([1, 0.5, 0.2, 0.1]), 0.3 * np.eye(1)
+    lq = DiscreteLQ(Ad, Bd, QD, RD, 10)
+    assert lq.min_horizon == 4
+    x_ref, x0 = np.array([1.0, 0.7, -0.4, 0.3]), np.array([3.0, -1, 0.5, 0.2])
+    st = steady_state(Ad, Bd, QD, RD, x_ref, discrete=True)
+    terms = OuterTerms.build(lq, h, np.eye(4)[:2])
+    rng = np.random.default_rng(h)
+    for _ in range(3):
+        r = x0.copy()
+        for _k in range(h):                                   # a reachable r: any controls applied for h steps
+            r = Ad @ r + Bd @ rng.normal(size=1)
+        assert np.abs(terms.reach_residual(x0, r)).max() <= 1e-12
+        value, _ = direct_qp(Ad, Bd, QD, RD, x0, r, h, x_ref)
+        assert AffineOuter(terms, st, x0, h).cost(r) == pytest.approx(value, rel=1e-9, abs=1e-12)
 
 
 # ------------------------------------------------------------------------------- x_ref in the denied area
