@@ -1,13 +1,16 @@
-"""Groundwork for a reference state x_ref in the denied area (issue 22, part 2; not wired into the P-MPC yet).
+"""A reference state x_ref in the denied area (issue 22, part 2).
 
 The discrete outer stage of (5.3) with the stage cost ``1/2 (|u_k|^2_{R^D} + |x_k - x_ref|^2_{Q^D})`` over ``h``
 steps from ``x`` to ``x_h = r`` has the exact value ``V0(x - x_s, r - x_s) - mu^T (r - x) + h c_s`` with the
 discrete steady state ``(A^D - I) x_s + B^D u_s = 0`` (:func:`twostage.timecostly.reference.steady_state` with
 ``discrete=True``, :class:`~twostage.timecostly.reference.AffineOuter` with ``t0 = h``) and ``V0`` the thesis's
 ``Xi^D`` of :class:`twostage.linear.discrete.DiscreteLQ`; the optimal controls are the thesis's feedback
-(5.27) about the steady state, ``u_k = u_s - H_k (x_k - x_s) - L_k (r - x_s)``.  Both are checked here against
-the equality-constrained QP of the same problem written out directly (the controls as unknowns, solved by its
-KKT system), on a ZOH drag vehicle with a reference velocity (not a steady state) and with one that is.
+(5.27) about the steady state, ``u_k = u_s - H_k (x_k - x_s) - L_k (r - x_s)``.  Both are checked against the
+equality-constrained QP of the same problem written out directly (the controls as unknowns, solved by its
+KKT system), on a ZOH drag vehicle with a reference velocity (not a steady state) and with one that is, and
+below the controllability index.  Then the problem: (EP5) and one (P-MPC(Ns)) by IPOPT with x_ref, their
+values against the rollout of the documented cost along their own controls; the batched solver refuses
+x_ref in one line (its cost coefficients carry no linear term), so the fast path is not compared here.
 """
 from __future__ import annotations
 
