@@ -15,9 +15,9 @@ import numpy as np
 
 from twostage.errors import ConfigError
 
-__all__ = ["kind_of", "is_number", "parse_number", "parse_int", "parse_vector", "parse_matrix", "section",
-           "check_keys", "parse_indices", "choice", "flag", "as_list", "finite_array", "matrix", "vector", "symmetric",
-           "positive_definite", "positive_semidefinite", "positive_scalar"]
+__all__ = ["kind_of", "is_mapping", "is_number", "parse_number", "parse_int", "parse_indices", "parse_vector",
+           "parse_matrix", "section", "check_keys", "did_you_mean", "choice", "flag", "as_list", "finite_array",
+           "matrix", "vector", "symmetric", "positive_definite", "positive_semidefinite", "positive_scalar"]
 
 
 def kind_of(value: Any) -> str:
@@ -175,6 +175,12 @@ def _join(prefix: str, key: Any) -> str:
     return f"{prefix}.{key}" if prefix else str(key)
 
 
+def did_you_mean(name: Any, known: Iterable[Any]) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``known`` to a misspelt ``name`` (``""`` when none is close)."""
+    close = difflib.get_close_matches(str(name), [str(k) for k in known], n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 def check_keys(cfg: Mapping, prefix: str, required: Iterable[str], optional: Iterable[str] = (), *,
                hint: Mapping[str, str] | None = None) -> None:
     """Reject unknown keys (with a 'did you mean') and missing required keys of one section (a single missing
@@ -184,10 +190,7 @@ def check_keys(cfg: Mapping, prefix: str, required: Iterable[str], optional: Ite
     unknown = [k for k in cfg if k not in allowed]
     if unknown:
         names = ", ".join(_join(prefix, k) for k in unknown)
-        hint = ""
-        if len(unknown) == 1:
-            close = difflib.get_close_matches(str(unknown[0]), allowed, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(unknown[0], allowed) if len(unknown) == 1 else ""
         noun = "unknown key" if len(unknown) == 1 else "unknown keys"
         raise ConfigError(f"{names}: {noun} (allowed: {', '.join(allowed)}){hint}")
     missing = [k for k in required if k not in cfg]
@@ -223,8 +226,7 @@ def choice(value: Any, key: str, choices: Iterable[str]) -> str:
     choices = list(choices)
     if not isinstance(value, str) or value not in choices:
         shown = repr(value) if isinstance(value, str) else kind_of(value)
-        close = difflib.get_close_matches(value, choices, n=1) if isinstance(value, str) else []
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(value, choices) if isinstance(value, str) else ""
         raise ConfigError(f"{key}: must be one of {', '.join(choices)}, got {shown}{hint}")
     return value
 

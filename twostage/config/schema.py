@@ -24,7 +24,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 from twostage.config.specs import (MISSING, Choice, Const, Either, Flag, Indices, Integer, Matrix, Number, Opaque, Spec,
                                    Vector, When)
 from twostage.errors import ConfigError
-from twostage.values import _join, check_keys, is_mapping, kind_of, section
+from twostage.values import _join, check_keys, did_you_mean, is_mapping, kind_of, section
 
 __all__ = ["MISSING", "Spec", "Number", "Integer", "Vector", "Matrix", "Choice", "Const", "Flag", "Indices",
            "Section", "Forms", "Either", "Opaque", "When", "Schema", "walk", "reprefix", "check_problem",
@@ -310,7 +310,6 @@ def check_problem(cfg: Mapping, known: Iterable[str]) -> str:
     if not isinstance(name, str):
         raise ConfigError(f"problem: must be a problem name (one of: {', '.join(known)}), got {kind_of(name)}")
     if name not in known:
-        close = difflib.get_close_matches(name, known, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ConfigError(f"problem: unknown problem type {name!r} (known: {', '.join(known)}){hint}")
+        raise ConfigError(f"problem: unknown problem type {name!r} (known: {', '.join(known)})"
+                          + did_you_mean(name, known))
     return name
