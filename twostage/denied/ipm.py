@@ -190,8 +190,14 @@ class NLPModel:
         #: the structural nonzeros of the cost's H (its lower triangle, row by row)
         self.quad_rows, self.quad_cols = (a.astype(np.intc) for a in np.nonzero(np.tril(qs | qs.T)))
         pat = pat | pat.T
-        #: the variables whose rows of the condensed matrix are diagonal (eliminated first) and the rest
-        diag = pat.sum(axis=1) == 1
+        # a structurally nonzero diagonal entry (a row, the Hessian, H or prox touches the variable)
+        own = np.zeros(self.nz, dtype=bool)
+        own[self.hess_rows[self.hess_rows == self.hess_cols]] = True
+        own[self.jac_cols] = True
+        own |= np.diag(qs) | (self.prox != 0)
+        #: the variables whose rows of the condensed matrix are diagonal and structurally nonzero (eliminated
+        #: first; a variable seen by the least-squares term alone stays with the rest) and the rest
+        diag = (pat.sum(axis=1) == 1) & own
         self.diag_vars = np.flatnonzero(diag).astype(np.intc)
         self.rest_vars = np.flatnonzero(~diag).astype(np.intc)
 
@@ -387,11 +393,17 @@ static void ipm_dense_solve(const double *R, int n, double *y) {      /* y <- (R
    through F alone) and the rest (ipm_ridx).  With Dg the diagonal block and C = I + F_D Dg^-1 F_D^T
    (k x k), the Schur complement of the diagonal block is S = K_RR + F_R^T C^-1 F_R (push-through
    identity): the rest's block, dense.  K + F^T F is positive definite iff Dg > 0 and S is. */
-typedef struct { double *S, *dg, *idg, *C, *FR, *FD, *FDi, *M, *tk, *tk2; const double *d; int k; } ipm_fac_t;
+typedef struct {
+  double *S, *dg, *idg, *C, *FR, *FD, *FDi, *M, *tk, *tk2, *res, *corr;
+  const double *d, *K, *F;              /* the scaling, the unscaled matrix without F^T F, F */
+  double shift;
+  int k;
+} ipm_fac_t;
 
 static int ipm_factor(ipm_fac_t *S, const double *K, const double *F, int nz, double shift) {
   int a, b, r, c, k = S->k, nr = IPM_NR, nd = IPM_ND;
   const double *d = S->d;
+  S->K = K; S->F = F; S->shift = shift;
   for (a = 0; a < nd; ++a) {
     int i = ipm_didx[a];
     double v = K[i * nz + i] * (d[i] * d[i]) + shift;
@@ -467,6 +479,29 @@ static void ipm_ksolve(const ipm_fac_t *S, int nz, const double *rhs, double *x,
   for (a = 0; a < nd; ++a) x[ipm_didx[a]] = yD[a] * d[ipm_didx[a]];
 }
 
+/* one step of iterative refinement of x = M^-1 rhs against the factorised matrix M = K + shift D^-2 + F^T F
+   (K's structural blocks only: the rest's dense block and the diagonal of the others) */
+static void ipm_refine(const ipm_fac_t *S, int nz, const double *rhs, double *x, double *y) {
+  int a, b, r, k = S->k, nr = IPM_NR, nd = IPM_ND;
+  const double *K = S->K, *F = S->F, *d = S->d;
+  double *res = S->res;
+  for (a = 0; a < nz; ++a) res[a] = rhs[a] - S->shift * x[a] / (d[a] * d[a]);
+  for (a = 0; a < nr; ++a) {
+    int i = ipm_ridx[a];
+    double v = 0.0;
+    for (b = 0; b < nr; ++b) v += K[i * nz + ipm_ridx[b]] * x[ipm_ridx[b]];
+    res[i] -= v;
+  }
+  for (a = 0; a < nd; ++a) { int i = ipm_didx[a]; res[i] -= K[i * nz + i] * x[i]; }
+  for (r = 0; r < k; ++r) {
+    double v = 0.0;
+    for (a = 0; a < nz; ++a) v += F[r + a * k] * x[a];
+    for (a = 0; a < nz; ++a) res[a] -= F[r + a * k] * v;
+  }
+  ipm_ksolve(S, nz, res, S->corr, y);
+  for (a = 0; a < nz; ++a) x[a] += S->corr[a];
+}
+
 static void ipm_direction(const ipm_prob_t *P, const double *J, const ipm_fac_t *S,
                           const double *base, const double *t, const double *Sig, const double *rp,
                           const double *rc, double *rhs, double *y, double *dz, double *dt, double *dl) {
@@ -477,6 +512,7 @@ static void ipm_direction(const ipm_prob_t *P, const double *J, const ipm_fac_t 
     for (k = P->rp[j]; k < P->rp[j + 1]; ++k) rhs[P->ci[k]] -= J[k] * a;
   }
   ipm_ksolve(S, nz, rhs, dz, y);
+  ipm_refine(S, nz, rhs, dz, y);
   for (j = 0; j < m; ++j) {
     double s = rp[j];
     for (k = P->rp[j]; k < P->rp[j + 1]; ++k) s += J[k] * dz[P->ci[k]];
@@ -496,8 +532,9 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
   double *zn = y + nz, *tn = zn + nz, *ln = tn + m, *rdn = ln + m, *Sig = rdn + nz, *rc = Sig + m;
   double *tmp = rc + m, *dg = tmp + nz, *idg = dg + nz, *Ck = idg + nz, *FR = Ck + (size_t)P->k * P->k;
   double *FD = FR + (size_t)P->k * nz, *FDi = FD + (size_t)P->k * nz, *Mk = FDi + (size_t)P->k * nz;
-  double *tk = Mk + (size_t)P->k * nz;
-  ipm_fac_t S = {Ks, dg, idg, Ck, FR, FD, FDi, Mk, tk, tk + P->k, d, P->k};
+  double *tk = Mk + (size_t)P->k * nz, *res = tk + 2 * (size_t)P->k, *corr = res + nz;
+  double *rps = corr + nz, *bs = rps + m, *dzs = bs + nz, *dts = dzs + nz, *dls = dts + m;
+  ipm_fac_t S = {Ks, dg, idg, Ck, FR, FD, FDi, Mk, tk, tk + P->k, res, corr, d, K, NULL, 0.0, P->k};
   double f, fn, err = INFINITY;
   int i, j, k, a, it, iters = 0, cold = !(ipm_finite(lam, m) && ipm_finite(t, m));
   if (ipm_proj(P, z, tmp) || ipm_eval(P, z, &f, grad, G, J)) return -1;
@@ -591,6 +628,26 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
       ok = ok || ipm_error(P, o, gradn, Gn, Jn, tn, ln, rdn) <= 0.9 * err;
       ok = ok && ipm_finite(zn, nz);
       if (ok || k == o->backtracks) break;
+      if (k == 0) {
+        /* the full step was rejected: a second-order correction (the Maratos effect of curved rows near
+           a solution: the same factorisation, the rows' residual at the trial point added to theirs) */
+        for (j = 0; j < m; ++j) rps[j] = alpha * rp[j] + (Gn[j] - tn[j]);
+        for (i = 0; i < nz; ++i) bs[i] = -rd[i];
+        for (j = 0; j < m; ++j) {
+          double v = Sig[j] * rps[j];
+          for (a = P->rp[j]; a < P->rp[j + 1]; ++a) bs[P->ci[a]] -= J[a] * v;
+        }
+        ipm_direction(P, J, &S, bs, t, Sig, rps, rc, rhs, y, dzs, dts, dls);
+        double aps = ipm_to_boundary(t, dts, m, o->tau), ads = ipm_to_boundary(lam, dls, m, o->tau);
+        for (i = 0; i < nz; ++i) zn[i] = z[i] + aps * dzs[i];
+        if (ipm_proj(P, zn, tmp)) return -1;
+        for (j = 0; j < m; ++j) { tn[j] = t[j] + aps * dts[j]; ln[j] = lam[j] + ads * dls[j]; }
+        if (ipm_eval(P, zn, &fn, gradn, Gn, Jn)) return -1;
+        phin = ipm_merit(m, fn, tn, Gn, mu_t, nu);
+        ok = phin <= phi0 + 1e-4 * alpha * (dphi < 0.0 ? dphi : 0.0) + 1e-13 * (1.0 + fabs(phi0));
+        ok = ok || ipm_error(P, o, gradn, Gn, Jn, tn, ln, rdn) <= 0.9 * err;
+        if (ok && ipm_finite(zn, nz)) break;
+      }
       alpha *= 0.5;
     }
     memcpy(z, zn, sizeof(double) * nz);
@@ -628,7 +685,7 @@ int ipm_solve(const int *dims, const double *opt, const double *prox, const int 
   o.primal_push = opt[5]; o.primal_lam = opt[6]; o.backtracks = (int)opt[7]; o.max_iter = (int)opt[8];
   size_t mz = (size_t)rp[m], zz = (size_t)nz * nz;       /* mz: the nonzeros of J */
   size_t kz = (size_t)P.k * nz;
-  double *wk = (double *)malloc(sizeof(double) * (2 * mz + 2 * zz + 16 * (size_t)nz + 12 * (size_t)m + 4 * kz
+  double *wk = (double *)malloc(sizeof(double) * (2 * mz + 2 * zz + 20 * (size_t)nz + 15 * (size_t)m + 4 * kz
                                                   + (size_t)P.k * P.k + 2 * (size_t)P.k + 16));
   double *hv = (double *)malloc(sizeof(double) * (IPM_HESS_NNZ + 1));
   const casadi_real **arg = (const casadi_real **)malloc(sizeof(casadi_real *) * (size_t)(sz[0] + 1));
@@ -811,7 +868,7 @@ class GeneratedIPM:
                     shift = 1e-10 if shift == 0.0 else 10.0 * shift
             base = -rd - J.T @ (Sig * rp)
 
-            def direction(rc):
+            def direction(rc, base=base, rp=rp):
                 y = np.linalg.solve(R, (base - J.T @ (rc / t)) * d)
                 dz = np.linalg.solve(R.T, y) * d
                 dt = J @ dz + rp
@@ -822,7 +879,8 @@ class GeneratedIPM:
             mu_aff = float((t + ap * dt) @ (lam + ad * dl)) / m
             sigma = min(max((mu_aff / max(mu, 1e-300)) ** 3, 0.0), 1.0)
             mu_t = max(sigma * mu, min(0.2 * mu, mu ** 1.5), 0.1 * tol)
-            dz, dt, dl = direction(t * lam + dt * dl - mu_t)
+            rc_used = t * lam + dt * dl - mu_t
+            dz, dt, dl = direction(rc_used)
             for corrected in (True, False):
                 ap, ad = _to_boundary(t, dt, tau), _to_boundary(lam, dl, tau)
                 nu = 2.0 * max(1.0, float(np.max(np.abs(lam + ad * dl))))
@@ -830,20 +888,35 @@ class GeneratedIPM:
                 dphi = float(grad @ dz) - mu_t * float((dt / t).sum()) - nu * float(np.abs(rp).sum())
                 if not corrected or dphi < 0.0:
                     break
-                dz, dt, dl = direction(t * lam - mu_t)     # an ascent direction: the plain centred one
+                rc_used = t * lam - mu_t
+                dz, dt, dl = direction(rc_used)     # an ascent direction: the plain centred one
             alpha = ap
-            for k in range(int(o["backtracks"]) + 1):
-                scale = ad * alpha / max(ap, 1e-300)
-                zn = proj(z + alpha * dz)
-                tn, ln = t + alpha * dt, lam + scale * dl
+
+            def accept(zn, tn, ln, alpha):
                 fn, gradn, Gn, Jn = self._ev(zn, p)
                 with np.errstate(invalid="ignore", divide="ignore"):
                     phin = fn - mu_t * np.log(tn).sum() + nu * np.abs(Gn - tn).sum()
                 ok = phin <= phi0 + 1e-4 * alpha * min(dphi, 0.0) + 1e-13 * (1.0 + abs(phi0))
                 ok = ok or not np.isfinite(phi0) or error(gradn, Gn, Jn, tn, ln)[0] <= 0.9 * err
-                ok = ok and bool(np.all(np.isfinite(zn)))
+                return ok and bool(np.all(np.isfinite(zn))), (fn, gradn, Gn, Jn)
+
+            for k in range(int(o["backtracks"]) + 1):
+                scale = ad * alpha / max(ap, 1e-300)
+                zn = proj(z + alpha * dz)
+                tn, ln = t + alpha * dt, lam + scale * dl
+                ok, (fn, gradn, Gn, Jn) = accept(zn, tn, ln, alpha)
                 if ok or k == o["backtracks"]:
                     break
+                if k == 0:       # a second-order correction of the rejected full step (as the C driver)
+                    rps = alpha * rp + (Gn - tn)
+                    dzs, dts, dls = direction(rc_used, -rd - J.T @ (Sig * rps), rps)
+                    aps, ads = _to_boundary(t, dts, tau), _to_boundary(lam, dls, tau)
+                    zs = proj(z + aps * dzs)
+                    ts, ls = t + aps * dts, lam + ads * dls
+                    oks, evs = accept(zs, ts, ls, alpha)
+                    if oks and np.all(np.isfinite(zs)):
+                        zn, tn, ln, (fn, gradn, Gn, Jn) = zs, ts, ls, evs
+                        break
                 alpha *= 0.5
             z, t, lam, f, grad, G, J = zn, tn, ln, fn, gradn, Gn, Jn
         return z, lam, t, iters, err
