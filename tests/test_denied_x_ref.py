@@ -2,8 +2,8 @@
 
 The discrete outer stage of (5.3) with the stage cost ``1/2 (|u_k|^2_{R^D} + |x_k - x_ref|^2_{Q^D})`` over ``h``
 steps from ``x`` to ``x_h = r`` has the exact value ``V0(x - x_s, r - x_s) - mu^T (r - x) + h c_s`` with the
-discrete steady state ``(A^D - I) x_s + B^D u_s = 0`` (:func:`twostage.timecostly.reference.steady_state` with
-``discrete=True``, :class:`~twostage.timecostly.reference.AffineOuter` with ``t0 = h``) and ``V0`` the thesis's
+discrete steady state ``(A^D - I) x_s + B^D u_s = 0`` (:func:`twostage.linear.affine.steady_state` with
+``discrete=True``, :class:`~twostage.linear.affine.AffineOuter` with ``t0 = h``) and ``V0`` the thesis's
 ``Xi^D`` of :class:`twostage.linear.discrete.DiscreteLQ`; the optimal controls are the thesis's feedback
 (5.27) about the steady state, ``u_k = u_s - H_k (x_k - x_s) - L_k (r - x_s)``.  Both are checked against the
 equality-constrained QP of the same problem written out directly (the controls as unknowns, solved by its
@@ -19,7 +19,7 @@ import pytest
 
 from twostage.linear.discrete import DiscreteLQ
 from twostage.linear.lti import discretize_zoh
-from twostage.timecostly.reference import AffineOuter, steady_state
+from twostage.linear.affine import AffineOuter, steady_state
 
 TS = 0.2
 A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -0.5, 0], [0, 0, 0, -0.5]], dtype=float)

@@ -21,7 +21,8 @@ import pytest
 from test_timecostly_free_t0 import problem_1d, problem_drag, transcription
 from twostage.config.time_costly import build_time_costly
 from twostage.timecostly import solve_time_costly
-from twostage.timecostly.reference import steady_state, translated
+from twostage.linear.affine import steady_state
+from twostage.timecostly.reference import translated
 from twostage.timecostly.simulation import propagate, simulate
 from twostage.timecostly.solver import TimeCostlySolver
 

@@ -56,7 +56,7 @@ from twostage.errors import ConfigError, SolverError
 from twostage.config.positions import warn_position
 from twostage.linear import DiscreteLQ, discretize_zoh, is_reachable, position_indices
 from twostage.qc2qp import P4Result, solve_p4, solve_qc2qp_boundary
-from twostage.timecostly.reference import AffineOuter, steady_state
+from twostage.linear.affine import AffineOuter, steady_state
 from twostage.sets import (Ellipsoid, Polytope, PropagatedSets, closed_loop_steps_to_go, image_shadow,
                            inner_transition_maps, outer_transition_maps)
 from twostage.values import as_list, is_number, kind_of, parse_int, parse_matrix, parse_number, parse_vector
@@ -410,7 +410,7 @@ class DeniedAreaProblem:
         wherever ``Q^D`` enters ((EP5), (P-MPC(Ns)), (P8), the feedback (5.27), the realised cost); default the
         origin (``None`` or zero: the thesis's problem, bit for bit).  Any state: with the discrete steady state
         ``(x_s, u_s)`` nearest ``x_ref`` (multiplier ``mu``, cost rate ``c_s``;
-        :func:`twostage.timecostly.reference.steady_state`) the outer value over ``h`` steps is exactly
+        :func:`twostage.linear.affine.steady_state`) the outer value over ``h`` steps is exactly
         ``V0(x - x_s, r - x_s) - mu^T (r - x) + h c_s`` and the feedback ``u = u_s - H (x - x_s) - L (r - x_s)``.
         Answered by IPOPT (``solver: ipopt``) and the nominal controller; the batched solver refuses it.
 
@@ -750,7 +750,7 @@ class DeniedAreaProblem:
 
     def outer_affine(self, x, h: int, oc=None) -> AffineOuter | None:
         """The outer value from ``x`` over ``h`` steps with the reference state as ``r^T Xi3 r + 2 lin^T r + const``
-        (:class:`~twostage.timecostly.reference.AffineOuter`; ``oc`` the cost terms, default :meth:`outer_terms`);
+        (:class:`~twostage.linear.affine.AffineOuter`; ``oc`` the cost terms, default :meth:`outer_terms`);
         None without ``x_ref``."""
         if self.steady is None:
             return None

@@ -13,7 +13,7 @@ import scipy.linalg as sla
 
 from twostage.linear.lq import gramian_factor, outer_cost_matrices_grid, transition_matrix
 from twostage.timecostly.problem import TimeCostlyProblem
-from twostage.timecostly.reference import cost_to_go_gradient, steady_state
+from twostage.linear.affine import cost_to_go_gradient, steady_state
 from twostage.timecostly.result import EP2Solution, Trajectory
 
 __all__ = ["simulate", "propagate"]
@@ -50,7 +50,7 @@ def simulate(problem: TimeCostlyProblem, sol: EP2Solution, *, points_outer: int 
     Outer stage: on each interval of a uniform grid the feedback law (4.35) is applied from the
     *current integrated state*: the costate is re-initialised as ``lambda = 2 (Xi1 x + Xi2 r*(t0))``
     with the cost-to-go matrices of the remaining horizon (with a reference state ``x_ref``: the gradient
-    ``2 Xi1 (x - x_s) + 2 Xi2 (r - x_s) + mu`` of :func:`~twostage.timecostly.reference.cost_to_go_gradient`,
+    ``2 Xi1 (x - x_s) + 2 Xi2 (r - x_s) + mu`` of :func:`~twostage.linear.affine.cost_to_go_gradient`,
     the arc integrating ``|x - x_ref|_Q^2``), and the Hamiltonian system is integrated
     over the interval. This is the closed loop of (4.35) (exact along the optimal arc) and, unlike
     one forward integration of the Hamiltonian system, stays accurate on long or stiff horizons.
@@ -150,7 +150,7 @@ def _exact_arc(Acl, G, W, xi_end, x_start, tau, points):
 
 def _exact_arc_reference(problem, sol, X, K, Acl, G, RiBt, points):
     """The outer arc of :func:`propagate` with a reference state: in ``e = x - x_s``, ``v = u - u_s`` (the steady
-    state of :func:`~twostage.timecostly.reference.steady_state`) the arc is the homogeneous one, its costate
+    state of :func:`~twostage.linear.affine.steady_state`) the arc is the homogeneous one, its costate
     end ``grad V0 = grad_outer + mu`` plus ``X (r0 - x_s)``.  The state is augmented by a constant 1, so that the
     exact integral of :func:`_exact_arc` gives the cost ``1/2 int |u|_R^2 + |x - x_ref|_Q^2`` of the control
     actually applied, ``u = u_s - K e + R^-1 B^T xi`` (not the boundary-term identity of the solver)."""

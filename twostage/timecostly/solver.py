@@ -25,7 +25,7 @@ from twostage.linear.lq import (OuterCost, free_end_matrices, gramian_factor, gr
                                reachability_gramian, transition_matrix)
 from twostage.qc2qp import solve_p4, solve_qc2qp_boundary
 from twostage.timecostly.problem import TimeCostlyProblem
-from twostage.timecostly.reference import AffineOuter, steady_state
+from twostage.linear.affine import AffineOuter, steady_state
 from twostage.timecostly.result import BisectionStep, EP2Solution, TimeCostlyResult
 from twostage.timecostly.simulation import propagate, simulate
 from twostage.timecostly.tf_bound import MAX_GRID, TF_BUDGET, TF_RTOL, certify_tf, feasible, mode_resolution
@@ -85,7 +85,7 @@ class TimeCostlySolver:
                               f"positive definite in double precision (eigenvalues {w3[0]:.3g} .. {w3[-1]:.3g}): "
                               "t0 too short for the scale of Q and R?")
         # a reference state that is not an equilibrium: the outer value gains a linear term and a constant in r0
-        # (twostage.timecostly.reference.AffineOuter); else the thesis's Xi2^T x0 and |x0|^2_Xi1
+        # (twostage.linear.affine.AffineOuter); else the thesis's Xi2^T x0 and |x0|^2_Xi1
         self.affine: AffineOuter | None = None
         if problem.x_ref is not None:
             self.affine = AffineOuter(self.outer, steady_state(sysm.A, sysm.B, problem.Q, problem.R, problem.x_ref),
