@@ -9,8 +9,8 @@ discrete steady state ``(A^D - I) x_s + B^D u_s = 0`` (:func:`twostage.linear.af
 equality-constrained QP of the same problem written out directly (the controls as unknowns, solved by its
 KKT system), on a ZOH drag vehicle with a reference velocity (not a steady state) and with one that is, and
 below the controllability index.  Then the problem: (EP5) and one (P-MPC(Ns)) by IPOPT with x_ref, their
-values against the rollout of the documented cost along their own controls; the batched solver refuses
-x_ref in one line (its cost coefficients carry no linear term), so the fast path is not compared here.
+values against the rollout of the documented cost along their own controls; the batched solver (its cost
+coefficients with the affine part, its values with ``h c_s``) against IPOPT in a closed-loop trial.
 """
 from __future__ import annotations
 
@@ -148,16 +148,40 @@ def test_pmpc_ipopt_path_with_x_ref(problems, h):
     assert float(rows.f) == pytest.approx(res.value - h * pr.steady.cost_rate, rel=1e-9)
 
 
-def test_the_batched_solver_refuses_x_ref_and_the_config_takes_it(problems):
-    from twostage import ConfigError
-    from twostage.config.denied_area import build_denied_area
+def test_the_batched_solver_takes_x_ref_and_agrees_with_ipopt(problems):
+    """The fast path with x_ref: the same (P-MPC(Ns)) values as IPOPT from the same point at every candidate horizon of
+    the first steps (the batch's value = the definition's cost + h c_s), then one closed-loop trial: the same plans
+    (Ns* at every step), switch step and outcome, the states within 1e-6."""
+    from twostage.denied import UniformSampler, simulate_trial
     from twostage.denied.controllers import RobustMPCController
-    from twostage.examples import example_path
 
     pr, _ = problems
-    with pytest.raises(ConfigError, match=r"^weights\.x_ref: the batched \(P-MPC\) solver"):
-        RobustMPCController(pr)
-    RobustMPCController(pr, solver="ipopt")                     # the IPOPT path takes it
+    runs = {}
+    for name in ("fast", "ipopt"):
+        c = RobustMPCController(pr, solver=name)
+        rec = simulate_trial(pr, lambda _p, c=c: c, UniformSampler(pr.W), np.random.default_rng(3))
+        runs[name] = (c, rec)
+    (cf, rf), (ci, ri) = runs["fast"], runs["ipopt"]
+    assert cf.solver.n_fast > 0                                          # the batch answered
+    assert [p.Ns_star for p in cf.plans] == [p.Ns_star for p in ci.plans]
+    assert (rf.switch_step, rf.success) == (ri.switch_step, ri.success)
+    np.testing.assert_allclose(rf.states, ri.states, atol=1e-6)
+    # the last step's batch answers: each value is the documented cost of its own point (outer value with h c_s)
+    last = [r for r in cf._prev.values() if r.outcome == "fast" and r.feasible]
+    assert last
+    for r in last:
+        x_last = rf.states[r.Ns - r.h]                                   # the step j = Ns - h it was solved at
+        want = pr.outer_cost_value(x_last, r.h, r.r_Ns) + pr.inner_cost_value(r.r0i, r.r_N)
+        assert r.value == pytest.approx(want, rel=1e-9)
+    for pf, pi in zip(cf.plans, ci.plans):
+        if pf.cost is not None and pi.cost is not None:
+            assert pf.cost == pytest.approx(pi.cost, rel=1e-6)
+
+
+def test_the_config_takes_x_ref(problems):
+    from twostage.config.denied_area import build_denied_area
+    from twostage.examples import example_path
+
     import yaml
     cfg = yaml.safe_load(example_path("thesis-ch5").read_text())
     cfg["weights"]["x_ref"] = X_REF

@@ -87,7 +87,10 @@ class _Horizon:
     Hf: np.ndarray           # (nz, nz) the cost's Hessian in z without the terminal error (ReducedModel.cost_coefficients)
     Lf: np.ndarray           # (n, nz) the terminal error's factor: the cost's Hessian in z is Hf + Lf^T Lf
     Gzx: np.ndarray          # (nz, n): the cost's gradient at z = 0 is Gzx @ x
-    Fxx: np.ndarray          # (n, n): the cost at z = 0 is x^T Fxx x / 2
+    Fxx: np.ndarray          # (n, n): the cost at z = 0 is x^T Fxx x / 2 (+ lx^T x + c0)
+    g0: np.ndarray           # (nz,), (n,), scalar: the affine part of a reference state (zero without one)
+    lx: np.ndarray
+    c0: float
     X1: np.ndarray           # the outer cost terms (OuterTerms.Xi1..3), for the value
     X2: np.ndarray
     X3: np.ndarray
@@ -333,9 +336,9 @@ class FastPMPCSolver:
         Vex = np.asarray(pr.outer_vertices(h), float)
         Vex = np.vstack([Vex, np.repeat(Vex[:1], self.mex - len(Vex), axis=0)])
         Mq = Mq if q else np.zeros((n, 1))
-        Hf, Lf, Gzx, Fxx = self.model.cost_coefficients(Ax=Ax, Y=Y, M=Mq, Xi1=t.Xi1, Xi2=t.Xi2, Xi3=t.Xi3, umask=umask,
+        Hf, Lf, Gzx, Fxx, g0, lx, c0 = self.model.cost_coefficients(Ax=Ax, Y=Y, M=Mq, Xi1=t.Xi1, Xi2=t.Xi2, Xi3=t.Xi3, umask=umask,
                                                     wmask=wmask)
-        H = _Horizon(h, nu, blocks, Y, Ax, Mq, pr.sets.padded_outer(h), umask, wmask, NT, Hf, Lf, Gzx, Fxx,
+        H = _Horizon(h, nu, blocks, Y, Ax, Mq, pr.sets.padded_outer(h), umask, wmask, NT, Hf, Lf, Gzx, Fxx, g0, lx, c0,
                      t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None)
         self._h[h] = H
         return H
@@ -478,7 +481,8 @@ class FastPMPCSolver:
                 for k, b in enumerate(H.blocks):
                     w[b] = sols["wq"][i, k * pr.n:(k + 1) * pr.n]
                 res = SubproblemResult(
-                    H.h, j + H.h, True, float(values[i]), r, s, rN, w, r0, float(viol[i]), "fast", kinds[i],
+                    H.h, j + H.h, True, float(values[i]) + self._constant(H.h), r, s, rN, w, r0, float(viol[i]), "fast",
+                    kinds[i],
                     "converged" if err[i] <= 1.0 else "acceptable", int(iters[i]), int(iters[i]), 1, dt / B, None,
                     "batched interior point", np.concatenate([r, s, r0, rN, w.ravel()]), None, None)
             self._cache[H.h] = (res, (z[i], lam[i], t[i]), kinds[i])
@@ -505,6 +509,12 @@ class FastPMPCSolver:
                                   "Xi3": st["X3"], "Vo": st["Vex"], "NT": st["NT"], "Vt": st["Ax"]})
         viol, values = chk.evaluate(np.hstack([r, s, r0, rN, wq]), params, size=len(self.pr.horizons))
         return dict(r=r, s=s, r0=r0, rN=rN, wq=wq), viol, values
+
+    def _constant(self, h: int) -> float:
+        """The part of the value that the definition's cost leaves out: ``h c_s`` with a reference state
+        (:meth:`DeniedAreaProblem.outer_cost_value`), else 0."""
+        steady = getattr(self.pr, "steady", None)
+        return 0.0 if steady is None else h * float(steady.cost_rate)
 
     def _state_of(self, h: int, x: np.ndarray, res: SubproblemResult) -> tuple:
         """``(z, lam, t)`` of an IPOPT result in the batch's layout: the reduced point and, when IPOPT's
@@ -547,7 +557,7 @@ class FastPMPCSolver:
             return {k: a[:len(key)] for k, a in full.items()}
         st = self._stacks.get(key)
         if st is None:
-            names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "Hf", "Lf", "Gzx", "Fxx", "X1", "X2", "X3", "Vex")
+            names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "Hf", "Lf", "Gzx", "Fxx", "g0", "lx", "c0", "X1", "X2", "X3", "Vex")
             st = {k: np.ascontiguousarray(np.stack([getattr(H, k) for H in hs])) for k in names}
             self._stacks[key] = st
         return st
@@ -557,8 +567,8 @@ class FastPMPCSolver:
         st = self._stacked(hs)
         B = len(hs)
         return self.model.par.pack(B, {"x": np.tile(x, (B, 1)), "a": st["Ax"] @ x, "Y": st["Y"], "Vo": st["Vo"],
-                                       "Hf": st["Hf"], "Lf": st["Lf"], "gf": st["Gzx"] @ x,
-                                       "f0": 0.5 * ((st["Fxx"] @ x) @ x)[:, None]})
+                                       "Hf": st["Hf"], "Lf": st["Lf"], "gf": st["Gzx"] @ x + st["g0"],
+                                       "f0": (0.5 * ((st["Fxx"] @ x) @ x) + st["lx"] @ x + st["c0"])[:, None]})
 
     def _shift(self, Ho: _Horizon, Hn: _Horizon, z: np.ndarray, x) -> np.ndarray:
         """A reduced point of ``Ho`` (previous step) as a start for ``Hn`` at ``x``."""

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from twostage.denied.problem import BACKOFF, DeniedAreaProblem
-from twostage.errors import ConfigError
 
 __all__ = ["Rows", "definition", "bounds", "ReducedModel", "CheckModel", "GROUPS"]
 
@@ -202,9 +201,6 @@ class ReducedModel:
     def __init__(self, pr: DeniedAreaProblem, *, q: int, mo: int, v_prox: float = 1e-3):
         import casadi as ca
         from twostage.denied.ipm import NLPModel
-        if getattr(pr, "x_ref", None) is not None:     # cost_coefficients carry no linear term of the cost
-            raise ConfigError("weights.x_ref: the batched (P-MPC) solver (solver: fast) does not take a reference "
-                              "state yet; use solver: ipopt (or the nominal controller)")
         n, p = pr.n, pr.p
         Gw, gw = pr.W.H
         self.n, self.p, self.q, self.mo = n, p, q, mo
@@ -255,8 +251,12 @@ class ReducedModel:
         Hrest = ca.hessian(full.f_rest + pad, z)[0]
         Hx, gx = ca.hessian(cost, x)
         Gzx = ca.jacobian(ca.gradient(cost, z), x)
-        self.cost_fn = ca.Function("pmpc_cost", [Ax, Y, M, X1, X2, X3, um, wm], [Hrest, Lf, Gzx, Hx],
-                                   ["Ax", "Y", "M", "Xi1", "Xi2", "Xi3", "umask", "wmask"], ["H", "L", "G", "F"])
+        # the affine part (a reference state: the outer value's linear terms; zero for the thesis's cost)
+        at0 = lambda ex: ca.substitute(ex, ca.vertcat(z, x), ca.DM.zeros(z.numel() + n))   # noqa: E731
+        g0, lx, c0 = at0(ca.gradient(cost, z)), at0(gx), at0(cost)
+        self.cost_fn = ca.Function("pmpc_cost", [Ax, Y, M, X1, X2, X3, um, wm], [Hrest, Lf, Gzx, Hx, g0, lx, c0],
+                                   ["Ax", "Y", "M", "Xi1", "Xi2", "Xi3", "umask", "wmask"],
+                                   ["H", "L", "G", "F", "g0", "lx", "c0"])
         proj = ca.vertcat(u, us, w, rN)
         prox = np.zeros(z.numel())
         prox[n:n + p] = v_prox
@@ -276,13 +276,13 @@ class ReducedModel:
         self.iu, self.iv = slice(0, n), slice(n, n + p)
         self.iw, self.ir = slice(n + p, n + p + q * n), slice(n + p + q * n, 2 * n + p + q * n)
 
-    def cost_coefficients(self, **data) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(H, L, G, F)`` of one horizon (``Ax, Y, M, Xi1, Xi2, Xi3, umask, wmask``): the cost is
-        ``z^T (H + L^T L) z / 2 + x^T G^T z + x^T F x / 2`` (``H`` structurally sparse, ``L`` (n, nz) the
-        terminal error's factor)."""
+    def cost_coefficients(self, **data) -> tuple:
+        """``(H, L, G, F, g0, lx, c0)`` of one horizon (``Ax, Y, M, Xi1, Xi2, Xi3, umask, wmask``): the cost is
+        ``z^T (H + L^T L) z / 2 + x^T G^T z + x^T F x / 2 + g0^T z + lx^T x + c0`` (``H`` structurally sparse,
+        ``L`` (n, nz) the terminal error's factor; ``g0, lx, c0`` vanish without a reference state)."""
         out = self.cost_fn(**data)
-        H, L, G, F = (np.array(out[k], float) for k in ("H", "L", "G", "F"))
-        return 0.5 * (H + H.T), L, G, 0.5 * (F + F.T)
+        H, L, G, F, g0, lx = (np.array(out[k], float) for k in ("H", "L", "G", "F", "g0", "lx"))
+        return 0.5 * (H + H.T), L, G, 0.5 * (F + F.T), g0.ravel(), lx.ravel(), float(out["c0"])
 
 
 class CheckModel:
