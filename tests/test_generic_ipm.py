@@ -179,3 +179,68 @@ def test_quadratic_cost_term_equals_the_expanded_cost(backend):
     assert a.converged.all() and b.converged.all()
     np.testing.assert_array_equal(a.iterations, b.iterations)
     np.testing.assert_allclose(a.z, b.z, atol=1e-9)
+
+
+def _jam_model():
+    """min a^T z + eps |z|^2  s.t.  outside a ball, inside a larger one, z_0 z_1 >= -b (a saddle row).
+
+    With a tiny eps the condensed matrix is nearly singular along directions the rows' curvature does
+    not see: the Newton step is huge and the merit cuts it to a sliver, iteration after iteration."""
+    z = ca.SX.sym("z", 3)
+    p = ca.SX.sym("p", 10)
+    a, c, rad, eps, R = p[:3], p[3:6], p[6], p[7], p[8]
+    f = ca.dot(a, z) + eps * ca.sumsqr(z)
+    g = ca.vertcat(ca.sumsqr(z - c) - rad ** 2, R ** 2 - ca.sumsqr(z), z[0] * z[1] + p[9])
+    return NLPModel(z, p, f, g, name="test_ipm_jam")
+
+
+#: rows of _jam_instances() whose line search jams without the regularisation (found by a search)
+JAM_ROWS = [6, 14, 23, 36, 39, 51, 52, 55, 63]
+
+
+def _jam_instances():
+    rng = np.random.default_rng(5)
+    B = 64
+    P = np.column_stack([rng.standard_normal((B, 3)), rng.uniform(-1, 1, (B, 3)), rng.uniform(0.3, 1.5, B),
+                         10 ** rng.uniform(-6, -1, B), rng.uniform(2, 4, B), rng.uniform(0.0, 2.0, B)])
+    Z0 = rng.uniform(-2, 2, (B, 3))
+    return P[JAM_ROWS], Z0[JAM_ROWS]
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_a_jammed_line_search_is_regularised(backend):
+    """Without ``jam_shift`` none of these rows converges in 30 iterations (the step is cut to 1/16 or
+    less, iteration after iteration; 33-49 iterations with 100 allowed); with it all do, each to a KKT
+    point checked independently: feasible, and the gradient a nonnegative combination (NNLS) of the
+    active rows' gradients."""
+    from scipy.optimize import nnls
+    mdl = _jam_model()
+    P, Z0 = _jam_instances()
+    solver = GeneratedIPM(mdl, backend=backend)
+    jam = solver.solve(P, Z0, opts={"jam_shift": 0.0})
+    assert not jam.converged.any(), jam.iterations
+    out = solver.solve(P, Z0)
+    assert out.converged.all(), out.error
+    assert out.iterations.max() <= 30
+    slow = solver.solve(P, Z0, opts={"jam_shift": 0.0, "max_iter": 100})
+    assert out.iterations.sum() < slow.iterations.sum()
+    for b in range(len(P)):
+        f, grad, G, JT = (np.array(v) for v in mdl.f_eval(out.z[b], P[b]))
+        G, grad, J = G.ravel(), grad.ravel(), JT.T
+        assert G.min() >= -1e-8
+        act = G < 1e-6
+        assert act.any()
+        lam, res = nnls(J[act].T, grad)
+        assert res <= 1e-7 * (1.0 + np.abs(grad).max())
+
+
+def test_jam_regularisation_c_equals_numpy():
+    solver = GeneratedIPM(_jam_model(), backend="auto")
+    if codegen.find_compiler() is None:
+        pytest.skip("no C compiler")
+    assert solver.backend_name == "c", solver.status
+    P, Z0 = _jam_instances()
+    a = solver.solve(P, Z0)
+    b = GeneratedIPM(solver.model, backend="numpy").solve(P, Z0)
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    np.testing.assert_allclose(a.z, b.z, atol=1e-8)

@@ -24,7 +24,11 @@ second-order term dropped when it makes the direction an ascent direction of the
 nonconvex problem far from the central path: the plain centred direction is a descent direction
 whenever the condensed matrix is positive definite); fraction to the boundary
 ``tau``; backtracking on the exact-penalty barrier merit ``f - mu sum log t + nu |g - t|_1``, a step
-also being taken when it reduces the KKT error by 10 % (the Maratos effect).  Converged: the dual
+also being taken when it reduces the KKT error by 10 % (the Maratos effect); after a jammed line search
+(the step halved ``jam_halvings`` times or more: a nearly singular condensed matrix whose Newton step
+the curved rows cut to a sliver) the factorisations start from a shift ``jam_shift`` of the scaled
+matrix (Levenberg-Marquardt), ten times larger after every further jam and ten times smaller after
+every full step.  Converged: the dual
 residual relative to ``1 + |grad f|`` below ``dual_tol``, the primal residual and the mean
 complementarity below ``tol``; after ``max_iter`` a point within ``acceptable`` times these is taken.
 
@@ -62,9 +66,11 @@ IPM_OPTIONS = {
     "primal_push": 1e-6,     # slack push of a start with a primal point only ...
     "primal_lam": 1.0,       # ... and its multipliers
     "backtracks": 8,         # halvings of the step on the merit function
+    "jam_shift": 1e-2,       # a regularisation (scaled units) after a jammed line search; 0: none ...
+    "jam_halvings": 4,       # ... jammed: the step was halved at least this often
 }
 _ORDER = ("tol", "dual_tol", "acceptable", "tau", "warm_push", "primal_push", "primal_lam", "backtracks",
-          "max_iter")
+          "max_iter", "jam_shift", "jam_halvings")
 #: Flags of the C build.
 DRIVER_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
 
@@ -238,8 +244,8 @@ DRIVER_SOURCE = r"""
 #include <string.h>
 
 typedef struct {
-  double tol, dual_tol, acceptable, tau, warm_push, primal_push, primal_lam;
-  int backtracks, max_iter;
+  double tol, dual_tol, acceptable, tau, warm_push, primal_push, primal_lam, jam_shift;
+  int backtracks, max_iter, jam_halvings;
 } ipm_opts_t;
 
 typedef struct {
@@ -535,7 +541,7 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
   double *tk = Mk + (size_t)P->k * nz, *res = tk + 2 * (size_t)P->k, *corr = res + nz;
   double *rps = corr + nz, *bs = rps + m, *dzs = bs + nz, *dts = dzs + nz, *dls = dts + m;
   ipm_fac_t S = {Ks, dg, idg, Ck, FR, FD, FDi, Mk, tk, tk + P->k, res, corr, d, K, NULL, 0.0, P->k};
-  double f, fn, err = INFINITY;
+  double f, fn, err = INFINITY, reg = 0.0;
   int i, j, k, a, it, iters = 0, cold = !(ipm_finite(lam, m) && ipm_finite(t, m));
   if (ipm_proj(P, z, tmp) || ipm_eval(P, z, &f, grad, G, J)) return -1;
   for (j = 0; j < m; ++j) {
@@ -568,7 +574,7 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
         s = fabs(s);
         d[i] = 1.0 / sqrt(s > 1e-300 ? s : 1e-300);
       }
-      double shift = 0.0;
+      double shift = reg;
       for (int tries = 0; tries < 40; ++tries) {
         if (ipm_factor(&S, K, F, nz, shift) == 0) break;
         shift = shift == 0.0 ? 1e-10 : 10.0 * shift;
@@ -650,6 +656,12 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
       }
       alpha *= 0.5;
     }
+    /* a jammed line search (a nearly singular condensed matrix: a huge Newton step along a direction the
+       rows' curvature does not see, cut to a sliver by the merit): the next factorisations start from a
+       shift (Levenberg-Marquardt on the Jacobi-scaled matrix), ten times larger after every further jam,
+       ten times smaller after every full step */
+    if (k >= o->jam_halvings && o->jam_shift > 0.0) reg = reg == 0.0 ? o->jam_shift : (10.0 * reg < 1e6 ? 10.0 * reg : 1e6);
+    else if (k == 0) reg = 0.1 * reg < o->jam_shift ? 0.0 : 0.1 * reg;
     memcpy(z, zn, sizeof(double) * nz);
     memcpy(t, tn, sizeof(double) * m);
     memcpy(lam, ln, sizeof(double) * m);
@@ -683,6 +695,7 @@ int ipm_solve(const int *dims, const double *opt, const double *prox, const int 
   IPM_PROJ_WORK(&a, &r, &i, &w); ipm_work_max(sz, a, r, i, w);
   o.tol = opt[0]; o.dual_tol = opt[1]; o.acceptable = opt[2]; o.tau = opt[3]; o.warm_push = opt[4];
   o.primal_push = opt[5]; o.primal_lam = opt[6]; o.backtracks = (int)opt[7]; o.max_iter = (int)opt[8];
+  o.jam_shift = opt[9]; o.jam_halvings = (int)opt[10];
   size_t mz = (size_t)rp[m], zz = (size_t)nz * nz;       /* mz: the nonzeros of J */
   size_t kz = (size_t)P.k * nz;
   double *wk = (double *)malloc(sizeof(double) * (2 * mz + 2 * zz + 20 * (size_t)nz + 15 * (size_t)m + 4 * kz
@@ -840,7 +853,7 @@ class GeneratedIPM:
             ep = max(np.max(np.abs(G - t)), float(t @ lam) / m) / tol
             return (math.inf if not (np.isfinite(ed) and np.isfinite(ep)) else max(ed, ep)), rd
 
-        err, iters = math.inf, 0
+        err, iters, reg = math.inf, 0, 0.0
         for it in range(int(o["max_iter"]) + 1):
             err, rd = error(grad, G, J, t, lam) if (np.all(np.isfinite(z)) and np.all(np.isfinite(lam))) \
                 else (math.inf, None)
@@ -857,7 +870,7 @@ class GeneratedIPM:
             Gs = F * d[None, :]
             Ks = Ks + Gs.T @ Gs
             dv = np.diag(Ks)[mdl.diag_vars] - np.sum(Gs[:, mdl.diag_vars] ** 2, axis=0)
-            shift = 0.0
+            shift = reg
             for _ in range(40):         # as the C driver: the diagonal block's entries positive, the whole PD
                 try:
                     if np.any(~(dv + shift > 0)):
@@ -918,6 +931,10 @@ class GeneratedIPM:
                         zn, tn, ln, (fn, gradn, Gn, Jn) = zs, ts, ls, evs
                         break
                 alpha *= 0.5
+            if k >= o["jam_halvings"] and o["jam_shift"] > 0:      # a jammed line search (as the C driver)
+                reg = o["jam_shift"] if reg == 0 else min(10.0 * reg, 1e6)
+            elif k == 0:
+                reg = 0.0 if 0.1 * reg < o["jam_shift"] else 0.1 * reg
             z, t, lam, f, grad, G, J = zn, tn, ln, fn, gradn, Gn, Jn
         return z, lam, t, iters, err
 
