@@ -86,3 +86,19 @@ def test_a_ragged_list_is_one_line_not_a_traceback():
 def test_did_you_mean():
     assert did_you_mean("tolerence", ["tolerance", "scan_points"]) == "; did you mean 'tolerance'?"
     assert did_you_mean("zzz", ["tolerance"]) == ""
+
+
+def test_the_quadrotor_weights_use_the_one_definiteness_check():
+    from twostage.config.quadrotor import parse_settings
+    Q = [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]      # eigenvalue -1: not semidefinite
+    msgs = []
+    for example in ("thesis-ch4", "thesis-ch6"):
+        cfg = ts.example(example)
+        cfg["weights"]["Q"] = Q
+        msgs.append(_message(lambda: parse_settings(cfg) if example == "thesis-ch6" else registry.build(cfg)))
+    assert msgs == ["weights.Q: must be positive semidefinite (smallest eigenvalue -1)"] * 2
+    cfg = ts.example("thesis-ch6")
+    cfg["weights"]["R"] = [[1, 0], [0, 0]]                               # semidefinite, not definite
+    assert _message(lambda: parse_settings(cfg)) == "weights.R: must be positive definite (smallest eigenvalue 0)"
+    cfg["weights"]["R"] = [[1, 0], [0, 1e-3]]
+    assert parse_settings(cfg)[0]["R"] == ((1.0, 0.0), (0.0, 1e-3))

@@ -17,6 +17,7 @@ from twostage.config.schema import (Choice, Const, Either, Flag, Integer, Matrix
                                     check_problem)
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
+from twostage.values import positive_definite
 from twostage.workload import check_quadrotor
 from twostage.quadrotor.p9 import BACKENDS
 from twostage.quadrotor.problem import QuadrotorDeniedAreaProblem
@@ -36,13 +37,9 @@ def _choice(doc: str, choices, field: str, **kw) -> Choice:
     return Choice(doc, choices=choices, default=_D[field], message=_CHOICE, field=field, **kw)
 
 
-def _definite(strict: bool):
-    """The check of a weight: symmetric positive definite (``strict``) or semidefinite."""
-    def check(M: np.ndarray, key: str, ctx: dict) -> None:
-        low = np.linalg.eigvalsh(0.5 * (M + M.T)).min()
-        if not np.allclose(M, M.T) or (low <= 0 if strict else low < -1e-12):
-            raise ConfigError(f"{key}: must be symmetric positive {'definite' if strict else 'semidefinite'}")
-    return check
+def _definite(semi: bool):
+    """The check of a weight: the one definiteness test of the other problem types (scale-free, same wording)."""
+    return lambda M, key, ctx: positive_definite(M, key, semi=semi)
 
 
 _noise_fields = {k: Number(f"standard deviation of the {k.replace('_', ' ')} noise", ge=0) for k in NOISE_FIELDS}
@@ -67,9 +64,9 @@ SCHEMA = Schema(NAME, "thesis Section 6.4.7: the simulated Ar.Drone reaches a ta
         }, required=True),
         "weights": Section("cost weights (6.43); Q^D = Ts Q, R^D = Ts R", {
             "Q": Matrix("state weight on (x, y, x', y'), symmetric positive semidefinite", shape=(4, 4),
-                        what=" (state (x, y, x', y'))", check=_definite(False), required=True),
+                        what=" (state (x, y, x', y'))", check=_definite(True), required=True),
             "R": Matrix("input weight on (phi_des, theta_des), symmetric positive definite", shape=(2, 2),
-                        what=" (input (phi_des, theta_des))", check=_definite(True), required=True),
+                        what=" (input (phi_des, theta_des))", check=_definite(False), required=True),
         }, required=True),
         "model": Section("the planner model (6.39)-(6.41) of (EP5) and (P9)", {
             "source": _choice("identified (fitted on a hover flight of the simulated truth) | thesis (the preset "
