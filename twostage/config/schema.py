@@ -228,16 +228,12 @@ class Schema:
 
     def paths(self) -> list[tuple[str, Spec]]:
         """Every key path with its spec, depth first in the declared order."""
-        out: list[tuple[str, Spec]] = []
-
-        def visit(spec: Spec, prefix: str) -> None:
+        def visit(spec: Spec, prefix: str) -> Iterator[tuple[str, Spec]]:
             for k, s in spec.children():
-                path = _join(prefix, k)
-                out.append((path, s))
-                visit(s, path)
+                yield _join(prefix, k), s
+                yield from visit(s, _join(prefix, k))
 
-        visit(self.root, "")
-        return out
+        return list(visit(self.root, ""))
 
     def _notes(self) -> dict[int, str]:
         """id(spec) -> ``"[form]"`` for the keys of one form of a :class:`Forms` section only."""
