@@ -43,9 +43,9 @@ def test_bench_pmpc_on_a_configuration(tmp_path):
     fast = recs["batched interior point (FastPMPCSolver)"]
     d = fast["details"][0]
     assert {"switch_step", "Ns_star", "outcomes", "backend", "fallbacks", "prepare_s", "kernel"} <= set(d)
-    # the controller's own count: every sub-problem not answered by the batch, the first step aside
+    # the controller's own count: every sub-problem not answered by the batch (the first step's included)
     total = sum(d["outcomes"].values())
-    assert 0 <= d["fallbacks"] <= total - d["outcomes"].get("fast", 0)
+    assert d["fallbacks"] == total - d["outcomes"].get("fast", 0)
     assert fast["agrees"] and fast["default"]
 
 

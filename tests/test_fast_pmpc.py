@@ -67,7 +67,7 @@ def test_check_and_value_are_pmpcsolvers(thesis):
     S = FastPMPCSolver(thesis)
     x0 = thesis.x0
     first = S.solve_multistart(1, x0, Ns=1)
-    assert first.outcome != "fast"                    # the first step is PMPCSolver's own
+    assert first.outcome == "fast"                    # the first step's multistart is a batch too
     for h in thesis.horizons[1:]:
         S.solve(h, x0, Ns=h)
     x1 = thesis.Ad @ x0 + thesis.Bd @ thesis.outer_control(x0, 16, S.solve(16, x0, Ns=16).r_Ns) + 0.05
@@ -243,3 +243,26 @@ def test_config_solver_key_and_result_record():
     res = run_study(problem, **settings).to_dict()
     assert [r["controller"]["solver"] for r in res["runs"]] == ["fast", "fast"]
     assert res["controller"]["solver"] == "fast"
+
+
+def test_first_step_batch_equals_ipopt_multistart(thesis):
+    """The first step (every horizon from the boundary-angle cold starts in one batch, the best checked answer
+    each) against PMPCSolver's first step (IPOPT: the multistart, then the warm-Ns chain): the same values at
+    every candidate horizon, and each batch value is PMPCSolver.objective of its own point."""
+    S = FastPMPCSolver(thesis)
+    ref = PMPCSolver(thesis)
+    x0 = np.asarray(thesis.x0, float)
+    prev = None
+    for h in thesis.horizons:
+        r = S.solve(h, x0, Ns=h)
+        assert r.outcome == "fast" and r.first_kind == "cold"
+        if prev is None:
+            q = ref.solve_multistart(h, x0, Ns=h)
+        else:
+            q = ref.solve(h, x0, start=ref.convert_start(prev, h, kind="warm-Ns"), Ns=h)
+        prev = q
+        assert q.feasible and r.feasible
+        assert r.value == pytest.approx(q.value, rel=1e-6)
+        sol = dict(r=r.r_Ns, s=r.r_s, r0=r.r0i, rN=r.r_N, w=r.w)
+        assert r.value == pytest.approx(PMPCSolver.objective(S, h, x0, sol), rel=1e-12)
+    assert S.first_batch_times and S.n_fallback == 0

@@ -1,6 +1,6 @@
 """Every layout takes the fast path (issue 20): the layouts of benchmarks/layouts/*.yaml, one trial each on a short
 horizon, solver fast vs solver ipopt: the same decisions (switch step, reason, outcome, Ns* at every step) and at
-least 80 % of the sub-problems answered by the batch (the first step is IPOPT by design)."""
+least 80 % of the sub-problems answered by the batch (the first step's multistart included)."""
 from __future__ import annotations
 
 from pathlib import Path

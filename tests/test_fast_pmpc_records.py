@@ -69,8 +69,8 @@ def test_compile_error_is_a_warning_with_the_first_error_line(monkeypatch):
 
 # ---------------------------------------------------------------- honest records
 def _independent_fallbacks(run: dict) -> int:
-    """Sub-problems not answered by the batch, from the per-trial outcomes, minus the first step's (its
-    horizons, answered by the cached IPOPT multistart: the step-0 entries of a trial)."""
+    """Sub-problems not answered by the batch, from the per-trial outcomes (the first step's included: its
+    multistart is a batch too)."""
     total = sum(sum(t["solve_outcomes"].values()) for t in run["trials"])
     fast = sum(t["solve_outcomes"].get("fast", 0) for t in run["trials"])
     return total - fast
@@ -84,8 +84,7 @@ def test_records_say_which_path_answered_and_warn_on_fallbacks():
         res = run_study(pr, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
     run = res["runs"][0]
     assert run["controller"]["backend"] == ("c" if codegen.find_compiler() else "numpy")
-    first = len(res["featured_trial"]["plans"][0]["values"])           # the first step's horizons
-    assert run["summary"]["fallbacks"] == _independent_fallbacks(run) - first
+    assert run["summary"]["fallbacks"] == _independent_fallbacks(run)
     assert run["summary"]["solve_outcomes"]["fast"] > 0
     # the velocity-first order: on the fast path too (issue 20), recorded as such
     P = np.eye(4)[[2, 3, 0, 1]]
@@ -101,14 +100,13 @@ def test_records_say_which_path_answered_and_warn_on_fallbacks():
 
 
 def test_fallbacks_are_counted_printed_and_warned(monkeypatch):
-    """A batch that never converges (max_iter 0): every sub-problem after the first step goes to IPOPT."""
+    """A batch that never converges (max_iter 0): every sub-problem goes to IPOPT, the first step's included."""
     monkeypatch.setitem(ipm.IPM_OPTIONS, "max_iter", 0)
     pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=10)
     with pytest.warns(FallbackWarning, match=r"fell back from the fast path to IPOPT"):
         res = run_study(pr, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
     run = res["runs"][0]
-    first = len(res["featured_trial"]["plans"][0]["values"])
-    assert run["summary"]["fallbacks"] == _independent_fallbacks(run) - first > 0
+    assert run["summary"]["fallbacks"] == _independent_fallbacks(run) == sum(run["summary"]["solve_outcomes"].values())
     assert "fast" not in run["summary"]["solve_outcomes"]
     from io import StringIO
 
@@ -140,10 +138,12 @@ def test_controller_options_act_on_the_fast_path():
         a, b = ref.solves[0], fast.solves[0]
         assert [e["Ns"] for e in a] == [e["Ns"] for e in b]
         assert [e["feasible"] for e in a] == [e["feasible"] for e in b]
-        assert [e["first_kind"] for e in a] == [e["first_kind"] for e in b]
         for ea, eb in zip(a, b):
-            if ea["feasible"]:
+            if ea["feasible"]:                # the batch's multistart: cold starts at every horizon
                 assert eb["value"] == pytest.approx(ea["value"], rel=1e-6)
+                assert (eb["outcome"], eb["first_kind"]) == ("fast", "cold")
+            else:                             # no batch answer: IPOPT's multistart confirmed the infeasibility
+                assert eb["outcome"] == ea["outcome"] == "infeasible"
         assert len(b) == (2 if kw.get("early_stop", True) else 8)    # infeasible from Ns = 2 on
     with pytest.raises(ConfigError, match="^solver: the FastPMPCSolver object was built with n_starts=6"):
         denied.RobustMPCController(pr, solver=FastPMPCSolver(pr), n_starts=3, build=False)

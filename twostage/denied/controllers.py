@@ -360,8 +360,7 @@ class RobustMPCController(Controller):
         ``"fast"``, ``"ipopt"`` or, for a solver object, its class name (what ``result.json`` records).
     fallbacks : int
         Sub-problems of the current run that the fast path did not answer (handed to IPOPT, or the whole
-        step for a layout it does not cover); the first step, computed by IPOPT by design and cached per
-        initial state, is not counted.  Always 0 for ``solver="ipopt"``.
+        step for a layout it does not cover), the first step's included.  Always 0 for ``solver="ipopt"``.
     """
 
     name = "robust-mpc"
@@ -469,7 +468,7 @@ class RobustMPCController(Controller):
                 results, infeasible_at, note = self._step(k, x)
                 self.false_infeasible += self.solver.n_false_infeasible - fi0
                 S = self.solver
-                if isinstance(S, FastPMPCSolver) and not (k == 0 and S.supported and np.array_equal(x, self.x0)):
+                if isinstance(S, FastPMPCSolver):      # the first step's too (a batch as well)
                     self.fallbacks += sum(1 for r in results.values() if r.outcome != "fast")
             self.solves.append([r.summary() for r in results.values()])
             it = sum(r.iterations for r in results.values())

@@ -33,10 +33,11 @@ The generic primal-dual interior point of :mod:`twostage.denied.ipm` (written on
 problem's formulas) on the functions CasADi generates from the definition (rows, Jacobians, Hessian of
 the Lagrangian, compiled once per problem structure and cached by the hash of the generated code; the
 numpy reference without a compiler) solves the batch, warm-started from the previous step's solution for
-the same switching time (primal, slacks and multipliers, pushed off the boundary).  The first step is not
-solved here: its multistart depends only on ``x_0``, so it is computed once per initial state by
-:class:`PMPCSolver` itself (the same multistart and warm-``Ns`` chain as the IPOPT path) and reused by
-every run from that state (:meth:`FastPMPCSolver.prepare`).
+the same switching time (primal, slacks and multipliers, pushed off the boundary).  The first step has no
+previous step: every candidate horizon is started cold from the boundary angles of
+:meth:`PMPCSolver.solve_multistart` in one batch and the best checked answer per horizon is kept (a horizon
+without one goes to :meth:`PMPCSolver.solve_multistart`); it depends only on ``x_0``, so it is computed once per
+initial state and reused by every run from that state (:meth:`FastPMPCSolver.prepare`).
 
 Checks and fallback
 -------------------
@@ -131,6 +132,8 @@ class FastPMPCSolver:
         Warm-started rows that did not converge and were run again with cold multipliers (in the batch).
     batch_times, batch_iterations : list
         Seconds and interior-point iterations of every batch (one per step after the first).
+    first_batch_times : list
+        Seconds of the first steps' batches (one per initial state, in :meth:`prepare`).
     prepare_time : float
         Seconds spent computing first steps (:meth:`prepare`).
     backends_used : set of str
@@ -141,7 +144,7 @@ class FastPMPCSolver:
                  n_starts: int = 6, early_stop: bool = True, seed_starts: bool = True, **kwargs):
         #: the IPOPT strategy: the fallback, (P8), and the counters and log of the whole solver
         self.ipopt = PMPCSolver(problem, **kwargs)
-        #: the first steps' IPOPT solves (their own counters and log; the CasADi instances are shared)
+        #: the first steps' IPOPT fallbacks (their own counters and log; the CasADi instances are shared)
         self._first = PMPCSolver(problem, **kwargs)
         self._first._nlps, self._first._solvers, self._first._params = \
             self.ipopt._nlps, self.ipopt._solvers, self.ipopt._params
@@ -184,6 +187,7 @@ class FastPMPCSolver:
         self.n_cold_retries = 0
         self.batch_times: list[float] = []
         self.batch_iterations: list[int] = []
+        self.first_batch_times: list[float] = []
         self.prepare_time = 0.0
         self.backends_used: set[str] = set()
 
@@ -293,9 +297,8 @@ class FastPMPCSolver:
     def prepare(self, x0, *, n_starts: int | None = None) -> None:
         """Compute the first step from ``x0`` now; every run from ``x0`` reuses it.
 
-        The first step is the one of :class:`PMPCSolver` in :class:`RobustMPCController`: a multistart
-        for the smallest candidate horizon, then each next horizon warm-started from the previous
-        one, up to the first confirmed infeasible horizon.
+        The first step: every candidate horizon from the cold starts of the multistart in one batch (see
+        :meth:`_first_step`), up to the first confirmed infeasible horizon with ``early_stop``.
 
         Parameters
         ----------
@@ -382,33 +385,52 @@ class FastPMPCSolver:
 
     # ------------------------------------------------------------------ steps
     def _first_step(self, x: np.ndarray, n_starts: int) -> dict:
-        """The first step as :class:`RobustMPCController` runs it with :class:`PMPCSolver` (cached per x)."""
+        """The first step from ``x`` (cached per ``x``): every candidate horizon from ``n_starts`` cold starts
+        (the boundary angles of :meth:`PMPCSolver.solve_multistart`; one start with ``seed_starts=False``)
+        in one batch, the best checked answer per horizon; a horizon without one goes to
+        :meth:`PMPCSolver.solve_multistart` (IPOPT, confirming a claimed infeasibility), and with
+        ``early_stop`` the horizons after a confirmed infeasible one are left out, as on the IPOPT path."""
         key = x.tobytes()
         if key in self._step0:
             return self._step0[key]
         t0 = time.perf_counter()
         pr = self.pr
-        F = self._first                  # RobustMPCController._step at j = 0 with PMPCSolver and these options
+        F = self._first                  # the IPOPT fallback of this step (its own counters and log)
         F.reset_counters()
+        hs = [self._horizon(h) for h in pr.horizons]
+        offsets = np.linspace(-np.pi, np.pi, n_starts, endpoint=False) if n_starts > 1 and self.seed_starts else [0.0]
+        rows = [(i, float(a)) for i in range(len(hs)) for a in offsets]
+        Hb = [hs[i] for i, _a in rows]
+        z0 = np.array([self._reduce(hs[i], x, self.heuristic_start(hs[i].h, x, angle_offset=a)) for i, a in rows])
+        tic = time.perf_counter()
+        out = self.ipm_solver.solve(self._batch_params(Hb, x), z0, None, None, self.ipm)
+        dt = time.perf_counter() - tic
+        self.backends_used.add(out.backend)
+        self.first_batch_times.append(dt)
+        sols, viol, values = self._check(Hb, x, out.z)
+        best: dict[int, int] = {}
+        for k, (i, _a) in enumerate(rows):
+            if out.converged[k] and viol[k] <= pr.feas_tol and (i not in best or values[k] < values[best[i]]):
+                best[i] = k
         results: dict[int, SubproblemResult] = {}
-        prev = None
-        for h in pr.horizons:
-            start = None
-            if prev is not None and prev.feasible and prev.z is not None:
-                start = F.convert_start(prev, h, kind="warm-Ns")
-                if not self.warm_start:
-                    start = {"z": start["z"], "kind": "cold"}
-            if not self.seed_starts:
-                start = {"z": F.heuristic_start(h, x), "kind": "cold"}
-            if start is None:
-                r = F.solve_multistart(h, x, n_starts=n_starts, Ns=h)
+        states: dict[int, tuple | None] = {}
+        for i, H in enumerate(hs):
+            if i in best:
+                k = best[i]
+                results[H.h] = self._result(H, 0, sols, k, float(values[k]), float(viol[k]), float(out.error[k]),
+                                            int(out.iterations[k]), "cold", dt / len(rows))
+                states[H.h] = (out.z[k], out.lam[k], out.t[k])
+                continue
+            if self.seed_starts:
+                r = F.solve_multistart(H.h, x, n_starts=n_starts, Ns=H.h)
             else:
-                r = F.solve(h, x, start=start, Ns=h)
-            results[h] = r
-            prev = r
+                r = F.solve(H.h, x, start={"z": F.heuristic_start(H.h, x), "kind": "cold"}, Ns=H.h)
+            results[H.h], states[H.h] = r, None
             if not r.feasible and self.early_stop:
                 break
-        entry = {"results": results,
+        entry = {"results": results, "states": {h: st if st is not None else
+                                                (self._state_of(h, x, results[h]) if results[h].feasible and
+                                                 results[h].z is not None else None) for h, st in states.items()},
                  "counters": (F.n_false_infeasible, F.n_confirmed_infeasible, F.n_warm_retries),
                  "log": list(F.log)}
         F.reset_counters()
@@ -417,6 +439,18 @@ class FastPMPCSolver:
         self._step0[key] = entry
         self.prepare_time += time.perf_counter() - t0
         return entry
+
+    def _result(self, H: _Horizon, j: int, sols: dict, i: int, value: float, viol: float, err: float, iters: int,
+                kind: str, dt: float) -> SubproblemResult:
+        """The :class:`SubproblemResult` of row ``i`` of a checked batch (``sols`` of :meth:`_check`)."""
+        pr = self.pr
+        r, s, r0, rN = sols["r"][i], sols["s"][i], sols["r0"][i], sols["rN"][i]
+        w = np.zeros((H.h, pr.n))
+        for k, b in enumerate(H.blocks):
+            w[b] = sols["wq"][i, k * pr.n:(k + 1) * pr.n]
+        return SubproblemResult(H.h, j + H.h, True, value + self._constant(H.h), r, s, rN, w, r0, viol, "fast", kind,
+                                "converged" if err <= 1.0 else "acceptable", iters, iters, 1, dt, None,
+                                "batched interior point", np.concatenate([r, s, r0, rN, w.ravel()]), None, None)
 
     def _solve_step(self, x: np.ndarray, j: int) -> None:
         """Solve every candidate horizon of step ``j >= 1`` from ``x``, warm from the previous step."""
@@ -476,15 +510,8 @@ class FastPMPCSolver:
         for i, H in enumerate(hs):
             res = None
             if conv[i] and viol[i] <= pr.feas_tol:
-                r, s, r0, rN = sols["r"][i], sols["s"][i], sols["r0"][i], sols["rN"][i]
-                w = np.zeros((H.h, pr.n))
-                for k, b in enumerate(H.blocks):
-                    w[b] = sols["wq"][i, k * pr.n:(k + 1) * pr.n]
-                res = SubproblemResult(
-                    H.h, j + H.h, True, float(values[i]) + self._constant(H.h), r, s, rN, w, r0, float(viol[i]), "fast",
-                    kinds[i],
-                    "converged" if err[i] <= 1.0 else "acceptable", int(iters[i]), int(iters[i]), 1, dt / B, None,
-                    "batched interior point", np.concatenate([r, s, r0, rN, w.ravel()]), None, None)
+                res = self._result(H, j, sols, i, float(values[i]), float(viol[i]), float(err[i]), int(iters[i]),
+                                   kinds[i], dt / B)
             self._cache[H.h] = (res, (z[i], lam[i], t[i]), kinds[i])
 
     def _check(self, hs: list[_Horizon], x: np.ndarray, z: np.ndarray):
@@ -507,7 +534,9 @@ class FastPMPCSolver:
         chk = self.checker
         params = chk.par.pack(B, {"x": np.tile(x, (B, 1)), "M": Mq, "Xi1": st["X1"], "Xi2": st["X2"],
                                   "Xi3": st["X3"], "Vo": st["Vex"], "NT": st["NT"], "Vt": st["Ax"]})
-        viol, values = chk.evaluate(np.hstack([r, s, r0, rN, wq]), params, size=len(self.pr.horizons))
+        pts, size = np.hstack([r, s, r0, rN, wq]), len(self.pr.horizons)   # the check is compiled for `size` rows
+        parts = [chk.evaluate(pts[a:a + size], params[a:a + size], size=size) for a in range(0, B, size)]
+        viol, values = np.concatenate([v for v, _ in parts]), np.concatenate([f for _, f in parts])
         return dict(r=r, s=s, r0=r0, rN=rN, wq=wq), viol, values
 
     def _constant(self, h: int) -> float:
@@ -627,6 +656,8 @@ class FastPMPCSolver:
                 res = SubproblemResult(**{**res.__dict__, "Ns": Ns})
             if res.outcome == "fast":
                 self.n_fast += 1
+            else:                                  # a first step's horizon that the batch did not answer
+                self.n_fallback += 1
             self.log.append(res.summary())
             if res.feasible and res.z is not None:
                 self._memory[Ns] = (h,) + (state if state is not None else self._state_of(h, x, res))
@@ -685,9 +716,6 @@ class FastPMPCSolver:
         self.ipopt.n_false_infeasible += dfi
         self.ipopt.n_confirmed_infeasible += dci
         self.ipopt.n_warm_retries += dwr
-        if "states" not in entry:                # the batch layout of the first step (once per x0)
-            entry["states"] = {h: self._state_of(h, x, r) if r.feasible and r.z is not None else None
-                               for h, r in entry["results"].items()}
         self._cache = {h: (r, entry["states"][h], r.first_kind) for h, r in entry["results"].items()}
 
     def solve_multistart(self, h: int, x_j, *, ball: bool = True, n_starts: int = 6, Ns: int | None = None,
