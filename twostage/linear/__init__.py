@@ -7,6 +7,8 @@
 * :mod:`~twostage.linear.riccati` - the Riccati route (4.33)-(4.34) (CasADi integrator);
 * :mod:`~twostage.linear.discrete` - discrete-time recursions (5.4) with the lookup (5.28);
 * :mod:`~twostage.linear.outer_cost` - :class:`OuterCost`, the quadratic cost-to-go they share.
+* :mod:`~twostage.linear.affine` - a reference state ``x_ref``: the steady state and the affine outer value
+  ``V0(x - x_s, r - x_s) - mu^T (r - x) + t c_s`` (continuous and discrete time).
 
 No I/O, no plotting.
 """
