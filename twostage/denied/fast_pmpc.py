@@ -178,6 +178,7 @@ class FastPMPCSolver:
         self.supported = True
         self._h: dict[int, _Horizon] = {}
         self._stacks: dict[tuple, dict] = {}
+        self._packed: dict[tuple, np.ndarray] = {}    # horizon list -> the parameters' x-independent blocks
         self._step: tuple | None = None           # (x bytes, j) of the cached step
         self._cache: dict[int, tuple] = {}        # h -> (result or None, state, kind)
         self._memory: dict[int, tuple] = {}       # Ns -> (h, z, lam, t) of the last step
@@ -592,12 +593,27 @@ class FastPMPCSolver:
         return st
 
     def _batch_params(self, hs: list[_Horizon], x: np.ndarray) -> np.ndarray:
-        """The parameters of :attr:`model` for the horizons ``hs`` at the state ``x`` (B, np)."""
+        """The parameters of :attr:`model` for the horizons ``hs`` at the state ``x`` (B, np).
+
+        The blocks that do not depend on ``x`` (``Y``, ``Vo``, ``Hf``, ``Lf``: most of the vector) are packed
+        once per horizon list; a call fills the state's blocks (``x``, ``a``, ``gf``, ``f0``) of a fresh copy."""
         st = self._stacked(hs)
         B = len(hs)
-        return self.model.par.pack(B, {"x": np.tile(x, (B, 1)), "a": st["Ax"] @ x, "Y": st["Y"], "Vo": st["Vo"],
-                                       "Hf": st["Hf"], "Lf": st["Lf"], "gf": st["Gzx"] @ x + st["g0"],
-                                       "f0": (0.5 * ((st["Fxx"] @ x) @ x) + st["lx"] @ x + st["c0"])[:, None]})
+        key = tuple(H.h for H in hs)
+        static = self._packed.get(key)
+        if static is None:
+            zero = np.zeros(self.pr.n)
+            static = self.model.par.pack(B, {"x": np.zeros((B, self.pr.n)), "a": st["Ax"] @ zero, "Y": st["Y"],
+                                             "Vo": st["Vo"], "Hf": st["Hf"], "Lf": st["Lf"], "gf": st["g0"],
+                                             "f0": np.zeros((B, 1))})
+            self._packed[key] = static
+        par = static.copy()
+        sl = self.model.par.slices
+        par[:, sl["x"]] = x
+        par[:, sl["a"]] = st["Ax"] @ x
+        par[:, sl["gf"]] = st["Gzx"] @ x + st["g0"]
+        par[:, sl["f0"]] = (0.5 * ((st["Fxx"] @ x) @ x) + st["lx"] @ x + st["c0"])[:, None]
+        return par
 
     def _shift(self, Ho: _Horizon, Hn: _Horizon, z: np.ndarray, x) -> np.ndarray:
         """A reduced point of ``Ho`` (previous step) as a start for ``Hn`` at ``x``."""
