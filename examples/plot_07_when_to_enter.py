@@ -55,3 +55,24 @@ for t0, cost in zip(grid["t0"], grid["cost"]):
 # the optimum (left), and the best cost over ``tf`` against ``t0`` (right).
 _figures = sol.plot()
 cost_map = _figures["t0_map.png"]
+
+# %%
+# A reference state
+# -----------------
+# ``Q`` weighs the state from the origin of the state space. To pull the outer stage towards an approach
+# corridor instead, give ``x_ref`` (YAML ``weights.x_ref``): here the point ``(4, 0.5)`` in front of the area,
+# flown at the cruise velocity ``(-1, 0)``. A nonzero velocity is no equilibrium of the drag dynamics
+# (``A x_ref != 0``), so twostage solves the affine LQ about the cheapest steady state exactly
+# (``problem_data.x_ref_form = "affine"``); the switching time is fixed at the ``t0*`` found above.
+import numpy as np
+
+corridor = ts.TimeCostlyProblem(
+    system=problem.system, position=[0, 1], Q=[1, 1, 0.2, 0.2], R=1,
+    area={"radius": 3, "center": [1, 0.5]}, target={"radius": 0.5, "center": [1.5, 0.5]},
+    x0=[8, -3, 0, 2], t0=sol.problem.t0, T=2, time_cost=[0, 40],
+    x_ref=[4, 0.5, -1, 0],
+)
+ref_sol = ts.solve_time_costly(corridor)
+print(f"x_ref form: {ref_sol.to_dict()['problem_data']['x_ref_form']}")
+print(f"switching point without x_ref: {np.round(sol.solution.r0[:2], 3)}, "
+      f"with it: {np.round(ref_sol.solution.r0[:2], 3)} (cost {ref_sol.cost_total:.4f}, tf* = {ref_sol.tf:.4f})")
