@@ -209,20 +209,21 @@ def _jam_instances():
 
 @pytest.mark.parametrize("backend", ["c", "numpy"])
 def test_a_jammed_line_search_is_regularised(backend):
-    """Without ``jam_shift`` none of these rows converges in 30 iterations (the step is cut to 1/16 or
-    less, iteration after iteration; 33-49 iterations with 100 allowed); with it all do, each to a KKT
+    """Without ``jam_shift`` (and no rescue iterations) none of these rows converges in 30 iterations
+    (the step is cut to 1/16 or less, iteration after iteration; 33-49 iterations with 100 allowed);
+    with it all do, each to a KKT
     point checked independently: feasible, and the gradient a nonnegative combination (NNLS) of the
     active rows' gradients."""
     from scipy.optimize import nnls
     mdl = _jam_model()
     P, Z0 = _jam_instances()
     solver = GeneratedIPM(mdl, backend=backend)
-    jam = solver.solve(P, Z0, opts={"jam_shift": 0.0})
+    jam = solver.solve(P, Z0, opts={"jam_shift": 0.0, "rescue_iter": 0})
     assert not jam.converged.any(), jam.iterations
-    out = solver.solve(P, Z0)
+    out = solver.solve(P, Z0, opts={"rescue_iter": 0})
     assert out.converged.all(), out.error
     assert out.iterations.max() <= 30
-    slow = solver.solve(P, Z0, opts={"jam_shift": 0.0, "max_iter": 100})
+    slow = solver.solve(P, Z0, opts={"jam_shift": 0.0, "max_iter": 100, "rescue_iter": 0})
     assert out.iterations.sum() < slow.iterations.sum()
     for b in range(len(P)):
         f, grad, G, JT = (np.array(v) for v in mdl.f_eval(out.z[b], P[b]))
@@ -244,3 +245,23 @@ def test_jam_regularisation_c_equals_numpy():
     b = GeneratedIPM(solver.model, backend="numpy").solve(P, Z0)
     np.testing.assert_array_equal(a.iterations, b.iterations)
     np.testing.assert_allclose(a.z, b.z, atol=1e-8)
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_a_problem_not_acceptable_after_max_iter_goes_on_to_rescue_iter(backend):
+    """rescue_iter: a row not acceptable after max_iter continues until it is (on the path of the run
+    with a large max_iter, which goes on to the tolerances); an acceptable one stops at max_iter."""
+    mdl = _jam_model()
+    P, Z0 = _jam_instances()
+    solver = GeneratedIPM(mdl, backend=backend)
+    cut = solver.solve(P, Z0, opts={"max_iter": 5, "rescue_iter": 0})
+    assert not cut.converged.any() and (cut.iterations == 5).all()
+    out = solver.solve(P, Z0, opts={"max_iter": 5, "rescue_iter": 60})
+    ref = solver.solve(P, Z0, opts={"max_iter": 60, "rescue_iter": 0})
+    assert out.converged.all() and ref.converged.all()
+    assert (out.error <= 100.0).all() and (out.iterations > 5).all() and (out.iterations <= ref.iterations).all()
+    assert (ref.error <= 1.0).all()
+    np.testing.assert_allclose(out.z, ref.z, atol=1e-4)
+    # acceptable (error <= 1e12 here) after 5 iterations: stops there, rescue or not
+    loose = solver.solve(P, Z0, opts={"max_iter": 5, "rescue_iter": 60, "acceptable": 1e30})
+    assert (loose.iterations == 5).all() and loose.converged.all()

@@ -30,7 +30,9 @@ the curved rows cut to a sliver) the factorisations start from a shift ``jam_shi
 matrix (Levenberg-Marquardt), ten times larger after every further jam and ten times smaller after
 every full step.  Converged: the dual
 residual relative to ``1 + |grad f|`` below ``dual_tol``, the primal residual and the mean
-complementarity below ``tol``; after ``max_iter`` a point within ``acceptable`` times these is taken.
+complementarity below ``tol``; after ``max_iter`` a point within ``acceptable`` times these is taken,
+and a problem not even acceptable then goes on up to ``rescue_iter`` iterations (a hard start far from
+its solution: tens of jammed iterations before the fast local phase) before it is given up.
 
 Backends: ``"c"`` - the generated functions and the method (:data:`DRIVER_SOURCE`, written once, in C)
 compiled together with the system compiler once per problem structure
@@ -57,7 +59,8 @@ __all__ = ["NLPModel", "GeneratedIPM", "IPMResult", "IPM_OPTIONS", "ipm_options"
 
 #: Options of the method (and their defaults).
 IPM_OPTIONS = {
-    "max_iter": 30,          # iterations before a problem is given up
+    "max_iter": 30,          # iterations before a problem is given up (when acceptable) ...
+    "rescue_iter": 200,      # ... or, when not even acceptable then, after this many (max_iter at least)
     "tol": 1e-9,             # primal residual and mean complementarity
     "dual_tol": 1e-8,        # dual residual relative to 1 + |grad f|
     "acceptable": 100.0,     # after max_iter a point within this factor of every tolerance is taken
@@ -70,7 +73,7 @@ IPM_OPTIONS = {
     "jam_halvings": 4,       # ... jammed: the step was halved at least this often
 }
 _ORDER = ("tol", "dual_tol", "acceptable", "tau", "warm_push", "primal_push", "primal_lam", "backtracks",
-          "max_iter", "jam_shift", "jam_halvings")
+          "max_iter", "jam_shift", "jam_halvings", "rescue_iter")
 #: Flags of the C build.
 DRIVER_FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared")
 
@@ -245,7 +248,7 @@ DRIVER_SOURCE = r"""
 
 typedef struct {
   double tol, dual_tol, acceptable, tau, warm_push, primal_push, primal_lam, jam_shift;
-  int backtracks, max_iter, jam_halvings;
+  int backtracks, max_iter, jam_halvings, rescue_iter;
 } ipm_opts_t;
 
 typedef struct {
@@ -548,9 +551,9 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
     if (cold) { t[j] = G[j] > o->primal_push ? G[j] : o->primal_push; lam[j] = o->primal_lam; }
     else { t[j] = G[j] > o->warm_push ? G[j] : o->warm_push; if (lam[j] < o->warm_push) lam[j] = o->warm_push; }
   }
-  for (it = 0; it <= o->max_iter; ++it) {
+  for (it = 0; it <= o->rescue_iter; ++it) {
     err = (ipm_finite(z, nz) && ipm_finite(lam, m)) ? ipm_error(P, o, grad, G, J, t, lam, rd) : INFINITY;
-    if (err <= 1.0 || !isfinite(err) || it == o->max_iter) break;
+    if (err <= 1.0 || !isfinite(err) || (it >= o->max_iter && err <= o->acceptable) || it == o->rescue_iter) break;
     ++iters;
     double mu = 0.0;
     for (j = 0; j < m; ++j) { rp[j] = G[j] - t[j]; Sig[j] = lam[j] / t[j]; mu += t[j] * lam[j]; }
@@ -660,7 +663,8 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
        rows' curvature does not see, cut to a sliver by the merit): the next factorisations start from a
        shift (Levenberg-Marquardt on the Jacobi-scaled matrix), ten times larger after every further jam,
        ten times smaller after every full step */
-    if (k >= o->jam_halvings && o->jam_shift > 0.0) reg = reg == 0.0 ? o->jam_shift : (10.0 * reg < 1e6 ? 10.0 * reg : 1e6);
+    if (k >= o->jam_halvings && o->jam_shift > 0.0)
+      reg = reg == 0.0 ? o->jam_shift : (10.0 * reg < 1e6 ? 10.0 * reg : 1e6);
     else if (k == 0) reg = 0.1 * reg < o->jam_shift ? 0.0 : 0.1 * reg;
     memcpy(z, zn, sizeof(double) * nz);
     memcpy(t, tn, sizeof(double) * m);
@@ -696,6 +700,7 @@ int ipm_solve(const int *dims, const double *opt, const double *prox, const int 
   o.tol = opt[0]; o.dual_tol = opt[1]; o.acceptable = opt[2]; o.tau = opt[3]; o.warm_push = opt[4];
   o.primal_push = opt[5]; o.primal_lam = opt[6]; o.backtracks = (int)opt[7]; o.max_iter = (int)opt[8];
   o.jam_shift = opt[9]; o.jam_halvings = (int)opt[10];
+  o.rescue_iter = (int)opt[11] > o.max_iter ? (int)opt[11] : o.max_iter;
   size_t mz = (size_t)rp[m], zz = (size_t)nz * nz;       /* mz: the nonzeros of J */
   size_t kz = (size_t)P.k * nz;
   double *wk = (double *)malloc(sizeof(double) * (2 * mz + 2 * zz + 20 * (size_t)nz + 15 * (size_t)m + 4 * kz
@@ -854,10 +859,12 @@ class GeneratedIPM:
             return (math.inf if not (np.isfinite(ed) and np.isfinite(ep)) else max(ed, ep)), rd
 
         err, iters, reg = math.inf, 0, 0.0
-        for it in range(int(o["max_iter"]) + 1):
+        max_iter = int(o["max_iter"])
+        rescue = max(max_iter, int(o["rescue_iter"]))
+        for it in range(rescue + 1):
             err, rd = error(grad, G, J, t, lam) if (np.all(np.isfinite(z)) and np.all(np.isfinite(lam))) \
                 else (math.inf, None)
-            if err <= 1.0 or not np.isfinite(err) or it == o["max_iter"]:
+            if err <= 1.0 or not np.isfinite(err) or (it >= max_iter and err <= o["acceptable"]) or it == rescue:
                 break
             iters += 1
             rp, Sig, mu = G - t, lam / t, float(t @ lam) / m
