@@ -8,6 +8,10 @@ temporary directories.
 * ``MPLBACKEND=Agg``: no window, in this process and in subprocesses.
 * Every test is checked not to leave new files in the working directory (the checkout): a relative
   ``out/`` or ``sweep-out/`` means a test forgot its ``tmp_path``.
+* The test files run heaviest first (``FILE_SECONDS``), so that with ``--dist loadfile
+  --no-loadscope-reorder`` (pyproject.toml) the two xdist processes finish together: xdist's own
+  order (most tests first) left the long files with few tests (the docs build, the benchmark runner,
+  the examples) to the end, one process idle meanwhile.
 """
 from __future__ import annotations
 
@@ -25,6 +29,40 @@ except ImportError:  # pragma: no cover - hypothesis is in the test extra
 if _hypothesis_settings is not None:
     _hypothesis_settings.register_profile("twostage-tests", database=None)
     _hypothesis_settings.load_profile("twostage-tests")
+
+
+#: Seconds per test file (setup + call + teardown of all its tests), from one ``-n 2`` run of 1418 tests
+#: on the shared machine (load ~7, divided by 3); only the order matters. A file not listed counts
+#: ``DEFAULT_SECONDS_PER_TEST`` per test. Re-measure (``--durations=0``) when a file grows a lot.
+FILE_SECONDS: dict[str, float] = {
+    "test_timecostly_numerics.py": 126, "test_timecostly.py": 124, "test_quadrotor_experiment.py": 114,
+    "test_campaign.py": 91, "test_denied_cli.py": 85, "test_readme.py": 76, "test_api.py": 70,
+    "test_plotting.py": 68, "test_runtime.py": 67, "test_reliability_faults.py": 62,
+    "test_timecostly_general.py": 58, "test_examples_unchanged.py": 56, "test_bat.py": 47,
+    "test_reliability_certificates.py": 44, "test_timecostly_reference.py": 44,
+    "test_reliability_edges.py": 44, "test_denied.py": 43, "test_bench.py": 42, "test_reliability_fuzz.py": 41,
+    "test_qc2qp.py": 41, "test_timecostly_free_t0.py": 37, "test_qc2qp_invariance.py": 35, "test_cli.py": 33,
+    "test_edge_cases_timecostly.py": 27, "test_fast_pmpc.py": 24, "test_sets.py": 23, "test_docs.py": 22,
+    "test_lq.py": 21, "test_denied_general.py": 21, "test_simulate.py": 19, "test_reliability_repro.py": 17,
+    "test_switching.py": 16, "test_timecostly_tf_bound.py": 14, "test_denied_study.py": 12, "test_p9.py": 12,
+    "test_lq_large.py": 11, "test_schema.py": 11, "test_fast_pmpc_layouts.py": 10, "test_config.py": 8,
+    "test_fast_pmpc_records.py": 8, "test_quadrotor_sysid.py": 7, "test_generic_ipm.py": 7,
+    "test_quadrotor_control.py": 4, "test_api_reprs.py": 3, "test_codegen_timeout.py": 2,
+}
+DEFAULT_SECONDS_PER_TEST = 0.05
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """Heaviest test file first (a stable sort: the order inside a file is kept)."""
+    count: dict[str, int] = {}
+    for item in items:
+        count[item.nodeid.split("::")[0]] = count.get(item.nodeid.split("::")[0], 0) + 1
+
+    def weight(item) -> float:
+        path = item.nodeid.split("::")[0]
+        return -FILE_SECONDS.get(Path(path).name, DEFAULT_SECONDS_PER_TEST * count[path])
+
+    items.sort(key=weight)
 
 
 def _run_root(config) -> Path:
