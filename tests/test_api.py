@@ -52,12 +52,24 @@ def _cli_summary(ref: dict) -> list[str]:
 
 @pytest.fixture(scope="module")
 def results():
-    """The three `solve` examples, each once (thesis-ch5: 3 trials on 2 workers; thesis-ch6: 2 flights)."""
+    """The three `solve` examples, each once (thesis-ch5: 3 trials; thesis-ch6: 2 flights), in this process
+    (``workers=1``: the references were written with ``--workers 2``, which changes no trial; the worker
+    count is not in the compared ``result.json`` and the summary says it, see :func:`_expected_summary`;
+    the pool itself is held to the references in tests/test_examples_unchanged.py)."""
     return {
         "thesis-ch4": ts.solve("thesis-ch4"),
-        "thesis-ch5": ts.solve("thesis-ch5", trials=3, workers=2),
-        "thesis-ch6": ts.solve(ts.example("thesis-ch6"), trials=2, workers=2),
+        "thesis-ch5": ts.solve("thesis-ch5", trials=3, workers=1),
+        "thesis-ch6": ts.solve(ts.example("thesis-ch6"), trials=2, workers=1),
     }
+
+
+def _expected_summary(name: str) -> list[str]:
+    """The CLI's summary of the reference run (``--workers 2``) as it reads for ``workers=1``."""
+    lines = _cli_summary(_reference(name))
+    if name == "thesis-ch5":
+        assert sum(", 2 worker(s)," in line for line in lines) == 1
+        lines = [line.replace(", 2 worker(s),", ", 1 worker(s),") for line in lines]
+    return lines
 
 
 @pytest.mark.parametrize("name", ["thesis-ch4", "thesis-ch5", "thesis-ch6"])
@@ -75,7 +87,7 @@ def test_summary_is_what_the_cli_prints(results, name):
     got = _summary_lines(results[name].summary())
     while got and got[-1] == "":
         got.pop()
-    assert got == _cli_summary(_reference(name))
+    assert got == _expected_summary(name)
 
 
 @pytest.mark.parametrize("name", ["thesis-ch4", "thesis-ch5", "thesis-ch6"])
