@@ -141,8 +141,8 @@ def test_nominal_controller_fails_often(pr):
 
 
 def test_robust_mpc_planned_rule_succeeds_in_every_trial(pr):
-    for sam in (UniformSampler(pr.W), VertexSampler(pr.W)):
-        res = run_monte_carlo(pr, PLANNED, sam, 10, seed=21, workers=2)
+    for sam in (UniformSampler(pr.W), VertexSampler(pr.W)):   # in this process (the pool: the test below)
+        res = run_monte_carlo(pr, PLANNED, sam, 10, seed=21, workers=1)
         for r in res.records:
             check_record(pr, r)
             assert r.success, (sam.describe(), r.index, r.switch_distance, r.terminal_norm, r.switch_reason)
