@@ -102,6 +102,7 @@ def test_records_say_which_path_answered_and_warn_on_fallbacks():
 def test_fallbacks_are_counted_printed_and_warned(monkeypatch):
     """A batch that never converges (max_iter 0): every sub-problem goes to IPOPT, the first step's included."""
     monkeypatch.setitem(ipm.IPM_OPTIONS, "max_iter", 0)
+    monkeypatch.setitem(ipm.IPM_OPTIONS, "rescue_iter", 0)       # no rescue iterations either
     pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=10)
     with pytest.warns(FallbackWarning, match=r"fell back from the fast path to IPOPT"):
         res = run_study(pr, controller={"type": "robust_mpc", "solver": "fast"}, simulation={"trials": 1}).to_dict()
