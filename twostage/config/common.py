@@ -20,7 +20,8 @@ from twostage.errors import ConfigError
 from twostage.linear import is_reachable, position_indices
 from twostage.linear.lti import LTISystem, double_integrator
 from twostage.sets import Ellipsoid
-from twostage.values import as_list, is_number, kind_of
+from twostage.sets.areas import check_stated_size
+from twostage.values import as_list, kind_of
 
 __all__ = ["PRESETS", "API_PATHS", "dynamics_spec", "position_spec", "weights_spec", "areas_spec", "x0_spec"]
 
@@ -236,27 +237,10 @@ def position_spec() -> Indices:
                    bound="n", what="state indices", parser=_parse_position, absent=_infer_position, shown="inferred")
 
 
-def _stated_size(value: Any) -> int | None:
-    """``k`` when the raw matrix value is clearly ``k x k`` (a flat list, or ``k`` rows of ``k``), else None."""
-    value = as_list(value)
-    if not isinstance(value, (list, tuple)) or not value:
-        return None
-    if all(is_number(x) for x in value):
-        return len(value)
-    rows = [as_list(r) for r in value]
-    if all(isinstance(r, (list, tuple)) and len(r) == len(value) for r in rows):
-        return len(value)
-    return None
-
-
 def _same_size_as_position(value: Any, key: str, ctx: dict) -> None:
-    """A ``p x p`` matrix of the areas against the indices given in ``position`` (the error names ``position``)."""
-    if not ctx.get("explicit_position"):
-        return
-    k, p = _stated_size(value), ctx["p"]
-    if k is not None and k != p:
-        raise ConfigError(f"position: has {p} {'index' if p == 1 else 'indices'} but {key} is {k}x{k}; give one index "
-                          f"per position coordinate (or a {p}x{p} {key})")
+    """A ``p x p`` matrix of the areas against the indices given in ``position`` (the error names ``position``;
+    :func:`twostage.sets.areas.check_stated_size`, the API's check too)."""
+    check_stated_size(value, key, ctx.get("p"), bool(ctx.get("explicit_position")))
 
 
 # ----------------------------------------------------------------------------- weights, areas, x0
