@@ -404,11 +404,11 @@ class FastPMPCSolver:
         Hb = [hs[i] for i, _a in rows]
         z0 = np.array([self._reduce(hs[i], x, self.heuristic_start(hs[i].h, x, angle_offset=a)) for i, a in rows])
         tic = time.perf_counter()
-        out = self.ipm_solver.solve(self._batch_params(Hb, x), z0, None, None, self.ipm)
+        out = self.ipm_solver.solve(self._batch_params(Hb, x, cache=False), z0, None, None, self.ipm)
         dt = time.perf_counter() - tic
         self.backends_used.add(out.backend)
         self.first_batch_times.append(dt)
-        sols, viol, values = self._check(Hb, x, out.z)
+        sols, viol, values = self._check(Hb, x, out.z, cache=False)
         best: dict[int, int] = {}
         for k, (i, _a) in enumerate(rows):
             if out.converged[k] and viol[k] <= pr.feas_tol and (i not in best or values[k] < values[best[i]]):
@@ -515,7 +515,7 @@ class FastPMPCSolver:
                                    kinds[i], dt / B)
             self._cache[H.h] = (res, (z[i], lam[i], t[i]), kinds[i])
 
-    def _check(self, hs: list[_Horizon], x: np.ndarray, z: np.ndarray):
+    def _check(self, hs: list[_Horizon], x: np.ndarray, z: np.ndarray, cache: bool = True):
         """The solutions of the reduced points ``z`` (B, nz), their own check and their values, batched.
 
         The check evaluates the rows of :func:`twostage.denied.pmpc_model.definition` at the points in the
@@ -524,7 +524,7 @@ class FastPMPCSolver:
         (5.42)) and takes the largest violation in distance units; the value is the definition's cost.
         """
         pr = self.pr
-        st = self._stacked(hs)
+        st = self._stacked(hs, cache)
         Y, a, Mq = st["Y"], st["Ax"] @ x, st["Mq"]
         u, v, wq, rN = z[:, self.iu], z[:, self.iv], z[:, self.iw], z[:, self.ir].copy()
         r = a + (Y @ u[:, :, None])[:, :, 0]
@@ -578,8 +578,9 @@ class FastPMPCSolver:
                 lam[rows] = np.maximum(-lg[nf + b * mw:nf + (b + 1) * mw], 0.0)
         return z, np.maximum(lam, 0.0), np.zeros(self.m)
 
-    def _stacked(self, hs: list[_Horizon]) -> dict:
-        """The static per-horizon arrays of ``hs`` stacked along a batch axis (cached per horizon list)."""
+    def _stacked(self, hs: list[_Horizon], cache: bool = True) -> dict:
+        """The static per-horizon arrays of ``hs`` stacked along a batch axis (cached per horizon list unless
+        ``cache`` is False: the first step's rows, used once per initial state)."""
         key = tuple(H.h for H in hs)
         hor = tuple(self.pr.horizons)
         if key != hor and key == hor[:len(key)]:              # the candidates of a step: a prefix
@@ -589,15 +590,16 @@ class FastPMPCSolver:
         if st is None:
             names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "Hf", "Lf", "Gzx", "Fxx", "g0", "lx", "c0", "X1", "X2", "X3", "Vex")
             st = {k: np.ascontiguousarray(np.stack([getattr(H, k) for H in hs])) for k in names}
-            self._stacks[key] = st
+            if cache:
+                self._stacks[key] = st
         return st
 
-    def _batch_params(self, hs: list[_Horizon], x: np.ndarray) -> np.ndarray:
+    def _batch_params(self, hs: list[_Horizon], x: np.ndarray, cache: bool = True) -> np.ndarray:
         """The parameters of :attr:`model` for the horizons ``hs`` at the state ``x`` (B, np).
 
         The blocks that do not depend on ``x`` (``Y``, ``Vo``, ``Hf``, ``Lf``: most of the vector) are packed
         once per horizon list; a call fills the state's blocks (``x``, ``a``, ``gf``, ``f0``) of a fresh copy."""
-        st = self._stacked(hs)
+        st = self._stacked(hs, cache)
         B = len(hs)
         key = tuple(H.h for H in hs)
         static = self._packed.get(key)
@@ -606,8 +608,9 @@ class FastPMPCSolver:
             static = self.model.par.pack(B, {"x": np.zeros((B, self.pr.n)), "a": st["Ax"] @ zero, "Y": st["Y"],
                                              "Vo": st["Vo"], "Hf": st["Hf"], "Lf": st["Lf"], "gf": st["g0"],
                                              "f0": np.zeros((B, 1))})
-            self._packed[key] = static
-        par = static.copy()
+            if cache:
+                self._packed[key] = static
+        par = static.copy() if cache else static
         sl = self.model.par.slices
         par[:, sl["x"]] = x
         par[:, sl["a"]] = st["Ax"] @ x
