@@ -13,7 +13,7 @@ from twostage.errors import ConfigError
     ("areas.area.center[1]: must be finite", ("areas", "area", "center", 1)),
     ("weights.R: must be positive definite", ("weights", "R")),
     ("position[0]: must be an integer", ("position", 0)),
-    ("Q0, b0: entries too large", ()),
+    ("Q0, b0: entries too large", ("Q0, b0",)),     # an argument group: one element naming it
     ("no key at all", ()),
 ])
 def test_path_from_the_message(message, path):

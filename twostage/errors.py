@@ -6,8 +6,16 @@ import re
 _KEY = re.compile(r"^([A-Za-z_][\w-]*(?:\[\d+\])*(?:\.[A-Za-z_][\w-]*(?:\[\d+\])*)*):\s")
 
 
+#: a group of arguments checked together (``"A, B: ..."``): one path element naming the group
+_GROUP = re.compile(r"^([A-Za-z_]\w*(?:, [A-Za-z_]\w*)+):\s")
+
+
 def _parse_path(message: str) -> tuple:
-    """``"areas.area.center[1]: ..."`` -> ``("areas", "area", "center", 1)``; ``()`` without a key prefix."""
+    """``"areas.area.center[1]: ..."`` -> ``("areas", "area", "center", 1)``; an argument group
+    ``"A, B: ..."`` -> ``("A, B",)``; ``()`` without a key prefix."""
+    g = _GROUP.match(message)
+    if g:
+        return (g.group(1),)
     m = _KEY.match(message)
     if not m:
         return ()
@@ -28,8 +36,9 @@ class ConfigError(ValueError):
     Attributes
     ----------
     path : tuple
-        The key path as data, e.g. ``("weights", "R")`` or ``("areas", "area", "center", 1)``: given by the raiser,
-        else read from the message's ``key.path[i]:`` prefix (``()`` when it has none).
+        The key path as data, e.g. ``("weights", "R")`` or ``("areas", "area", "center", 1)`` (an argument group
+        checked together: one element, ``("A, B",)``): given by the raiser, else read from the message's
+        ``key.path[i]:`` prefix (``()`` when it has none).
     expected : str or None
         What was expected, when the raiser says so (e.g. ``"positive definite"``).
     """

@@ -289,8 +289,7 @@ def reprefix(err: ConfigError, paths: Mapping[str, str]) -> ConfigError:
     """An error of the API named by an argument (``err.path``: ``("A",)``, ``("area", "shape")``) re-keyed to the
     configuration's key path (``paths``: argument -> key path, ``"dynamics.A: ..."``)."""
     msg = str(err)
-    # a group of arguments ("A, B: ...") is no key path: its name is the message's prefix
-    name = ".".join(map(str, err.path)) if err.path else msg.partition(":")[0]
+    name = ".".join(map(str, err.path))            # an argument group ("A, B") is one element of the path
     if name not in paths:
         return ConfigError(msg, expected=err.expected)
     rest = msg[len(name):] if msg.startswith(name) else f": {msg}"
