@@ -10,6 +10,8 @@ Suites are registered in :data:`SUITES` (name -> factory); a factory returns a :
 """
 from __future__ import annotations
 
+import importlib.util
+
 import csv
 import json
 import os
@@ -516,12 +518,9 @@ def _montecarlo_suite(quick: bool) -> Suite:
 
     def on(kind, workers):
         def run(n_trials):
-            try:
-                res = bench_run(kind, workers, n_trials, seed=0)
-            except ConfigError as exc:  # e.g. Dask not installed
-                if "not installed" in str(exc):
-                    raise Skip from None
-                raise
+            if kind == "dask" and importlib.util.find_spec("distributed") is None:   # Dask not installed
+                raise Skip
+            res = bench_run(kind, workers, n_trials, seed=0)
             # self-timed: first submit to last row (solver builds included, executor start-up not)
             return Timed(res, [res["run_s"] / n_trials])
         return run
