@@ -359,7 +359,7 @@ def test_random_expansion():
     ({"grid": {"Ns_max": [12.5]}}, r"^sweep.grid.Ns_max\[0\]: must be an integer, got 12.5$"),
     ({"grid": {"bogus.key": [1]}}, r"^sweep.grid.bogus.key: a key path must start with one of dynamics"),
     ({"grid": {"areas.d2.x": [1]}}, r"^sweep.grid.areas.d2.x: areas.d2 is not a mapping in the base"),
-    ({"grid": {"weights.S": [1]}}, r"^sweep.grid.weights.S: not a key of denied_area \(keys of weights: Q, R, Qd, Rd\)"),
+    ({"grid": {"weights.S": [1]}}, r"^sweep.grid.weights.S: not a key of denied_area \(keys of weights: Q, R, x_ref, Qd, Rd\)"),
     ({"random": {"samples": 2, "controller.Nss": {"integers": [15, 19]}}},
      r"^sweep.random.controller.Nss: not a key of denied_area \(keys of controller: type, .*; did you mean "
      r"'controller.Ns'\?$"),

@@ -123,7 +123,8 @@ def test_pmpc_ipopt_faults_are_detected_and_corrected(tmp_path, monkeypatch):
         return sol, info, z, lx, lg, st
 
     monkeypatch.setattr(dmod.PMPCSolver, "_call", faulty)
-    code, out, err, res = solve(tmp_path, da_cfg(Ns_max=6))
+    # the IPOPT path (the fast path answers every sub-problem of this layout by its batch, first step included)
+    code, out, err, res = solve(tmp_path, da_cfg(Ns_max=6, solver="ipopt"))
     assert code == 0 and err == "" and calls["n"] > 10
     outcomes = res["summary"]["solve_outcomes"]
     assert outcomes.get("ipopt", 0) == 0 and outcomes.get("corrected", 0) > 0      # no first solve trusted
