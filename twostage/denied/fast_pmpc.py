@@ -533,8 +533,15 @@ class FastPMPCSolver:
         r0 = r + (Mq[:, :, :wq.shape[1]] @ wq[:, :, None])[:, :, 0] if wq.shape[1] else r.copy()
         B = z.shape[0]
         chk = self.checker
-        params = chk.par.pack(B, {"x": np.tile(x, (B, 1)), "M": Mq, "Xi1": st["X1"], "Xi2": st["X2"],
-                                  "Xi3": st["X3"], "Vo": st["Vex"], "NT": st["NT"], "Vt": st["Ax"]})
+        key = ("check",) + tuple(H.h for H in hs)
+        params = self._packed.get(key)           # the blocks other than x packed once per horizon list
+        if params is None:
+            params = chk.par.pack(B, {"x": np.zeros((B, pr.n)), "M": Mq, "Xi1": st["X1"], "Xi2": st["X2"],
+                                      "Xi3": st["X3"], "Vo": st["Vex"], "NT": st["NT"], "Vt": st["Ax"]})
+            if cache:
+                self._packed[key] = params
+        params = params.copy()
+        params[:, chk.par.slices["x"]] = x
         pts, size = np.hstack([r, s, r0, rN, wq]), len(self.pr.horizons)   # the check is compiled for `size` rows
         parts = [chk.evaluate(pts[a:a + size], params[a:a + size], size=size) for a in range(0, B, size)]
         viol, values = np.concatenate([v for v, _ in parts]), np.concatenate([f for _, f in parts])
