@@ -265,3 +265,55 @@ def test_a_problem_not_acceptable_after_max_iter_goes_on_to_rescue_iter(backend)
     # acceptable (error <= 1e12 here) after 5 iterations: stops there, rescue or not
     loose = solver.solve(P, Z0, opts={"max_iter": 5, "rescue_iter": 60, "acceptable": 1e30})
     assert (loose.iterations == 5).all() and loose.converged.all()
+
+
+def _lsq_model(lsq: bool):
+    """min c^T z + |F z|^2 / 2 + 0.05 |z|^2  s.t.  r - |z_{0:3} - a|^2 >= 0 (couples the first three variables),
+    -1 <= z_k <= 1 for k = 3..5 (those three are seen by their bound rows only: a diagonal block) - the least-
+    squares term either as NLPModel(lsq=...) (block elimination + Woodbury) or expanded into a dense quad H."""
+    nz, k = 6, 3
+    z = ca.SX.sym("z", nz)
+    p = ca.SX.sym("p", nz * nz + nz + 3 + 1)
+    H = ca.reshape(p[:nz * nz], nz, nz)                  # lsq: F (k x nz, column-major) in its first k nz entries
+    c, a, r = p[nz * nz:nz * nz + nz], p[nz * nz + nz:nz * nz + nz + 3], p[-1]
+    f = ca.dot(c, z) + 0.05 * ca.sumsqr(z)
+    g = ca.vertcat(r - ca.sumsqr(z[:3] - a), 1 - z[3:], z[3:] + 1)
+    if lsq:
+        return NLPModel(z, p, f, g, lsq=(0, k), name="test_ipm_lsq")
+    return NLPModel(z, p, f, g, quad=0, name="test_ipm_lsq_dense")
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_least_squares_term_equals_the_dense_quadratic(backend):
+    """NLPModel(lsq=...): the variables with diagonal rows are eliminated first and F^T F enters by Woodbury;
+    the same iterates and solutions as the same cost given as a dense H = F^T F (the dense Cholesky), and the
+    solutions are KKT points of the problem written out (Clarabel, convex)."""
+    import cvxpy as cp
+
+    nz, k = 6, 3
+    rng = np.random.default_rng(11)
+    B = 6
+    Fs = rng.standard_normal((B, k, nz))
+    cs, As = rng.standard_normal((B, nz)), rng.uniform(-0.3, 0.3, (B, 3))
+    rs = rng.uniform(0.5, 1.5, B)
+    P_lsq, P_dense = np.zeros((B, nz * nz + nz + 4)), np.zeros((B, nz * nz + nz + 4))
+    for b in range(B):
+        P_lsq[b, :k * nz] = Fs[b].T.ravel()                     # column-major (k x nz)
+        P_dense[b, :nz * nz] = (Fs[b].T @ Fs[b]).ravel()
+        for P in (P_lsq, P_dense):
+            P[b, nz * nz:] = np.concatenate([cs[b], As[b], [rs[b]]])
+    m_lsq = _lsq_model(True)
+    assert sorted(m_lsq.diag_vars.tolist()) == [3, 4, 5] and sorted(m_lsq.rest_vars.tolist()) == [0, 1, 2]
+    a = GeneratedIPM(m_lsq, backend=backend).solve(P_lsq, np.zeros((B, nz)), opts={"max_iter": 60})
+    d = GeneratedIPM(_lsq_model(False), backend=backend).solve(P_dense, np.zeros((B, nz)), opts={"max_iter": 60})
+    assert a.converged.all() and d.converged.all()
+    np.testing.assert_array_equal(a.iterations, d.iterations)
+    np.testing.assert_allclose(a.z, d.z, atol=1e-9)
+    for b in range(B):
+        x = cp.Variable(nz)
+        prob = cp.Problem(cp.Minimize(cs[b] @ x + 0.5 * cp.sum_squares(Fs[b] @ x) + 0.05 * cp.sum_squares(x)),
+                          [cp.sum_squares(x[:3] - As[b]) <= rs[b], cp.abs(x[3:]) <= 1])
+        prob.solve(solver="CLARABEL")
+        zb = a.z[b]
+        value = cs[b] @ zb + 0.5 * np.sum((Fs[b] @ zb) ** 2) + 0.05 * zb @ zb
+        assert value == pytest.approx(prob.value, rel=1e-6, abs=1e-7)
