@@ -222,15 +222,16 @@ def test_ctrl_c_keeps_exactly_the_finished_flights(built, run, workers):
 def test_a_dead_worker_keeps_exactly_the_finished_flights(built, run):
     """A flight worker SIGKILLed once the first flight is in: an ExecutorError (one line) whose
     ``partial`` holds the finished flights, each the one the complete run has at its index."""
-    import psutil
+    import os
+
+    from test_runtime import _workers       # the live loky workers (a zombie or a vanished child skipped)
 
     problem, _ = built
     _, data = run
 
     def kill_a_worker(done, total, record):
         if done == 1:
-            kids = [p for p in psutil.Process().children(recursive=True) if "popen_loky" in " ".join(p.cmdline())]
-            kids[0].kill()
+            _workers(os.getpid())[0].kill()
 
     with pytest.raises(ExecutorError) as info:
         E.solve_quadrotor_denied_area(problem, trials=3, seed=0, workers=2, progress=kill_a_worker)
