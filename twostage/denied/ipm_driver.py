@@ -169,16 +169,14 @@ static void ipm_dense_solve(const double *R, int n, double *y) {      /* y <- (R
    (k x k), the Schur complement of the diagonal block is S = K_RR + F_R^T C^-1 F_R (push-through
    identity): the rest's block, dense.  K + F^T F is positive definite iff Dg > 0 and S is. */
 typedef struct {
-  double *S, *dg, *idg, *C, *FR, *FD, *FDi, *M, *tk, *tk2, *res, *corr;
-  const double *d, *K, *F;              /* the scaling, the unscaled matrix without F^T F, F */
-  double shift;
+  double *S, *dg, *idg, *C, *FR, *FD, *FDi, *M, *tk, *tk2;
+  const double *d;                      /* the Jacobi scaling */
   int k;
 } ipm_fac_t;
 
 static int ipm_factor(ipm_fac_t *S, const double *K, const double *F, int nz, double shift) {
   int a, b, r, c, k = S->k, nr = IPM_NR, nd = IPM_ND;
   const double *d = S->d;
-  S->K = K; S->F = F; S->shift = shift;
   for (a = 0; a < nd; ++a) {
     int i = ipm_didx[a];
     double v = K[i * nz + i] * (d[i] * d[i]) + shift;
@@ -283,10 +281,10 @@ static int ipm_one(ipm_prob_t *P, const ipm_opts_t *o, double *z, double *lam, d
   double *zn = y + nz, *tn = zn + nz, *ln = tn + m, *rdn = ln + m, *Sig = rdn + nz, *rc = Sig + m;
   double *tmp = rc + m, *dg = tmp + nz, *idg = dg + nz, *Ck = idg + nz, *FR = Ck + (size_t)P->k * P->k;
   double *FD = FR + (size_t)P->k * nz, *FDi = FD + (size_t)P->k * nz, *Mk = FDi + (size_t)P->k * nz;
-  double *tk = Mk + (size_t)P->k * nz, *res = tk + 2 * (size_t)P->k, *corr = res + nz;
-  double *rps = corr + nz, *bs = rps + m, *dzs = bs + nz, *dts = dzs + nz, *dls = dts + m;
+  double *tk = Mk + (size_t)P->k * nz;
+  double *rps = tk + 2 * (size_t)P->k, *bs = rps + m, *dzs = bs + nz, *dts = dzs + nz, *dls = dts + m;
   double *jt = dls + m, *sjt = jt + mz;
-  ipm_fac_t S = {Ks, dg, idg, Ck, FR, FD, FDi, Mk, tk, tk + P->k, res, corr, d, K, NULL, 0.0, P->k};
+  ipm_fac_t S = {Ks, dg, idg, Ck, FR, FD, FDi, Mk, tk, tk + P->k, d, P->k};
   double f, fn, err = INFINITY, reg = 0.0;
   int i, j, k, a, it, iters = 0, cold = !(ipm_finite(lam, m) && ipm_finite(t, m));
   if (ipm_proj(P, z, tmp) || ipm_eval(P, z, &f, grad, G, J)) return -1;
