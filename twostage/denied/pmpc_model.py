@@ -187,7 +187,8 @@ class ReducedModel:
     ``1/2 |.|^2``); its coefficients are computed once per horizon by CasADi's AD of the definition
     (:meth:`cost_coefficients`): ``Hf`` the Hessian in ``z`` of the cost without the terminal error,
     ``Lf = Lc^T de/dz`` the factor of the terminal error's ``e^T Delta_inv e / 2`` (``Delta_inv = Lc Lc^T``),
-    ``gf = G x_j`` and ``f0 = x_j^T F x_j / 2`` from the whole cost (``G = d2f/dz dx``, ``F = d2f/dx2``).
+    ``gf = G x_j + g0`` and ``f0 = x_j^T F x_j / 2 + lx^T x_j + c0`` from the whole cost (``G = d2f/dz dx``,
+    ``F = d2f/dx2``; the affine part ``g0, lx, c0`` of a reference state, zero without one).
     The quadratic part ``z^T Hf z / 2 + |Lf z|^2 / 2`` is the ``quad`` and ``lsq`` term of
     :class:`~twostage.denied.ipm.NLPModel`, evaluated by the method: the generated code stays small however
     many perturbation blocks there are, and the Newton systems keep their sparsity (``Hf`` is structurally
