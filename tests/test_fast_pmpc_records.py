@@ -150,6 +150,34 @@ def test_controller_options_act_on_the_fast_path():
         denied.RobustMPCController(pr, solver=FastPMPCSolver(pr), n_starts=3, build=False)
 
 
+def test_compiled_check_equals_its_definition_on_reused_buffers():
+    """The own check (compiled once per batch size, its arrays bound once): every row equals the CasADi
+    definition's value, a smaller batch is padded, an earlier call's answer is not overwritten by a later
+    one, and a point or parameter block of the wrong width is refused."""
+    pr = denied.DeniedAreaProblem(A=A_DI, B=B_DI, Ts=0.1, Q=1, R=1, D_p=1, d1=4.0, d2=2.0, x0=X0, W=0.1, Ns_max=8)
+    S = FastPMPCSolver(pr)
+    S.build_all()
+    hs = [S._horizon(h) for h in pr.horizons]
+    B, chk = len(hs), S.checker
+    rng = np.random.default_rng(3)
+    S._check(hs, pr.x0, rng.normal(size=(B, S.nz)))             # packs the horizons' parameters
+    params = S._packed[("check",) + tuple(H.h for H in hs)].copy()
+    params[:, chk.par.slices["x"]] = pr.x0
+    pts, other = rng.normal(size=(2, B, 3 * pr.n + pr.p + S.q * pr.n))
+    small = chk.evaluate(other[:B - 2], params[:B - 2], size=B)
+    full = chk.evaluate(pts, params, size=B)
+
+    def ref(P, k):
+        return np.array([[float(v) for v in chk.value_fn(P[i], params[i])] for i in range(k)])
+
+    for (viol, value), r in ((full, ref(pts, B)), (small, ref(other, B - 2))):
+        np.testing.assert_allclose(viol, r[:, 0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(value, r[:, 1], rtol=1e-12, atol=1e-12)
+    if codegen.find_compiler() is not None:
+        with pytest.raises(ValueError, match="pmpc check: points"):
+            chk.evaluate(pts[:, :-1], params, size=B)
+
+
 def test_docstring_names_the_default_solver():
     from twostage.defaults import PMPC_SOLVER
     doc = denied.RobustMPCController.__doc__

@@ -94,7 +94,8 @@ class Controller:
     N : int or None
         The terminal step ``switch_step + inner_steps``, known once switched.
     step_times, step_iterations : list
-        Seconds and IPOPT iterations per control call.
+        Seconds (from the measurement to ``u_k``; the step's records are made after) and solver
+        iterations per control call.
     plans : list of StepPlan
         What was planned at every outer step.
     false_infeasible : int
@@ -450,51 +451,57 @@ class RobustMPCController(Controller):
         return results, infeasible_at, note
 
     def control(self, k: int, measurement) -> np.ndarray:
+        """``u_k`` from the measured state (see the class); the step's time (:attr:`step_times`) ends when
+        ``u_k`` is known: the records of the step (the plan's trajectories and polygons, the sub-problem
+        summaries in :attr:`solves`) are made after it."""
         t0 = time.perf_counter()
         pr = self.problem
         it = 0
         if self.switched:
             u = self._inner(k)
+            self.step_times.append(time.perf_counter() - t0)
+            self.step_iterations.append(it)
             self.solves.append([])
+            return u
+        x = np.asarray(measurement, float)
+        last = self.plans[-1].Ns_star if self.plans else None
+        if self.switch_rule == "planned" and last == k:
+            results, infeasible_at, note = {}, None, f"planned switching time Ns*={k} reached"
+        elif not self.candidates(k):
+            results, infeasible_at, note = {}, None, "Ns_max reached"
         else:
-            x = np.asarray(measurement, float)
-            last = self.plans[-1].Ns_star if self.plans else None
-            if self.switch_rule == "planned" and last == k:
-                results, infeasible_at, note = {}, None, f"planned switching time Ns*={k} reached"
-            elif not self.candidates(k):
-                results, infeasible_at, note = {}, None, "Ns_max reached"
-            else:
-                fi0 = self.solver.n_false_infeasible
-                results, infeasible_at, note = self._step(k, x)
-                self.false_infeasible += self.solver.n_false_infeasible - fi0
-                S = self.solver
-                if isinstance(S, FastPMPCSolver):      # the first step's too (a batch as well)
-                    self.fallbacks += sum(1 for r in results.values() if r.outcome != "fast")
-            self.solves.append([r.summary() for r in results.values()])
-            it = sum(r.iterations for r in results.values())
-            feas = {Ns: r for Ns, r in results.items() if r.feasible}
-            values = {Ns: (r.value if r.feasible else math.inf) for Ns, r in results.items()}
-            if feas:
-                Ns_star = min(feas, key=lambda q: feas[q].value)                     # (5.60)
-                r = feas[Ns_star]
-                u = pr.outer_control(x, Ns_star - k, r.r_Ns)                         # (5.59)
-                ui, Xi = pr.inner_controls(r.r0i, r.r_N)
-                self.plans.append(StepPlan(k, x.copy(), Ns_star, r.value, r.r_Ns, r.r_s, r.r0i, r.r_N,
-                                           pr.outer_trajectory(x, Ns_star - k, r.r_Ns), Xi,
-                                           pr.positions(r.r_Ns) + pr.outer_vertices(Ns_star - k),
-                                           pr.positions(r.r_N) + pr.inner_vertices, values))
-                self._prev = {Ns: r for Ns, r in results.items() if r.feasible}
-            else:
-                reason = note or "no feasible switching time"
-                if note.startswith("confirmed") or note.startswith("infeasible"):
-                    reason = f"Definition 5.2: {note}"
-                p7 = pr.solve_p7(x)
-                self.inner_plan = p7
-                it += p7.iterations
-                self.plans.append(StepPlan(k, x.copy(), None, None, values=values))
-                self._switch(k, reason, p7.u)
-                u = self._inner(k)
-        self.step_times.append(time.perf_counter() - t0)
+            fi0 = self.solver.n_false_infeasible
+            results, infeasible_at, note = self._step(k, x)
+            self.false_infeasible += self.solver.n_false_infeasible - fi0
+            if isinstance(self.solver, FastPMPCSolver):      # the first step's too (a batch as well)
+                self.fallbacks += sum(1 for r in results.values() if r.outcome != "fast")
+        it = sum(r.iterations for r in results.values())
+        feas = {Ns: r for Ns, r in results.items() if r.feasible}
+        values = {Ns: (r.value if r.feasible else math.inf) for Ns, r in results.items()}
+        if feas:
+            Ns_star = min(feas, key=lambda q: feas[q].value)                     # (5.60)
+            r = feas[Ns_star]
+            u = pr.outer_control(x, Ns_star - k, r.r_Ns)                         # (5.59)
+            self._prev = feas
+            dt = time.perf_counter() - t0
+            ui, Xi = pr.inner_controls(r.r0i, r.r_N)
+            self.plans.append(StepPlan(k, x.copy(), Ns_star, r.value, r.r_Ns, r.r_s, r.r0i, r.r_N,
+                                       pr.outer_trajectory(x, Ns_star - k, r.r_Ns), Xi,
+                                       pr.positions(r.r_Ns) + pr.outer_vertices(Ns_star - k),
+                                       pr.positions(r.r_N) + pr.inner_vertices, values))
+        else:
+            reason = note or "no feasible switching time"
+            if note.startswith("confirmed") or note.startswith("infeasible"):
+                reason = f"Definition 5.2: {note}"
+            p7 = pr.solve_p7(x)
+            self.inner_plan = p7
+            it += p7.iterations
+            self._switch(k, reason, p7.u)
+            u = self._inner(k)
+            dt = time.perf_counter() - t0
+            self.plans.append(StepPlan(k, x.copy(), None, None, values=values))
+        self.step_times.append(dt)
         self.step_iterations.append(it)
+        self.solves.append([r.summary() for r in results.values()])
         return u
 

@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Sequence
 
 import numpy as np
@@ -97,6 +98,37 @@ class _Horizon:
     X3: np.ndarray
     Vex: np.ndarray          # (mex, p) exact outer vertices (padded with a repeated vertex), for the check
     N: np.ndarray | None     # reachability rows N (h < c), for the check
+    wpos: np.ndarray         # positions in w (h, n).ravel() of the kept blocks' entries of w_kept
+
+
+class _Start(Mapping):
+    """``{"z": .., "kind": ..}``: a batch result's primal point resized to ``h_new`` blocks of ``w`` (the
+    blocks past ``res.h`` zero), made when ``"z"`` is first read: only a fallback to IPOPT reads it."""
+
+    __slots__ = ("_res", "_h", "_n", "_z", "kind")
+
+    def __init__(self, res: SubproblemResult, h_new: int, n: int, kind: str):
+        self._res, self._h, self._n, self._z, self.kind = res, int(h_new), n, None, kind
+
+    def __getitem__(self, key: str):
+        if key == "kind":
+            return self.kind
+        if key != "z":
+            raise KeyError(key)
+        if self._z is None:
+            res, n = self._res, self._n
+            head = len(res.z) - res.h * n
+            z = np.zeros(head + self._h * n)
+            nb = head + n * min(res.h, self._h)
+            z[:nb] = res.z[:nb]
+            self._z = z
+        return self._z
+
+    def __iter__(self):
+        return iter(("z", "kind"))
+
+    def __len__(self) -> int:
+        return 2
 
 
 # ============================================================================ the solver
@@ -343,7 +375,8 @@ class FastPMPCSolver:
         Hf, Lf, Gzx, Fxx, g0, lx, c0 = self.model.cost_coefficients(Ax=Ax, Y=Y, M=Mq, Xi1=t.Xi1, Xi2=t.Xi2, Xi3=t.Xi3, umask=umask,
                                                     wmask=wmask)
         H = _Horizon(h, nu, blocks, Y, Ax, Mq, pr.sets.padded_outer(h), umask, wmask, NT, Hf, Lf, Gzx, Fxx, g0, lx, c0,
-                     t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None)
+                     t.Xi1, t.Xi2, t.Xi3, Vex, t.N if t.N.size else None,
+                     np.array([b * n + i for b in blocks for i in range(n)], dtype=np.intp))
         self._h[h] = H
         return H
 
@@ -366,23 +399,19 @@ class FastPMPCSolver:
                 wq[i * n:(i + 1) * n] = w[b]
         return np.concatenate([u, v / np.linalg.norm(v), wq, rN])
 
-    def convert_start(self, res: SubproblemResult, h_new: int, *, ball: bool = True, kind: str) -> dict:
+    def convert_start(self, res: SubproblemResult, h_new: int, *, ball: bool = True, kind: str) -> Mapping:
         """Seed horizon ``h_new`` from ``res``: the primal point resized as :meth:`PMPCSolver.convert_start`
         does (the duals only when ``res`` came from IPOPT; the batch keeps its own).
 
         Returns
         -------
-        dict
-            ``{"z": .., "kind": kind}`` (and ``lam_x``, ``lam_g`` for an IPOPT result).
+        Mapping
+            ``{"z": .., "kind": kind}`` (and ``lam_x``, ``lam_g`` for an IPOPT result); for a batch result a
+            mapping whose ``"z"`` is made when first read (by a fallback only).
         """
         if res.lam_x is not None and res.lam_g is not None:
             return self.ipopt.convert_start(res, h_new, ball=ball, kind=kind)
-        n = self.pr.n
-        head = len(res.z) - res.h * n
-        z = np.zeros(head + h_new * n)
-        nb = head + n * min(res.h, h_new)
-        z[:nb] = res.z[:nb]
-        return {"z": z, "kind": kind}
+        return _Start(res, h_new, self.pr.n, kind)
 
     # ------------------------------------------------------------------ steps
     def _first_step(self, x: np.ndarray, n_starts: int) -> dict:
@@ -409,6 +438,7 @@ class FastPMPCSolver:
         self.backends_used.add(out.backend)
         self.first_batch_times.append(dt)
         sols, viol, values = self._check(Hb, x, out.z, cache=False)
+        Z = self._full_points(Hb, sols, cache=False)
         best: dict[int, int] = {}
         for k, (i, _a) in enumerate(rows):
             if out.converged[k] and viol[k] <= pr.feas_tol and (i not in best or values[k] < values[best[i]]):
@@ -418,7 +448,7 @@ class FastPMPCSolver:
         for i, H in enumerate(hs):
             if i in best:
                 k = best[i]
-                results[H.h] = self._result(H, 0, sols, k, float(values[k]), float(viol[k]), float(out.error[k]),
+                results[H.h] = self._result(H, 0, Z, k, float(values[k]), float(viol[k]), float(out.error[k]),
                                             int(out.iterations[k]), "cold", dt / len(rows))
                 states[H.h] = (out.z[k], out.lam[k], out.t[k])
                 continue
@@ -441,17 +471,34 @@ class FastPMPCSolver:
         self.prepare_time += time.perf_counter() - t0
         return entry
 
-    def _result(self, H: _Horizon, j: int, sols: dict, i: int, value: float, viol: float, err: float, iters: int,
+    def _full_points(self, hs: list[_Horizon], sols: dict, cache: bool = True) -> np.ndarray:
+        """The checked points of a batch in the IPOPT layout ``[r, s, r0, rN, w]``, one row per horizon
+        (row ``i`` padded past its ``h``): the kept blocks of ``w`` in place, the dropped ones zero."""
+        n, B = self.pr.n, len(hs)
+        key = ("wpos",) + tuple(H.h for H in hs)
+        idx = self._packed.get(key)
+        if idx is None:                       # (rows, columns in w, columns in w_kept) of the kept entries
+            rows = np.concatenate([np.full(H.wpos.size, i, dtype=np.intp) for i, H in enumerate(hs)])
+            cols = np.concatenate([H.wpos for H in hs])
+            src = np.concatenate([np.arange(H.wpos.size, dtype=np.intp) for H in hs])
+            idx = (rows, cols, src, max(H.h for H in hs))
+            if cache:
+                self._packed[key] = idx
+        rows, cols, src, hmax = idx
+        W = np.zeros((B, hmax * n))
+        W[rows, cols] = sols["wq"][rows, src]
+        return np.hstack([sols["r"], sols["s"], sols["r0"], sols["rN"], W])
+
+    def _result(self, H: _Horizon, j: int, Z: np.ndarray, i: int, value: float, viol: float, err: float, iters: int,
                 kind: str, dt: float) -> SubproblemResult:
-        """The :class:`SubproblemResult` of row ``i`` of a checked batch (``sols`` of :meth:`_check`)."""
-        pr = self.pr
-        r, s, r0, rN = sols["r"][i], sols["s"][i], sols["r0"][i], sols["rN"][i]
-        w = np.zeros((H.h, pr.n))
-        for k, b in enumerate(H.blocks):
-            w[b] = sols["wq"][i, k * pr.n:(k + 1) * pr.n]
-        return SubproblemResult(H.h, j + H.h, True, value + self._constant(H.h), r, s, rN, w, r0, viol, "fast", kind,
+        """The :class:`SubproblemResult` of row ``i`` of a checked batch (``Z`` of :meth:`_full_points`)."""
+        n, p = self.pr.n, self.pr.p
+        z = Z[i, :3 * n + p + H.h * n]
+        r, s, r0, rN = z[:n], z[n:n + p], z[n + p:2 * n + p], z[2 * n + p:3 * n + p]
+        return SubproblemResult(H.h, j + H.h, True, value + self._constant(H.h), r, s, rN,
+                                z[3 * n + p:].reshape(H.h, n), r0, viol, "fast", kind,
                                 "converged" if err <= 1.0 else "acceptable", iters, iters, 1, dt, None,
-                                "batched interior point", np.concatenate([r, s, r0, rN, w.ravel()]), None, None)
+                                "batched interior point", z, None, None)
 
     def _solve_step(self, x: np.ndarray, j: int) -> None:
         """Solve every candidate horizon of step ``j >= 1`` from ``x``, warm from the previous step."""
@@ -507,11 +554,12 @@ class FastPMPCSolver:
         self.batch_times.append(dt)
         self.batch_iterations.append(int(iters.max(initial=0)))
         sols, viol, values = self._check(hs, x, z)
+        Z = self._full_points(hs, sols)
         self._cache = {}
         for i, H in enumerate(hs):
             res = None
             if conv[i] and viol[i] <= pr.feas_tol:
-                res = self._result(H, j, sols, i, float(values[i]), float(viol[i]), float(err[i]), int(iters[i]),
+                res = self._result(H, j, Z, i, float(values[i]), float(viol[i]), float(err[i]), int(iters[i]),
                                    kinds[i], dt / B)
             self._cache[H.h] = (res, (z[i], lam[i], t[i]), kinds[i])
 
@@ -590,10 +638,12 @@ class FastPMPCSolver:
         ``cache`` is False: the first step's rows, used once per initial state)."""
         key = tuple(H.h for H in hs)
         hor = tuple(self.pr.horizons)
-        if key != hor and key == hor[:len(key)]:              # the candidates of a step: a prefix
-            full = self._stacked([self._horizon(h) for h in hor])
-            return {k: a[:len(key)] for k, a in full.items()}
         st = self._stacks.get(key)
+        if st is None and key != hor and key == hor[:len(key)]:   # the candidates of a step: a prefix (views)
+            full = self._stacked([self._horizon(h) for h in hor])
+            st = {k: a[:len(key)] for k, a in full.items()}
+            if cache:
+                self._stacks[key] = st
         if st is None:
             names = ("Ax", "Vo", "Y", "Mq", "umask", "wmask", "NT", "Hf", "Lf", "Gzx", "Fxx", "g0", "lx", "c0", "X1", "X2", "X3", "Vex")
             st = {k: np.ascontiguousarray(np.stack([getattr(H, k) for H in hs])) for k in names}

@@ -321,6 +321,7 @@ class CheckModel:
         worst = ca.mmax(ca.vertcat(0, *viol))
         self.value_fn = ca.Function(f"pmpc_check_n{n}p{p}q{q}mex{mex}", [zf, self.par.sym], [worst, rows.f])
         self._batched = {}
+        self._buffers: dict[int, tuple] = {}      # size -> the compiled check's bound in/out arrays
         self._codegen = codegen
 
     def evaluate(self, points: np.ndarray, params: np.ndarray, *, size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -332,21 +333,31 @@ class CheckModel:
         B = points.shape[0]
         size = max(B, int(size or B))
         fn = self.prepare(size)
-        if B < size:
-            points = np.vstack([points, np.repeat(points[:1], size - B, axis=0)])
-            params = np.vstack([params, np.repeat(params[:1], size - B, axis=0)])
-        if isinstance(fn, self._codegen.RawFunction):       # ctypes on the caller's buffers (column-major)
-            a0, a1 = np.ascontiguousarray(points, float), np.ascontiguousarray(params, float)
-            viol, val = np.zeros(size), np.zeros(size)
-            fn.bind_arg(0, a0)
-            fn.bind_arg(1, a1)
-            fn.bind_res(0, viol)
-            fn.bind_res(1, val)
+        if isinstance(fn, self._codegen.RawFunction):       # ctypes on buffers bound once per size (column-major)
+            bufs = self._buffers.get(size)
+            if bufs is None:
+                bufs = (np.zeros((size, points.shape[1])), np.zeros((size, params.shape[1])), np.zeros(size),
+                        np.zeros(size))
+                for i, a in enumerate(bufs[:2]):
+                    fn.bind_arg(i, a)
+                for i, a in enumerate(bufs[2:]):
+                    fn.bind_res(i, a)
+                self._buffers[size] = bufs
+            a0, a1, viol, val = bufs
+            if a0.shape[1] != points.shape[1] or a1.shape[1] != params.shape[1]:
+                raise ValueError(f"pmpc check: points (B, {a0.shape[1]}) and params (B, {a1.shape[1]}) expected, "
+                                 f"got {points.shape} and {params.shape}")
+            a0[:B], a1[:B] = points, params
+            a0[B:], a1[B:] = points[:1], params[:1]            # padding rows: a copy of the first
             if fn() != 0:                                          # pragma: no cover
                 raise RuntimeError("pmpc check: the generated function failed")
+            viol, val = viol[:B].copy(), val[:B].copy()
         else:
+            if B < size:
+                points = np.vstack([points, np.repeat(points[:1], size - B, axis=0)])
+                params = np.vstack([params, np.repeat(params[:1], size - B, axis=0)])
             viol, val = fn(points.T, params.T)
-        viol, val = np.array(viol).ravel()[:B], np.array(val).ravel()[:B]
+            viol, val = np.array(viol).ravel()[:B], np.array(val).ravel()[:B]
         finite = np.all(np.isfinite(points[:B]), axis=1)
         return np.where(finite & np.isfinite(viol), viol, np.inf), val
 

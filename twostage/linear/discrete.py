@@ -192,6 +192,8 @@ class DiscreteLQ:
         # Delta^D (5.3d) by steps j = N - Ns: Delta(0) = 0, Delta(j+1) = A Delta(j) A^T + B R^-1 B^T
         self._delta = [np.zeros((n, n))]
         self._Apow = [np.eye(n)]
+        self._delta_chol: dict[int, tuple] = {}      # n_steps -> cho_factor(Delta^D) (the same bits each call)
+        self._inner_gains: dict[int, list] = {}      # n_steps -> [-(R^D)^-1 B^T (A^T)^{N-k-1}] for k = Ns..N-1
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -407,11 +409,14 @@ class DiscreteLQ:
         r_N = v.vector(r_N, "r_N", self.n)
         D = self.delta(n_steps)
         e = self._power(n_steps) @ r_Ns - r_N
-        try:
-            nu = sla.cho_solve(sla.cho_factor(D, lower=True), e)
-        except np.linalg.LinAlgError:
-            raise ConfigError(f"n_steps: Delta^D is singular for {n_steps} inner steps (too short)") from None
-        return e, nu
+        c = self._delta_chol.get(n_steps)
+        if c is None:
+            try:
+                c = sla.cho_factor(D, lower=True)
+            except np.linalg.LinAlgError:
+                raise ConfigError(f"n_steps: Delta^D is singular for {n_steps} inner steps (too short)") from None
+            self._delta_chol[n_steps] = c
+        return e, sla.cho_solve(c, e)
 
     def inner_cost(self, n_steps: int, r_Ns, r_N) -> float:
         """``1/2 |(A^D)^{N-Ns} r_Ns - r_N|^2_{Delta^D(Ns,N)^-1}`` (EP5), ``n_steps = N - Ns``.
@@ -440,8 +445,11 @@ class DiscreteLQ:
         r_Ns, r_N : (n,) switching and terminal states.
         """
         _, nu = self._inner_nu(n_steps, r_Ns, r_N)
-        RiBt = self._RDinv @ self.Bd.T
-        u = np.array([-RiBt @ self._power(n_steps - 1 - i).T @ nu for i in range(n_steps)]).reshape(n_steps, self.m)
+        gains = self._inner_gains.get(n_steps)
+        if gains is None:
+            RiBt = self._RDinv @ self.Bd.T
+            gains = self._inner_gains[n_steps] = [-RiBt @ self._power(n_steps - 1 - i).T for i in range(n_steps)]
+        u = np.array([G @ nu for G in gains]).reshape(n_steps, self.m)
         x = np.empty((n_steps + 1, self.n))
         x[0] = r_Ns
         for i in range(n_steps):
