@@ -32,7 +32,6 @@ executor, the worker count or the order of completion; its ``seed`` alone reprod
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import itertools
 import json
@@ -47,7 +46,7 @@ from twostage.config.registry import problem_name, schema_for
 from twostage.defaults import LIMITS
 from twostage.errors import ConfigError
 from twostage.jsonio import to_jsonable
-from twostage.values import check_keys, choice, flag, kind_of, parse_int, parse_number, parse_vector
+from twostage.values import check_keys, choice, did_you_mean, flag, kind_of, parse_int, parse_number, parse_vector
 
 __all__ = ["PARAMETERS", "DISTRIBUTIONS", "MAX_CAMPAIGN_TRIALS", "FORMAT_VERSION", "Cell", "Trial", "Campaign",
            "load_campaign"]
@@ -138,8 +137,7 @@ def _param_kind(name: Any, key: str, base: Mapping) -> tuple[str, str]:
     if name in PARAMETERS:
         return PARAMETERS[name]
     if "." not in name:
-        close = difflib.get_close_matches(name, list(PARAMETERS), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(name, PARAMETERS)
         raise ConfigError(f"{key}.{name}: unknown parameter (one of {', '.join(PARAMETERS)}, or a key path "
                           f"into the base configuration such as areas.d2){hint}")
     parts = name.split(".")
@@ -187,8 +185,7 @@ def _parse_distribution(name: str, kind: str, spec: Any, key: str, n: int | None
                           f"{', '.join(DISTRIBUTIONS)}), got {kind_of(spec) if not isinstance(spec, Mapping) else 'a mapping with ' + str(len(spec)) + ' keys'}")
     (dist, args), = spec.items()
     if dist not in DISTRIBUTIONS:
-        close = difflib.get_close_matches(str(dist), DISTRIBUTIONS, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(dist, DISTRIBUTIONS)
         raise ConfigError(f"{key}.{dist}: unknown distribution (one of {', '.join(DISTRIBUTIONS)}){hint}")
     dkey = f"{key}.{dist}"
     if dist == "choice":

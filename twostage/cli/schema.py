@@ -17,12 +17,12 @@ Wiring into :mod:`twostage.cli.app`: ``cli_schema.add_parser(subparsers)`` adds 
 from __future__ import annotations
 
 import argparse
-import difflib
 import json
 from typing import Any, TextIO
 
 from twostage.config.registry import PROBLEMS
 from twostage.errors import ConfigError
+from twostage.values import did_you_mean
 
 __all__ = ["add_parser", "run"]
 
@@ -44,8 +44,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def _problem(name: str):
     if name not in PROBLEMS:
         known = list(PROBLEMS)
-        close = difflib.get_close_matches(name, known, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        hint = did_you_mean(name, known)
         raise ConfigError(f"PROBLEM: unknown problem type {name!r} (known: {', '.join(known)}){hint}")
     return PROBLEMS[name]
 
