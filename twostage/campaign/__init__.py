@@ -19,8 +19,7 @@ trials needs CasADi).
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from twostage._lazy import lazy_exports
 
 #: public name -> module that defines it
 _EXPORTS = {
@@ -42,14 +41,4 @@ _EXPORTS = {
 __all__ = list(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'twostage.campaign' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -17,7 +17,7 @@ submodule, e.g. :mod:`~.p9`, does not import the whole experiment)::
 """
 from __future__ import annotations
 
-import importlib
+from twostage._lazy import lazy_exports
 
 #: public name -> submodule that defines it
 _EXPORTS = {
@@ -34,13 +34,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
