@@ -176,11 +176,14 @@ def test_time_costly_reports_the_verified_certificate(tmp_path, monkeypatch):
     res, out = _solve(tmp_path / "retry", dict(rc.TC_BASE, solver=dict(rc.TC_BASE["solver"], tf_budget=0)))
     assert res["certificate"]["path"].startswith("reduced")
     assert res["certificate"]["strong_duality"] == res["certificate"]["details"]["verification"]["certified"]
-    # without the retry, the verifier's rejection is what the result reports
+    # without the retry, the verifier's rejection is what the result reports (a small branch-and-bound budget:
+    # every point it adds is uncertified like the scan's, the default budget only repeats that to 346 points;
+    # 60 is above the budget below which it is not started here, estimate ~4.7e3 solves / 100)
     from twostage.timecostly.solver import TimeCostlySolver
 
     monkeypatch.setattr(TimeCostlySolver, "_retry_reduced", lambda self, tf: None)
-    res, out = _solve(tmp_path, rc.TC_BASE)
+    res, out = _solve(tmp_path, dict(rc.TC_BASE, solver=dict(rc.TC_BASE["solver"], tf_budget=60)))
+    assert res["tf_certificate"]["evaluations"] > 0              # the branch and bound ran on uncertified points
     assert res["certificate"]["strong_duality"] is False
     assert res["scan_certificates"]["certified"] == 0
     assert "strong duality: NO" in out and "WARNING: strong duality was not certified" in out

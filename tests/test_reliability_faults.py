@@ -36,6 +36,19 @@ def solve(tmp_path, cfg, *extra):
     return code, stdout, err, res
 
 
+#: TC_BASE without the branch and bound over tf (tf_budget: 0): the tests below are about a fault in a scan
+#: point's (EP2) or in the check of the answer, not about the proof over tf (tests/test_timecostly_tf_bound.py)
+TC_NO_BB = dict(rc.TC_BASE, solver=dict(rc.TC_BASE["solver"], tf_budget=0))
+
+
+@pytest.fixture(scope="module")
+def tc_ref(tmp_path_factory):
+    """The undisturbed CLI solve of TC_NO_BB (result.json), the reference of the fault tests below."""
+    code, _, err, ref = solve(tmp_path_factory.mktemp("tc_ref"), TC_NO_BB)
+    assert code == 0 and err == "", err
+    return ref
+
+
 def da_cfg(**controller):
     cfg = copy.deepcopy(rc.DA_BASE)
     cfg["controller"].update(controller)
@@ -244,7 +257,7 @@ def test_cvxpy_fault_at_some_scan_points_is_reported(tmp_path, monkeypatch):
     _no_fast_path(monkeypatch)
     _no_reduced_retry(monkeypatch)
     _cvxpy_fault(monkeypatch, "error", first=2)        # the first two (EP2) solves fail
-    code, out, err, res = solve(tmp_path, rc.TC_BASE)
+    code, out, err, res = solve(tmp_path, TC_NO_BB)
     assert code == 0 and err == ""
     failed = res["scan_certificates"]["failed"]
     assert len(failed) == 2 and all("CLARABEL failed" in f["error"] for f in failed)
@@ -252,15 +265,13 @@ def test_cvxpy_fault_at_some_scan_points_is_reported(tmp_path, monkeypatch):
     assert res["certificate"]["strong_duality"] == res["certificate"]["details"]["verification"]["certified"]
 
 
-def test_cvxpy_fault_at_some_scan_points_is_answered_by_the_reduced_form(tmp_path, monkeypatch):
+def test_cvxpy_fault_at_some_scan_points_is_answered_by_the_reduced_form(tmp_path, monkeypatch, tc_ref):
     """The same faults with the retry: those two points are answered by the reduced (EP2), certified, and no
     point is dropped; the answer is the one of the undisturbed solve (both without the branch and bound)."""
-    cfg = dict(rc.TC_BASE, solver=dict(rc.TC_BASE["solver"], tf_budget=0))
-    (tmp_path / "ref").mkdir()
-    code, _, _, ref = solve(tmp_path / "ref", cfg)
+    ref = tc_ref
     _no_fast_path(monkeypatch)
     _cvxpy_fault(monkeypatch, "error", first=2)
-    code, out, err, res = solve(tmp_path, cfg)
+    code, out, err, res = solve(tmp_path, TC_NO_BB)
     assert code == 0 and err == "" and res["scan_certificates"]["failed"] == []
     assert res["cost_total"] == pytest.approx(ref["cost_total"], rel=1e-9)
     assert res["tf"] == pytest.approx(ref["tf"], rel=1e-6)
@@ -297,13 +308,12 @@ def _faulty_integrator(monkeypatch, mode):
 
 
 @pytest.mark.parametrize("mode", ["raise", "nan"])
-def test_time_costly_simulation_fault_is_checked_by_the_exact_propagation(tmp_path, monkeypatch, mode):
+def test_time_costly_simulation_fault_is_checked_by_the_exact_propagation(tmp_path, monkeypatch, mode, tc_ref):
     """A CVODES failure (an exception or NaN) does not turn the answer into an error: the optimal controls
     are checked by the exact matrix-exponential propagation instead, and result.json and the summary say so."""
-    (tmp_path / "ref").mkdir()
-    code, _, _, ref = solve(tmp_path / "ref", rc.TC_BASE)
+    ref = tc_ref
     _faulty_integrator(monkeypatch, mode)
-    code, out, err, res = solve(tmp_path, rc.TC_BASE)
+    code, out, err, res = solve(tmp_path, TC_NO_BB)
     assert code == 0 and err == "", err
     assert res["checks"]["simulation"] == "expm" and res["checks"]["ok"]
     assert "exact matrix-exponential propagation" in out
@@ -319,7 +329,7 @@ def test_time_costly_check_faults_everywhere_are_exit_3(tmp_path, monkeypatch, m
         raise np.linalg.LinAlgError("Singular matrix")
 
     monkeypatch.setattr("twostage.timecostly.solver.propagate", no_propagation)
-    code, out, err, res = solve(tmp_path, rc.TC_BASE)
+    code, out, err, res = solve(tmp_path, TC_NO_BB)
     assert code == 3 and res is None
     assert rc.one_line(err).startswith("twostage: solver error: check of the optimal controls at tf =")
 
