@@ -152,9 +152,17 @@ def _solve_valid(entry: str, cfg: dict, work) -> dict | None:
     return {"result": strict_json(out / "result.json"), "summary": stdout}
 
 
+#: The branch and bound over tf of each valid configuration is capped (solver.tf_budget) below its default: at
+#: the default it spent 46-1055 (EP2) solves per case (most of the test's time) on the proof over tf, which
+#: tests/test_timecostly_tf_bound.py checks against a reference.  With 120 it still runs (and proves, or reports
+#: the budget spent), or is not started when hopeless, and its bracket is checked below.
+TC_VALID_TF_BUDGET = 120
+
+
 @rc.fuzz_settings(16)
 @given(rc.tc_valid())
 def test_time_costly_valid_configs(work, cfg):
+    cfg = dict(cfg, solver=dict(cfg["solver"], tf_budget=TC_VALID_TF_BUDGET))
     got = _solve_valid("time_costly valid", cfg, work)
     if got is None:
         return
@@ -173,6 +181,14 @@ def test_time_costly_valid_configs(work, cfg):
         assert "WARNING: strong duality was not certified" in summary
     t0, T = cfg["t0"], cfg["T"]
     assert t0 < res["tf"] <= t0 + T * (1 + 1e-12)
+    # the bracket of the proof over tf holds the answer (a lower bound of -inf is written as null)
+    tc, cost = res["tf_certificate"], res["cost_total"]
+    assert cost <= tc["upper_bound"] * (1 + 1e-12) + 1e-12
+    assert tc["lower_bound"] is None or tc["lower_bound"] <= cost + 1e-12 * abs(cost)
+    if tc["proven"]:
+        assert tc["upper_bound"] - tc["lower_bound"] <= tc["rtol"] * abs(tc["upper_bound"]) * (1 + 1e-9)
+    else:
+        assert tc["reason"]
     # the switching state on the area's boundary, the terminal state in the target, from result.json alone
     pd = res["problem_data"]
     idx = pd["position"]
