@@ -69,6 +69,12 @@ def off_centre_problem(**over) -> TimeCostlyProblem:
 
 
 CASES = {"lag": lag_problem, "velocity_first": velocity_first_problem, "off_centre": off_centre_problem}
+#: Solver options per case beyond ``scan_points``: the off-centre case with a small budget of the branch and bound
+#: over tf (the default spent 351 general-QC2QP solves, most of this file's time, on a proof these tests do not
+#: check; the proof on that path: tests/test_timecostly_free_t0.py, tests/test_timecostly_reference.py).  Its
+#: answer moves by 2e-8 relative (the transcription's own error is 3e-5); velocity_first keeps the full search,
+#: its tf is compared to 2e-6 with the thesis's.
+OPTIONS = {"off_centre": dict(tf_budget=40)}
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +84,7 @@ def results():
 
 def _result(results, name):
     if name not in results:
-        results[name] = solve_time_costly(CASES[name](), scan_points=SCAN)
+        results[name] = solve_time_costly(CASES[name](), scan_points=SCAN, **OPTIONS.get(name, {}))
     return results[name]
 
 
