@@ -140,7 +140,10 @@ def two_stage_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int) 
     rhs[nz:nz + n, :n] = np.eye(n)
     rhs[nz + n + N * n:nz + n + N * n + p, n:n + p] = np.eye(p)
     rhs[nz + nc - p:, n + p:] = np.eye(p)
-    Z = spla.splu(KKT).solve(rhs)[:nz]
+    # one right-hand side at a time: SuperLU's multi-column solve goes through the threaded BLAS, 10-40x slower on
+    # the loaded 2-core machine (the same factors, the same solution to rounding, 1e-13)
+    lu = spla.splu(KKT)
+    Z = np.column_stack([lu.solve(rhs[:, j]) for j in range(npar)])[:nz]
     T = 0.5 * Z.T @ (Hs @ Z)
     return 0.5 * (T + T.T)
 
@@ -185,6 +188,8 @@ def ep2_by_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int, gri
                 hi *= 2
             for _ in range(200):
                 mid = 0.5 * (lo + hi)
+                if not lo < mid < hi:   # adjacent doubles: every further halving leaves lo and hi as they are
+                    break
                 lo, hi = (mid, hi) if out(yf_of(mid)) > 0 else (lo, mid)
             yf = yf_of(hi)
         return base + float(yf @ H @ yf + 2 * g @ yf)
@@ -363,13 +368,19 @@ def test_stiff_weights_are_checked_by_the_exact_propagation(range_results):
     assert "matrix-exponential propagation" in res.summary()
 
 
+@pytest.fixture(scope="module")
+def unscaled_solves():
+    """(EP2) of the unscaled thesis problem at the scale tests' tf (shared by both eps: tf = 3.001 goes through
+    the IPOPT fallback, seconds)."""
+    return {tf: TimeCostlySolver(thesis_problem()).solve(tf) for tf in (3.001, 3.3, 4.5)}
+
+
 @pytest.mark.parametrize("eps", [1e-6, 1e3])
-def test_geometry_scale_invariance(eps):
+def test_geometry_scale_invariance(eps, unscaled_solves):
     """States and areas scaled by eps: J*(tf) scales by eps^2 exactly (a linear problem), at fixed tf."""
-    base, scaled = thesis_problem(), thesis_problem(d1=4.0 * eps, d2=1.0 * eps,
-                                                   x0=[8.0 * eps, -3.0 * eps, 0.0, 2.0 * eps])
+    scaled = thesis_problem(d1=4.0 * eps, d2=1.0 * eps, x0=[8.0 * eps, -3.0 * eps, 0.0, 2.0 * eps])
     for tf in (3.001, 3.3, 4.5):
-        a, b = TimeCostlySolver(base).solve(tf), TimeCostlySolver(scaled).solve(tf)
+        a, b = unscaled_solves[tf], TimeCostlySolver(scaled).solve(tf)
         assert b.p4.strong_duality
         assert b.cost == pytest.approx(eps * eps * a.cost, rel=1e-9)
         assert np.allclose(b.r0, eps * a.r0, rtol=1e-5, atol=1e-9 * eps)   # tf = 3.001: r0 to ~1e-7
@@ -408,7 +419,9 @@ def test_far_frame_is_solved_at_the_area_centre():
     assert np.allclose(frame_translation(far), [1e4, 1e4, 0, 0])
     assert frame_translation(thesis_problem(D_p=None, d1=None, d2=None, area={"radius": 4.0, "center": c},
                                             target={"radius": 1.0, "center": c})) is None
-    a, b = solve_time_costly(thesis_problem(Q=Q), tf_budget=400), solve_time_costly(far, tf_budget=400)
+    # 32 initial scan points (not the default 200): the branch and bound refines the grid to the same proof
+    a, b = (solve_time_costly(thesis_problem(Q=Q), scan_points=32, tf_budget=400),
+            solve_time_costly(far, scan_points=32, tf_budget=400))
     assert b.problem is far and b.tf == pytest.approx(a.tf, abs=1e-9)
     assert b.cost_total == pytest.approx(a.cost_total, rel=1e-12)
     assert a.tf_certificate["proven"] and b.tf_certificate["proven"]
