@@ -50,7 +50,9 @@ def test_t0_to_zero_is_a_clear_solver_error(tmp_path):
 
 @pytest.mark.parametrize("key, value", [(("weights", "Q"), 1e30), (("weights", "R"), 1e30), (("x0", 2), 1e30)])
 def test_overflowing_magnitudes_are_solver_errors_not_answers(tmp_path, key, value):
-    code, line, _ = solve(tmp_path, rc.TC_BASE, {key: value})
+    # without the branch and bound over tf (R = 1e30 fails at the check of the answer after the search: the
+    # default budget only adds 300 (EP2) solves before the same error)
+    code, line, _ = solve(tmp_path, rc.TC_BASE, {key: value, ("solver", "tf_budget"): 0})
     assert code == 3 and line.startswith("twostage: solver error: ")
 
 

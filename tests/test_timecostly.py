@@ -64,6 +64,8 @@ def _fixed_switch_position(M, q, p, n, p0, Dp, d2):
             hi *= 4
         for _ in range(100):
             mid = 0.5 * (lo + hi)
+            if not lo < mid < hi:   # adjacent doubles: every further halving leaves lo and hi as they are
+                break
             lo, hi = (mid, hi) if g(mid) > 0 else (lo, mid)
         mu = hi
     z = z_of(mu)
