@@ -97,7 +97,9 @@ def transcription(pr: TimeCostlyProblem, starts, *, intervals: int = 24) -> dict
     opti.subject_to(opti.bounded(a, t0, b))
     opti.subject_to(opti.bounded(1e-3 * T, tau, T))
     opti.minimize(J)
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 3000})
+    # expand: IPOPT evaluates the same NLP as one SX function (half the time of the MX graph; the same optimum)
+    opti.solver("ipopt", {"print_time": False, "expand": True},
+                {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 3000})
     best = {"cost": math.inf}
     for t0_s, tau_s in starts:
         opti.set_initial(t0, t0_s)
