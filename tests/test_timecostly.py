@@ -337,3 +337,21 @@ def test_result_is_a_front_door_result(thesis_result):
     assert f"tf = {res.tf:.6f} (absolute)" in summary
     assert f"total                {res.cost_total:14.6f}" in summary
     assert "WARNING" not in summary
+
+
+def test_summary_notes_a_bisection_that_differs_from_the_global_answer(thesis_result):
+    """The summary compares the thesis's bisection (Sec. 4.3.3) with the reported global answer: they agree here;
+    with the bisection's tf 0.1 away and its cost 1 higher (result.json's data altered), a NOTE says so."""
+    import copy
+    import io
+
+    res = thesis_result
+    assert "the bisection result agrees with the global one" in res.summary()
+    d = copy.deepcopy(res.to_dict())
+    d["bisection_result"] = dict(d["bisection_result"], tf=d["tf"] + 0.1, cost=d["cost_total"] + 1.0)
+    out = io.StringIO()
+    res._summarize(d, out)
+    text = out.getvalue()
+    assert ("NOTE: the bisection result differs from the global one: bisection tf is +0.100000 away and its cost "
+            "is +1.000000 higher; the global minimiser is reported.") in text
+    assert "the bisection result agrees" not in text
