@@ -6,6 +6,13 @@ temporary directories.
   written to ``~/.cache/twostage``). Subprocesses inherit it.
 * hypothesis keeps no example database (no ``.hypothesis/`` in the checkout).
 * ``MPLBACKEND=Agg``: no window, in this process and in subprocesses.
+* One BLAS/OpenMP thread (``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1 unless
+  set), in this process and in subprocesses, as :class:`twostage.parallel.PoolExecutor` gives its
+  workers: the test processes already use both cores, and OpenBLAS's second thread on the small
+  matrices here only waits for a core (``scipy.linalg.expm`` of an 8 x 8 matrix took 14 ms instead
+  of 13 us on the loaded 2-core machine; a thesis-ch4 solve ~10 s instead of ~1.6 s). Set before
+  numpy is imported (OpenBLAS reads them when it loads). tests/test_runtime.py starts its pool with
+  other values, so the workers' ``1`` is still the library's.
 * Every test is checked not to leave new files in the working directory (the checkout): a relative
   ``out/`` or ``sweep-out/`` means a test forgot its ``tmp_path``.
 * The test files run heaviest first (``FILE_SECONDS``), so that with ``--dist loadfile
@@ -16,10 +23,14 @@ temporary directories.
 from __future__ import annotations
 
 import os
-import tempfile
-from pathlib import Path
 
-import pytest
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):    # before numpy loads
+    os.environ.setdefault(_name, "1")
+
+import tempfile  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
 
 try:
     from hypothesis import settings as _hypothesis_settings

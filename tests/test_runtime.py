@@ -170,14 +170,22 @@ def _setup_fails():
 
 
 def _env(state, name):
-    return os.environ.get(name)
+    return os.getpid(), os.environ.get(name)
 
 
 @pytest.fixture(scope="module")
 def pool():
-    """One pool of 2 for the tests that only need live workers (each pool start imports the package twice)."""
+    """One pool of 2 for the tests that only need live workers (each pool start imports the package twice).
+    Its workers start while this process has the thread variables at "3" (tests/conftest.py sets them to
+    "1" for the run): a worker's "1" is then the library's, not inherited; ``ex.started`` are their pids."""
     before = {k: os.environ.get(k) for k in parallel.THREAD_ENV}
     with parallel.make_executor(workers=2) as ex:
+        with pytest.MonkeyPatch.context() as mp:
+            for k in parallel.THREAD_ENV:
+                mp.setenv(k, "3")
+            parallel.run_tasks(_env, ["OMP_NUM_THREADS"] * 4, executor=ex)      # both workers start now
+            ex.started = {p.pid for p in _workers(os.getpid())}
+        assert len(ex.started) == 2
         ex.env_before = before
         yield ex
 
@@ -191,7 +199,9 @@ def test_failing_setup_raises_its_own_exception(pool):
 
 def test_thread_variables_only_in_the_workers(pool):
     for name in parallel.THREAD_ENV:
-        assert set(parallel.run_tasks(_env, [name] * 4, executor=pool)) == {"1"}
+        answers = parallel.run_tasks(_env, [name] * 4, executor=pool)
+        assert {value for _, value in answers} == {"1"}
+        assert {pid for pid, _ in answers} <= pool.started                      # the workers started under "3"
     assert {k: os.environ.get(k) for k in parallel.THREAD_ENV} == pool.env_before    # this process: untouched
     with pytest.raises(ConfigError, match=r"^mp_context: only 'loky'"):
         parallel.PoolExecutor(2, mp_context="forkserver")
