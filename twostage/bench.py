@@ -513,14 +513,18 @@ def bench_run(kind: str, workers: int | None, n_trials: int, *, seed: int = 0, N
 
 
 def _montecarlo_suite(quick: bool) -> Suite:
-    """thesis-ch5 Monte Carlo trials per second per executor and worker count (identical rows required)."""
+    """thesis-ch5 Monte Carlo trials per second per executor and worker count (identical rows required).
+
+    ``quick``: 2 trials with ``controller.Ns_max = 12`` (a trial in about a third of the time; the same
+    executors, rows and agreement check), else 16 trials of the example as it is (``Ns_max = 30``)."""
     n = 2 if quick else 16
+    ns_max = 12 if quick else None
 
     def on(kind, workers):
         def run(n_trials):
             if kind == "dask" and importlib.util.find_spec("distributed") is None:   # Dask not installed
                 raise Skip
-            res = bench_run(kind, workers, n_trials, seed=0)
+            res = bench_run(kind, workers, n_trials, seed=0, Ns_max=ns_max)
             # self-timed: first submit to last row (solver builds included, executor start-up not)
             return Timed(res, [res["run_s"] / n_trials])
         return run
@@ -536,7 +540,9 @@ def _montecarlo_suite(quick: bool) -> Suite:
         return {k: a[k] for k in ("executor", "workers", "n_trials", "trials_per_s", "startup_s", "run_s", "builds",
                                   "errors")}
 
-    return Suite("montecarlo", f"thesis-ch5 robust MPC, {n} trials per run; time per trial (run / trials) per executor",
+    horizon = f" (Ns_max = {ns_max})" if ns_max is not None else ""
+    return Suite("montecarlo", f"thesis-ch5 robust MPC{horizon}, {n} trials per run; time per trial (run / trials) "
+                               f"per executor",
                  [n], contenders, agree, rounds=1, instance_labels=[f"{n} trials"], describe=describe,
                  instance_name="Monte Carlo size")
 

@@ -86,7 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="time the solvers side by side (benchmark suites)",
                            description="Run benchmark suites; print a table, write DIR/bench.json, bench.csv and PNGs.")
     bench.add_argument("suites", nargs="*", metavar="SUITE", help="suites to run (default: all)")
-    bench.add_argument("--quick", action="store_true", help="small instances and few rounds (under 2 minutes)")
+    bench.add_argument("--quick", action="store_true",
+                       help="small instances and few rounds, under 2 minutes (e.g. montecarlo: 2 trials of thesis-ch5 "
+                            "with Ns_max = 12)")
     bench.add_argument("--out", metavar="DIR", default="bench-out", help="output directory (default: bench-out/)")
     bench.add_argument("--no-plots", action="store_true", help="do not write PNG figures")
     bench.add_argument("--config", metavar="FILE", default=None,
