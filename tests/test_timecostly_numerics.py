@@ -140,10 +140,7 @@ def two_stage_transcription(pr: TimeCostlyProblem, tf: float, N1: int, N2: int) 
     rhs[nz:nz + n, :n] = np.eye(n)
     rhs[nz + n + N * n:nz + n + N * n + p, n:n + p] = np.eye(p)
     rhs[nz + nc - p:, n + p:] = np.eye(p)
-    # one right-hand side at a time: SuperLU's multi-column solve goes through the threaded BLAS, 10-40x slower on
-    # the loaded 2-core machine (the same factors, the same solution to rounding, 1e-13)
-    lu = spla.splu(KKT)
-    Z = np.column_stack([lu.solve(rhs[:, j]) for j in range(npar)])[:nz]
+    Z = spla.splu(KKT).solve(rhs)[:nz]
     T = 0.5 * Z.T @ (Hs @ Z)
     return 0.5 * (T + T.T)
 
