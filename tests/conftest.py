@@ -4,7 +4,8 @@ temporary directories.
 * ``$TWOSTAGE_CACHE`` points at one directory of this run (shared by the xdist processes, under
   pytest's base temporary directory; the libraries are compiled once per run, never read from or
   written to ``~/.cache/twostage``). Subprocesses inherit it.
-* hypothesis keeps no example database (no ``.hypothesis/`` in the checkout).
+* hypothesis keeps no example database, and its other files (the constants cache) go to this run's
+  directory (no ``.hypothesis/`` in the checkout).
 * ``MPLBACKEND=Agg``: no window, in this process and in subprocesses.
 * One BLAS/OpenMP thread (``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS`` = 1 unless
   set), in this process and in subprocesses, as :class:`twostage.parallel.PoolExecutor` gives its
@@ -94,6 +95,14 @@ def pytest_configure(config) -> None:
     cache = _run_root(config) / "twostage-codegen-cache"
     cache.mkdir(parents=True, exist_ok=True)
     os.environ["TWOSTAGE_CACHE"] = str(cache)
+    # hypothesis's own files (its constants cache) in this run's directory, not ./.hypothesis
+    home = _run_root(config) / "hypothesis"
+    os.environ["HYPOTHESIS_STORAGE_DIRECTORY"] = str(home)
+    try:
+        from hypothesis.configuration import set_hypothesis_home_dir
+    except ImportError:  # pragma: no cover - hypothesis is in the test extra
+        return
+    set_hypothesis_home_dir(home)
 
 
 @pytest.fixture(autouse=True)
