@@ -43,23 +43,22 @@ if _hypothesis_settings is not None:
     _hypothesis_settings.load_profile("twostage-tests")
 
 
-#: Seconds per test file (setup + call + teardown of all its tests), from one ``-n 2`` run of 1418 tests
-#: on the shared machine (load ~7, divided by 3); only the order matters. A file not listed counts
+#: Seconds per test file (setup + call + teardown of all its tests), from one ``-n 2`` run of 1448 tests
+#: (a clean clone of 0bf2cfb, idle machine: 332 s); only the order matters. A file not listed counts
 #: ``DEFAULT_SECONDS_PER_TEST`` per test. Re-measure (``--durations=0``) when a file grows a lot.
 FILE_SECONDS: dict[str, float] = {
-    "test_timecostly_numerics.py": 126, "test_timecostly.py": 124, "test_quadrotor_experiment.py": 114,
-    "test_campaign.py": 91, "test_denied_cli.py": 85, "test_readme.py": 76, "test_api.py": 70,
-    "test_plotting.py": 68, "test_runtime.py": 67, "test_reliability_faults.py": 62,
-    "test_timecostly_general.py": 58, "test_examples_unchanged.py": 56, "test_bat.py": 47,
-    "test_reliability_certificates.py": 44, "test_timecostly_reference.py": 44,
-    "test_reliability_edges.py": 44, "test_denied.py": 43, "test_bench.py": 42, "test_reliability_fuzz.py": 41,
-    "test_qc2qp.py": 41, "test_timecostly_free_t0.py": 37, "test_qc2qp_invariance.py": 35, "test_cli.py": 33,
-    "test_edge_cases_timecostly.py": 27, "test_fast_pmpc.py": 24, "test_sets.py": 23, "test_docs.py": 22,
-    "test_lq.py": 21, "test_denied_general.py": 21, "test_simulate.py": 19, "test_reliability_repro.py": 17,
-    "test_switching.py": 16, "test_timecostly_tf_bound.py": 14, "test_denied_study.py": 12, "test_p9.py": 12,
-    "test_lq_large.py": 11, "test_schema.py": 11, "test_fast_pmpc_layouts.py": 10, "test_config.py": 8,
-    "test_fast_pmpc_records.py": 8, "test_quadrotor_sysid.py": 7, "test_generic_ipm.py": 7,
-    "test_quadrotor_control.py": 4, "test_api_reprs.py": 3, "test_codegen_timeout.py": 2,
+    "test_bench.py": 36, "test_plotting.py": 35, "test_api.py": 35, "test_runtime.py": 34, "test_docs.py": 33,
+    "test_readme.py": 33, "test_denied.py": 30, "test_examples_unchanged.py": 29,
+    "test_timecostly_numerics.py": 27, "test_quadrotor_experiment.py": 27, "test_campaign.py": 26,
+    "test_denied_cli.py": 21, "test_fast_pmpc.py": 19, "test_reliability_fuzz.py": 18,
+    "test_reliability_repro.py": 17, "test_timecostly_general.py": 13, "test_timecostly_free_t0.py": 12,
+    "test_denied_general.py": 12, "test_qc2qp.py": 11, "test_switching.py": 11, "test_fast_pmpc_layouts.py": 11,
+    "test_reliability_faults.py": 11, "test_edge_cases_timecostly.py": 10, "test_reliability_edges.py": 10,
+    "test_bat.py": 10, "test_simulate.py": 10, "test_p9.py": 9, "test_denied_study.py": 9, "test_timecostly.py": 8,
+    "test_timecostly_tf_bound.py": 7, "test_generic_ipm.py": 7, "test_fast_pmpc_records.py": 6, "test_cli.py": 6,
+    "test_timecostly_reference.py": 6, "test_qc2qp_invariance.py": 5, "test_api_reprs.py": 4,
+    "test_reliability_certificates.py": 4, "test_progress.py": 4, "test_lq.py": 4, "test_codegen_timeout.py": 3,
+    "test_sets.py": 3, "test_pmpc_model.py": 2,
 }
 DEFAULT_SECONDS_PER_TEST = 0.05
 

@@ -99,7 +99,7 @@ def test_ci_installs_and_tests_as_the_readme_says():
     assert 'python -m pip install ".[test]"' in commands and "python -m pytest" in commands, commands
     for command in commands:
         assert command in readme_lines, f"{command!r} (in .ci/run) is not a README line"
-    assert "about 8 minutes" in _section("For developers")
+    assert "about 6 minutes" in _section("For developers")
 
 
 def test_extras_the_readme_names_exist_and_test_builds_the_docs():
