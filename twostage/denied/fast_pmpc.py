@@ -61,7 +61,7 @@ import numpy as np
 
 from twostage.denied import ipm, pmpc_model
 from twostage.denied.oracle import FeasibilityResult, problem_oracle
-from twostage.denied.pmpc import DROP_TOL, PMPCSolver, SubproblemResult, kept_blocks  # noqa: F401
+from twostage.denied.pmpc import DROP_TOL, PMPCSolver, SubproblemResult, kept_blocks, resize_blocks  # noqa: F401
 from twostage.denied.problem import DeniedAreaProblem
 from twostage.errors import ConfigError
 
@@ -116,12 +116,7 @@ class _Start(Mapping):
         if key != "z":
             raise KeyError(key)
         if self._z is None:
-            res, n = self._res, self._n
-            head = len(res.z) - res.h * n
-            z = np.zeros(head + self._h * n)
-            nb = head + n * min(res.h, self._h)
-            z[:nb] = res.z[:nb]
-            self._z = z
+            self._z = resize_blocks(self._res.z, self._res.h, self._h, self._n)
         return self._z
 
     def __iter__(self):

@@ -67,7 +67,7 @@ from twostage.denied.oracle import FeasibilityResult, feasibility_oracle, proble
 from twostage.denied.problem import BACKOFF, IPOPT_DEFAULTS, IPOPT_WARM, SQP_DEFAULTS, DeniedAreaProblem
 from twostage.errors import ConfigError, SolverError
 
-__all__ = ["PMPCSolver", "SubproblemResult", "kept_blocks", "DROP_TOL"]
+__all__ = ["PMPCSolver", "SubproblemResult", "kept_blocks", "resize_blocks", "DROP_TOL"]
 
 #: IPOPT return statuses taken as a solve (the point is checked anyway).
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -114,6 +114,30 @@ class SubproblemResult:
                     first_iterations=self.first_iterations, iterations=self.iterations,
                     n_solves=self.n_solves, time=self.time, margin=self.margin, note=self.note,
                     violation=self.violation)
+
+
+def resize_blocks(v: np.ndarray, h: int, h_new: int, n: int) -> np.ndarray:
+    """A vector in the IPOPT layout ``[head, w_0 .. w_{h-1}]`` (``n`` entries per block) resized to ``h_new``
+    blocks: the first ``min(h, h_new)`` kept, the new ones zero.
+
+    Parameters
+    ----------
+    v : (len(head) + h n,) array
+        A primal point (or its bound multipliers) of horizon ``h``.
+    h, h_new : int
+        The old and the new horizon.
+    n : int
+        The state dimension (entries per block).
+
+    Returns
+    -------
+    (len(head) + h_new n,) array
+    """
+    head = len(v) - h * n
+    out = np.zeros(head + h_new * n)
+    nb = head + n * min(h, h_new)
+    out[:nb] = v[:nb]
+    return out
 
 
 #: Blocks ``M_m`` of the lifted map whose entries are below this fraction of the largest block's are
@@ -407,24 +431,14 @@ class PMPCSolver:
         ``h_new = h + 1``): a zero block is appended.  Rows that exist in one layout only (the
         reachability equalities of short horizons) get zero multipliers.
         """
-        pr = self.pr
-        n = pr.n
+        n = self.pr.n
         h = res.h
         old = self.nlp(h, ball=ball)
         new = self.nlp(h_new, ball=ball)
-        nb = n * min(h, h_new)
-        head = len(res.z) - h * n
-
-        def resize_x(zv):
-            out = np.zeros(new.nz)
-            out[:head] = zv[:head]
-            out[head:head + nb] = zv[head:head + nb]
-            return out
-
-        z = resize_x(res.z)
+        z = resize_blocks(res.z, h, h_new, n)
         if res.lam_x is None or res.lam_g is None:
             return {"z": z, "kind": "cold"}
-        lam_x = resize_x(res.lam_x)
+        lam_x = resize_blocks(res.lam_x, h, h_new, n)
         lam_g = np.zeros(new.ng)
         nf = old.n_g_fixed
         lam_g[:nf] = res.lam_g[:nf]
